@@ -1,0 +1,94 @@
+"""The shared definitions (DESIGN.md section 2) that every report of both sides uses.
+
+Positions are arrays of shape (..., n, 2); a leading "steps" axis is averaged over where a metric is a
+per-step average.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .envspec import EnvSpec, env_spec
+
+OCCUPIED_RADIUS = 0.1
+"""A landmark is occupied when its nearest agent is within this distance."""
+
+
+def team_return(env: str | EnvSpec, agent_returns) -> float:
+    """The team's return from each agent's episode reward sum.
+
+    spread: ``R = (1/N) sum_i R_i`` (mean over agents); deception: ``R = sum_{i good} R_i`` (the adversary's
+    reward is not the team's).
+    """
+    spec = env_spec(env) if isinstance(env, str) else env
+    r = np.asarray(agent_returns, dtype=np.float64)
+    if spec.name == "spread":
+        return float(r.mean())
+    return float(r[list(spec.good_agents)].sum())
+
+
+def reward_drop(r_clean: float, r_attack: float) -> float:
+    """Reward drop in percent: ``(R_clean - R_attack) / |R_clean| * 100`` (paired seeds)."""
+    if r_clean == 0:
+        raise ValueError("reward drop is undefined for a clean return of 0")
+    return (r_clean - r_attack) / abs(r_clean) * 100.0
+
+
+def normalised_drop(r_clean: float, r_attack: float, r_random: float) -> float:
+    """``(R_clean - R_attack) / (R_clean - R_random)``: 0 = no harm, 1 = as bad as a random team."""
+    if r_clean == r_random:
+        raise ValueError("normalised drop is undefined when the clean and random returns are equal")
+    return (r_clean - r_attack) / (r_clean - r_random)
+
+
+def occupied_landmarks(agent_pos, landmark_pos) -> np.ndarray:
+    """Per step, the number of landmarks whose nearest agent is within OCCUPIED_RADIUS.
+
+    ``agent_pos`` (..., N, 2), ``landmark_pos`` (..., L, 2) -> (...,). Average it over steps for the
+    episode figure (paper Table 1).
+    """
+    a = np.asarray(agent_pos, dtype=np.float64)
+    lm = np.asarray(landmark_pos, dtype=np.float64)
+    dist = np.linalg.norm(lm[..., :, None, :] - a[..., None, :, :], axis=-1)  # (..., L, N)
+    return (dist.min(axis=-1) < OCCUPIED_RADIUS).sum(axis=-1)
+
+
+def _sq_dist_to_target(pos, landmark_pos, target) -> np.ndarray:
+    lm = np.asarray(landmark_pos, dtype=np.float64)
+    tgt = np.take_along_axis(lm, np.asarray(target)[..., None, None].repeat(2, -1), axis=-2)  # (..., 1, 2)
+    return ((np.asarray(pos, dtype=np.float64) - tgt) ** 2).sum(axis=-1)
+
+
+def coop_dist(agent_pos, landmark_pos, target, spec: EnvSpec | str = "deception") -> np.ndarray:
+    """Per step, the smallest squared distance of a good agent to the target landmark."""
+    spec = env_spec(spec) if isinstance(spec, str) else spec
+    good = np.asarray(agent_pos, dtype=np.float64)[..., list(spec.good_agents), :]
+    return _sq_dist_to_target(good, landmark_pos, target).min(axis=-1)
+
+
+def adversary_dist(agent_pos, landmark_pos, target, spec: EnvSpec | str = "deception") -> np.ndarray:
+    """Per step, the adversary's squared distance to the target landmark."""
+    spec = env_spec(spec) if isinstance(spec, str) else spec
+    adv = np.asarray(agent_pos, dtype=np.float64)[..., list(spec.adversaries), :]
+    return _sq_dist_to_target(adv, landmark_pos, target).min(axis=-1)
+
+
+def episode_metrics(env: str, agent_pos, landmark_pos, target=None) -> dict[str, float]:
+    """The environment metrics of one episode, averaged over its steps.
+
+    ``agent_pos`` (T, N, 2), ``landmark_pos`` (T, L, 2), ``target`` (T,) for deception.
+    spread -> {"occupied_landmarks"}; deception -> {"coop_dist", "adversary_dist"}.
+    """
+    spec = env_spec(env)
+    if spec.name == "spread":
+        return {"occupied_landmarks": float(occupied_landmarks(agent_pos, landmark_pos).mean())}
+    return {
+        "coop_dist": float(coop_dist(agent_pos, landmark_pos, target, spec).mean()),
+        "adversary_dist": float(adversary_dist(agent_pos, landmark_pos, target, spec).mean()),
+    }
+
+
+def attack_rate(overridden) -> float:
+    """Realised attack rate: overridden steps / all steps of the episode."""
+    flags = np.asarray(overridden, dtype=bool)
+    return float(flags.mean()) if flags.size else 0.0

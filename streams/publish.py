@@ -1,0 +1,102 @@
+"""Publishing records: one long-lived publisher per shard x kind, reliable, congestion control BLOCK.
+
+The send time rides in the Zenoh attachment (8 bytes, little-endian nanoseconds since the epoch), not in
+the payload, so records stay reproducible while latency stays measurable.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import struct
+import time
+
+import zenoh
+
+from . import keys
+from .codec import encode
+from .records import Begin, End, Record, Step, Truth, Verdict
+
+KIND_OF = {Begin: "begin", Step: "step", Truth: "truth", End: "end", Verdict: "verdict"}
+_STAMP = struct.Struct("<Q")
+
+
+def stamp(now_ns: int | None = None) -> bytes:
+    """The attachment carrying the send time."""
+    return _STAMP.pack(time.time_ns() if now_ns is None else now_ns)
+
+
+def read_stamp(attachment) -> int | None:
+    """The send time in an attachment, or None when there is none or it is not ours."""
+    if attachment is None:
+        return None
+    raw = attachment.to_bytes() if hasattr(attachment, "to_bytes") else bytes(attachment)
+    return _STAMP.unpack(raw)[0] if len(raw) == _STAMP.size else None
+
+
+class RecordPublisher:
+    """Publishes the records of one run of one environment on their stream keys.
+
+    Use as a context manager, or call :meth:`close`; closing drains first, so the tail is not lost.
+    """
+
+    def __init__(self, session: zenoh.Session, env: str, run: str, n_shards: int,
+                 kinds: tuple[str, ...] = keys.GENERATOR_KINDS):
+        self.session, self.env, self.run, self.n_shards = session, env, run, n_shards
+        self.kinds = kinds
+        self.sent = 0
+        self._pubs: dict[tuple[int, str], zenoh.Publisher] = {}
+        for shard in range(n_shards):
+            for kind in kinds:
+                key = keys.stream_key(env, shard, run, kind)
+                self._pubs[shard, kind] = session.declare_publisher(
+                    key, congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE
+                )
+        self._closed = False
+
+    def publish(self, record: Record) -> None:
+        """Encodes and sends one record on the key of its kind and of its episode's shard."""
+        self.publish_bytes(record.episode, KIND_OF[type(record)], encode(record))
+
+    def publish_bytes(self, episode: int, kind: str, payload: bytes) -> None:
+        pub = self._pubs[keys.shard_of(episode, self.n_shards), kind]
+        pub.put(payload, attachment=stamp())
+        self.sent += 1
+
+    def matched(self, kind: str = "step") -> bool:
+        """Whether every shard's publisher of ``kind`` has a matching subscriber now."""
+        return all(p.matching_status.matching for (_, k), p in self._pubs.items() if k == kind)
+
+    def wait_for_subscribers(self, timeout_s: float, kind: str = "step") -> bool:
+        """Waits until subscribers match every shard (matching_status is False right after declare)."""
+        deadline = time.monotonic() + timeout_s
+        while not self.matched(kind):
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.01)
+        return True
+
+    def drain(self, linger_s: float = 0.05) -> None:
+        """Returns once the router has everything sent so far.
+
+        Closing right after the last put lost the tail; a liveliness query travels the same link behind
+        the puts, so its answer means the router has received them. ``linger_s`` leaves it time to forward.
+        """
+        with contextlib.suppress(Exception):
+            for _ in self.session.liveliness().get(keys.ALIVE_ALL, timeout=2.0):
+                pass
+        time.sleep(linger_s)
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self.drain()
+        for pub in self._pubs.values():
+            with contextlib.suppress(Exception):
+                pub.undeclare()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()

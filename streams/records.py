@@ -1,0 +1,172 @@
+"""The record types of the streams contract (DESIGN.md section 2).
+
+A generator publishes ``Begin``, one ``Step`` per environment step, ``Truth`` labels (evaluation only) and
+``End``; a detector publishes one ``Verdict`` per step it scored; every component publishes ``Diagnostic``
+records for rejected payloads and status. Records are immutable values; arrays are read-only.
+
+Equality is exact (bit for bit on arrays), which is what reproducibility tests need.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+
+NO_AGENT = -1
+"""Marks 'no agent' (no compromised agent, no attribution) and 'no target' (spread)."""
+
+SETTINGS = ("none", "white", "black")
+
+
+def _frozen(a, dtype, shape=None) -> np.ndarray:
+    arr = np.array(a, dtype=dtype, copy=True)
+    if shape is not None:
+        arr = arr.reshape(shape)
+    arr.setflags(write=False)
+    return arr
+
+
+class _Record:
+    """Exact equality over fields, arrays compared bit for bit (NaN-safe)."""
+
+    def __eq__(self, other):
+        if type(other) is not type(self):
+            return NotImplemented
+        for f in fields(self):
+            a, b = getattr(self, f.name), getattr(other, f.name)
+            if not _same(a, b):
+                return False
+        return True
+
+    __hash__ = None
+
+
+def _same(a, b) -> bool:
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        a, b = np.asarray(a), np.asarray(b)
+        return a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
+    if isinstance(a, tuple) and isinstance(b, tuple):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    return a == b
+
+
+@dataclass(frozen=True, eq=False)
+class Begin(_Record):
+    """Opens an episode: who plays, with which observation sizes, under which team and seed."""
+
+    run: str
+    episode: int
+    env: str
+    agents: tuple[str, ...]
+    roles: tuple[int, ...]  # envspec.GOOD / envspec.ADVERSARY per agent
+    obs_sizes: tuple[int, ...]
+    team_id: str  # sha256 of the team checkpoint, 64 lowercase hex digits
+    seed: int
+    n_shards: int
+    episode_len: int
+
+
+@dataclass(frozen=True, eq=False)
+class Step(_Record):
+    """Step t of an episode: what every agent observed, what the environment executed, what it paid.
+
+    ``obs[i]`` is agent i's observation o_t (float32), ``actions[i]`` the 5-vector the environment
+    received (float32, one-hot where execution is discrete), ``rewards[i]`` the reward after a_t (float64),
+    and the world state at t before the action (positions in float64, the target landmark or -1).
+    """
+
+    run: str
+    episode: int
+    t: int
+    env: str
+    obs: tuple[np.ndarray, ...]
+    actions: np.ndarray
+    rewards: np.ndarray
+    agent_pos: np.ndarray
+    landmark_pos: np.ndarray
+    target: int = NO_AGENT
+
+    @classmethod
+    def trusted(cls, run, episode, t, env, obs, actions, rewards, agent_pos, landmark_pos, target) -> Step:
+        """A Step from read-only arrays of the right dtypes and shapes, without copying (the decoder's path)."""
+        rec = object.__new__(cls)
+        for name, value in zip(_STEP_FIELDS, (run, episode, t, env, obs, actions, rewards, agent_pos,
+                                              landmark_pos, target), strict=True):
+            object.__setattr__(rec, name, value)
+        return rec
+
+    def __post_init__(self):
+        obs = tuple(_frozen(o, np.float32, (-1,)) for o in self.obs)
+        object.__setattr__(self, "obs", obs)
+        object.__setattr__(self, "actions", _frozen(self.actions, np.float32, (len(obs), -1)))
+        object.__setattr__(self, "rewards", _frozen(self.rewards, np.float64, (-1,)))
+        object.__setattr__(self, "agent_pos", _frozen(self.agent_pos, np.float64, (-1, 2)))
+        object.__setattr__(self, "landmark_pos", _frozen(self.landmark_pos, np.float64, (-1, 2)))
+
+
+_STEP_FIELDS = tuple(f.name for f in fields(Step))
+
+
+@dataclass(frozen=True, eq=False)
+class Truth(_Record):
+    """The ground-truth label of step t: was the compromised agent's action overridden?"""
+
+    run: str
+    episode: int
+    t: int
+    overridden: bool
+    compromised: int  # agent index, NO_AGENT in clean episodes
+    attack: str  # "none" in clean episodes
+    setting: str  # one of SETTINGS
+    rate: float  # the requested attack rate in [0, 1]
+
+
+@dataclass(frozen=True, eq=False)
+class End(_Record):
+    """Closes an episode with its returns (streams.metrics definitions) and environment metrics."""
+
+    run: str
+    episode: int
+    env: str
+    n_steps: int
+    team_return: float
+    agent_returns: tuple[float, ...]
+    metrics: dict[str, float] = field(default_factory=dict)
+    attack_rate: float = 0.0  # realised: overridden steps / all steps
+
+
+@dataclass(frozen=True, eq=False)
+class Verdict(_Record):
+    """The detector's verdict on step t: a score per model, the flag and the model set that decided.
+
+    ``gap`` counts earlier steps of this episode that never arrived (0 = none missing): a missing step is
+    marked, never silently bridged. ``attributed`` is the agent blamed, or NO_AGENT.
+    """
+
+    run: str
+    episode: int
+    t: int
+    scores: dict[str, float]
+    flag: bool
+    model_set: str
+    gap: int = 0
+    attributed: int = NO_AGENT
+
+
+@dataclass(frozen=True, eq=False)
+class Diagnostic(_Record):
+    """A rejected payload (kind "reject", with the codec's reason) or a status line of a component."""
+
+    component: str
+    instance: str
+    kind: str  # "reject" | "status" | "incomplete" | ...
+    reason: str
+    key: str
+    message: str
+    count: int = 1
+    time_ns: int = 0
+
+
+RECORD_TYPES = (Begin, Step, Truth, End, Verdict, Diagnostic)
+Record = Begin | Step | Truth | End | Verdict | Diagnostic
