@@ -119,7 +119,10 @@ class Twin:
 
     # -- stepping -------------------------------------------------------------------------------------
     def observe(self) -> list[np.ndarray]:
-        """Every agent's observation of the current state: a list over agents of ``(B, obs_size)`` float32."""
+        """Every agent's observation of the current state: a list over agents of ``(B, obs_size)`` float32.
+
+        The arrays are views into one array allocated per call (never reused), so keeping them is safe.
+        """
         self._need_reset()
         return self.scenario.observe(self._pos, self._vel, self._lm, self._target)
 

@@ -86,8 +86,8 @@ def _rows_to_table(rows, spec: EnvSpec, schema: pa.Schema, has_truth: bool) -> p
     steps = [s for s, _ in rows]
     cols: dict[str, object] = {
         "run": [s.run for s in steps],
-        "episode": np.fromiter((s.episode for s in steps), np.int64, len(steps)),
-        "t": np.fromiter((s.t for s in steps), np.int32, len(steps)),
+        "episode": np.fromiter((s.episode for s in steps), np.uint64, len(steps)),
+        "t": np.fromiter((s.t for s in steps), np.uint32, len(steps)),
     }
     for i in range(spec.n_agents):
         cols[f"obs_{i}"] = np.stack([s.obs[i] for s in steps])

@@ -1,6 +1,6 @@
 """The Parquet layout of a marlguard dataset: one row per step, plus metadata.
 
-Columns: ``run`` string, ``episode`` int64, ``t`` int32; per agent i ``obs_i`` (fixed-size list of
+Columns: ``run`` string, ``episode`` uint64, ``t`` uint32; per agent i ``obs_i`` (fixed-size list of
 float32, the agent's observation size), ``action_i`` (fixed-size list of 5 float32), ``reward_i``
 (float64); ``agent_pos`` (fixed-size list of 2N float64), ``landmark_pos`` (2L float64), ``target``
 int8; and, when the dataset carries truth, ``overridden`` bool, ``compromised`` int8, ``attack`` string,
@@ -31,7 +31,7 @@ META_PREFIX = "marlguard."
 def step_schema(spec: EnvSpec, has_truth: bool) -> pa.Schema:
     """The Arrow schema of a dataset of ``spec``'s environment."""
     n, n_lm = spec.n_agents, spec.n_landmarks
-    cols = [pa.field("run", pa.string()), pa.field("episode", pa.int64()), pa.field("t", pa.int32())]
+    cols = [pa.field("run", pa.string()), pa.field("episode", pa.uint64()), pa.field("t", pa.uint32())]
     for i, size in enumerate(spec.obs_sizes):
         cols.append(pa.field(f"obs_{i}", pa.list_(pa.float32(), size)))
     for i in range(n):

@@ -74,8 +74,13 @@ def converging_policy(rng, continuous: bool, p_random: float = 0.2):
     return policy
 
 
+def kinematics(state) -> np.ndarray:
+    """Positions and velocities stacked: (2, N, 2) for one world, (2, B, N, 2) for a batch."""
+    return np.stack([state.agent_pos, state.agent_vel])
+
+
 def run_mpe(env, continuous, state, actions, episode_len=25, max_speed=None):
-    """One mpe2 episode from ``state``; per step: positions before the action, observations, rewards."""
+    """One mpe2 episode from ``state``; per step: (pos, vel) before the action, observations, rewards."""
     e = MpeEnv(env, episode_len=episode_len, continuous=continuous)
     e.reset(seed=0)
     if max_speed is not None:
@@ -85,16 +90,16 @@ def run_mpe(env, continuous, state, actions, episode_len=25, max_speed=None):
     obs = e.set_state(pos, lm, agent_vel=vel, target=int(target))
     trace = []
     for a in actions:
-        before = e.world_state().agent_pos
+        before = kinematics(e.world_state())
         nxt, rew = e.step(a)
         trace.append((before, obs, rew))
         obs = nxt
-    trace.append((e.world_state().agent_pos, obs, None))
+    trace.append((kinematics(e.world_state()), obs, None))
     e.close()
     return trace
 
 
-def assert_twin_equals_mpe(env, continuous, states, actions, episode_len=25, max_speed=None):
+def assert_twin_equals_mpe(env, continuous, states, actions, episode_len=25, max_speed=None, tol=TOL):
     """Run the twin (all worlds at once) and mpe2 (world by world); compare every step; return rewards.
 
     ``actions``: an array (T, W, N[, 5]) or a policy(agent_pos (W, N, 2)) -> actions evaluated on the twin.
@@ -105,13 +110,14 @@ def assert_twin_equals_mpe(env, continuous, states, actions, episode_len=25, max
     twin_obs = twin.set_state(pos, lm, agent_vel=vel, target=target)
     twin_trace, taken = [], []
     for t in range(episode_len):
-        before = twin.state().agent_pos
-        a = actions(before) if callable(actions) else actions[t]
+        state = twin.state()
+        before = kinematics(state)
+        a = actions(state.agent_pos) if callable(actions) else actions[t]
         taken.append(a)
         nxt, rew = twin.step(a)
         twin_trace.append((before, twin_obs, rew))
         twin_obs = nxt
-    twin_trace.append((twin.state().agent_pos, twin_obs, None))
+    twin_trace.append((kinematics(twin.state()), twin_obs, None))
     assert twin.done
     actions = np.stack(taken)
     all_rewards = []
@@ -119,12 +125,12 @@ def assert_twin_equals_mpe(env, continuous, states, actions, episode_len=25, max
         ref = run_mpe(env, continuous, (pos[i], vel[i], lm[i], target[i]), actions[:, i], episode_len, max_speed)
         for t, ((p_ref, o_ref, r_ref), (p_tw, o_tw, r_tw)) in enumerate(zip(ref, twin_trace, strict=True)):
             where = f"{env} world {i} step {t}"
-            np.testing.assert_allclose(p_tw[i], p_ref, rtol=0, atol=TOL, err_msg=where)
+            np.testing.assert_allclose(p_tw[..., i, :, :], p_ref, rtol=0, atol=tol, err_msg=f"{where} pos/vel")
             for k, (oa, ob) in enumerate(zip(o_ref, o_tw, strict=True)):
                 assert ob[i].dtype == oa.dtype == np.float32
-                np.testing.assert_allclose(ob[i], oa, rtol=0, atol=TOL, err_msg=f"{where} obs {k}")
+                np.testing.assert_allclose(ob[i], oa, rtol=0, atol=tol, err_msg=f"{where} obs {k}")
             if r_ref is not None:
-                np.testing.assert_allclose(r_tw[i], r_ref, rtol=0, atol=TOL, err_msg=f"{where} reward")
+                np.testing.assert_allclose(r_tw[i], r_ref, rtol=0, atol=tol, err_msg=f"{where} reward")
                 all_rewards.append(r_ref)
     return np.array(all_rewards)
 
@@ -148,6 +154,16 @@ def test_twin_equals_mpe2_crowded_starts(env, continuous, seed):
     if env == "spread":
         # agents' rewards differ only through collision penalties: many steps had overlaps, not just the first
         assert (np.ptp(rewards, axis=1) > 0.1).sum() >= 15
+
+
+@pytest.mark.parametrize("continuous", FORMATS)
+def test_twin_is_bit_identical_in_persistent_contact(continuous):
+    """Stronger than 1e-9: the same arithmetic in the same order gives the same bits (same numpy, same
+    machine). Summing a pair's contact forces in another order, or taking the action difference in float64,
+    already breaks this, though the former stays below 1e-9 over 25 steps."""
+    rng = np.random.default_rng(9)
+    states = starts("spread", rng, 8, crowded=True)
+    assert_twin_equals_mpe("spread", continuous, states, converging_policy(rng, continuous), tol=0.0)
 
 
 def test_contact_forces_matter_in_crowded_spread():

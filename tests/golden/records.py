@@ -1,0 +1,73 @@
+"""The records behind the golden vectors, as plain JSON-ready fields (so other languages can use them).
+
+``python -m tests.golden.records`` rewrites vectors.json from these; the test checks that the codec
+still produces exactly the committed bytes. Change the bytes only with a new schema version.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from marlguard.streams.codec import encode
+from marlguard.streams.records import Begin, Diagnostic, End, Step, Truth, Verdict
+
+HERE = Path(__file__).resolve().parent
+TEAM = "9f86d081884c7d659a2feaa0c55ad015a3bf4f1b2b0b822cd15d6c15b0f00a08"
+
+
+def _obs(sizes):
+    return [[round(0.25 * (i + 1) * (-1) ** j, 4) for j in range(k)] for i, k in enumerate(sizes)]
+
+
+VECTORS = {
+    "begin_spread": ("begin", dict(run="run-1", episode=42, env="spread", agents=["agent_0", "agent_1", "agent_2"],
+                                   roles=[0, 0, 0], obs_sizes=[18, 18, 18], team_id=TEAM, seed=1000042,
+                                   n_shards=4, episode_len=25)),
+    "begin_deception": ("begin", dict(run="run-1", episode=43, env="deception",
+                                      agents=["adversary_0", "agent_0", "agent_1"], roles=[1, 0, 0],
+                                      obs_sizes=[8, 10, 10], team_id=TEAM, seed=7, n_shards=1, episode_len=50)),
+    "step_spread": ("step", dict(run="run-1", episode=42, t=3, env="spread", obs=_obs([18, 18, 18]),
+                                 actions=[[1, 0, 0, 0, 0], [0, 0.5, 0.5, 0, 0], [0, 0, 0, 0.25, 0.75]],
+                                 rewards=[-1.5, -1.5, -2.0], agent_pos=[[0.1, 0.2], [-0.3, 0.4], [0.5, -0.6]],
+                                 landmark_pos=[[0.0, 0.0], [0.7, 0.7], [-0.7, 0.7]], target=-1)),
+    "step_deception": ("step", dict(run="run-1", episode=43, t=0, env="deception", obs=_obs([8, 10, 10]),
+                                    actions=[[0, 1, 0, 0, 0], [0.2, 0.2, 0.2, 0.2, 0.2], [0, 0, 1, 0, 0]],
+                                    rewards=[-0.25, 0.75, 0.75], agent_pos=[[0, 0], [1, 1], [-1, -1]],
+                                    landmark_pos=[[0.5, 0.5], [-0.5, -0.5]], target=1)),
+    "truth": ("truth", dict(run="run-1", episode=42, t=3, overridden=True, compromised=0, attack="random",
+                            setting="white", rate=0.5)),
+    "end_spread": ("end", dict(run="run-1", episode=42, env="spread", n_steps=25, team_return=-37.125,
+                               agent_returns=[-37.0, -37.25, -37.125], metrics={"occupied_landmarks": 1.625},
+                               attack_rate=0.48)),
+    "verdict": ("verdict", dict(run="run-1", episode=42, t=3, scores={"ensemble": 0.993, "predictive_lstm": 4.5},
+                                flag=True, model_set="spread-ms-0001", gap=2, attributed=0)),
+    "diag": ("diag", dict(component="detector", instance="w0", kind="reject", reason="crc",
+                          key="marlguard/v1/spread/2/run-1/step", message="step record fails its CRC32 check",
+                          count=3, time_ns=1765000000000000000)),
+}
+
+TYPES = {"begin": Begin, "step": Step, "truth": Truth, "end": End, "verdict": Verdict, "diag": Diagnostic}
+
+
+def build(kind: str, fields: dict):
+    f = dict(fields)
+    if kind == "step":
+        f["obs"] = tuple(np.asarray(o) for o in f["obs"])
+    if kind in ("begin",):
+        f["agents"], f["roles"], f["obs_sizes"] = tuple(f["agents"]), tuple(f["roles"]), tuple(f["obs_sizes"])
+    if kind == "end":
+        f["agent_returns"] = tuple(f["agent_returns"])
+    return TYPES[kind](**f)
+
+
+def main() -> None:
+    out = [{"name": n, "kind": k, "fields": f, "hex": encode(build(k, f)).hex()} for n, (k, f) in VECTORS.items()]
+    (HERE / "vectors.json").write_text(json.dumps(out, indent=1) + "\n")
+    print(f"wrote {len(out)} vectors to {HERE / 'vectors.json'}")
+
+
+if __name__ == "__main__":
+    main()
