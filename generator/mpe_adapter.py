@@ -19,6 +19,7 @@ from __future__ import annotations
 import os
 
 import numpy as np
+
 from marlguard.generator.twin_physics import clip_continuous
 from marlguard.generator.world import NO_TARGET, WorldState, as_float64
 from marlguard.streams.envspec import ACTION_DIM, env_spec

@@ -24,6 +24,7 @@ from __future__ import annotations
 import copy
 
 import numpy as np
+
 from marlguard.generator.twin_physics import ContactPairs, action_force, integrate
 from marlguard.generator.twin_scenarios import make_scenario
 from marlguard.generator.world import NO_TARGET, WorldState, as_float64

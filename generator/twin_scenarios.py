@@ -10,6 +10,7 @@ does (computed in float64, returned as float32 like ``SimpleEnv.observe``), and 
 from __future__ import annotations
 
 import numpy as np
+
 from marlguard.generator.twin_physics import ContactPairs
 from marlguard.generator.world import NO_TARGET
 from marlguard.streams.envspec import env_spec

@@ -10,10 +10,9 @@ from __future__ import annotations
 import struct
 import zlib
 
-import numpy as np
-
 from . import validate as v
-from .envspec import ACTION_DIM, ENVS_BY_CODE
+from .codec_step import read_step, write_step
+from .envspec import ENVS_BY_CODE
 from .errors import CodecError
 from .records import Begin, Diagnostic, End, Record, Step, Truth, Verdict
 from .wire import Reader, Writer
@@ -30,55 +29,6 @@ OVERHEAD = HEADER.size + CRC.size
 KIND_BEGIN, KIND_STEP, KIND_TRUTH, KIND_END, KIND_VERDICT, KIND_DIAG = 1, 2, 3, 4, 5, 6
 KIND_NAMES = {1: "begin", 2: "step", 3: "truth", 4: "end", 5: "verdict", 6: "diag"}
 _F32, _F64 = "<f4", "<f8"
-
-
-# ---- step ----------------------------------------------------------------------------------------
-
-def _write_step(w: Writer, r: Step) -> None:
-    v.check_step(r)
-    spec = v.ENVS[r.env]
-    w.u8(spec.code)
-    w.string(r.run)
-    w.u64(r.episode)
-    w.u32(r.t)
-    w.u8(spec.n_agents)
-    for o in r.obs:
-        w.u16(o.shape[0])
-    w.u8(spec.n_landmarks)
-    w.i8(r.target)
-    for o in r.obs:
-        w.array(o, _F32)
-    w.array(r.actions, _F32)
-    w.array(r.rewards, _F64)
-    w.array(r.agent_pos, _F64)
-    w.array(r.landmark_pos, _F64)
-
-
-def _read_step(rd: Reader) -> Step:
-    code = rd.u8("env")
-    spec = ENVS_BY_CODE.get(code)
-    if spec is None:
-        raise CodecError("env", f"step.env code {code} is not a known environment")
-    run, episode, t = rd.string("run"), rd.u64("episode"), rd.u32("t")
-    n = rd.u8("n_agents")
-    if n != spec.n_agents:
-        raise CodecError("agents", f"step has {n} agents, {spec.name} has {spec.n_agents}")
-    sizes = tuple(rd.u16(f"obs_size[{i}]") for i in range(n))
-    if sizes != spec.obs_sizes:
-        raise CodecError("obs_size", f"step observation sizes {sizes}, {spec.name} expects {spec.obs_sizes}")
-    n_landmarks = rd.u8("n_landmarks")
-    if n_landmarks != spec.n_landmarks:
-        raise CodecError("landmarks", f"step has {n_landmarks} landmarks, {spec.name} has {spec.n_landmarks}")
-    target = rd.i8("target")
-    flat = rd.array(_F32, sum(sizes) + n * ACTION_DIM, "obs+actions")
-    cuts = np.cumsum(sizes)
-    obs = tuple(np.split(flat[: cuts[-1]], cuts[:-1]))
-    actions = flat[cuts[-1] :].reshape(n, ACTION_DIM)
-    doubles = rd.array(_F64, n * 3 + n_landmarks * 2, "rewards+positions")
-    rec = Step.trusted(run, episode, t, spec.name, obs, actions, doubles[:n],
-                       doubles[n : 3 * n].reshape(n, 2), doubles[3 * n :].reshape(n_landmarks, 2), target)
-    v.check_step_values(rec, spec)
-    return rec
 
 
 # ---- begin, truth, end, verdict, diagnostic -------------------------------------------------------
@@ -231,9 +181,9 @@ def _read_bool(rd: Reader, field: str) -> bool:
 
 # ---- framing ---------------------------------------------------------------------------------------
 
-_WRITERS = {Begin: (KIND_BEGIN, _write_begin), Step: (KIND_STEP, _write_step), Truth: (KIND_TRUTH, _write_truth),
+_WRITERS = {Begin: (KIND_BEGIN, _write_begin), Step: (KIND_STEP, write_step), Truth: (KIND_TRUTH, _write_truth),
             End: (KIND_END, _write_end), Verdict: (KIND_VERDICT, _write_verdict), Diagnostic: (KIND_DIAG, _write_diag)}
-_READERS = {KIND_BEGIN: _read_begin, KIND_STEP: _read_step, KIND_TRUTH: _read_truth, KIND_END: _read_end,
+_READERS = {KIND_BEGIN: _read_begin, KIND_STEP: read_step, KIND_TRUTH: _read_truth, KIND_END: _read_end,
             KIND_VERDICT: _read_verdict, KIND_DIAG: _read_diag}
 
 

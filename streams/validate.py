@@ -32,6 +32,17 @@ def spec_of(env: str, what: str) -> EnvSpec:
 
 
 def check_step(rec: Step) -> None:
+    """Every rule a step must satisfy (the encoder checks the same rules block by block)."""
+    spec = check_step_shapes(rec)
+    for name in ("actions", "rewards", "agent_pos", "landmark_pos"):
+        _check_finite(getattr(rec, name), f"step.{name}")
+    for i, o in enumerate(rec.obs):
+        _check_finite(o, f"step.obs[{i}]")
+    check_step_values(rec, spec)
+
+
+def check_step_shapes(rec: Step) -> EnvSpec:
+    """Run id, environment, agent count and every array's shape; returns the environment's spec."""
     check_run(rec.run, "step")
     spec = spec_of(rec.env, "step")
     n = spec.n_agents
@@ -44,11 +55,7 @@ def check_step(rec: Step) -> None:
     _check_shape(rec.rewards, (n,), "step.rewards")
     _check_shape(rec.agent_pos, (n, 2), "step.agent_pos")
     _check_shape(rec.landmark_pos, (spec.n_landmarks, 2), "step.landmark_pos")
-    for name in ("actions", "rewards", "agent_pos", "landmark_pos"):
-        _check_finite(getattr(rec, name), f"step.{name}")
-    for i, o in enumerate(rec.obs):
-        _check_finite(o, f"step.obs[{i}]")
-    check_step_values(rec, spec)
+    return spec
 
 
 def check_step_values(rec: Step, spec: EnvSpec) -> None:

@@ -7,7 +7,13 @@ import json
 import pytest
 
 from marlguard.streams.errors import ConfigError
-from marlguard.streams.session import SessionSettings, TlsSettings, build_config, open_session, router_settings
+from marlguard.streams.session import (
+    SessionSettings,
+    TlsSettings,
+    build_config,
+    open_session,
+    router_settings,
+)
 from tests.conftest import free_port
 
 

@@ -7,7 +7,7 @@ import subprocess
 import sys
 
 from marlguard.streams import keys
-from tests.conftest import marlguard, start_router, stop, free_port
+from tests.conftest import free_port, marlguard, start_router, stop
 
 
 def test_fifty_episodes_arrive_whole_in_order_and_every_process_exits(tmp_path):

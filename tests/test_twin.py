@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from marlguard.generator.mpe_adapter import MpeEnv, executed_actions, mpe2_initial_state
 from marlguard.generator.twin import Twin
 from marlguard.streams.envspec import env_spec

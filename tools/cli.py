@@ -13,9 +13,9 @@ import sys
 
 from marlguard.streams.errors import StreamsError
 
-from . import bench, demo, router_cmd, synthetic, tap_cmd
+from . import bench, bench_streams, demo, router_cmd, synthetic, tap_cmd
 
-SUBCOMMANDS = (router_cmd, tap_cmd, synthetic, demo, bench)
+SUBCOMMANDS = (router_cmd, tap_cmd, synthetic, demo, bench, bench_streams)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -7,6 +7,8 @@ with trained teams, attacks and the live detector.
 
 from __future__ import annotations
 
+import contextlib
+import subprocess
 import sys
 import time
 
@@ -53,10 +55,8 @@ def run(args) -> int:
 
 def _wait_quietly(proc, timeout: float) -> None:
     """Lets the publisher finish draining before the router goes away."""
-    try:
+    with contextlib.suppress(subprocess.TimeoutExpired):  # still running: `child` terminates it
         proc.wait(timeout=timeout)
-    except Exception:  # still running: `child` terminates it
-        pass
 
 
 def _print_until_done(sub: RecordSubscriber, episodes: int, proc, timeout: float) -> dict:
