@@ -1,0 +1,46 @@
+"""The wheel installs the four folders as marlguard.* subpackages, and nothing generic."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import REPO
+
+@pytest.mark.slow
+def test_wheel_layout_and_import(tmp_path):
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "--no-build-isolation",
+                    "-w", str(tmp_path), str(REPO)], check=True, timeout=300)
+    wheel = next(tmp_path.glob("marlguard-*.whl"))
+    names = zipfile.ZipFile(wheel).namelist()
+    tops = {n.split("/")[0] for n in names}
+    assert {t for t in tops if not t.endswith(".dist-info")} == {"marlguard"}
+    for module in ("streams/codec.py", "streams/SCHEMA.md", "generator/__init__.py", "detector/__init__.py",
+                   "tools/cli.py"):
+        assert f"marlguard/{module}" in names, module
+    site = tmp_path / "site"
+    zipfile.ZipFile(wheel).extractall(site)
+    env = {**os.environ, "PYTHONPATH": str(site)}
+    code = "import marlguard.streams.codec as c, marlguard.tools.cli; print(c.__file__)"
+    out = subprocess.run([sys.executable, "-c", code], env=env, cwd=tmp_path, capture_output=True, text=True,
+                         check=True).stdout
+    assert Path(out.strip()).is_relative_to(site)
+    res = subprocess.run([sys.executable, "-m", "marlguard.tools.cli", "--help"], env=env, cwd=tmp_path,
+                         capture_output=True, text=True)
+    assert res.returncode == 0 and "usage: marlguard" in res.stdout
+
+
+def test_editable_install_maps_the_folders():
+    import marlguard.detector
+    import marlguard.generator
+    import marlguard.streams
+    import marlguard.tools
+
+    for module, folder in ((marlguard.streams, "streams"), (marlguard.generator, "generator"),
+                           (marlguard.detector, "detector"), (marlguard.tools, "tools")):
+        assert Path(module.__file__).parent == REPO / folder
