@@ -12,6 +12,7 @@ import pytest
 
 from tests.conftest import REPO
 
+
 @pytest.mark.slow
 def test_wheel_layout_and_import(tmp_path):
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "--no-build-isolation",

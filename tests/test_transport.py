@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
+import time
 
 from marlguard.streams import keys
 from tests.conftest import free_port, marlguard, start_router, stop
@@ -51,3 +53,48 @@ def test_publisher_waits_for_a_subscriber_then_loses_nothing_at_close(router):
             if got == sent:
                 break
     assert got == sent == 4 * (2 + 2 * 25)
+
+
+def test_generator_can_wait_until_detectors_cover_every_shard(router):
+    from marlguard.streams import alive
+    from marlguard.streams.session import SessionSettings, session
+
+    settings = SessionSettings(connect=[router])
+    with session(settings) as gen, session(settings) as det:
+        assert alive.wait_for_detectors(gen, "spread", 4, timeout_s=0.2) == {0, 1, 2, 3}
+        w0 = alive.declare_detector(det, "w0", "spread", 4, keys.shards_of_worker(0, 2, 4))
+        assert alive.wait_for_detectors(gen, "spread", 4, timeout_s=0.5) == {1, 3}
+        w1 = alive.declare_detector(det, "w1", "spread", 4, keys.shards_of_worker(1, 2, 4))
+        assert alive.wait_for_detectors(gen, "spread", 4, timeout_s=2.0) == set()
+        assert alive.covered_shards(gen, "deception", 4) == set()  # other environment
+        w0.undeclare()
+        assert alive.wait_for_detectors(gen, "spread", 4, timeout_s=0.5) == {0, 2}
+        w1.undeclare()
+
+
+def test_send_time_travels_in_the_attachment_not_the_payload(router):
+    from marlguard.streams.codec import encode
+    from marlguard.streams.publish import RecordPublisher
+    from marlguard.streams.session import SessionSettings, session
+    from marlguard.streams.subscribe import RecordSubscriber
+    from marlguard.tools.synthetic import synthetic_episode
+
+    begin, _, _ = synthetic_episode("spread", "lat", 0, 0)
+    settings = SessionSettings(connect=[router])
+    with session(settings) as s1, session(settings) as s2, RecordSubscriber(s1, [keys.env_keyexpr()], "t", "t") as sub:
+        with RecordPublisher(s2, "spread", "lat", 1) as pub:
+            pub.wait_for_subscribers(5.0, kind="begin")
+            before = time.time_ns()
+            pub.publish(begin)
+        got = sub.get(timeout_s=5.0)
+    assert got.record == begin and before <= got.sent_ns <= got.received_ns
+    assert encode(got.record) == encode(begin)  # nothing time-dependent in the payload
+
+
+def test_sigterm_stops_a_publisher_cleanly(router):
+    proc = subprocess.Popen(marlguard("synth", "--connect", router, "--episodes", "100000", "--rate", "200",
+                                      "--wait", "0"), stderr=subprocess.PIPE, text=True)
+    time.sleep(2.0)
+    assert proc.poll() is None
+    assert stop(proc, signal.SIGTERM) == 130
+    assert "interrupted" in proc.stderr.read()
