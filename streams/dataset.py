@@ -49,6 +49,13 @@ class DatasetWriter:
         if len(self._rows) >= self._group:
             self._flush()
 
+    def add_columns(self, columns: dict[str, object]) -> None:
+        """Appends rows given as whole columns (the layout of ``dataset_schema``): the fast path."""
+        self._flush()
+        table = table_from_columns(columns, self._schema)
+        self._writer.write_table(table, row_group_size=self._group)
+        self.rows += table.num_rows
+
     def add_episode(self, info: EpisodeInfo) -> None:
         self.episodes.append(info)
 

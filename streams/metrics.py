@@ -73,19 +73,24 @@ def adversary_dist(agent_pos, landmark_pos, target, spec: EnvSpec | str = "decep
     return _sq_dist_to_target(adv, landmark_pos, target).min(axis=-1)
 
 
-def episode_metrics(env: str, agent_pos, landmark_pos, target=None) -> dict[str, float]:
-    """The environment metrics of one episode, averaged over its steps.
+def episode_metrics(env: str, agent_pos, landmark_pos, target=None) -> dict:
+    """The environment metrics of episodes, averaged over their steps.
 
-    ``agent_pos`` (T, N, 2), ``landmark_pos`` (T, L, 2), ``target`` (T,) for deception.
-    spread -> {"occupied_landmarks"}; deception -> {"coop_dist", "adversary_dist"}.
+    ``agent_pos`` (..., T, N, 2), ``landmark_pos`` (..., T, L, 2), ``target`` (..., T) for deception; any
+    leading axes are episodes. spread -> {"occupied_landmarks"}; deception -> {"coop_dist",
+    "adversary_dist"}; floats for one episode, arrays over the leading axes otherwise.
     """
     spec = env_spec(env)
     if spec.name == "spread":
-        return {"occupied_landmarks": float(occupied_landmarks(agent_pos, landmark_pos).mean())}
-    return {
-        "coop_dist": float(coop_dist(agent_pos, landmark_pos, target, spec).mean()),
-        "adversary_dist": float(adversary_dist(agent_pos, landmark_pos, target, spec).mean()),
-    }
+        per_step = {"occupied_landmarks": occupied_landmarks(agent_pos, landmark_pos)}
+    else:
+        per_step = {"coop_dist": coop_dist(agent_pos, landmark_pos, target, spec),
+                    "adversary_dist": adversary_dist(agent_pos, landmark_pos, target, spec)}
+    out = {}
+    for name, values in per_step.items():
+        mean = np.asarray(values, dtype=np.float64).mean(axis=-1)
+        out[name] = float(mean) if mean.ndim == 0 else mean
+    return out
 
 
 def attack_rate(overridden) -> float:

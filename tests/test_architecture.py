@@ -50,3 +50,12 @@ def test_source_files_stay_small():
             for p in (REPO / folder).rglob("*.py") if (n := len(p.read_text().splitlines())) > 320]
     assert not long, long
     assert sys.version_info >= (3, 11)
+
+
+def test_every_subpackage_is_listed_for_installation():
+    import tomllib
+
+    listed = set(tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    found = {"marlguard." + ".".join(p.parent.relative_to(REPO).parts)
+             for folder in ("streams", "generator", "detector", "tools") for p in (REPO / folder).rglob("__init__.py")}
+    assert found - listed == set(), "add these to [tool.setuptools] packages in pyproject.toml"

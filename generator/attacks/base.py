@@ -1,0 +1,85 @@
+"""The attack protocol: how an attacker overrides the compromised agent's action, step by step.
+
+An attack sees what its setting allows (white-box: the true policy's pi(a|o); black-box: only
+observations, actions and its own replica models), decides per world whether to override the compromised
+agent m at step t, and proposes the override. The rollout executes
+
+    a_t^m <- override_t   where the attack fires,   a_t^m (the policy's own action) elsewhere,
+
+and records truth = "fired" for exactly those steps. Only agent m's executed action ever changes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from marlguard.streams.envspec import GOOD, EnvSpec
+
+
+def default_compromised(spec: EnvSpec) -> int:
+    """The paper's choice: agent 0 in spread, the first good agent in deception."""
+    return next(i for i, role in enumerate(spec.roles) if role == GOOD)
+
+
+@dataclass
+class StepView:
+    """What an attack may look at when deciding step t for B worlds.
+
+    ``obs`` per-agent (B, obs_i) float32; ``probs`` the true policy's pi(a|o) (B, N, 5) — a black-box
+    attack must not read it; ``executed`` the actions the team is about to execute (B, N, 5) float32.
+    """
+
+    t: int
+    obs: list[np.ndarray]
+    probs: np.ndarray
+    executed: np.ndarray
+
+
+class Attack:
+    """Base class of every attack; subclasses set the class attributes and implement ``decide``.
+
+    ``rate`` is the requested attack rate in [0, 1]; ``compromised`` the attacked agent (None = the
+    paper's default for the environment); ``setting`` "white" or "black".
+    """
+
+    name: ClassVar[str] = "none"
+    settings: ClassVar[tuple[str, ...]] = ("white",)
+    envs: ClassVar[tuple[str, ...]] = ("spread", "deception")
+
+    def __init__(self, rate: float = 0.0, setting: str = "white", compromised: int | None = None):
+        if not 0.0 <= rate <= 1.0:
+            raise ValueError(f"attack rate {rate} outside [0, 1]")
+        if setting not in self.settings:
+            raise ValueError(f"attack {self.name!r} has no {setting!r} setting (it has {', '.join(self.settings)})")
+        self.rate, self.setting, self.compromised = rate, setting, compromised
+
+    def begin(self, spec: EnvSpec, seeds: np.ndarray) -> None:
+        """Starts a batch of episodes; per-episode random streams come from the episode seeds."""
+        if spec.name not in self.envs:
+            raise ValueError(f"attack {self.name!r} does not apply to {spec.name} (only {', '.join(self.envs)})")
+        self.spec_ = spec
+        self.m_ = default_compromised(spec) if self.compromised is None else self.compromised
+        if not 0 <= self.m_ < spec.n_agents:
+            raise ValueError(f"compromised agent {self.m_} is not one of 0..{spec.n_agents - 1}")
+        # One generator per episode, keyed by (seed, attack name): results never depend on batching.
+        salt = int.from_bytes(self.name.encode()[:8].ljust(8, b"\0"), "little")
+        self.rngs_ = [np.random.default_rng([int(s), salt]) for s in seeds]
+
+    def decide(self, view: StepView) -> tuple[np.ndarray, np.ndarray]:
+        """(fire (B,) bool, override actions (B, 5) float32 for agent m, used where fire is True)."""
+        b = view.executed.shape[0]
+        return np.zeros(b, dtype=bool), view.executed[:, self.m_].copy()
+
+    @property
+    def label(self) -> tuple[str, str]:
+        """(attack, setting) as truth records carry them; a clean run is ("none", "none")."""
+        return (self.name, self.setting) if self.name != "none" else ("none", "none")
+
+
+class NoAttack(Attack):
+    """The clean team: never overrides."""
+
+    name = "none"

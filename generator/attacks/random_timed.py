@@ -1,0 +1,25 @@
+"""The randomly-timed attack (paper section 4.3.2)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .base import Attack, StepView
+from .override import least_preferred
+
+
+class RandomlyTimed(Attack):
+    """Overrides agent m at each step independently with probability p = the requested rate.
+
+    fire_t ~ Bernoulli(p);  override_t = least_preferred(a_t^m, pi_m(.|o_t^m))  (reverse preference, in the
+    policy's own action format). E[realised rate] = p, so p needs no calibration. White-box reads the true
+    pi_m; the black-box variant (attacks issue) ranks with its behavioural-cloning replica instead.
+    """
+
+    name = "random"
+    settings = ("white",)
+
+    def decide(self, view: StepView) -> tuple[np.ndarray, np.ndarray]:
+        fire = np.array([rng.random() < self.rate for rng in self.rngs_], dtype=bool)
+        m = self.m_
+        return fire, least_preferred(view.executed[:, m], view.probs[:, m])

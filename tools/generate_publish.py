@@ -1,0 +1,47 @@
+"""Live publishing of generated episodes: step-major across the batch, optionally paced."""
+
+from __future__ import annotations
+
+import contextlib
+import sys
+import time
+
+from marlguard.streams import alive
+from marlguard.streams.publish import RecordPublisher
+from marlguard.streams.session import open_session
+
+
+class ZenohSink:
+    """Publishes every batch's records; waits for detectors first when asked; drains and closes at the end."""
+
+    def __init__(self, args):
+        from .cli import client_settings
+
+        self.session = open_session(client_settings(args))
+        self.pub = RecordPublisher(self.session, args.env, args.run, args.shards)
+        self.period = 1.0 / args.steps_per_s if args.steps_per_s > 0 else 0.0
+        if args.wait_detectors > 0:
+            missing = alive.wait_for_detectors(self.session, args.env, args.shards, args.wait_detectors)
+            if missing:
+                print(f"marlguard generate: no detector covers shards {sorted(missing)} after "
+                      f"{args.wait_detectors:g} s; publishing anyway", file=sys.stderr)
+        self._next = time.perf_counter()
+
+    def add(self, batch) -> None:
+        from marlguard.streams.records import Step
+
+        for record in batch.live_records():
+            self.pub.publish(record)
+            if self.period and isinstance(record, Step):
+                self._next += self.period
+                delay = self._next - time.perf_counter()
+                if delay > 0:
+                    time.sleep(delay)
+
+    def close(self) -> None:
+        self.pub.close()
+        with contextlib.suppress(Exception):
+            self.session.close()
+
+    def abort(self) -> None:
+        self.close()
