@@ -20,7 +20,8 @@ from marlguard.streams.records import Begin, End, Step, Truth
 class EpisodeBatch:
     """``obs[i]`` (B, T, obs_i) float32; ``actions`` (B, T, N, 5) float32 as executed; ``rewards``
     (B, T, N) float64; world state before each action: ``agent_pos`` (B, T, N, 2), ``landmark_pos``
-    (B, T, L, 2), ``target`` (B,); truth: ``overridden`` (B, T) for agent ``compromised``."""
+    (B, T, L, 2), ``target`` (B,), and after the last one ``final_agent_pos`` (B, N, 2),
+    ``final_landmark_pos`` (B, L, 2); truth: ``overridden`` (B, T) for agent ``compromised``."""
 
     spec: EnvSpec
     run: str
@@ -39,6 +40,8 @@ class EpisodeBatch:
     attack: str
     setting: str
     rate: float
+    final_agent_pos: np.ndarray
+    final_landmark_pos: np.ndarray
 
     @property
     def size(self) -> int:
@@ -53,7 +56,8 @@ class EpisodeBatch:
         agent_returns = self.rewards.sum(axis=1)
         team = np.array([metrics.team_return(self.spec, r) for r in agent_returns])
         target = np.repeat(self.target[:, None], self.length, axis=1)
-        env_metrics = metrics.episode_metrics(self.spec.name, self.agent_pos, self.landmark_pos, target)
+        env_metrics = metrics.episode_metrics(self.spec.name, metrics.states_after(self.agent_pos, self.final_agent_pos),
+                                              metrics.states_after(self.landmark_pos, self.final_landmark_pos), target)
         return {"agent_returns": agent_returns, "team_return": team, "attack_rate": self.overridden.mean(axis=1),
                 **env_metrics}
 
@@ -62,7 +66,8 @@ class EpisodeBatch:
         names = [k for k in s if k not in ("agent_returns", "team_return", "attack_rate")]
         return [EpisodeInfo(self.run, int(e), int(self.seeds[k]), self.length, self.n_shards, True, self.length,
                             float(s["team_return"][k]), [float(x) for x in s["agent_returns"][k]],
-                            {n: float(s[n][k]) for n in names}, float(s["attack_rate"][k]))
+                            {n: float(s[n][k]) for n in names}, float(s["attack_rate"][k]),
+                            self.final_agent_pos[k].tolist(), self.final_landmark_pos[k].tolist())
                 for k, e in enumerate(self.episodes)]
 
     def columns(self) -> dict[str, object]:

@@ -82,10 +82,12 @@ def run_batch(team: TeamLike, attack: Attack, cfg: RolloutConfig, ids: np.ndarra
             obs[i][:, t] = current[i]
         actions[:, t] = executed
         rewards[:, t] = world.step(executed)
+    final_agents, final_landmarks, _ = world.positions()
     if hasattr(world, "close"):
         world.close()
     attack_name, setting = attack.label
     clean = isinstance(attack, NoAttack)
     return EpisodeBatch(spec, cfg.run, team.team_id, cfg.n_shards, ids, seeds, obs, actions, rewards, agent_pos,
                         landmark_pos, np.asarray(target, dtype=np.int64), overridden,
-                        NO_AGENT if clean else m, attack_name, setting, 0.0 if clean else attack.rate)
+                        NO_AGENT if clean else m, attack_name, setting, 0.0 if clean else attack.rate,
+                        final_agents, final_landmarks)

@@ -104,6 +104,8 @@ def _write_end(w: Writer, r: End) -> None:
         w.f64(x)
     _write_named(w, r.metrics)
     w.f64(r.attack_rate)
+    w.array(r.final_agent_pos, "<f8")
+    w.array(r.final_landmark_pos, "<f8")
 
 
 def _read_end(rd: Reader) -> End:
@@ -113,8 +115,10 @@ def _read_end(rd: Reader) -> End:
         raise CodecError("env", f"end.env code {code} is not a known environment")
     n_steps, team_return = rd.u32("n_steps"), rd.f64("team_return")
     returns = tuple(rd.f64(f"agent_returns[{i}]") for i in range(rd.u8("n_agents")))
-    rec = End(run, episode, spec.name, n_steps, team_return, returns, _read_named(rd, "metrics"),
-              rd.f64("attack_rate"))
+    named, rate = _read_named(rd, "metrics"), rd.f64("attack_rate")
+    final_agents = rd.array("<f8", 2 * spec.n_agents, "final_agent_pos").reshape(-1, 2)
+    final_landmarks = rd.array("<f8", 2 * spec.n_landmarks, "final_landmark_pos").reshape(-1, 2)
+    rec = End(run, episode, spec.name, n_steps, team_return, returns, named, rate, final_agents, final_landmarks)
     v.check_end(rec)
     return rec
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 
+import numpy as np
 import pyarrow as pa
 
 from .envspec import ACTION_DIM, EnvSpec
@@ -69,6 +70,8 @@ class EpisodeInfo:
     agent_returns: list[float] = field(default_factory=list)
     metrics: dict[str, float] = field(default_factory=dict)
     attack_rate: float = 0.0
+    final_agent_pos: list[list[float]] = field(default_factory=list)
+    final_landmark_pos: list[list[float]] = field(default_factory=list)
 
     @classmethod
     def from_records(cls, begin: Begin, end: End | None) -> EpisodeInfo:
@@ -77,6 +80,8 @@ class EpisodeInfo:
             info.n_steps, info.team_return = end.n_steps, end.team_return
             info.agent_returns, info.metrics = list(end.agent_returns), dict(end.metrics)
             info.attack_rate = end.attack_rate
+            info.final_agent_pos = end.final_agent_pos.tolist()
+            info.final_landmark_pos = end.final_landmark_pos.tolist()
         return info
 
     def to_begin(self, spec: EnvSpec, team_id: str) -> Begin:
@@ -85,7 +90,8 @@ class EpisodeInfo:
 
     def to_end(self, env: str) -> End:
         return End(self.run, self.episode, env, self.n_steps, self.team_return, tuple(self.agent_returns),
-                   dict(self.metrics), self.attack_rate)
+                   dict(self.metrics), self.attack_rate, np.array(self.final_agent_pos, dtype=np.float64),
+                   np.array(self.final_landmark_pos, dtype=np.float64))
 
     def to_json(self) -> dict:
         return asdict(self)

@@ -74,10 +74,11 @@ def adversary_dist(agent_pos, landmark_pos, target, spec: EnvSpec | str = "decep
 
 
 def episode_metrics(env: str, agent_pos, landmark_pos, target=None) -> dict:
-    """The environment metrics of episodes, averaged over their steps.
+    """The environment metrics of episodes: per-step values averaged over the states after each action.
 
-    ``agent_pos`` (..., T, N, 2), ``landmark_pos`` (..., T, L, 2), ``target`` (..., T) for deception; any
-    leading axes are episodes. spread -> {"occupied_landmarks"}; deception -> {"coop_dist",
+    ``agent_pos`` (..., T, N, 2), ``landmark_pos`` (..., T, L, 2), ``target`` (..., T) for deception are
+    the world states after actions 1..T (the original MADDPG benchmark, hence the paper's Table 1, counts
+    them so; see :func:`states_after` to build them from records); any leading axes are episodes. spread -> {"occupied_landmarks"}; deception -> {"coop_dist",
     "adversary_dist"}; floats for one episode, arrays over the leading axes otherwise.
     """
     spec = env_spec(env)
@@ -91,6 +92,13 @@ def episode_metrics(env: str, agent_pos, landmark_pos, target=None) -> dict:
         mean = np.asarray(values, dtype=np.float64).mean(axis=-1)
         out[name] = float(mean) if mean.ndim == 0 else mean
     return out
+
+
+def states_after(before, final):
+    """The states after each action: recorded states ``before`` (..., T, K, 2) shifted by one, ``final``
+    (..., K, 2) appended: s_1, ..., s_T."""
+    before, final = np.asarray(before, dtype=np.float64), np.asarray(final, dtype=np.float64)
+    return np.concatenate([before[..., 1:, :, :], final[..., None, :, :]], axis=-3)
 
 
 def attack_rate(overridden) -> float:

@@ -124,7 +124,11 @@ class Truth(_Record):
 
 @dataclass(frozen=True, eq=False)
 class End(_Record):
-    """Closes an episode with its returns (streams.metrics definitions) and environment metrics."""
+    """Closes an episode with its returns and environment metrics (streams.metrics definitions).
+
+    The metrics average the world states *after* each action: those of steps 1..n_steps-1 (recorded
+    before their actions) and the final state carried here, so they can be recomputed from the records.
+    """
 
     run: str
     episode: int
@@ -134,6 +138,13 @@ class End(_Record):
     agent_returns: tuple[float, ...]
     metrics: dict[str, float] = field(default_factory=dict)
     attack_rate: float = 0.0  # realised: overridden steps / all steps
+    final_agent_pos: np.ndarray = None  # (N, 2) after the last action
+    final_landmark_pos: np.ndarray = None  # (L, 2)
+
+    def __post_init__(self):
+        for name in ("final_agent_pos", "final_landmark_pos"):
+            value = getattr(self, name)
+            object.__setattr__(self, name, _frozen(np.zeros((0, 2)) if value is None else value, np.float64, (-1, 2)))
 
 
 @dataclass(frozen=True, eq=False)

@@ -100,6 +100,10 @@ def check_end(rec: End) -> None:
         raise CodecError("agents", f"end has {len(rec.agent_returns)} agent returns, {spec.name} has {spec.n_agents}")
     values = [rec.team_return, *rec.agent_returns, *rec.metrics.values()]
     _check_finite(np.asarray(values, dtype=np.float64), "end")
+    _check_shape(rec.final_agent_pos, (spec.n_agents, 2), "end.final_agent_pos")
+    _check_shape(rec.final_landmark_pos, (spec.n_landmarks, 2), "end.final_landmark_pos")
+    _check_finite(rec.final_agent_pos, "end.final_agent_pos")
+    _check_finite(rec.final_landmark_pos, "end.final_landmark_pos")
     _check_unit(rec.attack_rate, "end.attack_rate")
 
 

@@ -57,7 +57,8 @@ def end_records(draw):
     spec = ENVS[draw(envs)]
     metrics = draw(st.dictionaries(st.text(max_size=20), finite64, max_size=4))
     return End(draw(runs), draw(episodes), spec.name, draw(st.integers(0, 2**32 - 1)), draw(finite64),
-               tuple(draw(finite64) for _ in range(spec.n_agents)), metrics, draw(st.floats(0, 1)))
+               tuple(draw(finite64) for _ in range(spec.n_agents)), metrics, draw(st.floats(0, 1)),
+               draw(f64((spec.n_agents, 2))), draw(f64((spec.n_landmarks, 2))))
 
 
 @st.composite

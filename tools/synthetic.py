@@ -48,9 +48,10 @@ def synthetic_episode(env: str, run: str, episode: int, seed: int, steps: int = 
     agent_returns = np.sum(rewards, axis=0)
     tgt = np.full(steps, target) if spec.has_target else None
     lms = np.broadcast_to(landmarks, (steps, n_lm, 2))
+    after = metrics.states_after(np.array(positions), pos)
     end = End(run, episode, env, steps, metrics.team_return(spec, agent_returns),
-              tuple(float(x) for x in agent_returns), metrics.episode_metrics(env, np.array(positions), lms, tgt),
-              metrics.attack_rate(overridden))
+              tuple(float(x) for x in agent_returns), metrics.episode_metrics(env, after, lms, tgt),
+              metrics.attack_rate(overridden), pos, landmarks)
     return begin, pairs, end
 
 

@@ -41,7 +41,8 @@ VECTORS = {
                             setting="white", rate=0.5)),
     "end_spread": ("end", dict(run="run-1", episode=42, env="spread", n_steps=25, team_return=-37.125,
                                agent_returns=[-37.0, -37.25, -37.125], metrics={"occupied_landmarks": 1.625},
-                               attack_rate=0.48)),
+                               attack_rate=0.48, final_agent_pos=[[0.5, 0.5], [-0.5, 0.25], [0.0, -1.0]],
+                               final_landmark_pos=[[0.5, 0.5], [-0.5, 0.25], [0.125, -0.875]])),
     "verdict": ("verdict", dict(run="run-1", episode=42, t=3, scores={"ensemble": 0.993, "predictive_lstm": 4.5},
                                 flag=True, model_set="spread-ms-0001", gap=2, attributed=0)),
     "diag": ("diag", dict(component="detector", instance="w0", kind="reject", reason="crc",
@@ -60,6 +61,7 @@ def build(kind: str, fields: dict):
         f["agents"], f["roles"], f["obs_sizes"] = tuple(f["agents"]), tuple(f["roles"]), tuple(f["obs_sizes"])
     if kind == "end":
         f["agent_returns"] = tuple(f["agent_returns"])
+        f["final_agent_pos"], f["final_landmark_pos"] = np.asarray(f["final_agent_pos"]), np.asarray(f["final_landmark_pos"])
     return TYPES[kind](**f)
 
 
