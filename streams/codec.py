@@ -12,7 +12,6 @@ import zlib
 
 from . import validate as v
 from .codec_step import read_step, write_step
-from .envspec import ENVS_BY_CODE
 from .errors import CodecError
 from .records import Begin, Diagnostic, End, Record, Step, Truth, Verdict
 from .wire import Reader, Writer
@@ -51,9 +50,7 @@ def _write_begin(w: Writer, r: Begin) -> None:
 
 def _read_begin(rd: Reader) -> Begin:
     run, episode, code = rd.string("run"), rd.u64("episode"), rd.u8("env")
-    spec = ENVS_BY_CODE.get(code)
-    if spec is None:
-        raise CodecError("env", f"begin.env code {code} is not a known environment")
+    spec = v.spec_by_code(code, "begin")
     n = rd.u8("n_agents")
     if n != spec.n_agents:
         raise CodecError("agents", f"begin has {n} agents, {spec.name} has {spec.n_agents}")
@@ -110,9 +107,7 @@ def _write_end(w: Writer, r: End) -> None:
 
 def _read_end(rd: Reader) -> End:
     run, episode, code = rd.string("run"), rd.u64("episode"), rd.u8("env")
-    spec = ENVS_BY_CODE.get(code)
-    if spec is None:
-        raise CodecError("env", f"end.env code {code} is not a known environment")
+    spec = v.spec_by_code(code, "end")
     n_steps, team_return = rd.u32("n_steps"), rd.f64("team_return")
     returns = tuple(rd.f64(f"agent_returns[{i}]") for i in range(rd.u8("n_agents")))
     named, rate = _read_named(rd, "metrics"), rd.f64("attack_rate")

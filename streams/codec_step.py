@@ -58,11 +58,8 @@ def write_step(w: Writer, r: Step) -> None:
 
 
 def read_step(rd: Reader) -> Step:
-    code = rd.u8("env")
-    lay = LAYOUTS.get(code)
-    if lay is None:
-        raise CodecError("env", f"step.env code {code} is not a known environment")
-    spec = lay.spec
+    spec = v.spec_by_code(rd.u8("env"), "step")
+    lay = LAYOUTS[spec.code]
     run = rd.string("run")
     at = rd._take(lay.fixed.size, "fixed fields")
     episode, t, *shape, target = lay.fixed.unpack_from(rd.data, at)

@@ -9,7 +9,7 @@ import re
 
 import numpy as np
 
-from .envspec import ACTION_DIM, ENVS, EnvSpec
+from .envspec import ACTION_DIM, ENVS, ENVS_BY_CODE, EnvSpec
 from .errors import CodecError
 from .records import NO_AGENT, SETTINGS, Begin, End, Step, Truth, Verdict
 
@@ -28,6 +28,13 @@ def spec_of(env: str, what: str) -> EnvSpec:
     spec = ENVS.get(env)
     if spec is None:
         raise CodecError("env", f"{what}.env {env!r} is not one of {', '.join(ENVS)}")
+    return spec
+
+
+def spec_by_code(code: int, what: str) -> EnvSpec:
+    spec = ENVS_BY_CODE.get(code)
+    if spec is None:
+        raise CodecError("env", f"{what}.env code {code} is not a known environment")
     return spec
 
 
