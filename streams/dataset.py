@@ -23,6 +23,21 @@ from .errors import DatasetError
 from .records import Step, Truth
 
 
+def check_writable(path) -> Path:
+    """Fails early, with the file named, when a dataset could not be written at ``path``."""
+    path = Path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        probe = path.with_name(f".{path.name}.{os.getpid()}.probe")
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as err:
+        raise DatasetError(f"{path}: cannot write a dataset there ({err.strerror or err})") from None
+    if path.is_dir():
+        raise DatasetError(f"{path}: is a directory, not a dataset file")
+    return path
+
+
 class DatasetWriter:
     """Writes one environment's steps (and truth) to ``path``; use as a context manager."""
 

@@ -131,7 +131,10 @@ def session(s: SessionSettings):
 
 
 def _first_line(err: Exception) -> str:
+    """Zenoh's message without its Rust decorations (source locations, Debug wrappers)."""
     text = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-    # zenoh appends " at /path/to/file.rs:NN." to its messages: that location helps nobody here.
-    cut = text.find(" at /")
-    return (text[:cut] if cut > 0 else text).strip().rstrip(".!").removeprefix("ZError('").strip()
+    cut = text.find(" at /")  # zenoh appends " at /path/to/file.rs:NN."
+    text = text[:cut] if cut > 0 else text
+    for wrapper in ("ZError('", 'Json5Err(Message { msg: "', "Json5Err(Message { msg: '"):
+        text = text.removeprefix(wrapper)
+    return text.strip().rstrip(".!'\"").strip()

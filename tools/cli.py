@@ -44,6 +44,10 @@ def main(argv: list[str] | None = None) -> int:
     except StreamsError as err:
         print(f"marlguard {args.command}: error: {err}", file=sys.stderr)
         return 2
+    except OSError as err:  # a file that cannot be read or written: say which, no traceback
+        where = f"{err.filename}: " if err.filename else ""
+        print(f"marlguard {args.command}: error: {where}{err.strerror or err}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print(f"marlguard {args.command}: interrupted", file=sys.stderr)
         return 130

@@ -7,7 +7,7 @@ import time
 
 from tqdm import tqdm
 
-from marlguard.streams.dataset import DatasetWriter
+from marlguard.streams.dataset import DatasetWriter, check_writable
 from marlguard.streams.seeds import SEED_RANGES, range_of, seed_range
 
 
@@ -63,6 +63,8 @@ def run(args) -> int:
     except ValueError as err:
         print(f"marlguard generate: error: {err}", file=sys.stderr)
         return 2
+    if args.out:
+        check_writable(args.out)
     seed = seed_range(args.seed_range).start if args.seed is None else args.seed
     cfg = RolloutConfig(episodes=args.episodes, seed=seed, episode_len=args.episode_len, batch=args.batch,
                         run=args.run, n_shards=args.shards, backend=args.backend)

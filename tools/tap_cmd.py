@@ -8,6 +8,7 @@ import time
 from tqdm import tqdm
 
 from marlguard.streams import keys
+from marlguard.streams.dataset import check_writable
 from marlguard.streams.session import session
 from marlguard.streams.subscribe import RecordSubscriber
 from marlguard.streams.tap import Tap
@@ -37,6 +38,7 @@ def run(args) -> int:
     from .cli import client_settings
 
     keyexpr = args.key or keys.env_keyexpr(args.env)
+    check_writable(args.out)
     tap = Tap(args.out, args.env, with_truth=not args.no_truth)
     bar = tqdm(total=args.episodes or None, unit="ep", desc="tap", file=sys.stderr, disable=None)
     rejects, reached_limit = {}, False

@@ -1,0 +1,40 @@
+"""Command-line behaviour: one-line errors and clean exits."""
+
+from __future__ import annotations
+
+import subprocess
+
+from tests.conftest import free_port, marlguard, start_router, stop
+
+
+def one_line_failure(*args: str) -> str:
+    res = subprocess.run(marlguard(*args), capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2, res.stderr
+    assert res.stderr.count("\n") == 1 and "Traceback" not in res.stderr, res.stderr
+    return res.stderr
+
+
+def test_router_on_a_busy_port_says_so():
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    router = start_router(endpoint)
+    try:
+        msg = one_line_failure("router", "--listen", endpoint)
+        assert "cannot open a Zenoh router session on " + endpoint in msg
+    finally:
+        assert stop(router) == 0
+
+
+def test_router_with_a_malformed_endpoint():
+    msg = one_line_failure("router", "--listen", "nonsense")
+    assert "listen/endpoints" in msg and "must be of the form" in msg and "Json5Err" not in msg
+
+
+def test_router_with_a_missing_config_file(tmp_path):
+    assert "not found" in one_line_failure("router", "--config", str(tmp_path / "zenoh.json5"))
+
+
+def test_tap_to_an_unwritable_place(router, tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    msg = one_line_failure("tap", "--connect", router, "--out", str(blocker / "sub" / "x.parquet"), "--idle", "1")
+    assert str(blocker) in msg and "cannot write a dataset there" in msg
