@@ -39,12 +39,15 @@ class RecordSubscriber:
     context manager or call :meth:`close` (Zenoh callback threads are not daemons).
     """
 
-    def __init__(self, session: zenoh.Session, keyexprs: list[str], component: str, instance: str):
+    def __init__(self, session: zenoh.Session, keyexprs: list[str], component: str, instance: str,
+                 max_pending: int = 200_000):
         self.session, self.component, self.instance = session, component, instance
         self.rejects: Counter[str] = Counter()
         self.received = 0
-        # A deque with an event, not queue.Queue: appends and pops are atomic under the GIL, and the
-        # event is only set when the consumer is asleep, which halves the cost per record.
+        self.max_pending = max_pending
+        self._closed = False
+        # A deque with an event, not queue.Queue: appends and pops are atomic under the GIL and cost a
+        # fraction of Queue's locking.
         self._queue: collections.deque[tuple] = collections.deque()
         self._ready = threading.Event()
         self._diag = session.declare_publisher(keys.diag_key(component, instance),
@@ -54,6 +57,10 @@ class RecordSubscriber:
     def _on_sample(self, sample: zenoh.Sample) -> None:
         # Runs on Zenoh's thread: take the bytes and go. Decoding happens in the consumer's thread, which
         # measured 2x faster than decoding here (fewer GIL hand-overs per record).
+        while len(self._queue) >= self.max_pending and not self._closed:
+            # Backpressure: holding Zenoh's thread stops reading the socket, so a BLOCK publisher waits
+            # instead of this process growing without bound.
+            time.sleep(0.001)
         self._queue.append((sample.payload.to_bytes(), str(sample.key_expr), sample.attachment, time.time_ns()))
         self._ready.set()
 
@@ -103,6 +110,7 @@ class RecordSubscriber:
         return len(self._queue)
 
     def close(self) -> None:
+        self._closed = True
         for sub in self._subs:
             with contextlib.suppress(Exception):
                 sub.undeclare()

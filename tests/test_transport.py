@@ -98,3 +98,22 @@ def test_sigterm_stops_a_publisher_cleanly(router):
     assert proc.poll() is None
     assert stop(proc, signal.SIGTERM) == 130
     assert "interrupted" in proc.stderr.read()
+
+
+def test_a_slow_consumer_holds_the_publisher_back_without_losing_anything(router):
+    from marlguard.streams.publish import RecordPublisher
+    from marlguard.streams.session import SessionSettings, session
+    from marlguard.streams.subscribe import RecordSubscriber
+    from marlguard.tools.synthetic import publish_episodes
+
+    settings = SessionSettings(connect=[router])
+    with session(settings) as s_sub, RecordSubscriber(s_sub, [keys.env_keyexpr()], "t", "t", max_pending=50) as sub:
+        with session(settings) as s_pub, RecordPublisher(s_pub, "spread", "slow", 1) as pub:
+            assert pub.wait_for_subscribers(5.0)
+            sent = publish_episodes(pub, "spread", "slow", 20, 25, seed=1)
+            got, peak = 0, 0
+            while got < sent:
+                peak = max(peak, sub.pending())
+                assert sub.get(timeout_s=5.0) is not None
+                got += 1
+    assert got == sent and peak <= 51
