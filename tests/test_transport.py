@@ -107,13 +107,13 @@ def test_a_slow_consumer_holds_the_publisher_back_without_losing_anything(router
     from marlguard.tools.synthetic import publish_episodes
 
     settings = SessionSettings(connect=[router])
-    with session(settings) as s_sub, RecordSubscriber(s_sub, [keys.env_keyexpr()], "t", "t", max_pending=50) as sub:
-        with session(settings) as s_pub, RecordPublisher(s_pub, "spread", "slow", 1) as pub:
-            assert pub.wait_for_subscribers(5.0)
-            sent = publish_episodes(pub, "spread", "slow", 20, 25, seed=1)
-            got, peak = 0, 0
-            while got < sent:
-                peak = max(peak, sub.pending())
-                assert sub.get(timeout_s=5.0) is not None
-                got += 1
+    with (session(settings) as s_sub, RecordSubscriber(s_sub, [keys.env_keyexpr()], "t", "t", max_pending=50) as sub,
+          session(settings) as s_pub, RecordPublisher(s_pub, "spread", "slow", 1) as pub):
+        assert pub.wait_for_subscribers(5.0)
+        sent = publish_episodes(pub, "spread", "slow", 20, 25, seed=1)
+        got, peak = 0, 0
+        while got < sent:
+            peak = max(peak, sub.pending())
+            assert sub.get(timeout_s=5.0) is not None
+            got += 1
     assert got == sent and peak <= 51
