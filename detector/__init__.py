@@ -1,1 +1,9 @@
-"""marlguard.detector"""
+"""marlguard.detector: features, models, training, offline scoring, the live service, Rerun recordings.
+
+Importing it registers every model family in ``base.REGISTRY``.
+"""
+
+from . import action_only, models_sklearn  # noqa: F401  (registration)
+from .base import REGISTRY, Detector, ModelLoadError, load_model
+
+__all__ = ["REGISTRY", "Detector", "ModelLoadError", "load_model"]
