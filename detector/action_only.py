@@ -39,8 +39,8 @@ class ActionOnly(FlatSklearn):
     def _estimator(self):
         return RandomForestClassifier(self.trees, max_depth=12, min_samples_leaf=4, n_jobs=1, random_state=self.seed)
 
-    def _fit(self, x, mask, y) -> None:
-        super()._fit(np.ascontiguousarray(x[..., self._columns()]), mask, y)
+    def _fit(self, x, mask, y, clean) -> None:
+        super()._fit(np.ascontiguousarray(x[..., self._columns()]), mask, y, clean)
 
     def _score(self, x, mask) -> np.ndarray:
         return super()._score(np.ascontiguousarray(x[..., self._columns()]), mask)

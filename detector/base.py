@@ -44,11 +44,16 @@ class Detector:
         self.env, self.window, self.seed = env, window, seed
 
     # -- the protocol ----------------------------------------------------------------------------------
-    def fit(self, x: np.ndarray, mask: np.ndarray, y: np.ndarray | None = None) -> Detector:
+    def fit(self, x: np.ndarray, mask: np.ndarray, y: np.ndarray | None = None,
+            clean: np.ndarray | None = None) -> Detector:
+        """Learns from windows. ``y``: overridden at t (supervised models); ``clean``: rows of clean
+        episodes, the only ones models of normal behaviour learn from (default: every row)."""
         if self.needs_labels and (y is None or len(np.unique(y)) < 2):
             raise ValueError(f"{self.name} is supervised: fit needs labels with both classes")
         self.spec_ = env_spec(self.env)
-        self._fit(np.asarray(x, np.float32), np.asarray(mask, np.float32), None if y is None else np.asarray(y, bool))
+        x, mask = np.asarray(x, np.float32), np.asarray(mask, np.float32)
+        clean = np.ones(len(x), bool) if clean is None else np.asarray(clean, bool)
+        self._fit(x, mask, None if y is None else np.asarray(y, bool), clean)
         return self
 
     def score(self, x: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -72,7 +77,7 @@ class Detector:
         return {n: getattr(self, n) for n in names}
 
     # -- for subclasses --------------------------------------------------------------------------------
-    def _fit(self, x, mask, y) -> None:
+    def _fit(self, x, mask, y, clean) -> None:
         raise NotImplementedError
 
     def _score(self, x, mask) -> np.ndarray:

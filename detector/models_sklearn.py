@@ -46,7 +46,7 @@ class FlatSklearn(Detector):
     def _estimator(self):
         raise NotImplementedError
 
-    def _fit(self, x, mask, y) -> None:
+    def _fit(self, x, mask, y, clean) -> None:
         self.norm_ = Normalizer().fit(x[mask > 0])
         rows = np.arange(len(x))
         if len(rows) > self.max_train:

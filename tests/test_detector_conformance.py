@@ -43,7 +43,8 @@ def training_set(parts):
     x = np.concatenate([clean.x, attacked.x])
     mask = np.concatenate([clean.mask, attacked.mask])
     y = np.concatenate([clean.y, attacked.y])
-    return x, mask, y
+    from_clean = np.concatenate([np.ones(len(clean), bool), np.zeros(len(attacked), bool)])
+    return x, mask, y, from_clean
 
 
 def auroc(scores, y):
@@ -56,9 +57,9 @@ def auroc(scores, y):
 def test_detector_conformance(name, data, tmp_path):
     env, parts = data
     cls = REGISTRY[name]
-    x, mask, y = training_set(parts)
+    x, mask, y, from_clean = training_set(parts)
     model = cls(env=env, seed=3)
-    assert model.fit(x, mask, y) is model
+    assert model.fit(x, mask, y, from_clean) is model
     assert all(k.endswith("_") for k in vars(model) if k not in model.get_params())
     test = parts["test_attacked"]
     scores = model.score(test.x, test.mask)
@@ -67,7 +68,7 @@ def test_detector_conformance(name, data, tmp_path):
     one_by_one = np.concatenate([model.score(test.x[k:k + 1], test.mask[k:k + 1]) for k in range(0, 50)])
     np.testing.assert_allclose(one_by_one, scores[:50], rtol=0, atol=1e-9)
     # seeded fits are reproducible
-    np.testing.assert_array_equal(cls(env=env, seed=3).fit(x, mask, y).score(test.x, test.mask), scores)
+    np.testing.assert_array_equal(cls(env=env, seed=3).fit(x, mask, y, from_clean).score(test.x, test.mask), scores)
     # save / load round trip, threshold included
     model.calibrate(parts["train_clean"].x, parts["train_clean"].mask, fpr=0.05)
     back = load_model(model.save(tmp_path / name))
@@ -81,8 +82,9 @@ def test_detector_conformance(name, data, tmp_path):
 @pytest.mark.parametrize("name", sorted(REGISTRY))
 def test_tampered_model_folders_fail_in_one_line(name, data, tmp_path):
     env, parts = data
-    x, mask, y = training_set(parts)
-    folder = REGISTRY[name](env=env).fit(x[:500], mask[:500], y[:500]).save(tmp_path / name)
+    x, mask, y, from_clean = training_set(parts)
+    rows = np.r_[0:300, len(x) - 300:len(x)]  # both classes
+    folder = REGISTRY[name](env=env, seed=1).fit(x[rows], mask[rows], y[rows], from_clean[rows]).save(tmp_path / name)
     meta = json.loads((folder / "model.json").read_text())
     (folder / "model.json").write_text(json.dumps({**meta, "name": "nope"}))
     with pytest.raises(ModelLoadError, match="unknown model"):
@@ -99,8 +101,9 @@ def test_a_crafted_pickle_is_never_executed(tmp_path, data):
     import pickle
 
     env, parts = data
-    x, mask, y = training_set(parts)
-    folder = REGISTRY["random_forest"](env=env).fit(x[:300], mask[:300], y[:300]).save(tmp_path / "rf")
+    x, mask, y, _ = training_set(parts)
+    rows = np.r_[0:300, len(x) - 300:len(x)]
+    folder = REGISTRY["random_forest"](env=env).fit(x[rows], mask[rows], y[rows]).save(tmp_path / "rf")
     marker = tmp_path / "pwned"
 
     class Boom:

@@ -1,0 +1,81 @@
+"""The ensemble of the binary LSTM and the predictive LSTM (the paper's best model).
+
+Each component's score is turned into its percentile among clean validation scores, and the ensemble's
+score is the larger of the two:  s = max(F_b(s_b), F_p(s_p)),  F the empirical CDF on clean validation
+windows (refitted by ``calibrate``; until then on the clean training windows). Beyond the largest
+reference score F keeps rising linearly, so very anomalous windows still rank above merely unusual ones.
+The binary LSTM learns from labelled clean + attacked windows, the predictive LSTM from clean ones only.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .base import Detector, load_model, register
+from .models_nets import BinaryLSTM
+from .predictive import PredictiveLSTM
+
+LEVELS = np.linspace(0.0, 1.0, 1001)
+
+
+def reference(scores: np.ndarray) -> np.ndarray:
+    return np.quantile(scores, LEVELS)
+
+
+def percentile(scores: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """Empirical CDF by interpolation between reference quantiles; linear beyond the top one."""
+    p = np.interp(scores, ref, LEVELS)
+    spread = max(ref[-1] - ref[0], 1e-12)
+    return np.where(scores > ref[-1], 1.0 + (scores - ref[-1]) / spread, p)
+
+
+@register
+class Ensemble(Detector):
+    name = "ensemble"
+    needs_labels = True
+
+    def __init__(self, env: str = "spread", window: int = 4, seed: int = 0, hidden: int = 64, epochs: int = 4):
+        super().__init__(env, window, seed)
+        self.hidden, self.epochs = hidden, epochs
+
+    def _parts(self):
+        kw = dict(env=self.env, window=self.window, seed=self.seed, hidden=self.hidden, epochs=self.epochs)
+        return BinaryLSTM(**kw), PredictiveLSTM(**kw)
+
+    def _fit(self, x, mask, y, clean) -> None:
+        binary, predictive = self._parts()
+        self.binary_ = binary.fit(x, mask, y)
+        self.predictive_ = predictive.fit(x, mask, clean=clean)
+        self._reference(x[clean], mask[clean])
+
+    def _reference(self, x, mask) -> None:
+        self.ref_binary_ = reference(self.binary_.score(x, mask))
+        self.ref_predictive_ = reference(self.predictive_.score(x, mask))
+
+    def components(self, x, mask) -> tuple[np.ndarray, np.ndarray]:
+        """The two percentiles (binary, predictive) per window."""
+        return (percentile(self.binary_.score(x, mask), self.ref_binary_),
+                percentile(self.predictive_.score(x, mask), self.ref_predictive_))
+
+    def _score(self, x, mask) -> np.ndarray:
+        return np.maximum(*self.components(x, mask))
+
+    def attribute(self, x, mask) -> np.ndarray:
+        return self.predictive_.attribute(x, mask)
+
+    def calibrate(self, x_clean, mask_clean, fpr: float = 0.01) -> Ensemble:
+        self._reference(np.asarray(x_clean, np.float32), np.asarray(mask_clean, np.float32))
+        return super().calibrate(x_clean, mask_clean, fpr)
+
+    def _arrays(self):
+        return {"ref_binary": self.ref_binary_, "ref_predictive": self.ref_predictive_}
+
+    def _save_files(self, folder: Path) -> None:
+        self.binary_.save(folder / "binary")
+        self.predictive_.save(folder / "predictive")
+
+    def _restore(self, arrays, folder: Path) -> None:
+        self.ref_binary_, self.ref_predictive_ = arrays["ref_binary"], arrays["ref_predictive"]
+        self.binary_, self.predictive_ = load_model(folder / "binary"), load_model(folder / "predictive")
