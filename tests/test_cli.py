@@ -38,3 +38,10 @@ def test_tap_to_an_unwritable_place(router, tmp_path):
     blocker.write_text("x")
     msg = one_line_failure("tap", "--connect", router, "--out", str(blocker / "sub" / "x.parquet"), "--idle", "1")
     assert str(blocker) in msg and "cannot write a dataset there" in msg
+
+
+def test_fit_help_names_every_registered_model():
+    from marlguard.detector import REGISTRY
+    from marlguard.tools.fit_cmd import MODELS
+
+    assert sorted(m.strip() for m in MODELS.split(",")) == sorted(REGISTRY)

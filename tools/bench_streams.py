@@ -118,7 +118,7 @@ def run_streams_bench(endpoint: str, quick: bool = False) -> None:
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("bench-publish", help=None, description="benchmark helper: the publishing process")
+    p = sub.add_parser("bench-publish", help="(internal) the publishing process of `marlguard bench`", description="benchmark helper: the publishing process")
     p.add_argument("endpoint")
     p.add_argument("mode", choices=["raw", "records"])
     p.add_argument("n", type=int)

@@ -1,0 +1,105 @@
+"""Offline scoring of a dataset with a model set, and the paper's Table 3 out of it."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from marlguard.streams.dataset import Dataset
+
+from .evaluation import detection_metrics
+from .model_set import ModelSet
+from .windows import windows_of
+
+CHUNK = 16384
+
+
+def score_dataset(ds: Dataset, ms: ModelSet, bar=None) -> tuple[dict, dict, np.ndarray | None, object]:
+    """(scores per model, flags per model, attributed agent per row or None, windows), rows in file order."""
+    w = windows_of(ds, ms.window)
+    scores = {name: np.empty(len(w)) for name in ms.models}
+    attributed = np.full(len(w), -1, np.int64) if hasattr(ms.models[ms.primary], "attribute") else None
+    for start in range(0, len(w), CHUNK):
+        x, mask = w.x[start:start + CHUNK], w.mask[start:start + CHUNK]
+        for name, model in ms.models.items():
+            scores[name][start:start + len(x)] = model.score(x, mask)
+        if attributed is not None:
+            attributed[start:start + len(x)] = ms.models[ms.primary].attribute(x, mask)
+        if bar is not None:
+            bar.update(len(x))
+    return scores, ms.flags(scores), attributed, w
+
+
+def write_scores(path, ds: Dataset, ms: ModelSet, scores, flags, attributed) -> None:
+    cols = {"run": ds.table.column("run"), "episode": ds.table.column("episode"), "t": ds.table.column("t")}
+    for name in ms.models:
+        cols[f"score_{name}"] = pa.array(scores[name])
+        cols[f"flag_{name}"] = pa.array(flags[name])
+    cols["flag"] = pa.array(flags[ms.primary])
+    if attributed is not None:
+        cols["attributed"] = pa.array(attributed.astype(np.int8))
+    table = pa.table(cols).replace_schema_metadata({"marlguard.model_set": ms.id, "marlguard.dataset": str(ds.path)})
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    pq.write_table(table, tmp)
+    tmp.replace(path)
+
+
+def cells(ds: Dataset) -> list[tuple[str, str, float]]:
+    """The attack x setting x rate cells of a dataset's attacked episodes."""
+    attack, setting, rate = (np.asarray(ds.column(c), dtype=object) for c in ("attack", "setting", "rate"))
+    keys = {(a, s, float(r)) for a, s, r in zip(attack, setting, rate, strict=True) if a != "none"}
+    return sorted(keys)
+
+
+def report(ds: Dataset, w, scores, flags) -> list[dict]:
+    """One row per model x cell: the metrics of DESIGN.md section 4."""
+    attack = np.asarray(ds.column("attack"), dtype=object)
+    setting = np.asarray(ds.column("setting"), dtype=object)
+    rate = ds.column("rate")
+    clean = attack == "none"
+    rows = []
+    for name in scores:
+        for a, s, r in cells(ds):
+            sel = (attack == a) & (setting == s) & (rate == r)
+            m = detection_metrics(scores[name][sel], flags[name][sel], w.y[sel], w.episode[sel], w.t[sel],
+                                  scores[name][clean], flags[name][clean])
+            rows.append({"model": name, "attack": a, "setting": s, "rate": r, **m.row()})
+    return rows
+
+
+def _pct(x: float) -> str:
+    return "   -  " if math.isnan(x) else f"{100 * x:5.1f}%"
+
+
+def format_table3(rows: list[dict]) -> str:
+    """Precision | recall per attack x setting (columns) and rate (rows), one block per model."""
+    out = []
+    for model in dict.fromkeys(r["model"] for r in rows):
+        mine = [r for r in rows if r["model"] == model]
+        cols = sorted({(r["setting"], r["attack"]) for r in mine})
+        out.append(f"{model}: precision | recall per step (negatives: non-overridden steps of attacked episodes)")
+        out.append("  rate   " + "".join(f"{s + ' ' + a:>20s}" for s, a in cols))
+        for rate in sorted({r["rate"] for r in mine}):
+            line = f"  {100 * rate:4.0f}%  "
+            for s, a in cols:
+                hit = [r for r in mine if (r["setting"], r["attack"], r["rate"]) == (s, a, rate)]
+                line += f"{_pct(hit[0]['precision']) + ' | ' + _pct(hit[0]['recall']):>20s}" if hit else " " * 20
+            out.append(line)
+    return "\n".join(out)
+
+
+def format_metrics(rows: list[dict]) -> str:
+    head = ("model", "attack", "setting", "rate", "AUROC", "AUPRC", "pooled", "FPR clean", "FPR att.", "ep. det.",
+            "delay")
+    out = ["  ".join(f"{h:>10s}" for h in head)]
+    for r in rows:
+        vals = (r["model"], r["attack"], r["setting"], f"{100 * r['rate']:.0f}%", f"{r['auroc']:.3f}",
+                f"{r['auprc']:.3f}", f"{r['auroc_pooled']:.3f}", _pct(r["fpr_clean"]), _pct(r["fpr_attacked"]),
+                _pct(r["episode_detection"]), f"{r['median_delay']:.1f}")
+        out.append("  ".join(f"{v:>10s}" for v in vals))
+    return "\n".join(out)
