@@ -53,7 +53,9 @@ class DatasetWriter:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
         self._schema = step_schema(self.spec, has_truth)
-        self._writer = pq.ParquetWriter(self._tmp, self._schema, compression="zstd")
+        # Dictionary-encode only the string columns: trying it on float columns tripled the write time.
+        self._writer = pq.ParquetWriter(self._tmp, self._schema, compression="zstd",
+                                        use_dictionary=["run", "attack", "setting"])
 
     def add(self, step: Step, truth: Truth | None = None) -> None:
         if step.env != self.spec.name:

@@ -8,8 +8,13 @@ Zenoh session on the way out.
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
+
+# One torch thread per process: small networks on a 2-core machine ran 12x slower with two threads beside
+# another busy process. Set before torch is first imported (every torch import in the command is lazy).
+os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 from marlguard.streams.errors import StreamsError
 

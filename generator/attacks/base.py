@@ -48,6 +48,7 @@ class Attack:
     name: ClassVar[str] = "none"
     settings: ClassVar[tuple[str, ...]] = ("white",)
     envs: ClassVar[tuple[str, ...]] = ("spread", "deception")
+    random: ClassVar[bool] = True  # draws from per-episode random streams
 
     def __init__(self, rate: float = 0.0, setting: str = "white", compromised: int | None = None):
         if not 0.0 <= rate <= 1.0:
@@ -66,7 +67,7 @@ class Attack:
             raise ValueError(f"compromised agent {self.m_} is not one of 0..{spec.n_agents - 1}")
         # One generator per episode, keyed by (seed, attack name): results never depend on batching.
         salt = int.from_bytes(self.name.encode()[:8].ljust(8, b"\0"), "little")
-        self.rngs_ = [np.random.default_rng([int(s), salt]) for s in seeds]
+        self.rngs_ = [np.random.default_rng([int(s), salt]) for s in seeds] if self.random else []
 
     def decide(self, view: StepView) -> tuple[np.ndarray, np.ndarray]:
         """(fire (B,) bool, override actions (B, 5) float32 for agent m, used where fire is True)."""
@@ -83,3 +84,4 @@ class NoAttack(Attack):
     """The clean team: never overrides."""
 
     name = "none"
+    random = False
