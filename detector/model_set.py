@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from .base import Detector, ModelLoadError, load_model
+from .sequential import Cusum
 
 FORMAT = "marlguard-model-set/1"
 DEFAULT_MODELS = ("ensemble",)
@@ -39,6 +40,7 @@ class ModelSet:
     window: int = 4
     info: dict = field(default_factory=dict)
     id: str = ""
+    sequential: Cusum | None = None  # the episode-level detector over one model's scores
 
     @property
     def primary(self) -> str:
@@ -69,7 +71,8 @@ class ModelSet:
         files = _digest(folder)
         self.id = set_id(files)
         manifest = {"format": FORMAT, "id": self.id, "env": self.env, "team_id": self.team_id, "window": self.window,
-                    "fpr": self.fpr, "models": list(self.models), "files": files, **self.info}
+                    "fpr": self.fpr, "models": list(self.models), "files": files,
+                    "sequential": self.sequential.state() if self.sequential else None, **self.info}
         (folder / "manifest.json").write_text(json.dumps(manifest, indent=1) + "\n")
         return folder
 
@@ -100,6 +103,9 @@ def load_model_set(folder, models: list[str] | None = None) -> ModelSet:
             raise ModelLoadError(f"{folder / name}: model has no calibrated threshold")
         if model.env != manifest["env"]:
             raise ModelLoadError(f"{folder / name}: model is for {model.env}, the set for {manifest['env']}")
-    info = {k: v for k, v in manifest.items() if k not in ("format", "id", "env", "team_id", "window", "fpr", "models", "files")}
+    own = ("format", "id", "env", "team_id", "window", "fpr", "models", "files", "sequential")
+    info = {k: v for k, v in manifest.items() if k not in own}
+    seq = manifest.get("sequential")
+    sequential = Cusum(**seq) if seq and seq["base"] in loaded else None
     return ModelSet(manifest["env"], manifest["team_id"], loaded, manifest["fpr"], manifest["window"], info,
-                    manifest["id"])
+                    manifest["id"], sequential)

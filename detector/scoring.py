@@ -13,6 +13,7 @@ from marlguard.streams.dataset import Dataset
 
 from .evaluation import detection_metrics
 from .model_set import ModelSet
+from .sequential import sequential_metrics
 from .windows import windows_of
 
 CHUNK = 16384
@@ -56,7 +57,39 @@ def cells(ds: Dataset) -> list[tuple[str, str, float]]:
     return sorted(keys)
 
 
-def report(ds: Dataset, w, scores, flags) -> list[dict]:
+def attribution_rate(flags, attributed, w, sel) -> float:
+    """Share of flagged attacked episodes whose most-blamed agent (over flagged steps) is the compromised one."""
+    hits, total = 0, 0
+    for e in np.unique(w.episode[sel]):
+        rows = sel & (w.episode == e) & flags
+        if not rows.any() or w.compromised[rows][0] < 0:
+            continue
+        total += 1
+        hits += int(np.bincount(attributed[rows]).argmax() == w.compromised[rows][0])
+    return hits / total if total else float("nan")
+
+
+def sequential_report(ds: Dataset, w, scores, ms) -> list[dict]:
+    """The sequential detector per cell: detection, delay, false alarms, clean episodes flagged."""
+    if ms.sequential is None:
+        return []
+    attack = np.asarray(ds.column("attack"), dtype=object)
+    setting, rate = np.asarray(ds.column("setting"), dtype=object), ds.column("rate")
+    clean = attack == "none"
+    seq = ms.sequential
+    base = scores[seq.base]
+    clean_alarms = seq.alarms(base[clean], w.episode[clean], w.t[clean]) if clean.any() else {}
+    n_clean = len(np.unique(w.episode[clean]))
+    rows = []
+    for a, s, r in cells(ds):
+        sel = (attack == a) & (setting == s) & (rate == r)
+        alarms = seq.alarms(base[sel], w.episode[sel], w.t[sel])
+        m = sequential_metrics(alarms, w.y[sel], w.episode[sel], w.t[sel], clean_alarms, n_clean)
+        rows.append({"model": f"cusum({seq.base})", "attack": a, "setting": s, "rate": r, **m})
+    return rows
+
+
+def report(ds: Dataset, w, scores, flags, attributed=None) -> list[dict]:
     """One row per model x cell: the metrics of DESIGN.md section 4."""
     attack = np.asarray(ds.column("attack"), dtype=object)
     setting = np.asarray(ds.column("setting"), dtype=object)
@@ -68,7 +101,10 @@ def report(ds: Dataset, w, scores, flags) -> list[dict]:
             sel = (attack == a) & (setting == s) & (rate == r)
             m = detection_metrics(scores[name][sel], flags[name][sel], w.y[sel], w.episode[sel], w.t[sel],
                                   scores[name][clean], flags[name][clean])
-            rows.append({"model": name, "attack": a, "setting": s, "rate": r, **m.row()})
+            row = {"model": name, "attack": a, "setting": s, "rate": r, **m.row()}
+            if attributed is not None:
+                row["attribution"] = attribution_rate(flags[name], attributed, w, sel)
+            rows.append(row)
     return rows
 
 
@@ -93,13 +129,23 @@ def format_table3(rows: list[dict]) -> str:
     return "\n".join(out)
 
 
+def format_sequential(rows: list[dict]) -> str:
+    head = ("detector", "attack", "setting", "rate", "episodes", "detected", "delay", "early alarm", "clean flagged")
+    out = ["  ".join(f"{h:>12s}" for h in head)]
+    for r in rows:
+        vals = (r["model"], r["attack"], r["setting"], f"{100 * r['rate']:.0f}%", str(r["episodes"]), _pct(r["detected"]),
+                f"{r['median_delay']:.1f}", _pct(r["false_alarms"]), _pct(r["clean_flagged"]))
+        out.append("  ".join(f"{v:>12s}" for v in vals))
+    return "\n".join(out)
+
+
 def format_metrics(rows: list[dict]) -> str:
     head = ("model", "attack", "setting", "rate", "AUROC", "AUPRC", "pooled", "FPR clean", "FPR att.", "ep. det.",
-            "delay")
+            "delay", "attrib.")
     out = ["  ".join(f"{h:>10s}" for h in head)]
     for r in rows:
         vals = (r["model"], r["attack"], r["setting"], f"{100 * r['rate']:.0f}%", f"{r['auroc']:.3f}",
                 f"{r['auprc']:.3f}", f"{r['auroc_pooled']:.3f}", _pct(r["fpr_clean"]), _pct(r["fpr_attacked"]),
-                _pct(r["episode_detection"]), f"{r['median_delay']:.1f}")
+                _pct(r["episode_detection"]), f"{r['median_delay']:.1f}", _pct(r.get("attribution", float("nan"))))
         out.append("  ".join(f"{v:>10s}" for v in vals))
     return "\n".join(out)

@@ -16,6 +16,7 @@ from marlguard.streams.dataset import Dataset
 
 from .base import REGISTRY
 from .model_set import ModelSet
+from .sequential import Cusum
 from .windows import Windows, windows_of
 
 TORCH_MODELS = ("dense", "binary_lstm", "predictive_lstm", "ensemble")
@@ -29,6 +30,7 @@ class FitConfig:
     seed: int = 0
     epochs: int = 4  # torch models
     validation_fraction: float = 0.2  # clean episodes held out when no validation dataset is given
+    episode_alpha: float = 0.01  # sequential detector: fraction of clean validation episodes that may alarm
     extra: dict = field(default_factory=dict)
 
 
@@ -94,7 +96,9 @@ def fit_model_set(train: list[Dataset], validation: Dataset | None, cfg: FitConf
         models[name] = model.calibrate(val.x, val.mask, cfg.fpr)
     info = {"train": [str(d.path) for d in train], "validation": str(validation.path) if validation else "held out",
             "validation_steps": len(val), **cfg.extra}
-    return ModelSet(env, team, models, cfg.fpr, cfg.window, info)
+    base = "predictive_lstm" if "predictive_lstm" in models else next(iter(models))
+    sequential = Cusum(base, alpha=cfg.episode_alpha).fit(models[base].score(val.x, val.mask), val.episode, val.t)
+    return ModelSet(env, team, models, cfg.fpr, cfg.window, info, sequential=sequential)
 
 
 def _held_out_episodes(clean_episodes: np.ndarray, cfg: FitConfig) -> np.ndarray:

@@ -38,7 +38,8 @@ def add_parser(sub) -> None:
     p.add_argument("--backend", default="twin", choices=["twin", "mpe2"])
     p.add_argument("--out", metavar="FILE.parquet", help="write a dataset here")
     p.add_argument("--publish", action="store_true", help="publish live over Zenoh (implied by --connect)")
-    p.add_argument("--run", default="gen", help="run id on the wire and in the dataset (default gen)")
+    p.add_argument("--run", default=None,
+                   help="run id on the wire and in the dataset (default ATTACK-SETTING-RATE-sSEED, unique per run)")
     p.add_argument("--shards", type=int, default=1, help="shard count S (default 1)")
     p.add_argument("--steps-per-s", type=float, default=0.0, help="pace live publishing (default: as fast as possible)")
     p.add_argument("--wait-detectors", type=float, default=0.0, metavar="S",
@@ -66,6 +67,8 @@ def run(args) -> int:
     if args.out:
         check_writable(args.out)
     seed = seed_range(args.seed_range).start if args.seed is None else args.seed
+    if args.run is None:
+        args.run = f"{args.attack}-{args.setting}-{args.rate:g}-s{seed}" if args.attack != "none" else f"clean-s{seed}"
     cfg = RolloutConfig(episodes=args.episodes, seed=seed, episode_len=args.episode_len, batch=args.batch,
                         run=args.run, n_shards=args.shards, backend=args.backend)
     sinks = _open_sinks(args, team, seed)

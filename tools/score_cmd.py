@@ -27,7 +27,15 @@ def run(args) -> int:
     import torch
 
     from marlguard.detector.model_set import load_model_set
-    from marlguard.detector.scoring import format_metrics, format_table3, report, score_dataset, write_scores
+    from marlguard.detector.scoring import (
+        format_metrics,
+        format_sequential,
+        format_table3,
+        report,
+        score_dataset,
+        sequential_report,
+        write_scores,
+    )
     from marlguard.streams.dataset import read_dataset
 
     torch.set_num_threads(1)
@@ -45,16 +53,23 @@ def run(args) -> int:
     for p in problems:
         print(f"marlguard score: warning: {p}", file=sys.stderr)
     with tqdm(total=len(ds), unit="step", desc="score", file=sys.stderr, disable=None) as bar:
-        scores, flags, attributed, w = score_dataset(ds, ms, bar)
+        try:
+            scores, flags, attributed, w = score_dataset(ds, ms, bar)
+        except ValueError as err:  # e.g. an episode with missing or repeated steps
+            print(f"marlguard score: error: {ds.path}: {err}", file=sys.stderr)
+            return 2
     if args.out:
         write_scores(args.out, ds, ms, scores, flags, attributed)
         print(f"marlguard score: wrote {args.out} ({len(ds)} rows)", file=sys.stderr)
     if ds.has_truth:
-        rows = report(ds, w, scores, flags)
+        rows = report(ds, w, scores, flags, attributed)
+        seq_rows = sequential_report(ds, w, scores, ms)
         if rows:
             print(format_table3(rows))
             print(format_metrics(rows))
+        if seq_rows:
+            print(format_sequential(seq_rows))
         if args.json:
             with open(args.json, "w") as f:
-                json.dump(rows, f, indent=1)
+                json.dump({"steps": rows, "sequential": seq_rows}, f, indent=1)
     return 0
