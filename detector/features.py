@@ -61,16 +61,28 @@ def dataset_windows(features: np.ndarray, episode_ids: np.ndarray, t: np.ndarray
 
 
 class WindowBuffer:
-    """The live counterpart: push one feature row per step, get that step's window (same arrays)."""
+    """The live counterpart: push one feature row per step, get that step's window (same arrays).
+
+    ``skip`` records a step that never arrived: a zero row with mask 0, so a gap is masked, not bridged.
+    """
 
     def __init__(self, d: int, window: int = DEFAULT_WINDOW):
-        self.window, self.rows, self.t = window, np.zeros((window, d), np.float32), 0
+        self.window = window
+        self.rows = np.zeros((window, d), np.float32)
+        self.mask = np.zeros(window, np.float32)
+
+    def _shift(self, row: np.ndarray, present: float) -> None:
+        self.rows[:-1] = self.rows[1:]
+        self.rows[-1] = row
+        self.mask[:-1] = self.mask[1:]
+        self.mask[-1] = present
 
     def push(self, row: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        self.rows = np.concatenate([self.rows[1:], np.asarray(row, np.float32)[None]])
-        self.t += 1
-        mask = (np.arange(self.window) >= self.window - min(self.t, self.window)).astype(np.float32)
-        return self.rows.copy(), mask
+        self._shift(np.asarray(row, np.float32), 1.0)
+        return self.rows.copy(), self.mask.copy()
+
+    def skip(self) -> None:
+        self._shift(0.0, 0.0)
 
 
 class Normalizer:

@@ -18,9 +18,21 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 from marlguard.streams.errors import StreamsError
 
-from . import bench, bench_streams, demo, fit_cmd, generate_cmd, router_cmd, score_cmd, synthetic, tap_cmd
+from . import (
+    bench,
+    bench_streams,
+    demo,
+    detect_cmd,
+    fit_cmd,
+    generate_cmd,
+    router_cmd,
+    score_cmd,
+    synthetic,
+    tap_cmd,
+)
 
-SUBCOMMANDS = (router_cmd, generate_cmd, tap_cmd, fit_cmd, score_cmd, synthetic, demo, bench, bench_streams)
+SUBCOMMANDS = (router_cmd, generate_cmd, tap_cmd, fit_cmd, score_cmd, detect_cmd, synthetic, demo, bench,
+               bench_streams)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,73 @@
+"""What the live detector keeps per episode: its begin record, its window, and the steps it has seen.
+
+Steps must come in order. A step after a gap is scored with the missing rows masked out and its verdict
+carries ``gap`` = how many earlier steps never arrived (never silently bridged); a repeated or late step,
+or a step of an episode that never began, is rejected with a reason.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from marlguard.streams.records import Begin, Step
+
+from .features import WindowBuffer, feature_size, step_features
+
+
+class StepRejected(Exception):
+    def __init__(self, reason: str, message: str):
+        super().__init__(message)
+        self.reason = reason
+
+
+@dataclass
+class LiveEpisode:
+    begin: Begin
+    buffer: WindowBuffer
+    next_t: int = 0
+    missing: int = 0  # steps that never arrived so far
+    steps: list[Step] = field(default_factory=list)  # kept only while recordings are on
+    scores: list[dict[str, float]] = field(default_factory=list)  # likewise, one per verdict
+    flagged_at: list[int] = field(default_factory=list)
+
+
+class EpisodeTracker:
+    """Per-episode windows for every open episode of one environment."""
+
+    def __init__(self, spec, window: int, keep_steps: bool):
+        self.spec, self.window, self.keep_steps = spec, window, keep_steps
+        self.d = feature_size(spec)
+        self.open: dict[tuple[str, int], LiveEpisode] = {}
+
+    def begin(self, rec: Begin) -> LiveEpisode:
+        key = (rec.run, rec.episode)
+        if key in self.open:
+            raise StepRejected("duplicate", f"begin of {rec.run}/{rec.episode} repeated")
+        ep = LiveEpisode(rec, WindowBuffer(self.d, self.window))
+        self.open[key] = ep
+        return ep
+
+    def step(self, rec: Step) -> tuple[LiveEpisode, np.ndarray, np.ndarray, int]:
+        """(episode, window, mask, gap) for a step; StepRejected for one that cannot be scored."""
+        ep = self.open.get((rec.run, rec.episode))
+        if ep is None:
+            raise StepRejected("no_begin", f"step {rec.t} of {rec.run}/{rec.episode}, which never began")
+        if rec.t < ep.next_t:
+            raise StepRejected("out_of_order", f"step {rec.t} of {rec.run}/{rec.episode} after step {ep.next_t - 1}")
+        if rec.t >= ep.begin.episode_len:
+            raise StepRejected("field", f"step {rec.t} of {rec.run}/{rec.episode} beyond its length {ep.begin.episode_len}")
+        gap = rec.t - ep.next_t
+        for _ in range(min(gap, self.window)):  # missing rows: zeros, masked out, never invented
+            ep.buffer.skip()
+        ep.missing += gap
+        row = step_features(list(rec.obs), rec.actions)
+        x, mask = ep.buffer.push(row)
+        ep.next_t = rec.t + 1
+        if self.keep_steps:
+            ep.steps.append(rec)
+        return ep, x, mask, ep.missing
+
+    def close(self, run: str, episode: int) -> LiveEpisode | None:
+        return self.open.pop((run, episode), None)

@@ -1,0 +1,71 @@
+"""Running figures of the live detector: throughput, flags, latency percentiles, live precision/recall."""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+
+import numpy as np
+
+from marlguard.streams.records import Truth, Verdict
+
+
+class LiveStats:
+    def __init__(self, latency_window: int = 20_000):
+        self.steps = self.flagged = self.episodes = self.flagged_episodes = self.incomplete = 0
+        self.latency_ms: deque[float] = deque(maxlen=latency_window)
+        self.t0 = time.monotonic()
+        self._last_steps, self._last_t = 0, self.t0
+        # live confusion counts against truth: verdict and label meet in whichever order they arrive
+        self.tp = self.fp = self.fn = self.tn = 0
+        self._flags: dict[tuple, bool] = {}
+        self._labels: dict[tuple, bool] = {}
+
+    def verdict(self, v: Verdict, sent_ns: int | None) -> None:
+        self.steps += 1
+        self.flagged += v.flag
+        if sent_ns is not None:
+            self.latency_ms.append((time.time_ns() - sent_ns) / 1e6)
+        self._meet((v.run, v.episode, v.t), flag=v.flag)
+
+    def truth(self, t: Truth) -> None:
+        self._meet((t.run, t.episode, t.t), label=t.overridden)
+
+    def _meet(self, key, flag=None, label=None) -> None:
+        if flag is not None:
+            if key not in self._labels:
+                self._flags[key] = flag
+                return
+            label = self._labels.pop(key)
+        else:
+            if key not in self._flags:
+                self._labels[key] = label
+                return
+            flag = self._flags.pop(key)
+        self.tp += flag and label
+        self.fp += flag and not label
+        self.fn += label and not flag
+        self.tn += not flag and not label
+
+    def latency(self) -> tuple[float, float]:
+        if not self.latency_ms:
+            return float("nan"), float("nan")
+        arr = np.fromiter(self.latency_ms, float)
+        return float(np.percentile(arr, 50)), float(np.percentile(arr, 99))
+
+    def line(self, open_episodes: int, rejects, lag: int) -> str:
+        now = time.monotonic()
+        rate = (self.steps - self._last_steps) / max(now - self._last_t, 1e-9)
+        self._last_steps, self._last_t = self.steps, now
+        p50, p99 = self.latency()
+        parts = [f"{rate:,.0f} steps/s", f"{self.steps} steps", f"{open_episodes} open", f"{self.episodes} ended",
+                 f"{self.flagged_episodes} flagged", f"lag {lag}", f"latency p50 {p50:.1f} ms p99 {p99:.1f} ms"]
+        if self.incomplete:
+            parts.append(f"{self.incomplete} incomplete")
+        if self.tp + self.fp + self.fn:
+            prec = self.tp / (self.tp + self.fp) if self.tp + self.fp else float("nan")
+            rec = self.tp / (self.tp + self.fn) if self.tp + self.fn else float("nan")
+            parts.append(f"precision {prec:.1%} recall {rec:.1%} false alarms {self.fp}")
+        if rejects:
+            parts.append("rejected " + ", ".join(f"{k} {v}" for k, v in sorted(rejects.items())))
+        return "detect: " + " | ".join(parts)

@@ -1,0 +1,150 @@
+"""The live detector: subscribe to owned shards, window every step, score in micro-batches, publish verdicts.
+
+Loop: take records as they come; steps join a micro-batch (the windows of all concurrent episodes) that is
+scored when it is full or when no record is waiting, then one Verdict per step is published on the step's
+verdict key. Nothing is dropped silently: malformed payloads and unusable steps are counted by reason and
+reported on the diagnostics key; a step after missing ones carries the gap in its verdict.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import zenoh
+
+from marlguard.streams import alive, keys
+from marlguard.streams.envspec import env_spec
+from marlguard.streams.publish import RecordPublisher
+from marlguard.streams.records import Begin, End, Step, Truth, Verdict
+from marlguard.streams.subscribe import RecordSubscriber
+
+from .episodes import EpisodeTracker, StepRejected
+from .live_stats import LiveStats
+from .model_set import ModelSet
+
+
+@dataclass
+class ServiceConfig:
+    env: str = "spread"
+    worker: int = 0
+    n_workers: int = 1
+    n_shards: int = 1
+    instance: str = "w0"
+    batch: int = 2048  # most windows scored together
+    status_every_s: float = 5.0
+    truth: bool = False  # also subscribe to truth and keep live precision / recall
+    keep_steps: bool = False  # keep each episode's steps (for recordings of flagged episodes)
+
+
+class DetectorService:
+    def __init__(self, session: zenoh.Session, models: ModelSet, cfg: ServiceConfig, recorder=None, out=print):
+        self.session, self.models, self.cfg, self.recorder, self.out = session, models, cfg, recorder, out
+        self.spec = env_spec(cfg.env)
+        if models.env != cfg.env:
+            raise ValueError(f"model set {models.id} is for {models.env}, not {cfg.env}")
+        kinds = ("begin", "step", "end") + (("truth",) if cfg.truth else ())
+        if cfg.n_workers == 1:
+            exprs = [keys.env_keyexpr(cfg.env, k) for k in kinds]
+        else:
+            exprs = [e for k in kinds for e in keys.worker_keyexprs(cfg.env, cfg.worker, cfg.n_workers, cfg.n_shards, (k,))]
+        self.tracker = EpisodeTracker(self.spec, models.window, keep_steps=cfg.keep_steps or recorder is not None)
+        self.stats = LiveStats()
+        self.warned_teams: set[str] = set()
+        self.sub = RecordSubscriber(session, exprs, "detector", cfg.instance)
+        self._pubs: dict[str, RecordPublisher] = {}
+        shards = keys.shards_of_worker(cfg.worker, cfg.n_workers, cfg.n_shards)
+        self.token = alive.declare_detector(session, cfg.instance, cfg.env, cfg.n_shards, shards)
+        self._pending: list = []
+
+    # -- records ----------------------------------------------------------------------------------------
+    def handle(self, got) -> None:
+        rec = got.record
+        try:
+            if isinstance(rec, Step):
+                ep, x, mask, gap = self.tracker.step(rec)
+                self._pending.append((ep, rec, x, mask, gap, got.sent_ns))
+            elif isinstance(rec, Begin):
+                self._begin(rec)
+            elif isinstance(rec, End):
+                self._end(rec, got.key)
+            elif isinstance(rec, Truth):
+                self.stats.truth(rec)
+        except StepRejected as err:
+            self.sub.reject(err.reason, got.key, str(err))
+
+    def _begin(self, rec: Begin) -> None:
+        if rec.team_id != self.models.team_id and rec.team_id not in self.warned_teams:
+            self.warned_teams.add(rec.team_id)
+            self.out(f"detect: warning: episodes of team {rec.team_id[:12]} but model set {self.models.id} was made "
+                     f"for team {self.models.team_id[:12]}; verdicts may be unreliable")
+        self.tracker.begin(rec)
+        if rec.run not in self._pubs:
+            self._pubs[rec.run] = RecordPublisher(self.session, self.cfg.env, rec.run, rec.n_shards, kinds=("verdict",))
+
+    def _end(self, rec: End, key: str) -> None:
+        self.flush()  # the episode's last verdicts go out before it closes
+        ep = self.tracker.close(rec.run, rec.episode)
+        if ep is None:
+            raise StepRejected("no_begin", f"end of {rec.run}/{rec.episode}, which never began")
+        missing = ep.missing + max(0, rec.n_steps - ep.next_t)
+        if missing:
+            self.stats.incomplete += 1
+            self.sub.reject("incomplete", key, f"episode {rec.run}/{rec.episode} ended with {missing} of {rec.n_steps} steps missing")
+        self.stats.episodes += 1
+        if ep.flagged_at:
+            self.stats.flagged_episodes += 1
+            if self.recorder is not None:
+                self.recorder.record(ep, rec, self.models)
+
+    # -- scoring ----------------------------------------------------------------------------------------
+    def flush(self) -> None:
+        if not self._pending:
+            return
+        batch, self._pending = self._pending, []
+        x = np.stack([b[2] for b in batch])
+        mask = np.stack([b[3] for b in batch])
+        scores = self.models.scores(x, mask)
+        flags = self.models.flags(scores)[self.models.primary]
+        primary = self.models.models[self.models.primary]
+        blamed = primary.attribute(x, mask) if hasattr(primary, "attribute") else np.full(len(batch), -1)
+        names = list(scores)
+        for k, (ep, rec, _, _, gap, sent_ns) in enumerate(batch):
+            flag = bool(flags[k])
+            verdict = Verdict(rec.run, rec.episode, rec.t, {n: float(scores[n][k]) for n in names}, flag,
+                              self.models.id, gap, int(blamed[k]) if flag else -1)
+            self._pubs[rec.run].publish(verdict)
+            if flag:
+                ep.flagged_at.append(rec.t)
+            if self.tracker.keep_steps:
+                ep.scores.append(verdict.scores)
+            self.stats.verdict(verdict, sent_ns)
+
+    # -- the loop ---------------------------------------------------------------------------------------
+    def run(self, should_stop=lambda: False, idle_exit_s: float | None = None) -> None:
+        last_status = last_data = time.monotonic()
+        while not should_stop():
+            got = self.sub.get(timeout_s=0.001 if self._pending else 0.1)
+            now = time.monotonic()
+            if got is not None:
+                last_data = now
+                self.handle(got)
+            if self._pending and (got is None or len(self._pending) >= self.cfg.batch):
+                self.flush()
+            if now - last_status >= self.cfg.status_every_s:
+                self.out(self.status_line())
+                last_status = now
+            if idle_exit_s is not None and got is None and now - last_data > idle_exit_s:
+                break
+        self.flush()
+
+    def status_line(self) -> str:
+        return self.stats.line(len(self.tracker.open), self.sub.rejects, self.sub.pending())
+
+    def close(self) -> None:
+        self.flush()
+        for pub in self._pubs.values():
+            pub.close()
+        self.sub.close()
+        self.token.undeclare()
