@@ -31,6 +31,8 @@ class LiveEpisode:
     steps: list[Step] = field(default_factory=list)  # kept only while recordings are on
     scores: list[dict[str, float]] = field(default_factory=list)  # likewise, one per verdict
     flagged_at: list[int] = field(default_factory=list)
+    blamed: list[int] = field(default_factory=list)  # attributed agent at each flagged step
+    compromised: int = -1  # from truth, when the detector subscribes to it
 
 
 class EpisodeTracker:

@@ -71,6 +71,9 @@ class DetectorService:
                 self._end(rec, got.key)
             elif isinstance(rec, Truth):
                 self.stats.truth(rec)
+                ep = self.tracker.open.get((rec.run, rec.episode))
+                if ep is not None:
+                    ep.compromised = rec.compromised
         except StepRejected as err:
             self.sub.reject(err.reason, got.key, str(err))
 
@@ -96,7 +99,7 @@ class DetectorService:
         if ep.flagged_at:
             self.stats.flagged_episodes += 1
             if self.recorder is not None:
-                self.recorder.record(ep, rec, self.models)
+                self.recorder.record(ep, rec, self.models, ep.compromised)
 
     # -- scoring ----------------------------------------------------------------------------------------
     def flush(self) -> None:
@@ -117,6 +120,7 @@ class DetectorService:
             self._pubs[rec.run].publish(verdict)
             if flag:
                 ep.flagged_at.append(rec.t)
+                ep.blamed.append(verdict.attributed)
             if self.tracker.keep_steps:
                 ep.scores.append(verdict.scores)
             self.stats.verdict(verdict, sent_ns)
@@ -140,7 +144,11 @@ class DetectorService:
         self.flush()
 
     def status_line(self) -> str:
-        return self.stats.line(len(self.tracker.open), self.sub.rejects, self.sub.pending())
+        line = self.stats.line(len(self.tracker.open), self.sub.rejects, self.sub.pending())
+        if self.recorder is not None:
+            line += f" | recordings {self.recorder.written}" + (
+                f", {self.recorder.skipped} over the per-minute cap" if self.recorder.skipped else "")
+        return line
 
     def close(self) -> None:
         self.flush()

@@ -25,14 +25,15 @@ from . import (
     detect_cmd,
     fit_cmd,
     generate_cmd,
+    inspect_cmd,
     router_cmd,
     score_cmd,
     synthetic,
     tap_cmd,
 )
 
-SUBCOMMANDS = (router_cmd, generate_cmd, tap_cmd, fit_cmd, score_cmd, detect_cmd, synthetic, demo, bench,
-               bench_streams)
+SUBCOMMANDS = (router_cmd, generate_cmd, tap_cmd, fit_cmd, score_cmd, detect_cmd, inspect_cmd, synthetic, demo,
+               bench, bench_streams)
 
 
 def build_parser() -> argparse.ArgumentParser:
