@@ -50,14 +50,13 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     from marlguard.generator.attacks import make_attack
     from marlguard.generator.rollout import RolloutConfig, rollout
-    from marlguard.generator.team import load_team
-    from marlguard.generator.teams_dir import shipped_team_path
+    from marlguard.generator.team import load_shipped, load_team
 
     if not args.out and not (args.publish or args.connect):
         print("marlguard generate: error: nothing to do; give --out FILE and/or --connect EP", file=sys.stderr)
         return 2
     try:
-        team = load_team(args.team or shipped_team_path(args.env))
+        team = load_team(args.team) if args.team else load_shipped(args.env)
         if team.env != args.env:
             raise ValueError(f"{args.team}: a {team.env} team cannot play {args.env}")
         attack = make_attack(args.attack, args.rate, args.setting, args.compromised)

@@ -1,0 +1,114 @@
+"""The live path with real processes: router, generator and detector(s), shipped team and model set."""
+
+from __future__ import annotations
+
+import subprocess
+from collections import Counter
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from marlguard.detector.inspect_rrd import read_recording
+from marlguard.streams import keys
+from marlguard.streams.records import Verdict
+from marlguard.streams.session import SessionSettings, session
+from marlguard.streams.subscribe import RecordSubscriber
+from tests.conftest import marlguard, stop
+
+
+def start_detector(router, *extra):
+    proc = subprocess.Popen(marlguard("detect", "--connect", router, "--env", "spread", "--status-every", "60", *extra),
+                            stderr=subprocess.PIPE, text=True)
+    line = proc.stderr.readline()
+    assert "ready" in line, line + proc.stderr.read()
+    return proc
+
+
+def generate(router, out, episodes=30, shards=1, rate=0.5):
+    res = subprocess.run(marlguard("generate", "--connect", router, "--env", "spread", "--episodes", str(episodes),
+                                   "--attack", "random", "--rate", str(rate), "--seed-range", "detector_test",
+                                   "--shards", str(shards), "--batch", "16", "--wait-detectors", "30",
+                                   "--out", str(out)), capture_output=True, text=True, timeout=180)
+    assert res.returncode == 0, res.stderr
+
+
+def collect_verdicts(sub, expected):
+    verdicts = []
+    while len(verdicts) < expected:
+        got = sub.get(timeout_s=20.0)
+        assert got is not None, f"{len(verdicts)} of {expected} verdicts arrived"
+        verdicts.append(got.record)
+    extra = sub.get(timeout_s=1.0)
+    assert extra is None, f"an extra verdict arrived: {extra.record}"
+    return verdicts
+
+
+@pytest.fixture
+def verdict_sub(router):
+    with session(SessionSettings(connect=[router])) as sess, \
+            RecordSubscriber(sess, [keys.env_keyexpr("spread", "verdict")], "test", "t") as sub:
+        yield sub
+
+
+def test_streaming_verdicts_equal_offline_scores_and_recordings_read_back(router, verdict_sub, tmp_path):
+    rrd = tmp_path / "rrd"
+    det = start_detector(router, "--truth", "--rerun-dir", str(rrd))
+    try:
+        generate(router, tmp_path / "run.parquet")
+        verdicts = collect_verdicts(verdict_sub, 30 * 25)
+    finally:
+        assert stop(det) == 0
+    assert all(isinstance(v, Verdict) for v in verdicts)
+    counts = Counter((v.run, v.episode, v.t) for v in verdicts)
+    assert len(counts) == 30 * 25 and set(counts.values()) == {1} and all(v.gap == 0 for v in verdicts)
+    res = subprocess.run(marlguard("score", str(tmp_path / "run.parquet"), "--out", str(tmp_path / "s.parquet"),
+                                   "--models", str(_shipped())), capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    offline = pq.read_table(tmp_path / "s.parquet").to_pydict()
+    live = {(v.run, v.episode, v.t): v for v in verdicts}
+    score_cols = [c for c in offline if c.startswith("score_")]
+    for k, key in enumerate(zip(offline["run"], offline["episode"], offline["t"], strict=True)):
+        v = live[key]
+        for col in score_cols:
+            assert abs(v.scores[col.removeprefix("score_")] - offline[col][k]) <= 1e-6
+        assert v.flag == offline["flag"][k]
+    flagged = {(v.run, v.episode) for v in verdicts if v.flag}
+    files = sorted(rrd.glob("*.rrd"))
+    assert flagged and len(files) == len(flagged)
+    summary = read_recording(files[0])
+    for entity in ("/map/agents", "/map/landmarks", "/scores/ensemble", "/scores/ensemble/threshold", "/log",
+                   "/actions/agent_0", "/episode", "/map/trails/agent_0"):
+        assert entity in summary.entities
+    assert summary.first_flag is not None and "compromised (truth) agent: 0" in summary.summary
+    res = subprocess.run(marlguard("inspect", str(rrd)), capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0 and res.stdout.count(".rrd:") == len(files)
+
+
+def test_two_workers_give_exactly_one_verdict_per_step(router, verdict_sub, tmp_path):
+    workers = [start_detector(router, "--worker", f"{i}/2", "--shards", "4") for i in range(2)]
+    try:
+        generate(router, tmp_path / "run.parquet", episodes=24, shards=4)
+        verdicts = collect_verdicts(verdict_sub, 24 * 25)
+    finally:
+        for w in workers:
+            assert stop(w) == 0
+    counts = Counter((v.run, v.episode, v.t) for v in verdicts)
+    assert len(counts) == 24 * 25 and set(counts.values()) == {1}
+    assert len({v.episode % 4 for v in verdicts}) == 4
+
+
+def _shipped():
+    from marlguard.detector.shipped import shipped_model_set_dir
+
+    return shipped_model_set_dir("spread")
+
+
+def test_verdict_scores_are_finite_and_named(router, verdict_sub, tmp_path):
+    det = start_detector(router)
+    try:
+        generate(router, tmp_path / "r.parquet", episodes=4, rate=0.0)
+        verdicts = collect_verdicts(verdict_sub, 4 * 25)
+    finally:
+        stop(det)
+    assert all(np.isfinite(list(v.scores.values())).all() and "ensemble" in v.scores for v in verdicts)
