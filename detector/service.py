@@ -57,6 +57,7 @@ class DetectorService:
         shards = keys.shards_of_worker(cfg.worker, cfg.n_workers, cfg.n_shards)
         self.token = alive.declare_detector(session, cfg.instance, cfg.env, cfg.n_shards, shards)
         self._pending: list = []
+        self._ending: list = []  # end records waiting for their episode's last verdicts
 
     # -- records ----------------------------------------------------------------------------------------
     def handle(self, got) -> None:
@@ -87,10 +88,14 @@ class DetectorService:
             self._pubs[rec.run] = RecordPublisher(self.session, self.cfg.env, rec.run, rec.n_shards, kinds=("verdict",))
 
     def _end(self, rec: End, key: str) -> None:
-        self.flush()  # the episode's last verdicts go out before it closes
-        ep = self.tracker.close(rec.run, rec.episode)
-        if ep is None:
+        """Queues the end: it is closed after the next flush, so the episode's last verdicts go out first
+        and a burst of ends does not break the micro-batch into small pieces."""
+        if (rec.run, rec.episode) not in self.tracker.open:
             raise StepRejected("no_begin", f"end of {rec.run}/{rec.episode}, which never began")
+        self._ending.append((rec, key))
+
+    def _close(self, rec: End, key: str) -> None:
+        ep = self.tracker.close(rec.run, rec.episode)
         missing = ep.missing + max(0, rec.n_steps - ep.next_t)
         if missing:
             self.stats.incomplete += 1
@@ -103,9 +108,14 @@ class DetectorService:
 
     # -- scoring ----------------------------------------------------------------------------------------
     def flush(self) -> None:
-        if not self._pending:
-            return
-        batch, self._pending = self._pending, []
+        if self._pending:
+            self._score(self._pending)
+            self._pending = []
+        ending, self._ending = self._ending, []
+        for rec, key in ending:
+            self._close(rec, key)
+
+    def _score(self, batch: list) -> None:
         x = np.stack([b[2] for b in batch])
         mask = np.stack([b[3] for b in batch])
         scores = self.models.scores(x, mask)
@@ -129,12 +139,12 @@ class DetectorService:
     def run(self, should_stop=lambda: False, idle_exit_s: float | None = None) -> None:
         last_status = last_data = time.monotonic()
         while not should_stop():
-            got = self.sub.get(timeout_s=0.001 if self._pending else 0.1)
+            got = self.sub.get(timeout_s=0.001 if self._pending or self._ending else 0.1)
             now = time.monotonic()
             if got is not None:
                 last_data = now
                 self.handle(got)
-            if self._pending and (got is None or len(self._pending) >= self.cfg.batch):
+            if (self._pending or self._ending) and (got is None or len(self._pending) >= self.cfg.batch):
                 self.flush()
             if now - last_status >= self.cfg.status_every_s:
                 self.out(self.status_line())
