@@ -44,15 +44,17 @@ class DetectorService:
         self.spec = env_spec(cfg.env)
         if models.env != cfg.env:
             raise ValueError(f"model set {models.id} is for {models.env}, not {cfg.env}")
-        kinds = ("begin", "step", "end") + (("truth",) if cfg.truth else ())
+        kinds = {"begin", "step", "end"} | ({"truth"} if cfg.truth else set())
+        # One subscriber per shard over every kind: an episode's begin, steps and end must arrive in the
+        # order they were sent, and Zenoh orders only what one subscriber receives.
         if cfg.n_workers == 1:
-            exprs = [keys.env_keyexpr(cfg.env, k) for k in kinds]
+            exprs = [keys.env_keyexpr(cfg.env)]
         else:
-            exprs = [e for k in kinds for e in keys.worker_keyexprs(cfg.env, cfg.worker, cfg.n_workers, cfg.n_shards, (k,))]
+            exprs = keys.worker_keyexprs(cfg.env, cfg.worker, cfg.n_workers, cfg.n_shards)
         self.tracker = EpisodeTracker(self.spec, models.window, keep_steps=cfg.keep_steps or recorder is not None)
         self.stats = LiveStats()
         self.warned_teams: set[str] = set()
-        self.sub = RecordSubscriber(session, exprs, "detector", cfg.instance)
+        self.sub = RecordSubscriber(session, exprs, "detector", cfg.instance, kinds=kinds)
         self._pubs: dict[str, RecordPublisher] = {}
         shards = keys.shards_of_worker(cfg.worker, cfg.n_workers, cfg.n_shards)
         self.token = alive.declare_detector(session, cfg.instance, cfg.env, cfg.n_shards, shards)

@@ -74,13 +74,14 @@ def shards_of_worker(worker: int, n_workers: int, n_shards: int) -> list[int]:
     return [s for s in range(n_shards) if s % n_workers == worker]
 
 
-def worker_keyexprs(env: str, worker: int, n_workers: int, n_shards: int, kinds=GENERATOR_KINDS) -> list[str]:
-    """Key expressions a detector worker subscribes to: its shards, any run, the given kinds."""
+def worker_keyexprs(env: str, worker: int, n_workers: int, n_shards: int, kind: str = "*") -> list[str]:
+    """Key expressions a detector worker subscribes to: one per owned shard, any run, one kind or all.
+
+    All kinds under one expression per shard keep an episode's records in their order (see subscribe.py).
+    """
     if env not in ENVS:
         raise ValueError(f"unknown environment {env!r}; known: {', '.join(ENVS)}")
-    kind = kinds[0] if len(kinds) == 1 else "*"
-    exprs = [f"{ROOT}/{env}/{s}/*/{kind}" for s in shards_of_worker(worker, n_workers, n_shards)]
-    return exprs
+    return [f"{ROOT}/{env}/{s}/*/{kind}" for s in shards_of_worker(worker, n_workers, n_shards)]
 
 
 def env_keyexpr(env: str = "*", kind: str = "*") -> str:

@@ -35,15 +35,20 @@ class RecordSubscriber:
     """Decoding subscriber over one or more key expressions; iterate with :meth:`get`.
 
     The Zenoh callback only enqueues the payload; :meth:`get` decodes it in the consumer's thread, so
-    rejects are counted as the consumer reaches them. Use as a
+    rejects are counted as the consumer reaches them. zenoh-python runs each subscriber's callback on a
+    thread of its own, so records of *different* subscribers reach the queue in any order: subscribe to
+    everything that must stay in order (an episode's begin, steps and end) with one key expression, and
+    narrow it with ``kinds`` (checked on the key, before any decoding). Use as a
     context manager or call :meth:`close` (Zenoh callback threads are not daemons).
     """
 
     def __init__(self, session: zenoh.Session, keyexprs: list[str], component: str, instance: str,
-                 max_pending: int = 200_000):
+                 max_pending: int = 200_000, kinds: set[str] | None = None):
         self.session, self.component, self.instance = session, component, instance
         self.rejects: Counter[str] = Counter()
+        self.ignored: Counter[str] = Counter()  # other kinds on the same keys (``kinds``), not inputs
         self.received = 0
+        self.kinds = kinds
         self.max_pending = max_pending
         self._closed = False
         # A deque with an event, not queue.Queue: appends and pops are atomic under the GIL and cost a
@@ -57,11 +62,17 @@ class RecordSubscriber:
     def _on_sample(self, sample: zenoh.Sample) -> None:
         # Runs on Zenoh's thread: take the bytes and go. Decoding happens in the consumer's thread, which
         # measured 2x faster than decoding here (fewer GIL hand-overs per record).
+        key = str(sample.key_expr)
+        if self.kinds is not None:
+            kind = key[key.rfind("/") + 1 :]
+            if kind not in self.kinds:
+                self.ignored[kind] += 1
+                return
         while len(self._queue) >= self.max_pending and not self._closed:
             # Backpressure: holding Zenoh's thread stops reading the socket, so a BLOCK publisher waits
             # instead of this process growing without bound.
             time.sleep(0.001)
-        self._queue.append((sample.payload.to_bytes(), str(sample.key_expr), sample.attachment, time.time_ns()))
+        self._queue.append((sample.payload.to_bytes(), key, sample.attachment, time.time_ns()))
         self._ready.set()
 
     def _decode(self, raw) -> Received | None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -15,8 +16,11 @@ from tests.conftest import REPO
 
 @pytest.mark.slow
 def test_wheel_layout_and_import(tmp_path):
+    # build from a copy: setuptools leaves build/ and *.egg-info in the source tree
+    src = tmp_path / "src"
+    shutil.copytree(REPO, src, ignore=shutil.ignore_patterns(".venv", ".git", "build", "*.egg-info", "__pycache__", "out"))
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "--no-build-isolation",
-                    "-w", str(tmp_path), str(REPO)], check=True, timeout=300)
+                    "-w", str(tmp_path), str(src)], check=True, timeout=300)
     wheel = next(tmp_path.glob("marlguard-*.whl"))
     names = zipfile.ZipFile(wheel).namelist()
     tops = {n.split("/")[0] for n in names}

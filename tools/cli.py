@@ -30,9 +30,10 @@ from . import (
     score_cmd,
     synthetic,
     tap_cmd,
+    train_cmd,
 )
 
-SUBCOMMANDS = (router_cmd, generate_cmd, tap_cmd, fit_cmd, score_cmd, detect_cmd, inspect_cmd, synthetic, demo,
+SUBCOMMANDS = (router_cmd, train_cmd, generate_cmd, tap_cmd, fit_cmd, score_cmd, detect_cmd, inspect_cmd, synthetic, demo,
                bench, bench_streams)
 
 
