@@ -42,7 +42,7 @@ def run(args) -> int:
     with session(router_settings(args.listen)):
         print(f"demo: router listening on {args.listen}", flush=True)
         detect = ("detect", "--connect", args.listen, "--env", args.env, "--truth", "--rerun-dir", str(rec_dir),
-                  "--shards", "2", "--status-every", "5")
+                  "--shards", "2", "--status-every", "5", "--idle-exit", "3")
         client = SessionSettings(mode="client", connect=[args.listen])
         with session(client) as sess, child(*detect) as detector:
             exprs = [keys.env_keyexpr(args.env, "verdict"), keys.env_keyexpr(args.env, "truth")]
@@ -51,8 +51,7 @@ def run(args) -> int:
                 tally = _collect(sub, len(RUNS) * args.episodes * 25, procs, detector, args.timeout)
                 for p in procs:
                     p.wait(timeout=30)
-            detector.terminate()
-            detector.wait(timeout=30)
+            detector.wait(timeout=60)  # it exits once the stream is idle, after closing every episode
     _summary(tally, rec_dir, time.perf_counter() - t0)
     return 0 if tally["verdicts"] == len(RUNS) * args.episodes * 25 else 1
 
@@ -62,7 +61,7 @@ def _generator(args, attack: str, rate: float, k: int) -> subprocess.Popen:
 
     cmd = marlguard_cmd("generate", "--connect", args.listen, "--env", args.env, "--episodes", str(args.episodes),
                         "--attack", attack, "--rate", str(rate), "--seed-range", "demo", "--seed",
-                        str(9_000_000 + 10_000 * k), "--shards", "2", "--batch", "8", "--steps-per-s", "1500",
+                        str(9_000_000 + 10_000 * k), "--shards", "2", "--batch", "8", "--steps-per-s", "500",
                         "--wait-detectors", "60")
     return subprocess.Popen(cmd, stderr=subprocess.DEVNULL)
 
