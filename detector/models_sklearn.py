@@ -32,9 +32,13 @@ TRUSTED = [
 
 
 def flatten(norm: Normalizer, x: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """(R, W*D + W): normalised window rows (padding zero) followed by the mask."""
+    """(R, W*D + W) float64: normalised window rows (padding zero) followed by the mask.
+
+    float64, because sklearn's float32 kernels round differently with the batch size, and a window must
+    score the same alone as in a batch.
+    """
     z = norm.transform(x, mask)
-    return np.concatenate([z.reshape(len(z), -1), mask], axis=1)
+    return np.concatenate([z.reshape(len(z), -1), mask], axis=1).astype(np.float64)
 
 
 class FlatSklearn(Detector):

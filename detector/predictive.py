@@ -53,10 +53,15 @@ class PredictiveLSTM(TorchDetector):
         return _PredictiveNet(self.n_obs + 1, self.hidden, self.spec_.n_agents)
 
     def _split(self, x, mask):
-        """(observation windows as a sequence, the actions at t (R, N, 5))."""
+        """(observation windows as a sequence, the actions at t as distributions (R, N, 5)).
+
+        Executed vectors are normalised to sum to one: one-hot and softmax actions are unchanged, and a
+        team that executes a scaled vector (deception's min(1, 2 pi)) is compared on the same footing.
+        """
         obs = x[..., : self.n_obs]
-        actions = x[:, -1, self.n_obs :].reshape(len(x), self.spec_.n_agents, ACTION_DIM)
-        return as_sequence(self.norm_, obs, mask), torch.from_numpy(np.ascontiguousarray(actions))
+        actions = x[:, -1, self.n_obs :].reshape(len(x), self.spec_.n_agents, ACTION_DIM).astype(np.float64)
+        actions /= np.maximum(actions.sum(-1, keepdims=True), EPS)
+        return as_sequence(self.norm_, obs, mask), torch.from_numpy(actions.astype(np.float32))
 
     def _fit(self, x, mask, y, clean) -> None:
         x, mask = x[clean], mask[clean]

@@ -60,5 +60,5 @@ class Critic(nn.Module):
 @torch.no_grad()
 def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:
     """theta' <- tau theta + (1 - tau) theta'  (Polyak averaging of the target network)."""
-    for pt, ps in zip(target.parameters(), source.parameters()):
+    for pt, ps in zip(target.parameters(), source.parameters(), strict=True):
         pt.mul_(1.0 - tau).add_(ps, alpha=tau)

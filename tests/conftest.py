@@ -11,6 +11,11 @@ import time
 from pathlib import Path
 
 import pytest
+import torch
+
+# One torch thread, as every marlguard command uses: in-process results then match the commands' and
+# do not depend on how busy the machine is.
+torch.set_num_threads(1)
 
 REPO = Path(__file__).resolve().parents[1]
 

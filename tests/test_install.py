@@ -26,7 +26,8 @@ def test_wheel_layout_and_import(tmp_path):
     tops = {n.split("/")[0] for n in names}
     assert {t for t in tops if not t.endswith(".dist-info")} == {"marlguard"}
     for module in ("streams/codec.py", "streams/SCHEMA.md", "generator/__init__.py", "detector/__init__.py",
-                   "tools/cli.py"):
+                   "tools/cli.py", "generator/teams/spread/team.pt", "generator/teams/deception/manifest.json",
+                   "detector/model_sets/spread/manifest.json", "detector/model_sets/deception/ensemble/binary/weights.pt"):
         assert f"marlguard/{module}" in names, module
     site = tmp_path / "site"
     zipfile.ZipFile(wheel).extractall(site)

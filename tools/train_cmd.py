@@ -13,14 +13,18 @@ from dataclasses import fields
 # Per-environment defaults that differ from TrainConfig's (chosen by measurement; see the shipped manifests).
 ENV_DEFAULTS: dict[str, dict] = {
     "spread": {},
-    "deception": {},
+    # "soft" execution caps |u_x| + |u_y| at 5, which keeps coop_dist above 0.163 even for a scripted
+    # nearest-agent rule (0.165); a gain of 2 lets the team push diagonally at full force.
+    "deception": {"action_gain": 2.0, "episodes": 72_000},
 }
 
 _HELP = """\
 Train a MADDPG team (Lowe et al. 2017) for `spread` (cooperative navigation, 3 agents) or `deception`
 (physical deception, 2 good agents + the adversary, which is trained too) on marlguard's vectorised numpy twin
-of mpe2. Policies are softmaxes over the 5 action primitives; the probability vector is executed as mpe2's
-continuous action. Agents of one role share an actor and a centralised critic. Progress lines report the
+of mpe2. Policies are softmaxes pi(a|o) over the 5 action primitives; the executed continuous action is
+min(1, gain * pi) (gain 1 for spread: the probability vector itself; gain 2 for deception, so a team can push
+diagonally at full force). Agents of one role share an actor and a centralised critic; TD3 twin critics,
+5-step returns and rotation/reflection/landmark-relabelling augmentation of replayed rows (see --set). Progress lines report the
 validation metrics; the best checkpoint (by validation) is kept, evaluated on 1000 episodes of the
 team_evaluation seed range, and written to OUT/team.pt with OUT/manifest.json (command, seed, episodes,
 updates, wall time, metrics, sha256 = the team id). Uses one torch thread.
