@@ -77,7 +77,8 @@ def test_detector_conformance(name, data, tmp_path):
     assert scores.shape == (len(test),) and scores.dtype == np.float64 and np.isfinite(scores).all()
     # batch == one by one
     one_by_one = np.concatenate([model.score(test.x[k:k + 1], test.mask[k:k + 1]) for k in range(0, 50)])
-    np.testing.assert_allclose(one_by_one, scores[:50], rtol=1e-6, atol=1e-6)
+    # float32 networks: a window alone and in a batch agree to float32 rounding (logits of ~10 differ by ~2e-6)
+    np.testing.assert_allclose(one_by_one, scores[:50], rtol=1e-5, atol=1e-5)
     # seeded fits are reproducible
     np.testing.assert_array_equal(make(cls, env).fit(x, mask, y, from_clean).score(test.x, test.mask), scores)
     # save / load round trip, threshold included
