@@ -110,16 +110,21 @@ class Detector:
         return folder
 
 
+def read_json(folder: Path, name: str, what: str) -> dict:
+    """``folder/name`` parsed, or ModelLoadError naming the file."""
+    path = folder / name
+    if not path.is_file():
+        raise ModelLoadError(f"{folder}: no {name} (not a saved marlguard {what})")
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as err:
+        raise ModelLoadError(f"{path}: not readable JSON ({err})") from None
+
+
 def load_model(folder) -> Detector:
     """A saved model, checked; ModelLoadError ``"<folder>: <problem>"`` otherwise."""
     folder = Path(folder)
-    meta_path = folder / "model.json"
-    if not meta_path.is_file():
-        raise ModelLoadError(f"{folder}: no model.json (not a saved marlguard model)")
-    try:
-        meta = json.loads(meta_path.read_text())
-    except (OSError, ValueError) as err:
-        raise ModelLoadError(f"{meta_path}: not readable JSON ({err})") from None
+    meta = read_json(folder, "model.json", "model")
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         raise ModelLoadError(f"{folder}: format {meta.get('format') if isinstance(meta, dict) else None!r}, expected {FORMAT!r}")
     cls = REGISTRY.get(meta.get("name"))

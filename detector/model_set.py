@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .base import Detector, ModelLoadError, load_model
+from .base import Detector, ModelLoadError, load_model, read_json
 from .sequential import Cusum
 
 FORMAT = "marlguard-model-set/1"
@@ -80,14 +80,8 @@ class ModelSet:
 def load_model_set(folder, models: list[str] | None = None) -> ModelSet:
     """Loads (a subset of) a model set, verifying every file's checksum."""
     folder = Path(folder)
-    path = folder / "manifest.json"
-    if not path.is_file():
-        raise ModelLoadError(f"{folder}: no manifest.json (not a marlguard model set)")
-    try:
-        manifest = json.loads(path.read_text())
-    except ValueError as err:
-        raise ModelLoadError(f"{path}: not readable JSON ({err})") from None
-    if manifest.get("format") != FORMAT:
+    manifest = read_json(folder, "manifest.json", "model set")
+    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
         raise ModelLoadError(f"{folder}: format {manifest.get('format')!r}, expected {FORMAT!r}")
     actual = _digest(folder)
     for name, digest in manifest["files"].items():
