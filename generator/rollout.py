@@ -31,6 +31,8 @@ class TeamLike(Protocol):
 
     def act(self, obs: list[np.ndarray]) -> np.ndarray: ...  # executed: (B, N, 5) float32 in [0, 1]
 
+    def policy(self, obs: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]: ...  # (probs, act) at once
+
 
 @dataclass
 class RolloutConfig:
@@ -74,7 +76,8 @@ def run_batch(team: TeamLike, attack: Attack, cfg: RolloutConfig, ids: np.ndarra
     for t in range(t_len):
         agent_pos[:, t], landmark_pos[:, t], target = world.positions()
         current = world.obs
-        probs, executed = team.probs(current), np.array(team.act(current), dtype=np.float32)
+        probs, executed = team.policy(current)
+        executed = np.array(executed, dtype=np.float32)  # a copy the attack may write into
         fire, override = attack.decide(StepView(t, current, probs, executed))
         executed[fire, m] = override[fire]
         overridden[:, t] = fire

@@ -110,6 +110,11 @@ class Team:
         """(B, N, 5) float32 executed actions in [0, 1]: min(1, k pi) (k = 1, "soft": pi itself)."""
         return self._execute(self.probs(obs_list))
 
+    def policy(self, obs_list) -> tuple[np.ndarray, np.ndarray]:
+        """(pi(a|o), executed action) from one forward pass: what a rollout needs every step."""
+        p = self.probs(obs_list)
+        return p, self._execute(p)
+
     @torch.no_grad()
     def agent_act(self, i: int, obs_i) -> np.ndarray:
         """Agent i's executed action (5,) for one observation: the per-agent batch-1 call of a plain loop."""
