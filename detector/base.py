@@ -61,6 +61,10 @@ class Detector:
         self._check_fitted()
         return np.asarray(self._score(np.asarray(x, np.float32), np.asarray(mask, np.float32)), np.float64)
 
+    def score_and_attribute(self, x: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """(scores, the blamed agent per window or None): models that attribute do both in one pass."""
+        return self.score(x, mask), None
+
     def calibrate(self, x_clean: np.ndarray, mask_clean: np.ndarray, fpr: float = 0.01) -> Detector:
         """threshold_ = the (1 - fpr) quantile of scores on clean validation windows."""
         self.threshold_ = float(np.quantile(self.score(x_clean, mask_clean), 1.0 - fpr, method="higher"))

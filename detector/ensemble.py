@@ -62,8 +62,12 @@ class Ensemble(Detector):
     def _score(self, x, mask) -> np.ndarray:
         return np.maximum(*self.components(x, mask))
 
-    def attribute(self, x, mask) -> np.ndarray:
-        return self.predictive_.attribute(x, mask)
+    def score_and_attribute(self, x, mask) -> tuple[np.ndarray, np.ndarray]:
+        """The ensemble score and the predictive LSTM's blamed agent from one pass of each component."""
+        self._check_fitted()
+        surprise, blamed = self.predictive_.score_and_attribute(x, mask)
+        binary = percentile(self.binary_.score(x, mask), self.ref_binary_)
+        return np.maximum(binary, percentile(surprise, self.ref_predictive_)), blamed
 
     def calibrate(self, x_clean, mask_clean, fpr: float = 0.01) -> Ensemble:
         self._reference(np.asarray(x_clean, np.float32), np.asarray(mask_clean, np.float32))

@@ -48,7 +48,18 @@ class ModelSet:
         return "ensemble" if "ensemble" in self.models else next(iter(self.models))
 
     def scores(self, x: np.ndarray, mask: np.ndarray) -> dict[str, np.ndarray]:
-        return {name: m.score(x, mask) for name, m in self.models.items()}
+        return self.score_all(x, mask)[0]
+
+    def score_all(self, x: np.ndarray, mask: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray | None]:
+        """Every model's scores, and the primary model's blamed agent per window (None if it names none),
+        each model run once."""
+        out, blamed = {}, None
+        for name, model in self.models.items():
+            if name == self.primary:
+                out[name], blamed = model.score_and_attribute(x, mask)
+            else:
+                out[name] = model.score(x, mask)
+        return out, blamed
 
     def flags(self, scores: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         return {name: scores[name] > self.models[name].threshold_ for name in scores}

@@ -87,6 +87,7 @@ class PredictiveLSTM(TorchDetector):
     def _score(self, x, mask) -> np.ndarray:
         return self.surprises(x, mask).max(axis=1)
 
-    def attribute(self, x, mask) -> np.ndarray:
-        """The agent whose action surprised the model most, per window."""
-        return self.surprises(x, mask).argmax(axis=1)
+    def score_and_attribute(self, x, mask) -> tuple[np.ndarray, np.ndarray]:
+        """(max_i surprise_i, argmax_i surprise_i): the score and the agent whose action surprised most."""
+        s = self.surprises(x, mask)
+        return s.max(axis=1), s.argmax(axis=1)

@@ -23,13 +23,16 @@ def score_dataset(ds: Dataset, ms: ModelSet, bar=None) -> tuple[dict, dict, np.n
     """(scores per model, flags per model, attributed agent per row or None, windows), rows in file order."""
     w = windows_of(ds, ms.window)
     scores = {name: np.empty(len(w)) for name in ms.models}
-    attributed = np.full(len(w), -1, np.int64) if hasattr(ms.models[ms.primary], "attribute") else None
+    attributed = None
     for start in range(0, len(w), CHUNK):
         x, mask = w.x[start:start + CHUNK], w.mask[start:start + CHUNK]
-        for name, model in ms.models.items():
-            scores[name][start:start + len(x)] = model.score(x, mask)
-        if attributed is not None:
-            attributed[start:start + len(x)] = ms.models[ms.primary].attribute(x, mask)
+        part, blamed = ms.score_all(x, mask)
+        for name in ms.models:
+            scores[name][start:start + len(x)] = part[name]
+        if blamed is not None:
+            if attributed is None:
+                attributed = np.full(len(w), -1, np.int64)
+            attributed[start:start + len(x)] = blamed
         if bar is not None:
             bar.update(len(x))
     return scores, ms.flags(scores), attributed, w

@@ -120,10 +120,10 @@ class DetectorService:
     def _score(self, batch: list) -> None:
         x = np.stack([b[2] for b in batch])
         mask = np.stack([b[3] for b in batch])
-        scores = self.models.scores(x, mask)
+        scores, blamed = self.models.score_all(x, mask)
         flags = self.models.flags(scores)[self.models.primary]
-        primary = self.models.models[self.models.primary]
-        blamed = primary.attribute(x, mask) if hasattr(primary, "attribute") else np.full(len(batch), -1)
+        if blamed is None:
+            blamed = np.full(len(batch), -1)
         names = list(scores)
         for k, (ep, rec, _, _, gap, sent_ns) in enumerate(batch):
             flag = bool(flags[k])
