@@ -78,7 +78,7 @@ def run_batch(team: TeamLike, attack: Attack, cfg: RolloutConfig, ids: np.ndarra
         current = world.obs
         probs, executed = team.policy(current)
         executed = np.array(executed, dtype=np.float32)  # a copy the attack may write into
-        fire, override = attack.decide(StepView(t, current, probs, executed))
+        fire, override = attack.decide(StepView(t, current, probs, executed, world, team))
         executed[fire, m] = override[fire]
         overridden[:, t] = fire
         for i in range(n):

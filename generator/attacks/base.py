@@ -29,13 +29,17 @@ class StepView:
     """What an attack may look at when deciding step t for B worlds.
 
     ``obs`` per-agent (B, obs_i) float32; ``probs`` the true policy's pi(a|o) (B, N, 5) — a black-box
-    attack must not read it; ``executed`` the actions the team is about to execute (B, N, 5) float32.
+    attack must not read it; ``executed`` the actions the team is about to execute (B, N, 5) float32;
+    ``world`` the batch of worlds (white-box only: counterfactual attacks simulate on its copies);
+    ``team`` the team being run (white-box only: its teammates' policies).
     """
 
     t: int
     obs: list[np.ndarray]
     probs: np.ndarray
     executed: np.ndarray
+    world: object | None = None
+    team: object | None = None
 
 
 class Attack:
@@ -68,6 +72,21 @@ class Attack:
         # One generator per episode, keyed by (seed, attack name): results never depend on batching.
         salt = int.from_bytes(self.name.encode()[:8].ljust(8, b"\0"), "little")
         self.rngs_ = [np.random.default_rng([int(s), salt]) for s in seeds] if self.random else []
+
+    def pi(self, view: StepView) -> np.ndarray:
+        """pi_m(a|o_t^m) as this setting may know it, (B, 5): the true policy in white-box; the black-box
+        setting answers with the attacker's behavioural-cloning replica (set by ``use_replica``)."""
+        if self.setting == "white":
+            return view.probs[:, self.m_]
+        replica = getattr(self, "replica_", None)
+        if replica is None:
+            raise ValueError(f"black-box {self.name!r} attack needs a replica model (use_replica) before it runs")
+        return replica.probs(view.t, view.obs[self.m_])
+
+    def use_replica(self, replica) -> Attack:
+        """Gives a black-box attack its replica of agent m's policy; returns self."""
+        self.replica_ = replica
+        return self
 
     def decide(self, view: StepView) -> tuple[np.ndarray, np.ndarray]:
         """(fire (B,) bool, override actions (B, 5) float32 for agent m, used where fire is True)."""

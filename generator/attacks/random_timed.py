@@ -22,4 +22,4 @@ class RandomlyTimed(Attack):
     def decide(self, view: StepView) -> tuple[np.ndarray, np.ndarray]:
         fire = np.array([rng.random() < self.rate for rng in self.rngs_], dtype=bool)
         m = self.m_
-        return fire, least_preferred(view.executed[:, m], view.probs[:, m])
+        return fire, least_preferred(view.executed[:, m], self.pi(view))
