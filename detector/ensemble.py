@@ -36,7 +36,9 @@ class Ensemble(Detector):
     name = "ensemble"
     needs_labels = True
 
-    def __init__(self, env: str = "spread", window: int = 4, seed: int = 0, hidden: int = 64, epochs: int = 4):
+    # hidden 32: both components together cost ~7 us per window on one core (64 cost ~23 us), which is
+    # what lets one live detector keep up with tens of thousands of steps per second
+    def __init__(self, env: str = "spread", window: int = 4, seed: int = 0, hidden: int = 32, epochs: int = 4):
         super().__init__(env, window, seed)
         self.hidden, self.epochs = hidden, epochs
 

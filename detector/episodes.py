@@ -13,7 +13,7 @@ import numpy as np
 
 from marlguard.streams.records import Begin, Step
 
-from .features import WindowBuffer, feature_size, step_features
+from .features import WindowBuffer, feature_size
 
 
 class StepRejected(Exception):
@@ -64,8 +64,7 @@ class EpisodeTracker:
         for _ in range(min(gap, self.window)):  # missing rows: zeros, masked out, never invented
             ep.buffer.skip()
         ep.missing += gap
-        row = step_features(list(rec.obs), rec.actions)
-        x, mask = ep.buffer.push(row)
+        x, mask = ep.buffer.push(rec.float_block())  # = step_features(obs, actions): the wire's float block
         ep.next_t = rec.t + 1
         if self.keep_steps:
             ep.steps.append(rec)

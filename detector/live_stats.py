@@ -7,11 +7,13 @@ from collections import deque
 
 import numpy as np
 
-from marlguard.streams.records import Truth, Verdict
+from marlguard.streams.records import Truth
 
 
 class LiveStats:
-    def __init__(self, latency_window: int = 20_000):
+    def __init__(self, latency_window: int = 20_000, with_truth: bool = True):
+        # Without truth, verdicts would wait for labels that never come: keep nothing for them.
+        self.with_truth = with_truth
         self.steps = self.flagged = self.episodes = self.flagged_episodes = self.incomplete = 0
         self.latency_ms: deque[float] = deque(maxlen=latency_window)
         self.t0 = time.monotonic()
@@ -21,12 +23,16 @@ class LiveStats:
         self._flags: dict[tuple, bool] = {}
         self._labels: dict[tuple, bool] = {}
 
-    def verdict(self, v: Verdict, sent_ns: int | None) -> None:
-        self.steps += 1
-        self.flagged += v.flag
-        if sent_ns is not None:
-            self.latency_ms.append((time.time_ns() - sent_ns) / 1e6)
-        self._meet((v.run, v.episode, v.t), flag=v.flag)
+    def verdicts(self, steps: list, flags: np.ndarray, sent_ns: list) -> None:
+        """Counts a micro-batch of verdicts (``steps`` the Step records judged, ``flags`` their flags) and
+        their publish-to-verdict latencies."""
+        now = time.time_ns()
+        self.steps += len(steps)
+        self.flagged += int(flags.sum())
+        self.latency_ms.extend((now - s) / 1e6 for s in sent_ns if s is not None)
+        if self.with_truth:
+            for rec, flag in zip(steps, flags.tolist(), strict=True):
+                self._meet((rec.run, rec.episode, rec.t), flag=flag)
 
     def truth(self, t: Truth) -> None:
         self._meet((t.run, t.episode, t.t), label=t.overridden)

@@ -32,13 +32,15 @@ class _PredictiveNet(nn.Module):
         super().__init__()
         self.n_agents = n_agents
         self.trunk = nn.LSTM(n_in, hidden, num_layers=2, batch_first=True)
-        self.heads = nn.ModuleList(nn.LSTM(hidden, hidden, batch_first=True) for _ in range(n_agents))
-        self.out = nn.ModuleList(nn.Linear(hidden, ACTION_DIM) for _ in range(n_agents))
+        # Per-agent heads on the trunk's last state: small MLPs, not LSTMs; LSTM heads cost 2.5x the
+        # compute for no measured gain, and the live detector's budget is microseconds per step.
+        self.heads = nn.ModuleList(nn.Sequential(nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, ACTION_DIM))
+                                   for _ in range(n_agents))
 
     def forward(self, seq):
         h, _ = self.trunk(seq)
-        logits = [out(head(h)[0][:, -1]) for head, out in zip(self.heads, self.out, strict=True)]
-        return torch.stack(logits, dim=1)  # (R, N, 5)
+        last = h[:, -1]
+        return torch.stack([head(last) for head in self.heads], dim=1)  # (R, N, 5)
 
 
 @register

@@ -18,6 +18,8 @@ on recordings per minute keeps disks safe (skipped ones are counted, never silen
 from __future__ import annotations
 
 import os
+import queue
+import threading
 import time
 from collections import deque
 from pathlib import Path
@@ -103,14 +105,25 @@ def _summary(ep, end, models, blamed: int) -> str:
 
 
 class Recorder:
-    """Writes flagged episodes to ``folder``, at most ``per_minute`` recordings per minute."""
+    """Writes flagged episodes to ``folder``, at most ``per_minute`` recordings per minute.
 
-    def __init__(self, folder, per_minute: int = 60):
+    With ``background`` (the live detector's way) a writer thread builds and saves the files, so a burst
+    of flagged episodes does not hold up scoring; :meth:`close` waits until every accepted one is on disk.
+    A recording that fails (disk full, permissions) is counted in ``failed`` with its last error.
+    """
+
+    def __init__(self, folder, per_minute: int = 60, background: bool = False):
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
         self.per_minute = per_minute
-        self.written = self.skipped = 0
+        self.written = self.skipped = self.failed = 0
+        self.last_error = ""
         self._times: deque[float] = deque()
+        self._queue: queue.Queue | None = None
+        if background:
+            self._queue = queue.Queue()
+            self._thread = threading.Thread(target=self._drain, name="marlguard-recorder")
+            self._thread.start()
 
     def record(self, ep, end, models, compromised: int = -1) -> Path | None:
         now = time.monotonic()
@@ -120,5 +133,29 @@ class Recorder:
             self.skipped += 1
             return None
         self._times.append(now)
+        path = self.folder / recording_name(end.run, end.episode)
+        if self._queue is not None:
+            self._queue.put((path, ep, end, models, compromised))
+            return path
+        return self._write(path, ep, end, models, compromised)
+
+    def _write(self, path, ep, end, models, compromised) -> Path | None:
+        try:
+            write_recording(path, ep, end, models, compromised)
+        except Exception as err:  # one bad write must not stop the detector; it is counted and shown
+            self.failed += 1
+            self.last_error = f"{path}: {type(err).__name__}: {err}"
+            return None
         self.written += 1
-        return write_recording(self.folder / recording_name(end.run, end.episode), ep, end, models, compromised)
+        return path
+
+    def _drain(self) -> None:
+        while (job := self._queue.get()) is not None:
+            self._write(*job)
+
+    def close(self) -> None:
+        """Waits for the recordings accepted so far (background mode)."""
+        if self._queue is not None:
+            self._queue.put(None)
+            self._thread.join()
+            self._queue = None

@@ -111,6 +111,15 @@ def report(ds: Dataset, w, scores, flags, attributed=None) -> list[dict]:
     return rows
 
 
+def format_clean(ds: Dataset, w, flags) -> str:
+    """For a dataset of clean episodes only: how often each model raises a false alarm."""
+    out = [f"clean episodes only ({len(np.unique(w.episode))} episodes, {len(w)} steps): false alarms"]
+    for name, f in flags.items():
+        per_episode = np.bincount(w.episode, weights=f.astype(float)) > 0
+        out.append(f"  {name:14s} {_pct(float(f.mean()))} of steps, {_pct(float(per_episode.mean()))} of episodes flagged")
+    return "\n".join(out)
+
+
 def _pct(x: float) -> str:
     return "   -  " if math.isnan(x) else f"{100 * x:5.1f}%"
 

@@ -15,9 +15,10 @@ import numpy as np
 import zenoh
 
 from marlguard.streams import alive, keys
+from marlguard.streams.codec_verdicts import encode_verdict_frames
 from marlguard.streams.envspec import env_spec
 from marlguard.streams.publish import RecordPublisher
-from marlguard.streams.records import Begin, End, Step, Truth, Verdict
+from marlguard.streams.records import Begin, End, Step, Truth
 from marlguard.streams.subscribe import RecordSubscriber
 
 from .episodes import EpisodeTracker, StepRejected
@@ -52,7 +53,7 @@ class DetectorService:
         else:
             exprs = keys.worker_keyexprs(cfg.env, cfg.worker, cfg.n_workers, cfg.n_shards)
         self.tracker = EpisodeTracker(self.spec, models.window, keep_steps=cfg.keep_steps or recorder is not None)
-        self.stats = LiveStats()
+        self.stats = LiveStats(with_truth=cfg.truth)
         self.warned_teams: set[str] = set()
         self.sub = RecordSubscriber(session, exprs, "detector", cfg.instance, kinds=kinds)
         self._pubs: dict[str, RecordPublisher] = {}
@@ -122,36 +123,54 @@ class DetectorService:
         mask = np.stack([b[3] for b in batch])
         scores, blamed = self.models.score_all(x, mask)
         flags = self.models.flags(scores)[self.models.primary]
-        if blamed is None:
-            blamed = np.full(len(batch), -1)
-        names = list(scores)
-        for k, (ep, rec, _, _, gap, sent_ns) in enumerate(batch):
-            flag = bool(flags[k])
-            verdict = Verdict(rec.run, rec.episode, rec.t, {n: float(scores[n][k]) for n in names}, flag,
-                              self.models.id, gap, int(blamed[k]) if flag else -1)
-            self._pubs[rec.run].publish(verdict)
-            if flag:
-                ep.flagged_at.append(rec.t)
-                ep.blamed.append(verdict.attributed)
-            if self.tracker.keep_steps:
-                ep.scores.append(verdict.scores)
-            self.stats.verdict(verdict, sent_ns)
+        attributed = np.where(flags, -1 if blamed is None else blamed, -1)
+        self._remember(batch, scores, flags, attributed)
+        self._publish_verdicts(batch, scores, flags, attributed)
+        self.stats.verdicts([b[1] for b in batch], flags, [b[5] for b in batch])
+
+    def _remember(self, batch: list, scores: dict, flags: np.ndarray, attributed: np.ndarray) -> None:
+        """What each episode keeps of its verdicts: flagged steps and whom they blamed; every score while
+        recordings are on."""
+        for k in np.flatnonzero(flags).tolist():
+            ep, rec = batch[k][0], batch[k][1]
+            ep.flagged_at.append(rec.t)
+            ep.blamed.append(int(attributed[k]))
+        if self.tracker.keep_steps:
+            columns = {n: v.tolist() for n, v in scores.items()}
+            for k, b in enumerate(batch):
+                b[0].scores.append({n: c[k] for n, c in columns.items()})
+
+    def _publish_verdicts(self, batch: list, scores: dict, flags: np.ndarray, attributed: np.ndarray) -> None:
+        """One verdict per step, sent as many-frame messages per run (frames built column-wise)."""
+        rows_of: dict[str, list[int]] = {}
+        for k, b in enumerate(batch):
+            rows_of.setdefault(b[1].run, []).append(k)
+        for run, rows in rows_of.items():
+            idx = np.asarray(rows)
+            episodes = np.array([batch[k][1].episode for k in rows], np.int64)
+            frames = encode_verdict_frames(run, episodes, [batch[k][1].t for k in rows],
+                                           {n: v[idx] for n, v in scores.items()}, flags[idx], self.models.id,
+                                           [batch[k][4] for k in rows], attributed[idx])
+            self._pubs[run].publish_frames("verdict", frames, episodes)
 
     # -- the loop ---------------------------------------------------------------------------------------
     def run(self, should_stop=lambda: False, idle_exit_s: float | None = None) -> None:
         last_status = last_data = time.monotonic()
         while not should_stop():
-            got = self.sub.get(timeout_s=0.001 if self._pending or self._ending else 0.1)
+            got = self.sub.get_batch(timeout_s=0.001 if self._pending or self._ending else 0.1)
             now = time.monotonic()
-            if got is not None:
+            if got:
                 last_data = now
-                self.handle(got)
-            if (self._pending or self._ending) and (got is None or len(self._pending) >= self.cfg.batch):
+                for one in got:
+                    self.handle(one)
+                    if len(self._pending) >= self.cfg.batch:
+                        self.flush()
+            if (self._pending or self._ending) and not got:
                 self.flush()
             if now - last_status >= self.cfg.status_every_s:
                 self.out(self.status_line())
                 last_status = now
-            if idle_exit_s is not None and got is None and now - last_data > idle_exit_s:
+            if idle_exit_s is not None and not got and now - last_data > idle_exit_s:
                 break
         self.flush()
 
@@ -159,7 +178,8 @@ class DetectorService:
         line = self.stats.line(len(self.tracker.open), self.sub.rejects, self.sub.pending())
         if self.recorder is not None:
             line += f" | recordings {self.recorder.written}" + (
-                f", {self.recorder.skipped} over the per-minute cap" if self.recorder.skipped else "")
+                f", {self.recorder.skipped} over the per-minute cap" if self.recorder.skipped else "") + (
+                f", {self.recorder.failed} failed (last: {self.recorder.last_error})" if self.recorder.failed else "")
         return line
 
     def close(self) -> None:
@@ -168,3 +188,5 @@ class DetectorService:
             pub.close()
         self.sub.close()
         self.token.undeclare()
+        if self.recorder is not None:
+            self.recorder.close()

@@ -13,7 +13,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from .base import Detector
+from .base import Detector, ModelLoadError
 from .features import Normalizer, feature_size
 
 
@@ -75,5 +75,12 @@ class TorchDetector(Detector):
     def _restore(self, arrays, folder: Path) -> None:
         self.norm_ = Normalizer.from_state(arrays)
         self.net_ = self._build()
-        self.net_.load_state_dict(torch.load(folder / "weights.pt", map_location="cpu", weights_only=True))
+        state = torch.load(folder / "weights.pt", map_location="cpu", weights_only=True)
+        want = self.net_.state_dict()
+        if set(state) != set(want) or any(state[k].shape != want[k].shape for k in want):
+            missing = sorted(set(want) - set(state)) or sorted(k for k in want if k in state and state[k].shape != want[k].shape)
+            raise ModelLoadError(f"{folder / 'weights.pt'}: weights do not fit this version's {self.name} "
+                                 f"(hidden {self.hidden}; e.g. {missing[:1] or sorted(set(state) - set(want))[:1]} "
+                                 "differs): refit the model set with this version")
+        self.net_.load_state_dict(state)
         self.net_.eval()

@@ -29,6 +29,7 @@ class FitConfig:
     window: int = 4
     seed: int = 0
     epochs: int = 4  # torch models
+    hidden: int | None = None  # torch models' hidden units; None = each model's default
     validation_fraction: float = 0.2  # clean episodes held out when no validation dataset is given
     episode_alpha: float = 0.01  # sequential detector: fraction of clean validation episodes that may alarm
     extra: dict = field(default_factory=dict)
@@ -90,6 +91,8 @@ def fit_model_set(train: list[Dataset], validation: Dataset | None, cfg: FitConf
         if cls.needs_labels and not fit.y.any():
             raise ValueError(f"{name} is supervised and the training data holds no overridden step")
         kwargs = {"epochs": cfg.epochs} if name in TORCH_MODELS else {}
+        if cfg.hidden is not None and name in TORCH_MODELS:
+            kwargs["hidden"] = cfg.hidden
         progress(f"fit: {name} on {len(fit)} windows ({int(fit_clean.sum())} clean, {int(fit.y.sum())} overridden)")
         model = cls(env=env, window=cfg.window, seed=cfg.seed, **kwargs)
         model.fit(fit.x, fit.mask, fit.y, fit_clean)

@@ -111,11 +111,17 @@ class EpisodeBatch:
     def ends(self) -> list[End]:
         return [info.to_end(self.spec.name) for info in self.episode_infos()]
 
-    def live_records(self):
-        """begin of every episode, then (step, truth) step-major, then every end."""
-        for k in range(self.size):
-            yield self.begin(k)
+    def live_rounds(self):
+        """The batch as it would stream live, in rounds of one kind: every begin; then for each t every
+        episode's step, then their truths; then every end."""
+        yield [self.begin(k) for k in range(self.size)]
         for t in range(self.length):
-            for k in range(self.size):
-                yield from self.step(k, t)
-        yield from self.ends()
+            pairs = [self.step(k, t) for k in range(self.size)]
+            yield [p[0] for p in pairs]
+            yield [p[1] for p in pairs]
+        yield self.ends()
+
+    def live_records(self):
+        """The records of :meth:`live_rounds`, one by one."""
+        for records in self.live_rounds():
+            yield from records

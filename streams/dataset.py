@@ -233,6 +233,27 @@ def read_dataset(path) -> Dataset:
     return Dataset(path, table, meta, spec, episodes)
 
 
+def concat_datasets(parts: list[Dataset]) -> Dataset:
+    """Several datasets of one environment and team as one (rows in the given order), e.g. the clean and
+    the attacked test sets of an evaluation; DatasetError when they do not belong together."""
+    if len(parts) == 1:
+        return parts[0]
+    first = parts[0]
+    for d in parts[1:]:
+        for field in ("env", "team_id", "has_truth"):
+            if d.meta[field] != first.meta[field]:
+                raise DatasetError(f"{d.path}: {field} {d.meta[field]!r} differs from {first.path}'s {first.meta[field]!r}")
+    runs = [set(np.unique(np.asarray(d.column("run"), dtype=str)).tolist()) for d in parts]
+    for i, d in enumerate(parts):
+        shared = runs[i] & set().union(*(r for j, r in enumerate(runs) if j != i))
+        if shared:
+            raise DatasetError(f"{d.path}: run {sorted(shared)[0]!r} also appears in another dataset; runs must differ")
+    table = pa.concat_tables([d.table for d in parts])
+    meta = dict(first.meta, episodes=[e for d in parts for e in d.meta.get("episodes", [])])
+    path = Path("+".join(str(d.path) for d in parts))
+    return Dataset(path, table, meta, first.spec, [e for d in parts for e in d.episodes])
+
+
 def _read_meta(path: Path, raw: dict) -> dict:
     meta = {}
     for k, v in raw.items():

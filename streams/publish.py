@@ -10,10 +10,12 @@ import contextlib
 import struct
 import time
 
+import numpy as np
 import zenoh
 
 from . import keys
 from .codec import encode
+from .message import MESSAGE_TARGET, encode_messages
 from .records import Begin, End, Record, Step, Truth, Verdict
 
 KIND_OF = {Begin: "begin", Step: "step", Truth: "truth", End: "end", Verdict: "verdict"}
@@ -57,10 +59,46 @@ class RecordPublisher:
         """Encodes and sends one record on the key of its kind and of its episode's shard."""
         self.publish_bytes(record.episode, KIND_OF[type(record)], encode(record))
 
-    def publish_bytes(self, episode: int, kind: str, payload: bytes) -> None:
+    def publish_bytes(self, episode: int, kind: str, payload: bytes, n_records: int = 1) -> None:
         pub = self._pubs[keys.shard_of(episode, self.n_shards), kind]
         pub.put(payload, attachment=stamp())
-        self.sent += 1
+        self.sent += n_records
+
+    def publish_many(self, records: list[Record]) -> None:
+        """Sends ``records`` in as few messages as their keys allow, keeping their order where it matters.
+
+        A run of consecutive records of one kind is split by shard and each shard's part goes out as
+        messages of many frames; a change of kind ends the run, so an episode's begin still precedes its
+        steps, and its steps its end, on the subscriber's side.
+        """
+        start = 0
+        for i in range(1, len(records) + 1):
+            if i == len(records) or type(records[i]) is not type(records[start]):
+                self._publish_run(records[start:i])
+                start = i
+
+    def _publish_run(self, run: list[Record]) -> None:
+        kind = KIND_OF[type(run[0])]
+        by_shard: dict[int, list[Record]] = {}
+        for r in run:
+            by_shard.setdefault(keys.shard_of(r.episode, self.n_shards), []).append(r)
+        for shard, mine in by_shard.items():
+            pub = self._pubs[shard, kind]
+            for payload in encode_messages(mine):
+                pub.put(payload, attachment=stamp())
+            self.sent += len(mine)
+
+    def publish_frames(self, kind: str, frames, episodes) -> None:
+        """Sends ready-made frames (an (n, frame_len) uint8 array, one record a row, e.g. from
+        codec_verdicts) of episodes ``episodes`` on their shards' keys, as few messages as fit."""
+        shards = np.asarray(episodes, np.int64) % self.n_shards  # keys.shard_of, for an array
+        per_message = max(1, MESSAGE_TARGET // max(1, frames.shape[1]))
+        for shard in sorted(set(shards.tolist())):
+            mine = frames[shards == shard] if self.n_shards > 1 else frames
+            pub = self._pubs[shard, kind]
+            for k in range(0, len(mine), per_message):
+                pub.put(mine[k : k + per_message].tobytes(), attachment=stamp())
+            self.sent += len(mine)
 
     def matched(self, kind: str = "step") -> bool:
         """Whether every shard's publisher of ``kind`` has a matching subscriber now."""

@@ -91,10 +91,18 @@ class Step(_Record):
     def trusted(cls, run, episode, t, env, obs, actions, rewards, agent_pos, landmark_pos, target) -> Step:
         """A Step from read-only arrays of the right dtypes and shapes, without copying (the decoder's path)."""
         rec = object.__new__(cls)
-        for name, value in zip(_STEP_FIELDS, (run, episode, t, env, obs, actions, rewards, agent_pos,
-                                              landmark_pos, target), strict=True):
-            object.__setattr__(rec, name, value)
+        # one C-level dict update, not ten frozen-dataclass setattrs: this runs once per decoded step
+        rec.__dict__.update(run=run, episode=episode, t=t, env=env, obs=obs, actions=actions, rewards=rewards,
+                            agent_pos=agent_pos, landmark_pos=landmark_pos, target=target)
         return rec
+
+    def float_block(self) -> np.ndarray:
+        """[o^1, ..., o^N, a^1, ..., a^N] as one float32 vector, in the wire's order; a view, no copy, for
+        steps decoded from a message of many frames."""
+        block = self.__dict__.get("_f32")
+        if block is None:
+            block = np.concatenate([*self.obs, self.actions.reshape(-1)])
+        return block
 
     def __post_init__(self):
         obs = tuple(_frozen(o, np.float32, (-1,)) for o in self.obs)
@@ -105,7 +113,6 @@ class Step(_Record):
         object.__setattr__(self, "landmark_pos", _frozen(self.landmark_pos, np.float64, (-1, 2)))
 
 
-_STEP_FIELDS = tuple(f.name for f in fields(Step))
 
 
 @dataclass(frozen=True, eq=False)

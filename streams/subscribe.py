@@ -17,8 +17,9 @@ from dataclasses import dataclass
 import zenoh
 
 from . import keys
-from .codec import decode, encode
+from .codec import encode
 from .errors import CodecError
+from .message import iter_message
 from .publish import KIND_OF, read_stamp
 from .records import Diagnostic, Record
 
@@ -55,6 +56,7 @@ class RecordSubscriber:
         # fraction of Queue's locking.
         self._queue: collections.deque[tuple] = collections.deque()
         self._ready = threading.Event()
+        self._decoded: collections.deque[Received] = collections.deque()  # the rest of a message's records
         self._diag = session.declare_publisher(keys.diag_key(component, instance),
                                                congestion_control=zenoh.CongestionControl.BLOCK)
         self._subs = [session.declare_subscriber(k, self._on_sample) for k in keyexprs]
@@ -75,15 +77,20 @@ class RecordSubscriber:
         self._queue.append((sample.payload.to_bytes(), key, sample.attachment, time.time_ns()))
         self._ready.set()
 
-    def _decode(self, raw) -> Received | None:
+    def _decode(self, raw) -> list[Received]:
+        """The valid records of one message; each frame that does not decode is counted and reported."""
         payload, key, attachment, now = raw
-        try:
-            record = _decode_on_key(payload, key)
-        except CodecError as err:
-            self.reject(err.reason, key, str(err))
-            return None
-        self.received += 1
-        return Received(record, key, read_stamp(attachment), now)
+        sent = read_stamp(attachment)
+        out = []
+        for item in iter_message(payload):
+            if not isinstance(item, CodecError):
+                item = _check_on_key(item, key)
+            if isinstance(item, CodecError):
+                self.reject(item.reason, key, str(item))
+            else:
+                out.append(Received(item, key, sent, now))
+        self.received += len(out)
+        return out
 
     def reject(self, reason: str, key: str, message: str) -> None:
         """Counts a rejected payload and reports it on the diagnostics key."""
@@ -95,14 +102,27 @@ class RecordSubscriber:
 
     def get(self, timeout_s: float | None = None) -> Received | None:
         """The next valid record, or None after ``timeout_s`` without one (rejects are skipped, counted)."""
+        if not self._decoded:
+            self._decoded.extend(self.get_batch(timeout_s))
+        return self._decoded.popleft() if self._decoded else None
+
+    def get_batch(self, timeout_s: float | None = None) -> list[Received]:
+        """The valid records of the next message (and of every message already waiting behind it, up to
+        a few thousand records), or [] after ``timeout_s`` without one."""
+        if self._decoded:
+            out = list(self._decoded)
+            self._decoded.clear()
+            return out
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
-        while True:
+        out: list[Received] = []
+        while not out:
             raw = self._pop(deadline)
             if raw is None:
-                return None
-            got = self._decode(raw)
-            if got is not None:
-                return got
+                return out
+            out = self._decode(raw)
+        while len(out) < 4096 and self._queue:
+            out.extend(self._decode(self._queue.popleft()))
+        return out
 
     def _pop(self, deadline: float | None):
         while True:
@@ -136,9 +156,8 @@ class RecordSubscriber:
         self.close()
 
 
-def _decode_on_key(payload: bytes, key: str) -> Record:
-    """Decodes a payload and checks that it belongs on ``key`` (kind, environment, run)."""
-    record = decode(payload)
+def _check_on_key(record: Record, key: str) -> Record | CodecError:
+    """``record``, or the key_mismatch error when it does not belong on ``key`` (kind, environment, run)."""
     try:
         parts = keys.parse_stream_key(key)
     except ValueError:
@@ -146,6 +165,5 @@ def _decode_on_key(payload: bytes, key: str) -> Record:
     kind = KIND_OF.get(type(record))
     env = getattr(record, "env", parts.env)
     if kind != parts.kind or env != parts.env or record.run != parts.run:
-        raise CodecError("key_mismatch", f"a {kind} record of {env}/{record.run} arrived on {key}")
+        return CodecError("key_mismatch", f"a {kind} record of {env}/{record.run} arrived on {key}")
     return record
-

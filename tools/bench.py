@@ -4,19 +4,30 @@ from __future__ import annotations
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("bench", help="print the speed table (codec, transport, generator) with baselines",
+    p = sub.add_parser("bench", help="print the speed table (codec, transport, generator, detector) with baselines",
                        description="Measures codec cost per record; steps/s through a router between two "
-                       "processes beside raw Zenoh with the same payload size (the ceiling); and generating "
-                       "episodes to Parquet beside a plain mpe2 loop with per-agent batch-1 policy calls.")
-    p.add_argument("--quick", action="store_true", help="fewer repetitions (about 20 s)")
+                       "processes beside raw Zenoh with the same payload size (the ceiling); generating "
+                       "episodes to Parquet beside a plain mpe2 loop with per-agent batch-1 policy calls; the live "
+                       "detector's sustained steps/s and publish-to-verdict latency at several loads (recordings "
+                       "on); microseconds per step of every detector model, offline scoring rows/s and "
+                       "milliseconds per Rerun recording.")
+    p.add_argument("--quick", action="store_true", help="fewer repetitions (about a minute)")
+    p.add_argument("--only", choices=["streams", "generator", "detector", "models"], help="run one part of the table")
     p.add_argument("--listen", default="tcp/127.0.0.1:7460", metavar="EP", help="router endpoint for the benchmark")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
+    from .bench_detector import run_detector_bench
     from .bench_generator import run_generator_bench
+    from .bench_models import run_models_bench
     from .bench_streams import run_streams_bench
 
-    run_streams_bench(args.listen, quick=args.quick)
-    run_generator_bench(quick=args.quick)
+    parts = {"streams": lambda: run_streams_bench(args.listen, quick=args.quick),
+             "generator": lambda: run_generator_bench(quick=args.quick),
+             "detector": lambda: run_detector_bench(args.listen, quick=args.quick),
+             "models": lambda: run_models_bench(quick=args.quick)}
+    for name, part in parts.items():
+        if args.only in (None, name):
+            part()
     return 0

@@ -21,6 +21,8 @@ def add_parser(sub) -> None:
     p.add_argument("--instance", default=None, help="instance id on liveliness and diagnostics keys")
     p.add_argument("--truth", action="store_true", help="also subscribe to truth; report live precision / recall")
     p.add_argument("--rerun-dir", metavar="DIR", help="write a Rerun recording of every flagged episode here")
+    p.add_argument("--max-recordings", type=int, default=60, metavar="N",
+                   help="at most N recordings a minute; flagged episodes beyond it are counted, not written (default 60)")
     p.add_argument("--idle-exit", type=float, default=None, metavar="S", help="exit after S seconds without data")
     p.add_argument("--status-every", type=float, default=5.0, metavar="S")
     p.set_defaults(func=run)
@@ -60,7 +62,7 @@ def run(args) -> int:
     if args.rerun_dir:
         from marlguard.detector.recording import Recorder
 
-        recorder = Recorder(args.rerun_dir)
+        recorder = Recorder(args.rerun_dir, per_minute=args.max_recordings, background=True)
     with session(client_settings(args)) as sess:
         service = DetectorService(sess, models, cfg, recorder, out=say)
         say(f"detect: worker {worker}/{n_workers} of {args.env} with model set {models.id} "

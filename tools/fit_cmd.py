@@ -19,6 +19,8 @@ def add_parser(sub) -> None:
     p.add_argument("--models", default="ensemble", help=f"comma-separated, of: {MODELS} (default ensemble)")
     p.add_argument("--fpr", type=float, default=0.01, help="false-positive rate on clean validation steps (default 0.01)")
     p.add_argument("--epochs", type=int, default=4, help="training epochs of the torch models (default 4)")
+    p.add_argument("--hidden", type=int, default=None,
+                   help="hidden units of the torch models (default: each model's own, 32 for the ensemble)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, metavar="DIR", help="folder of the model set")
     p.set_defaults(func=run)
@@ -38,7 +40,7 @@ def run(args) -> int:
             print(f"marlguard fit: error: {d.path} is a {d.meta['env']} dataset, not {args.env}", file=sys.stderr)
             return 2
     cfg = FitConfig(models=tuple(m.strip() for m in args.models.split(",") if m.strip()), fpr=args.fpr,
-                    seed=args.seed, epochs=args.epochs, extra={"created_by": " ".join(sys.argv)})
+                    seed=args.seed, epochs=args.epochs, hidden=args.hidden, extra={"created_by": " ".join(sys.argv)})
     try:
         ms = fit_model_set(train, validation, cfg, progress=lambda s: print(s, file=sys.stderr, flush=True))
     except ValueError as err:

@@ -28,12 +28,14 @@ class ZenohSink:
         self._next = time.perf_counter()
 
     def add(self, batch) -> None:
+        """Publishes the batch round by round (all episodes' step t as one message per shard), pacing
+        whole rounds: at --steps-per-s R a round of B steps is followed by a pause of B / R seconds."""
         from marlguard.streams.records import Step
 
-        for record in batch.live_records():
-            self.pub.publish(record)
-            if self.period and isinstance(record, Step):
-                self._next += self.period
+        for records in batch.live_rounds():
+            self.pub.publish_many(records)
+            if self.period and records and isinstance(records[0], Step):
+                self._next += self.period * len(records)
                 delay = self._next - time.perf_counter()
                 if delay > 0:
                     time.sleep(delay)

@@ -14,7 +14,8 @@ def add_parser(sub) -> None:
                        "one output row per dataset row, same order). With truth labels it prints precision | "
                        "recall per attack x setting x rate (the paper's Table 3) and AUROC, AUPRC, false-positive "
                        "rates, episode detection and delay per model.")
-    p.add_argument("dataset", metavar="DATASET")
+    p.add_argument("dataset", metavar="DATASET", nargs="+",
+                   help="Parquet dataset(s); several (e.g. clean and attacked test sets) are scored as one")
     p.add_argument("--models", required=True, metavar="DIR", help="model set folder (from `marlguard fit`)")
     p.add_argument("--only", default=None, help="comma-separated subset of the set's models")
     p.add_argument("--out", metavar="FILE.parquet", help="write per-step scores and flags here")
@@ -28,6 +29,7 @@ def run(args) -> int:
 
     from marlguard.detector.model_set import load_model_set
     from marlguard.detector.scoring import (
+        format_clean,
         format_metrics,
         format_sequential,
         format_table3,
@@ -36,10 +38,10 @@ def run(args) -> int:
         sequential_report,
         write_scores,
     )
-    from marlguard.streams.dataset import read_dataset
+    from marlguard.streams.dataset import concat_datasets, read_dataset
 
     torch.set_num_threads(1)
-    ds = read_dataset(args.dataset)
+    ds = concat_datasets([read_dataset(p) for p in args.dataset])
     try:
         ms = load_model_set(args.models, args.only.split(",") if args.only else None)
     except ValueError as err:
@@ -67,6 +69,8 @@ def run(args) -> int:
         if rows:
             print(format_table3(rows))
             print(format_metrics(rows))
+        else:
+            print(format_clean(ds, w, flags))
         if seq_rows:
             print(format_sequential(seq_rows))
         if args.json:

@@ -24,7 +24,7 @@ from .procs import marlguard_cmd
 SHIPPED_MODELS = "ensemble"
 
 
-def build(env: str, epochs: int, episodes: int, tmp: Path) -> None:
+def build(env: str, epochs: int, episodes: int, tmp: Path, out: Path | None = None) -> None:
     train, val = seed_range("detector_train").start, seed_range("detector_validation").start
     runs = {"clean": ("none", 0.0, train), "random50": ("random", 0.5, train + 100_000), "validation": ("none", 0.0, val)}
     for name, (attack, rate, seed) in runs.items():
@@ -34,9 +34,9 @@ def build(env: str, epochs: int, episodes: int, tmp: Path) -> None:
                        check=True)
     subprocess.run(marlguard_cmd("fit", "--env", env, "--data", str(tmp / f"{env}-clean.parquet"),
                                  str(tmp / f"{env}-random50.parquet"), "--validation", str(tmp / f"{env}-validation.parquet"),
-                                 "--models", SHIPPED_MODELS, "--epochs", str(epochs), "--out", str(shipped_model_set_dir(env))),
+                                 "--models", SHIPPED_MODELS, "--epochs", str(epochs), "--out", str(out or shipped_model_set_dir(env))),
                    check=True)
-    _describe(shipped_model_set_dir(env), env, episodes, epochs)
+    _describe(out or shipped_model_set_dir(env), env, episodes, epochs)
 
 
 def _describe(folder: Path, env: str, episodes: int, epochs: int) -> None:
@@ -59,10 +59,11 @@ def main(argv=None) -> int:
     p.add_argument("--env", nargs="+", default=["spread", "deception"])
     p.add_argument("--epochs", type=int, default=2)
     p.add_argument("--episodes", type=int, default=8800)
+    p.add_argument("--out", type=Path, default=None, help="write here (one env) instead of the shipped folder")
     args = p.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         for env in args.env:
-            build(env, args.epochs, args.episodes, Path(tmp))
+            build(env, args.epochs, args.episodes, Path(tmp), args.out)
     return 0
 
 
