@@ -51,12 +51,11 @@ def model_speeds(env: str, folder: Path, quick: bool) -> list[tuple[str, float, 
     x, mask = np.concatenate([clean.x, attacked.x]), np.concatenate([clean.mask, attacked.mask])
     y = np.concatenate([np.zeros(len(clean), bool), attacked.y])
     is_clean = np.concatenate([np.ones(len(clean), bool), np.zeros(len(attacked), bool)])
-    rows = []
+    rows, big = [], min(4096, len(clean))
     for name in sorted(REGISTRY):
         kwargs = {"epochs": 1} if name in TORCH_MODELS else {}
         model = REGISTRY[name](env=env, **kwargs).fit(x, mask, y, is_clean)
         live = _time(lambda m=model: m.score(clean.x[:128], clean.mask[:128]), 128)
-        big = min(4096, len(clean))
         offline = _time(lambda m=model: m.score(clean.x[:big], clean.mask[:big]), big)
         rows.append((name, live, offline))
     return rows
