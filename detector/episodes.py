@@ -13,7 +13,7 @@ import numpy as np
 
 from marlguard.streams.records import Begin, Step
 
-from .features import WindowBuffer, feature_size
+from .features import EpisodeRows, feature_size
 
 
 class StepRejected(Exception):
@@ -25,7 +25,7 @@ class StepRejected(Exception):
 @dataclass
 class LiveEpisode:
     begin: Begin
-    buffer: WindowBuffer
+    rows: EpisodeRows
     next_t: int = 0
     missing: int = 0  # steps that never arrived so far
     steps: list[Step] = field(default_factory=list)  # kept only while recordings are on
@@ -47,12 +47,13 @@ class EpisodeTracker:
         key = (rec.run, rec.episode)
         if key in self.open:
             raise StepRejected("duplicate", f"begin of {rec.run}/{rec.episode} repeated")
-        ep = LiveEpisode(rec, WindowBuffer(self.d, self.window))
+        ep = LiveEpisode(rec, EpisodeRows(self.d, self.window))
         self.open[key] = ep
         return ep
 
-    def step(self, rec: Step) -> tuple[LiveEpisode, np.ndarray, np.ndarray, int]:
-        """(episode, window, mask, gap) for a step; StepRejected for one that cannot be scored."""
+    def step(self, rec: Step) -> tuple[LiveEpisode, int]:
+        """(episode, gap: steps of it missing so far) for a step; StepRejected for one that cannot be scored.
+        Its window is read later, with :meth:`windows`, for the whole micro-batch at once."""
         ep = self.open.get((rec.run, rec.episode))
         if ep is None:
             raise StepRejected("no_begin", f"step {rec.t} of {rec.run}/{rec.episode}, which never began")
@@ -60,15 +61,17 @@ class EpisodeTracker:
             raise StepRejected("out_of_order", f"step {rec.t} of {rec.run}/{rec.episode} after step {ep.next_t - 1}")
         if rec.t >= ep.begin.episode_len:
             raise StepRejected("field", f"step {rec.t} of {rec.run}/{rec.episode} beyond its length {ep.begin.episode_len}")
-        gap = rec.t - ep.next_t
-        for _ in range(min(gap, self.window)):  # missing rows: zeros, masked out, never invented
-            ep.buffer.skip()
-        ep.missing += gap
-        x, mask = ep.buffer.push(rec.float_block())  # = step_features(obs, actions): the wire's float block
+        ep.missing += rec.t - ep.next_t  # the rows in between stay zero with mask 0
+        ep.rows.put(rec.t, rec.float_block())  # = step_features(obs, actions): the wire's float block
         ep.next_t = rec.t + 1
         if self.keep_steps:
             ep.steps.append(rec)
-        return ep, x, mask, ep.missing
+        return ep, ep.missing
+
+    def windows(self, steps: list[tuple[LiveEpisode, int]]) -> tuple[np.ndarray, np.ndarray]:
+        """(x (B, W, D), mask (B, W)) of (episode, t) pairs, read from the episodes' rows in one gather."""
+        views = [ep.rows.window_of(t) for ep, t in steps]
+        return np.stack([v[0] for v in views]), np.stack([v[1] for v in views])
 
     def close(self, run: str, episode: int) -> LiveEpisode | None:
         return self.open.pop((run, episode), None)

@@ -6,7 +6,7 @@ then executed 5-vectors, float32; never rewards, world state or truth). The wind
     X_t = [f_{t-W+1}, ..., f_t]   with   mask_t[j] = 1  iff  t-W+1+j >= 0,
 
 rows before the episode's first step being zeros with mask 0, so every step, the first included, gets a
-verdict. :func:`episode_windows` (batch) and :class:`WindowBuffer` (live, one step at a time) build the
+verdict. :func:`episode_windows` (batch) and :class:`EpisodeRows` (live, one step at a time) build the
 same arrays from the same rows; tests hold them equal.
 """
 
@@ -60,29 +60,33 @@ def dataset_windows(features: np.ndarray, episode_ids: np.ndarray, t: np.ndarray
     return x, mask
 
 
-class WindowBuffer:
-    """The live counterpart: push one feature row per step, get that step's window (same arrays).
+class EpisodeRows:
+    """The live counterpart: the feature rows of one episode as they arrive, windows read at scoring time.
 
-    ``skip`` records a step that never arrived: a zero row with mask 0, so a gap is masked, not bridged.
+    Row t sits at index t + W - 1 of a zero-padded array (grown by doubling, so an episode costs memory for
+    the steps it has, whatever length its begin announces); ``window(t)`` is the slice ending at t with its
+    mask, the same arrays :func:`episode_windows` gives. A step that never arrived stays a zero row with
+    mask 0: a gap is masked, never bridged. Reading windows only when a micro-batch is scored turns the
+    per-step work into one row copy.
     """
 
-    def __init__(self, d: int, window: int = DEFAULT_WINDOW):
+    def __init__(self, d: int, window: int = DEFAULT_WINDOW, capacity: int = 32):
         self.window = window
-        self.rows = np.zeros((window, d), np.float32)
-        self.mask = np.zeros(window, np.float32)
+        self.rows = np.zeros((capacity + window - 1, d), np.float32)
+        self.present = np.zeros(capacity + window - 1, np.float32)
 
-    def _shift(self, row: np.ndarray, present: float) -> None:
-        self.rows[:-1] = self.rows[1:]
-        self.rows[-1] = row
-        self.mask[:-1] = self.mask[1:]
-        self.mask[-1] = present
+    def put(self, t: int, row: np.ndarray) -> None:
+        at = t + self.window - 1
+        if at >= len(self.rows):
+            grow = max(at + 1, 2 * len(self.rows))
+            self.rows = np.concatenate([self.rows, np.zeros((grow - len(self.rows), self.rows.shape[1]), np.float32)])
+            self.present = np.concatenate([self.present, np.zeros(grow - len(self.present), np.float32)])
+        self.rows[at] = row
+        self.present[at] = 1.0
 
-    def push(self, row: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        self._shift(np.asarray(row, np.float32), 1.0)
-        return self.rows.copy(), self.mask.copy()
-
-    def skip(self) -> None:
-        self._shift(0.0, 0.0)
+    def window_of(self, t: int) -> tuple[np.ndarray, np.ndarray]:
+        """(W, D) rows and (W,) mask of step t's window (views: copy before the next ``put``)."""
+        return self.rows[t : t + self.window], self.present[t : t + self.window]
 
 
 class Normalizer:

@@ -34,6 +34,7 @@ class ServiceConfig:
     n_shards: int = 1
     instance: str = "w0"
     batch: int = 2048  # most windows scored together
+    max_wait_ms: float = 2.0  # longest a step waits for its micro-batch to fill
     status_every_s: float = 5.0
     truth: bool = False  # also subscribe to truth and keep live precision / recall
     keep_steps: bool = False  # keep each episode's steps (for recordings of flagged episodes)
@@ -67,8 +68,8 @@ class DetectorService:
         rec = got.record
         try:
             if isinstance(rec, Step):
-                ep, x, mask, gap = self.tracker.step(rec)
-                self._pending.append((ep, rec, x, mask, gap, got.sent_ns))
+                ep, gap = self.tracker.step(rec)
+                self._pending.append((ep, rec, gap, got.sent_ns))
             elif isinstance(rec, Begin):
                 self._begin(rec)
             elif isinstance(rec, End):
@@ -119,14 +120,13 @@ class DetectorService:
             self._close(rec, key)
 
     def _score(self, batch: list) -> None:
-        x = np.stack([b[2] for b in batch])
-        mask = np.stack([b[3] for b in batch])
+        x, mask = self.tracker.windows([(b[0], b[1].t) for b in batch])
         scores, blamed = self.models.score_all(x, mask)
         flags = self.models.flags(scores)[self.models.primary]
         attributed = np.where(flags, -1 if blamed is None else blamed, -1)
         self._remember(batch, scores, flags, attributed)
         self._publish_verdicts(batch, scores, flags, attributed)
-        self.stats.verdicts([b[1] for b in batch], flags, [b[5] for b in batch])
+        self.stats.verdicts([b[1] for b in batch], flags, [b[3] for b in batch])
 
     def _remember(self, batch: list, scores: dict, flags: np.ndarray, attributed: np.ndarray) -> None:
         """What each episode keeps of its verdicts: flagged steps and whom they blamed; every score while
@@ -150,14 +150,21 @@ class DetectorService:
             episodes = np.array([batch[k][1].episode for k in rows], np.int64)
             frames = encode_verdict_frames(run, episodes, [batch[k][1].t for k in rows],
                                            {n: v[idx] for n, v in scores.items()}, flags[idx], self.models.id,
-                                           [batch[k][4] for k in rows], attributed[idx])
+                                           [batch[k][2] for k in rows], attributed[idx])
             self._pubs[run].publish_frames("verdict", frames, episodes)
 
     # -- the loop ---------------------------------------------------------------------------------------
     def run(self, should_stop=lambda: False, idle_exit_s: float | None = None) -> None:
+        """Handles records until ``should_stop``; a micro-batch is scored when it is full, when no record
+        is waiting, or when its oldest step has waited ``max_wait_ms`` (each scoring call has a fixed cost
+        of a few hundred microseconds, so steady trickles are batched, but never for long)."""
         last_status = last_data = time.monotonic()
+        oldest = None  # when the oldest step of the current micro-batch arrived
+        max_wait = self.cfg.max_wait_ms / 1e3
         while not should_stop():
-            got = self.sub.get_batch(timeout_s=0.001 if self._pending or self._ending else 0.1)
+            busy = self._pending or self._ending
+            wait = max(1e-4, min(0.001, oldest + max_wait - time.monotonic())) if oldest is not None else 0.1
+            got = self.sub.get_batch(timeout_s=wait if busy else 0.1)
             now = time.monotonic()
             if got:
                 last_data = now
@@ -165,8 +172,10 @@ class DetectorService:
                     self.handle(one)
                     if len(self._pending) >= self.cfg.batch:
                         self.flush()
-            if (self._pending or self._ending) and not got:
+                oldest = (oldest or now) if self._pending else None
+            if (self._pending or self._ending) and (not got or (oldest is not None and now - oldest >= max_wait)):
                 self.flush()
+                oldest = None
             if now - last_status >= self.cfg.status_every_s:
                 self.out(self.status_line())
                 last_status = now

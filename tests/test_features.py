@@ -6,7 +6,7 @@ import numpy as np
 
 from marlguard.detector.features import (
     Normalizer,
-    WindowBuffer,
+    EpisodeRows,
     dataset_windows,
     episode_windows,
     feature_size,
@@ -38,11 +38,23 @@ def test_live_windows_equal_batch_windows():
     rng = np.random.default_rng(0)
     rows = rng.normal(size=(25, 7)).astype(np.float32)
     x, mask = episode_windows(rows)
-    buf = WindowBuffer(7)
+    live = EpisodeRows(7, capacity=3)  # grows while the episode runs
     for t in range(25):
-        xl, ml = buf.push(rows[t])
-        np.testing.assert_array_equal(xl, x[t])
-        np.testing.assert_array_equal(ml, mask[t])
+        live.put(t, rows[t])
+        for s in range(t + 1):  # earlier windows stay as they were
+            xl, ml = live.window_of(s)
+            np.testing.assert_array_equal(xl, x[s])
+            np.testing.assert_array_equal(ml, mask[s])
+
+
+def test_live_windows_mask_missing_steps():
+    rows = np.arange(6 * 2, dtype=np.float32).reshape(6, 2) + 1
+    live = EpisodeRows(2)
+    for t in (0, 1, 4, 5):  # steps 2 and 3 never arrived
+        live.put(t, rows[t])
+    x, mask = live.window_of(5)
+    assert mask.tolist() == [0, 0, 1, 1] and (x[:2] == 0).all()
+    np.testing.assert_array_equal(x[2:], rows[4:6])
 
 
 def test_dataset_windows_follow_row_order_and_refuse_gaps():

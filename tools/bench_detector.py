@@ -161,7 +161,7 @@ def raw_ceiling(sess, payload: bytes, n: int) -> float:
         if len(got) == n:
             done.set()
 
-    key = keys.stream_key("spread", 0, "benchraw", "step")
+    key = "marlguard/bench/raw"  # outside every detector's subscription
     sub = sess.declare_subscriber(key, on)
     import zenoh
 

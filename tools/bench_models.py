@@ -91,8 +91,9 @@ def recording_cost(env: str, folder: Path, episodes: int = 20) -> float:
     eps = [tracker.begin(batch.begin(k)) for k in range(episodes)]
     for t in range(batch.length):
         for k, ep in enumerate(eps):
-            _, x, m, _ = tracker.step(batch.step(k, t)[0])
-            score = float(ms.scores(x[None], m[None])[ms.primary][0])
+            tracker.step(batch.step(k, t)[0])
+            x, m = tracker.windows([(ep, t)])
+            score = float(ms.scores(x, m)[ms.primary][0])
             ep.scores.append({ms.primary: score})
             ep.flagged_at.append(t)
             ep.blamed.append(0)
