@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from marlguard.detector.features import (
-    Normalizer,
     EpisodeRows,
+    Normalizer,
     dataset_windows,
     episode_windows,
     feature_size,
