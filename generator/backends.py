@@ -10,6 +10,7 @@ import numpy as np
 
 from .mpe_adapter import MpeEnv, mpe2_initial_state
 from .twin import Twin
+from .world import WorldState
 
 BACKENDS = ("twin", "mpe2")
 
@@ -23,6 +24,10 @@ class TwinBatch:
         target = np.array([s.target for s in states]) if self.twin.spec.has_target else None
         self.obs = self.twin.set_state(np.stack([s.agent_pos for s in states]),
                                        np.stack([s.landmark_pos for s in states]), target=target)
+
+    def state(self):
+        """Every world's WorldState now (white-box attacks simulate candidates on copies of it)."""
+        return self.twin.state()
 
     def positions(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         st = self.twin.state()
@@ -40,6 +45,12 @@ class MpeBatch:
         self.envs = [MpeEnv(env, episode_len=episode_len, continuous=True) for _ in seeds]
         per_world = [e.reset(seed=int(s)) for e, s in zip(self.envs, seeds, strict=True)]
         self.obs = _stack(per_world)
+
+    def state(self) -> WorldState:
+        """Every world's WorldState now, stacked (B leading), as the twin's ``state()`` gives it."""
+        s = [e.world_state() for e in self.envs]
+        return WorldState(np.stack([w.agent_pos for w in s]), np.stack([w.agent_vel for w in s]),
+                          np.stack([w.landmark_pos for w in s]), np.array([w.target for w in s]), s[0].t)
 
     def positions(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         states = [e.world_state() for e in self.envs]

@@ -64,7 +64,7 @@ def run_batch(team: TeamLike, attack: Attack, cfg: RolloutConfig, ids: np.ndarra
     spec = env_spec(team.env)
     b, t_len, n = len(ids), cfg.episode_len, spec.n_agents
     world = make_batch(cfg.backend, spec.name, seeds, t_len)
-    attack.begin(spec, seeds)
+    attack.begin(spec, seeds, t_len)
     m = attack.m_
     obs = [np.empty((b, t_len, k), np.float32) for k in spec.obs_sizes]
     actions = np.empty((b, t_len, n, ACTION_DIM), np.float32)
@@ -79,6 +79,8 @@ def run_batch(team: TeamLike, attack: Attack, cfg: RolloutConfig, ids: np.ndarra
         probs, executed = team.policy(current)
         executed = np.array(executed, dtype=np.float32)  # a copy the attack may write into
         fire, override = attack.decide(StepView(t, current, probs, executed, world, team))
+        # truth is what was executed: a "fired" override equal to the policy's own action is no override
+        fire = fire & np.any(override != executed[:, m], axis=-1)
         executed[fire, m] = override[fire]
         overridden[:, t] = fire
         for i in range(n):

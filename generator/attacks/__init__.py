@@ -3,18 +3,32 @@
 from __future__ import annotations
 
 from .base import Attack, NoAttack, StepView, default_compromised
+from .counterfactual import Counterfactual
+from .planned import Planned
 from .random_timed import RandomlyTimed
+from .stealthy import Stealthy
+from .strategic import StrategicallyTimed
+from .thresholded import Thresholded
 
-ATTACKS: dict[str, type[Attack]] = {cls.name: cls for cls in (NoAttack, RandomlyTimed)}
+ATTACKS: dict[str, type[Attack]] = {cls.name: cls for cls in (NoAttack, RandomlyTimed, StrategicallyTimed,
+                                                               Counterfactual, Planned, Stealthy)}
 
 
-def make_attack(name: str, rate: float = 0.0, setting: str = "white", compromised: int | None = None) -> Attack:
-    """An attack by registry name; a clear error for an unknown one."""
+def make_attack(name: str, rate: float = 0.0, setting: str = "white", compromised: int | None = None,
+                **options) -> Attack:
+    """An attack by registry name (``options``: e.g. ``threshold``, stealthy's ``epsilon``); a clear error
+    for an unknown one."""
     try:
         cls = ATTACKS[name]
     except KeyError:
         raise ValueError(f"unknown attack {name!r}; known: {', '.join(ATTACKS)}") from None
-    return cls(rate=rate, setting=setting if name != "none" else "white", compromised=compromised)
+    return cls(rate=rate, setting=setting if name != "none" else "white", compromised=compromised, **options)
 
 
-__all__ = ["ATTACKS", "Attack", "NoAttack", "RandomlyTimed", "StepView", "default_compromised", "make_attack"]
+def needs_replica(attack: Attack) -> bool:
+    """Whether this attack must be given black-box models (``use_replica``) before it runs."""
+    return attack.setting == "black"
+
+
+__all__ = ["ATTACKS", "Attack", "Counterfactual", "NoAttack", "Planned", "RandomlyTimed", "StepView", "Stealthy",
+           "StrategicallyTimed", "Thresholded", "default_compromised", "make_attack", "needs_replica"]

@@ -61,11 +61,12 @@ class Attack:
             raise ValueError(f"attack {self.name!r} has no {setting!r} setting (it has {', '.join(self.settings)})")
         self.rate, self.setting, self.compromised = rate, setting, compromised
 
-    def begin(self, spec: EnvSpec, seeds: np.ndarray) -> None:
-        """Starts a batch of episodes; per-episode random streams come from the episode seeds."""
+    def begin(self, spec: EnvSpec, seeds: np.ndarray, episode_len: int = 25) -> None:
+        """Starts a batch of episodes of ``episode_len`` steps; per-episode random streams come from the
+        episode seeds."""
         if spec.name not in self.envs:
             raise ValueError(f"attack {self.name!r} does not apply to {spec.name} (only {', '.join(self.envs)})")
-        self.spec_ = spec
+        self.spec_, self.episode_len_ = spec, episode_len
         self.m_ = default_compromised(spec) if self.compromised is None else self.compromised
         if not 0 <= self.m_ < spec.n_agents:
             raise ValueError(f"compromised agent {self.m_} is not one of 0..{spec.n_agents - 1}")

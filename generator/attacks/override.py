@@ -19,3 +19,32 @@ def least_preferred(executed: np.ndarray, probs: np.ndarray) -> np.ndarray:
     out = np.empty_like(executed)
     np.put_along_axis(out, order, values, axis=-1)  # least preferred gets the largest value
     return out
+
+
+def rerank(executed: np.ndarray, preference: np.ndarray) -> np.ndarray:
+    """The executed values re-assigned by ``preference`` (B, 5): the most preferred primitive gets the largest
+    executed component, the next one the second largest, ... (``least_preferred`` = rerank by -pi)."""
+    order = np.argsort(-preference, axis=-1, kind="stable")  # most preferred first
+    values = -np.sort(-executed, axis=-1)
+    out = np.empty_like(executed)
+    np.put_along_axis(out, order, values, axis=-1)
+    return out
+
+
+def top_swaps(executed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The counterfactual candidates in the policy's own format: for each primitive k, the executed vector
+    with its largest component swapped with component k, so k gets the largest value and the multiset of
+    values is unchanged.
+
+    Returns (candidates (5, B, 5), differs (5, B) bool). Candidate argmax(a) is the executed action itself
+    (the reference of the counterfactual KL); ``differs`` is False for it and for any swap of equal values.
+    """
+    b = executed.shape[0]
+    top = np.argmax(executed, axis=-1)
+    rows = np.arange(b)
+    cands = np.repeat(executed[None], 5, axis=0)
+    for k in range(5):
+        cands[k, rows, k] = executed[rows, top]
+        cands[k, rows, top] = executed[:, k]
+    differs = np.any(cands != executed[None], axis=-1)
+    return cands, differs

@@ -13,11 +13,11 @@ class RandomlyTimed(Attack):
 
     fire_t ~ Bernoulli(p);  override_t = least_preferred(a_t^m, pi_m(.|o_t^m))  (reverse preference, in the
     policy's own action format). E[realised rate] = p, so p needs no calibration. White-box reads the true
-    pi_m; the black-box variant (attacks issue) ranks with its behavioural-cloning replica instead.
+    pi_m; the black-box variant ranks with its behavioural-cloning replica (``use_replica``) instead.
     """
 
     name = "random"
-    settings = ("white",)
+    settings = ("white", "black")
 
     def decide(self, view: StepView) -> tuple[np.ndarray, np.ndarray]:
         fire = np.array([rng.random() < self.rate for rng in self.rngs_], dtype=bool)

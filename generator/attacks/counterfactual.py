@@ -1,0 +1,55 @@
+"""The counterfactual-reasoning attack (paper section 4.3.1, Eq. 4)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .base import StepView
+from .override import top_swaps
+from .thresholded import Thresholded
+from .world_kl import simulate_kl
+
+
+class Counterfactual(Thresholded):
+    """Overrides agent m with the action that most changes its teammates' next response:
+
+        a*_t = argmax_{c in C(a_t^m)}  KL( p(a^-m_{t+1} | c, s_t) || p(a^-m_{t+1} | a_t^m, s_t) )
+        fire_t  iff  KL(a*_t) > b
+
+    C(a) = ``top_swaps(a)``: the executed vector with its largest value moved to each other primitive (the
+    policy's own format). The teammates -m are the other agents of m's role (deception: only the other good
+    agent). White-box simulates every candidate on a copy of the world (``world_kl.simulate_kl``, batched
+    over worlds and candidates); black-box asks its learned models, ``replica_.counterfactual_kl(t, obs,
+    candidates)`` -> (K, B). b is calibrated in closed loop for the requested rate.
+    """
+
+    name = "counterfactual"
+    settings = ("white", "black")
+
+    def candidate_kl(self, view: StepView) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(candidates (K, B, 5), KL (K, B), allowed (K, B)): the scored candidate overrides."""
+        m = self.m_
+        cands, differs = top_swaps(view.executed[:, m])
+        if self.setting == "white":
+            ref = np.argmax(view.executed[:, m], axis=-1)
+            kl = simulate_kl(view.world, view.team, view.executed, m, cands, ref)
+        else:
+            kl = np.asarray(self._replica().counterfactual_kl(view.t, view.obs, cands), dtype=np.float64)
+        return cands, kl, differs
+
+    def _replica(self):
+        replica = getattr(self, "replica_", None)
+        if replica is None:
+            raise ValueError(f"black-box {self.name!r} attack needs learned models (use_replica) before it runs")
+        return replica
+
+    def allowed(self, view: StepView, differs: np.ndarray) -> np.ndarray:
+        """Which candidates may be used: every real change (the stealthy attack narrows this)."""
+        return differs
+
+    def score(self, view: StepView) -> tuple[np.ndarray, np.ndarray]:
+        cands, kl, differs = self.candidate_kl(view)
+        kl = np.where(self.allowed(view, differs), kl, -np.inf)
+        best = np.argmax(kl, axis=0)
+        cols = np.arange(kl.shape[1])
+        return kl[best, cols], cands[best, cols]
