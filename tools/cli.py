@@ -21,6 +21,7 @@ from marlguard.streams.errors import StreamsError
 from . import (
     bench,
     bench_streams,
+    calibrate_attacks,
     demo,
     detect_cmd,
     fit_cmd,
@@ -33,7 +34,7 @@ from . import (
     train_cmd,
 )
 
-SUBCOMMANDS = (router_cmd, train_cmd, generate_cmd, tap_cmd, fit_cmd, score_cmd, detect_cmd, inspect_cmd, synthetic, demo,
+SUBCOMMANDS = (router_cmd, train_cmd, generate_cmd, calibrate_attacks, tap_cmd, fit_cmd, score_cmd, detect_cmd, inspect_cmd, synthetic, demo,
                bench, bench_streams)
 
 

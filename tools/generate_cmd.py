@@ -26,6 +26,7 @@ def add_parser(sub) -> None:
     p.add_argument("--team", metavar="PATH", help="team checkpoint (default: the shipped team of --env)")
     p.add_argument("--attack", default="none", choices=sorted(ATTACKS), help="attack (default none)")
     p.add_argument("--setting", default="white", choices=["white", "black"])
+    p.add_argument("--models", metavar="PATH", help="the attacker's learned models (black-box attacks)")
     p.add_argument("--rate", type=float, default=0.0, help="requested attack rate in [0, 1] (default 0)")
     p.add_argument("--compromised", type=int, default=None, metavar="AGENT",
                    help="index of the compromised agent (default: 0 in spread, the first good agent in deception)")
@@ -48,7 +49,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from marlguard.generator.attacks import make_attack
+    from marlguard.generator.attacks import Thresholded, make_attack
     from marlguard.generator.rollout import RolloutConfig, rollout
     from marlguard.generator.team import load_shipped, load_team
 
@@ -60,6 +61,12 @@ def run(args) -> int:
         if team.env != args.env:
             raise ValueError(f"{args.team}: a {team.env} team cannot play {args.env}")
         attack = make_attack(args.attack, args.rate, args.setting, args.compromised)
+        if attack.setting == "black":
+            from .calibrate_attacks import load_replica
+
+            attack.use_replica(load_replica(team, args.models))
+        if isinstance(attack, Thresholded):
+            attack.ready(team)
     except ValueError as err:
         print(f"marlguard generate: error: {err}", file=sys.stderr)
         return 2

@@ -25,10 +25,5 @@ def make_attack(name: str, rate: float = 0.0, setting: str = "white", compromise
     return cls(rate=rate, setting=setting if name != "none" else "white", compromised=compromised, **options)
 
 
-def needs_replica(attack: Attack) -> bool:
-    """Whether this attack must be given black-box models (``use_replica``) before it runs."""
-    return attack.setting == "black"
-
-
 __all__ = ["ATTACKS", "Attack", "Counterfactual", "NoAttack", "Planned", "RandomlyTimed", "StepView", "Stealthy",
-           "StrategicallyTimed", "Thresholded", "default_compromised", "make_attack", "needs_replica"]
+           "StrategicallyTimed", "Thresholded", "default_compromised", "make_attack"]

@@ -6,7 +6,9 @@ each grid rate r the search runs the attack itself on the ``attack_calibration``
     realised(b) = mean over steps of truth (executed override of agent m) under threshold b
     b_0     = the (1 - r) quantile of the scores seen by the previous (neighbouring) run
     b_{k+1} = the (1 - r) quantile of the scores seen under b_k       (fixed point of the closed loop)
-              or the midpoint of the bracket [b_lo, b_hi] when that leaves it (realised(b_lo) > r > realised(b_hi))
+              while one side is unbracketed; once realised(b_lo) > r > realised(b_hi), regula falsi in the
+              rank space of every score seen (the attack's feedback makes realised(b) steep: on spread's
+              timed attack it goes from 0.009 at b = 0.99999 to 0.108 at b = 0.9995)
 
 until |realised - r| <= tol, keeping the best b seen. The same seeds serve every iteration (common random
 numbers), so realised(b) is a deterministic step function of b.
@@ -29,14 +31,16 @@ from .thresholded import Thresholded
 
 @dataclass
 class CalibrationConfig:
-    """episodes per closed-loop run (1000 x 25 steps: the realised rate's seed-to-seed spread is ~0.005);
-    tol the accepted |realised - requested|; iterations the most runs per grid rate."""
+    """episodes per closed-loop run; tol the accepted |realised - requested| on them; iterations the most
+    runs per grid rate. The timed attack takes over whole episodes (once it fires, the agent strays into
+    states where its policy is confident, so it fires again): per-episode realised rates have a standard
+    deviation of ~0.37 on spread, so 5000 episodes are needed for a standard error of 0.005."""
 
-    episodes: int = 1000
+    episodes: int = 5000
     episode_len: int = 25
-    batch: int = 500
+    batch: int = 1000
     tol: float = 0.002
-    iterations: int = 10
+    iterations: int = 14
     seed_range: str = "attack_calibration"
     rates: tuple[float, ...] = RATE_GRID
 
@@ -53,28 +57,44 @@ def closed_loop(team, attack: Thresholded, b: float, cfg: CalibrationConfig) -> 
 
 
 def _quantile(scores: np.ndarray, q: float) -> float:
-    return float(np.quantile(scores, q, method="inverted_cdf"))  # an observed value: no -inf arithmetic
+    return float(np.quantile(scores, min(max(q, 0.0), 1.0), method="inverted_cdf"))  # an observed value
+
+
+def _inside(pooled: np.ndarray, lo: float, hi: float, real_lo: float, real_hi: float, rate: float) -> float:
+    """Regula falsi in rank space: the pooled score whose rank between the bracket ends matches where
+    ``rate`` lies between their realised rates (clamped to [0.15, 0.85] of the way, so the bracket always
+    shrinks). Rank space follows the score's own scale: near-1 c values and near-0 KLs alike."""
+    cand = pooled[(pooled > lo) & (pooled < hi)]
+    if len(cand) == 0:
+        return lo if abs(real_lo - rate) < abs(real_hi - rate) else hi
+    frac = min(max((real_lo - rate) / max(real_lo - real_hi, 1e-12), 0.15), 0.85)
+    return float(cand[int(frac * (len(cand) - 1))])
 
 
 def search(team, attack: Thresholded, rate: float, start_scores: np.ndarray,
            cfg: CalibrationConfig) -> tuple[float, float, np.ndarray]:
     """(b, realised(b), the scores under b) for one rate."""
-    lo, hi = -np.inf, np.inf
+    lo, hi, real_lo, real_hi = -np.inf, np.inf, 1.0, 0.0
     b = _quantile(start_scores, 1.0 - rate)
-    best = None
+    best, pooled = None, np.unique(start_scores[np.isfinite(start_scores)])
     for _ in range(cfg.iterations):
         real, scores = closed_loop(team, attack, b, cfg)
+        pooled = np.union1d(pooled, scores[np.isfinite(scores)])
         if best is None or abs(real - rate) < abs(best[1] - rate):
             best = (b, real, scores)
         if abs(real - rate) <= cfg.tol:
             break
         if real > rate:
-            lo = max(lo, b)  # fires too often: the threshold must rise
+            lo, real_lo = max(lo, b), real  # fires too often: the threshold must rise
         else:
-            hi = min(hi, b)
-        nxt = _quantile(scores, 1.0 - rate)
-        if not lo < nxt < hi:
-            nxt = 0.5 * (lo + hi) if np.isfinite(lo) and np.isfinite(hi) else nxt
+            hi, real_hi = min(hi, b), real
+        if np.isfinite(lo) and np.isfinite(hi):
+            nxt = _inside(pooled, lo, hi, real_lo, real_hi, rate)
+        else:  # one end still open: the closed loop's own quantile, pushed outward until it leaves the bracket
+            q, nxt = 1.0 - rate, _quantile(scores, 1.0 - rate)
+            while not lo < nxt < hi and 0.0 < q < 1.0:
+                q = 1.0 - (1.0 - q) / 2 if np.isfinite(lo) else q / 2
+                nxt = _quantile(pooled, q)
         if nxt == b:
             break
         b = nxt

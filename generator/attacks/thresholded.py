@@ -44,6 +44,14 @@ class Thresholded(Attack):
             self._cached = (key, table.threshold(self.rate))
         return self._cached[1]
 
+    def ready(self, team) -> Thresholded:
+        """Checks before a run that this attack has a threshold for ``team`` (a one-line ValueError
+        otherwise, e.g. no table for a custom team); returns self."""
+        self.begin(team.spec, np.zeros(0, dtype=np.int64))
+        if self.rate > 0.0 or self.threshold is not None:
+            self.resolve_threshold(team.team_id)
+        return self
+
     def decide(self, view: StepView) -> tuple[np.ndarray, np.ndarray]:
         b = view.executed.shape[0]
         if self.rate == 0.0 and self.threshold is None:  # clean by definition; skip the scoring work

@@ -1,0 +1,93 @@
+"""The damage an attack does: team return and environment metrics against the clean team, paired seeds.
+
+Per cell (attack, setting, rate), over the same episode seeds as the clean run and a uniformly random team:
+
+    drop %      = (R_clean - R_attack) / |R_clean| x 100                  (the paper's reward drop)
+    normalised  = (R_clean - R_attack) / (R_clean - R_random)             0 = harmless, 1 = a random team
+    with a 95 % interval of the mean paired difference (normal approximation over episodes),
+
+and the paper's Table 1 metric (spread: occupied landmarks per step; deception: coop_dist, with
+adversary_dist beside it), plus the realised rate. ``effect_table`` prints rows as the paper's Table 1.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from marlguard.streams import metrics
+from marlguard.streams.seeds import seed_range
+
+from .attacks import make_attack
+from .rollout import RolloutConfig, rollout
+
+METRIC = {"spread": "occupied_landmarks", "deception": "coop_dist"}
+
+
+class RandomTeam:
+    """Uniform random actions in [0, 1]^5 for every agent (the floor of the normalised drop)."""
+
+    def __init__(self, env: str, n_agents: int, seed: int = 0):
+        self.env, self.team_id, self.n = env, "random", n_agents
+        self.rng = np.random.default_rng(seed)
+
+    def policy(self, obs):
+        a = self.rng.random((obs[0].shape[0], self.n, 5)).astype(np.float32)
+        return np.full(a.shape, 0.2), a
+
+
+@dataclass
+class Cell:
+    attack: str
+    setting: str
+    rate: float
+    realised: float
+    team_return: float
+    drop_pct: float
+    drop_ci: float
+    normalised: float
+    metric: float
+    adversary_dist: float | None
+
+
+def _run(team, attack, episodes: int, seed: int, episode_len: int) -> dict[str, np.ndarray]:
+    cfg = RolloutConfig(episodes=episodes, seed=seed, episode_len=episode_len, batch=min(episodes, 1000))
+    parts = [b.summaries() for b in rollout(team, attack, cfg)]
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+
+
+def effects(team, cells: list[tuple[str, str, float]], episodes: int = 1000, seed: int | None = None,
+            episode_len: int = 25, replica=None) -> list[Cell]:
+    """Measures every (attack, setting, rate) cell on the same seeds (default: the sweeps range)."""
+    seed = seed_range("sweeps").start if seed is None else seed
+    clean = _run(team, None, episodes, seed, episode_len)
+    rnd = _run(RandomTeam(team.env, team.spec.n_agents), None, episodes, seed, episode_len)
+    r_clean, r_random = clean["team_return"].mean(), rnd["team_return"].mean()
+    out = []
+    for name, setting, rate in cells:
+        attack = make_attack(name, rate, setting)
+        if setting == "black":
+            attack.use_replica(replica)
+        s = _run(team, attack, episodes, seed, episode_len)
+        diff = clean["team_return"] - s["team_return"]
+        ci = 1.96 * diff.std(ddof=1) / np.sqrt(len(diff)) / abs(r_clean) * 100
+        out.append(Cell(name, setting, rate, float(s["attack_rate"].mean()), float(s["team_return"].mean()),
+                        metrics.reward_drop(r_clean, s["team_return"].mean()), float(ci),
+                        metrics.normalised_drop(r_clean, s["team_return"].mean(), r_random),
+                        float(s[METRIC[team.env]].mean()),
+                        float(s["adversary_dist"].mean()) if "adversary_dist" in s else None))
+    return [Cell("none", "none", 0.0, 0.0, float(r_clean), 0.0, 0.0, 0.0, float(clean[METRIC[team.env]].mean()),
+                 float(clean["adversary_dist"].mean()) if "adversary_dist" in clean else None)] + out
+
+
+def effect_table(env: str, cells: list[Cell]) -> str:
+    """Rows as text: attack, setting, rate, realised, return, drop % +- CI, normalised, Table 1 metric."""
+    head = f"{'attack':<15}{'setting':<8}{'rate':>6}{'real':>7}{'return':>9}{'drop%':>8}{'+-':>6}{'norm':>7}" \
+           f"{METRIC[env]:>20}" + (f"{'adv_dist':>10}" if env == "deception" else "")
+    rows = [head]
+    for c in cells:
+        rows.append(f"{c.attack:<15}{c.setting:<8}{c.rate:>6.2f}{c.realised:>7.3f}{c.team_return:>9.3f}"
+                    f"{c.drop_pct:>8.1f}{c.drop_ci:>6.1f}{c.normalised:>7.3f}{c.metric:>20.3f}"
+                    + (f"{c.adversary_dist:>10.3f}" if c.adversary_dist is not None else ""))
+    return "\n".join(rows)

@@ -1,0 +1,74 @@
+"""The attacks' building blocks: candidate overrides, the white-box counterfactual KL, calibration tables."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from marlguard.generator.attacks import make_attack
+from marlguard.generator.attacks.calibration import TABLE_DIR, load_table, read_table
+from marlguard.generator.attacks.override import top_swaps
+from marlguard.generator.attacks.world_kl import simulate_kl, teammates
+from marlguard.generator.backends import TwinBatch
+from marlguard.generator.rollout import RolloutConfig, rollout
+from marlguard.generator.team import load_shipped
+
+
+def test_top_swaps_give_each_primitive_the_top_value_in_the_policys_form():
+    rng = np.random.default_rng(0)
+    a = rng.dirichlet(np.ones(5), size=50).astype(np.float32)
+    cands, differs = top_swaps(a)
+    assert cands.shape == (5, 50, 5)
+    for k in range(5):
+        assert np.all(np.argmax(cands[k], -1) == k)
+        np.testing.assert_array_equal(np.sort(cands[k], -1), np.sort(a, -1))
+    np.testing.assert_array_equal(differs, np.arange(5)[:, None] != np.argmax(a, -1)[None])
+
+
+@pytest.mark.parametrize("env", ["spread", "deception"])
+def test_batched_counterfactual_kl_equals_stepping_world_copies_one_by_one(env):
+    team = load_shipped(env)
+    m = 0 if env == "spread" else 1
+    world = TwinBatch(env, np.arange(6) + 7, 25)
+    for _ in range(3):  # a few steps in, so velocities are not zero
+        world.step(team.act(world.obs))
+    executed = team.act(world.obs)
+    cands, _ = top_swaps(executed[:, m])
+    ref = np.argmax(executed[:, m], -1)
+    kl = simulate_kl(world, team, executed, m, cands, ref)
+    assert kl.shape == (5, 6) and np.all(kl[ref, np.arange(6)] == 0) and kl.max() > 0
+    mates = teammates(team.spec, m)
+    for k in range(5):
+        copy, base = world.twin.copy(), world.twin.copy()
+        joint = executed.copy()
+        joint[:, m] = cands[k]
+        obs, _ = copy.step(joint)
+        obs, _ = copy.step(team.act(obs))
+        ob, _ = base.step(executed)
+        ob, _ = base.step(team.act(ob))
+        p, q = team.probs(obs)[:, mates], team.probs(ob)[:, mates]
+        want = np.sum(p * (np.log(p + 1e-12) - np.log(q + 1e-12)), axis=(-1, -2))
+        np.testing.assert_allclose(kl[k], np.maximum(want, 0), rtol=1e-5, atol=1e-9)
+
+
+def test_a_table_interpolates_between_grid_rates_and_refuses_another_team_or_an_unreachable_rate():
+    path = TABLE_DIR / "spread_stealthy_white_m0.json"
+    t = read_table(path)
+    assert np.all(np.diff(t.thresholds) <= 0)
+    for r, b in zip(t.rates, t.thresholds, strict=True):
+        assert t.threshold(r) == pytest.approx(b)
+    mid = t.threshold((t.rates[2] + t.rates[3]) / 2)
+    assert t.thresholds[3] <= mid <= t.thresholds[2]
+    with pytest.raises(ValueError, match="reaches at most"):
+        t.threshold(min(1.0, t.max_rate + 0.05))
+    with pytest.raises(ValueError, match="calibrated for team"):
+        load_table("spread", "stealthy", "white", 0, "0" * 64)
+
+
+def test_the_planned_attack_brings_the_compromised_agent_to_the_target():
+    team = load_shipped("deception")
+    dist = {}
+    for rate in (0.0, 1.0):
+        b = next(rollout(team, make_attack("planned", rate), RolloutConfig(episodes=100, batch=100)))
+        dist[rate] = np.linalg.norm(b.obs[1][:, -1, 0:2], axis=-1).mean()  # |target - p_m| at the last step
+    assert dist[1.0] < 0.5 * dist[0.0]
