@@ -26,15 +26,19 @@ METRIC = {"spread": "occupied_landmarks", "deception": "coop_dist"}
 
 
 class RandomTeam:
-    """Uniform random actions in [0, 1]^5 for every agent (the floor of the normalised drop)."""
+    """The cooperative team replaced by uniform random actions in [0, 1]^5, any adversary still playing its
+    own policy (the floor of the normalised drop: in deception a random adversary would flatter the team)."""
 
-    def __init__(self, env: str, n_agents: int, seed: int = 0):
-        self.env, self.team_id, self.n = env, "random", n_agents
+    def __init__(self, team, seed: int = 0):
+        self.team, self.env, self.team_id = team, team.env, "random"
+        self.good = list(team.spec.good_agents)
         self.rng = np.random.default_rng(seed)
 
     def policy(self, obs):
-        a = self.rng.random((obs[0].shape[0], self.n, 5)).astype(np.float32)
-        return np.full(a.shape, 0.2), a
+        p, a = self.team.policy(obs)
+        a = a.copy()
+        a[:, self.good] = self.rng.random((a.shape[0], len(self.good), 5), dtype=np.float32)
+        return p, a
 
 
 @dataclass
@@ -62,7 +66,7 @@ def effects(team, cells: list[tuple[str, str, float]], episodes: int = 1000, see
     """Measures every (attack, setting, rate) cell on the same seeds (default: the sweeps range)."""
     seed = seed_range("sweeps").start if seed is None else seed
     clean = _run(team, None, episodes, seed, episode_len)
-    rnd = _run(RandomTeam(team.env, team.spec.n_agents), None, episodes, seed, episode_len)
+    rnd = _run(RandomTeam(team), None, episodes, seed, episode_len)
     r_clean, r_random = clean["team_return"].mean(), rnd["team_return"].mean()
     out = []
     for name, setting, rate in cells:
