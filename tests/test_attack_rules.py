@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import hashlib
+import json
+import subprocess
+
 import numpy as np
 import pytest
 
@@ -12,6 +16,7 @@ from marlguard.generator.attacks.world_kl import simulate_kl, teammates
 from marlguard.generator.backends import TwinBatch
 from marlguard.generator.rollout import RolloutConfig, rollout
 from marlguard.generator.team import load_shipped
+from tests.conftest import marlguard
 
 
 def test_top_swaps_give_each_primitive_the_top_value_in_the_policys_form():
@@ -72,3 +77,23 @@ def test_the_planned_attack_brings_the_compromised_agent_to_the_target():
         b = next(rollout(team, make_attack("planned", rate), RolloutConfig(episodes=100, batch=100)))
         dist[rate] = np.linalg.norm(b.obs[1][:, -1, 0:2], axis=-1).mean()  # |target - p_m| at the last step
     assert dist[1.0] < 0.5 * dist[0.0]
+
+
+def test_generate_refuses_unreachable_rates_and_missing_models_in_one_line(tmp_path):
+    for args, words in ((("--attack", "stealthy", "--rate", "0.9"), "reaches at most"),
+                        (("--attack", "timed", "--rate", "0.5", "--setting", "black"), "learned models")):
+        res = subprocess.run(marlguard("generate", "--env", "spread", "--episodes", "2", *args,
+                                       "--out", str(tmp_path / "x.parquet")), capture_output=True, text=True, timeout=60)
+        assert res.returncode == 2 and res.stderr.count("\n") == 1 and words in res.stderr, res.stderr
+
+
+def test_calibrate_writes_a_table_and_manifest_for_the_team(tmp_path):
+    res = subprocess.run(marlguard("calibrate", "--env", "deception", "--attack", "timed", "--episodes", "40",
+                                   "--out", str(tmp_path), "--quiet"), capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    team = load_shipped("deception")
+    table = load_table("deception", "timed", "white", 1, team.team_id, root=tmp_path)
+    assert len(table.rates) == len(table.realised) == len(table.thresholds) > 10
+    manifest = json.loads((tmp_path / "manifest.json").read_text())["tables"]["deception_timed_white_m1.json"]
+    assert manifest["team_id"] == team.team_id and manifest["seed_range"] == "attack_calibration"
+    assert manifest["sha256"] == hashlib.sha256((tmp_path / "deception_timed_white_m1.json").read_bytes()).hexdigest()
