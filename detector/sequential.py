@@ -1,12 +1,18 @@
 """An episode-level sequential detector: CUSUM over a per-step score (as Kazari et al. 2025).
 
-For the steps t = 0, 1, ... of one episode with scores s_t (the predictive surprise, or any model's score),
+Each step's score s_t (of any model) is first turned into its clean-tail surprisal
 
-    S_{-1} = 0,   S_t = max(0, S_{t-1} + s_t - k),   alarm at the first t with S_t > h,
+    z_t = -log(1 - F(s_t)),   F the empirical CDF of clean validation step scores (z capped at -log 1e-4),
 
-one alarm per episode, as early as the evidence allows. ``k`` (the drift allowance) is a high quantile of
-clean validation step scores, so normal steps pull S back to 0; ``h`` is calibrated on clean validation
-*episodes*: the (1 - alpha) quantile of max_t S_t, so at most ``alpha`` of clean episodes ever alarm.
+so that any model's scores are on one scale (z ~ Exp(1) on clean steps), and then, per episode,
+
+    S_{-1} = 0,   S_t = max(0, S_{t-1} + z_t - k),   alarm at the first t with S_t > h,
+
+one alarm per episode, as early as the evidence allows. ``k`` (the drift allowance) is the
+``drift_quantile`` of clean validation z, so normal steps pull S back to 0; ``h`` is calibrated on clean
+validation *episodes*: the (1 - alpha) quantile of max_t S_t, so at most ``alpha`` of clean episodes ever
+alarm. :meth:`Cusum.choose_drift` picks the drift quantile that detects most held-out attacked training
+episodes (never test data).
 """
 
 from __future__ import annotations
@@ -40,29 +46,60 @@ def first_alarms(paths: np.ndarray, episode: np.ndarray, t: np.ndarray, h: float
     return alarms
 
 
+LEVELS = np.linspace(0.0, 1.0, 401)
+DRIFT_GRID = (0.9, 0.95, 0.98, 0.99, 0.995)
+Z_CAP = -np.log(1e-4)
+
+
 @dataclass
 class Cusum:
-    """CUSUM with drift ``k`` and threshold ``h`` over the scores of model ``base``."""
+    """CUSUM with drift ``k`` and threshold ``h`` over the clean-tail surprisal of model ``base``'s scores."""
 
     base: str
     k: float = 0.0
     h: float = 0.0
-    drift_quantile: float = 0.9
+    drift_quantile: float = 0.99
     alpha: float = 0.01
+    reference: list | None = None  # clean validation score quantiles at LEVELS (F above)
+
+    def surprisal(self, scores: np.ndarray) -> np.ndarray:
+        if self.reference is None:  # sets saved before the transform: raw scores
+            return np.asarray(scores, np.float64)
+        ref = np.asarray(self.reference)
+        p = np.interp(scores, ref, np.linspace(0.0, 1.0, len(ref)))
+        return np.minimum(-np.log(np.maximum(1.0 - p, 1e-12)), Z_CAP)
 
     def fit(self, scores: np.ndarray, episode: np.ndarray, t: np.ndarray) -> Cusum:
-        """Calibrates k and h on clean validation rows."""
-        self.k = float(np.quantile(scores, self.drift_quantile))
-        paths = cusum_paths(scores, episode, t, self.k)
+        """Calibrates F, k and h on clean validation rows."""
+        self.reference = np.quantile(scores, LEVELS).tolist()
+        z = self.surprisal(scores)
+        self.k = float(np.quantile(z, self.drift_quantile))
+        paths = cusum_paths(z, episode, t, self.k)
         peaks = np.array([paths[episode == e].max() for e in np.unique(episode)])
         self.h = float(np.quantile(peaks, 1.0 - self.alpha, method="higher"))
         return self
 
+    def choose_drift(self, clean: tuple, attacked: tuple, grid=DRIFT_GRID) -> Cusum:
+        """Refits with each drift quantile of ``grid`` on ``clean`` = (scores, episode, t) validation rows and
+        keeps the one detecting most ``attacked`` = (scores, episode, t, y) episodes at or after their first
+        override (ties: the earlier median alarm)."""
+        best = None
+        for q in grid:
+            self.drift_quantile = q
+            self.fit(*clean)
+            m = sequential_metrics(self.alarms(*attacked[:3]), attacked[3], attacked[1], attacked[2], {}, 0)
+            key = (m["detected"], -np.nan_to_num(m["median_delay"], nan=1e9))
+            if best is None or key > best[0]:
+                best = (key, q)
+        self.drift_quantile = best[1]
+        return self.fit(*clean)
+
     def alarms(self, scores: np.ndarray, episode: np.ndarray, t: np.ndarray) -> dict[int, int]:
-        return first_alarms(cusum_paths(scores, episode, t, self.k), episode, t, self.h)
+        return first_alarms(cusum_paths(self.surprisal(scores), episode, t, self.k), episode, t, self.h)
 
     def state(self) -> dict:
-        return {"base": self.base, "k": self.k, "h": self.h, "drift_quantile": self.drift_quantile, "alpha": self.alpha}
+        return {"base": self.base, "k": self.k, "h": self.h, "drift_quantile": self.drift_quantile, "alpha": self.alpha,
+                "reference": self.reference}
 
 
 def sequential_metrics(alarms: dict[int, int], y: np.ndarray, episode: np.ndarray, t: np.ndarray,

@@ -31,6 +31,7 @@ class FitConfig:
     epochs: int = 4  # torch models
     hidden: int | None = None  # torch models' hidden units; None = each model's default
     validation_fraction: float = 0.2  # clean episodes held out when no validation dataset is given
+    rule_choice_fraction: float = 0.1  # attacked training episodes held out for post-fit choices (rule, drift)
     episode_alpha: float = 0.01  # sequential detector: fraction of clean validation episodes that may alarm
     extra: dict = field(default_factory=dict)
 
@@ -81,27 +82,65 @@ def fit_model_set(train: list[Dataset], validation: Dataset | None, cfg: FitConf
         held = _held_out_episodes(w.episode[clean], cfg)
         fit_rows = ~(clean & np.isin(w.episode, held))
         val = w.subset(np.flatnonzero(~fit_rows))
+    choose_rows = _rule_choice_rows(w, clean, fit_rows, cfg)
+    fit_rows &= ~choose_rows
     fit = w.subset(np.flatnonzero(fit_rows))
     fit_clean = clean[fit_rows]
     if not fit_clean.any():
         raise ValueError("no clean episodes to learn normal behaviour from")
-    models = {}
-    for name in cfg.models:
-        cls = REGISTRY[name]
-        if cls.needs_labels and not fit.y.any():
-            raise ValueError(f"{name} is supervised and the training data holds no overridden step")
-        kwargs = {"epochs": cfg.epochs} if name in TORCH_MODELS else {}
-        if cfg.hidden is not None and name in TORCH_MODELS:
-            kwargs["hidden"] = cfg.hidden
-        progress(f"fit: {name} on {len(fit)} windows ({int(fit_clean.sum())} clean, {int(fit.y.sum())} overridden)")
-        model = cls(env=env, window=cfg.window, seed=cfg.seed, **kwargs)
-        model.fit(fit.x, fit.mask, fit.y, fit_clean)
-        models[name] = model.calibrate(val.x, val.mask, cfg.fpr)
+    held = w.subset(np.flatnonzero(choose_rows))
+    models = {name: _fit_one(name, env, fit, fit_clean, held, val, cfg, progress) for name in cfg.models}
     info = {"train": [str(d.path) for d in train], "validation": str(validation.path) if validation else "held out",
             "validation_steps": len(val), **cfg.extra}
-    base = "predictive_lstm" if "predictive_lstm" in models else next(iter(models))
-    sequential = Cusum(base, alpha=cfg.episode_alpha).fit(models[base].score(val.x, val.mask), val.episode, val.t)
+    sequential = _fit_sequential(models, val, held, cfg, progress)
     return ModelSet(env, team, models, cfg.fpr, cfg.window, info, sequential=sequential)
+
+
+def _fit_one(name: str, env: str, fit: Windows, fit_clean: np.ndarray, held: Windows, val: Windows, cfg: FitConfig,
+             progress):
+    """One model fitted on ``fit``, its post-fit choices made on ``held``, its threshold set on ``val``."""
+    cls = REGISTRY[name]
+    if cls.needs_labels and not fit.y.any():
+        raise ValueError(f"{name} is supervised and the training data holds no overridden step")
+    kwargs = {"epochs": cfg.epochs} if name in TORCH_MODELS else {}
+    if cfg.hidden is not None and name in TORCH_MODELS:
+        kwargs["hidden"] = cfg.hidden
+    progress(f"fit: {name} on {len(fit)} windows ({int(fit_clean.sum())} clean, {int(fit.y.sum())} overridden)")
+    model = cls(env=env, window=cfg.window, seed=cfg.seed, **kwargs).fit(fit.x, fit.mask, fit.y, fit_clean)
+    if hasattr(model, "choose_rule") and len(held):
+        model.choose_rule(held.x, held.mask, held.y)
+        progress(f"fit: {name} combines its parts by {model.rule_!r} (AUROC on {len(held)} held-out attacked "
+                 f"windows: {', '.join(f'{a:.4f}' for a in model.rule_auroc_)})")
+    return model.calibrate(val.x, val.mask, cfg.fpr)
+
+
+def _fit_sequential(models: dict, val: Windows, held: Windows, cfg: FitConfig, progress) -> Cusum:
+    """The episode-level detector over the predictive LSTM (else the first model): calibrated on clean
+    validation episodes, its drift chosen on the held-out attacked training episodes when there are any."""
+    base = "predictive_lstm" if "predictive_lstm" in models else next(iter(models))
+    sequential = Cusum(base, alpha=cfg.episode_alpha)
+    clean_rows = (models[base].score(val.x, val.mask), val.episode, val.t)
+    if not len(held):
+        return sequential.fit(*clean_rows)
+    sequential.choose_drift(clean_rows, (models[base].score(held.x, held.mask), held.episode, held.t, held.y))
+    progress(f"fit: sequential detector over {base}: drift quantile {sequential.drift_quantile} chosen on "
+             f"{len(np.unique(held.episode))} held-out attacked episodes")
+    return sequential
+
+
+def _rule_choice_rows(w: Windows, clean: np.ndarray, fit_rows: np.ndarray, cfg: FitConfig) -> np.ndarray:
+    """Rows of the attacked training episodes held out (``rule_choice_fraction`` of them) for choices made
+    after fitting (the ensemble's combination rule, the sequential detector's drift): made on training-side
+    data, never on test data."""
+    rows = np.zeros(len(w), bool)
+    if cfg.rule_choice_fraction <= 0:
+        return rows
+    attacked = np.unique(w.episode[~clean & fit_rows])
+    if len(attacked) < 10:
+        return rows
+    n = max(1, int(round(len(attacked) * cfg.rule_choice_fraction)))
+    held = np.random.default_rng(cfg.seed + 1).choice(attacked, n, replace=False)
+    return np.isin(w.episode, held) & ~clean
 
 
 def _held_out_episodes(clean_episodes: np.ndarray, cfg: FitConfig) -> np.ndarray:
