@@ -24,6 +24,7 @@ from . import (
     calibrate_attacks,
     demo,
     detect_cmd,
+    evaluate_cmd,
     fit_cmd,
     generate_cmd,
     inspect_cmd,
@@ -34,7 +35,7 @@ from . import (
     train_cmd,
 )
 
-SUBCOMMANDS = (router_cmd, train_cmd, generate_cmd, calibrate_attacks, tap_cmd, fit_cmd, score_cmd, detect_cmd, inspect_cmd, synthetic, demo,
+SUBCOMMANDS = (router_cmd, train_cmd, generate_cmd, calibrate_attacks, tap_cmd, fit_cmd, score_cmd, evaluate_cmd, detect_cmd, inspect_cmd, synthetic, demo,
                bench, bench_streams)
 
 

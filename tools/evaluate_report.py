@@ -1,0 +1,89 @@
+"""The markdown report of `marlguard evaluate`: our Table 3 beside the paper's, then every metric per cell.
+
+PAPER_TABLE3 is the paper's Table 3 as printed (ensemble LSTM, precision % | recall %), for comparison only.
+"""
+
+from __future__ import annotations
+
+import math
+
+_RATES = (0.25, 0.5, 0.75, 1.0)
+
+
+def _cells(rows_by_attack: dict[str, list[tuple[float, float]]]) -> dict:
+    return {attack: dict(zip(_RATES, values, strict=True)) for attack, values in rows_by_attack.items()}
+
+
+PAPER_TABLE3 = {
+    ("spread", "white"): _cells({"random": [(60, 96), (85, 98.5), (94.5, 99), (100, 98)],
+                                 "timed": [(64, 98), (85.5, 98), (99, 95), (100, 99)],
+                                 "counterfactual": [(54, 92.5), (82, 92.5), (95, 94), (100, 96)]}),
+    ("spread", "black"): _cells({"random": [(61, 97), (84.5, 98), (94, 99), (100, 99)],
+                                 "timed": [(62, 99), (83.6, 98), (94.4, 97), (100, 95.5)],
+                                 "counterfactual": [(55, 92), (82.6, 92), (95, 94), (100, 96)]}),
+    ("deception", "white"): _cells({"random": [(51, 96), (77, 97), (90, 97), (100, 96)],
+                                    "timed": [(54, 97), (77, 96), (90, 95.5), (100, 94.5)],
+                                    "counterfactual": [(45, 91), (74, 92), (90, 93), (100, 92)]}),
+    ("deception", "black"): _cells({"random": [(52, 97), (78, 97), (91, 98), (100, 97)],
+                                    "timed": [(55, 99), (77, 97), (89, 96), (100, 94)],
+                                    "counterfactual": [(40, 97), (72, 94), (91, 88), (100, 84)]}),
+}
+
+
+def _pct(x) -> str:
+    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{100 * x:.1f}"
+
+
+def table3(env: str, rows: list[dict], model: str) -> list[str]:
+    """Ours (precision | recall) with the paper's in brackets, one block per setting."""
+    out = []
+    mine = [r for r in rows if r["model"] == model]
+    for setting in ("white", "black"):
+        attacks = sorted({r["attack"] for r in mine if r["setting"] == setting})
+        if not attacks:
+            continue
+        out += [f"**{setting}-box** ({model}: precision % \\| recall %, the paper's in brackets)", "",
+                "| rate | " + " | ".join(attacks) + " |", "|---" * (len(attacks) + 1) + "|"]
+        for rate in sorted({r["rate"] for r in mine if r["setting"] == setting}):
+            cells = []
+            for attack in attacks:
+                hit = [r for r in mine if (r["setting"], r["attack"], r["rate"]) == (setting, attack, rate)]
+                paper = PAPER_TABLE3.get((env, setting), {}).get(attack, {}).get(rate)
+                ours = f"{_pct(hit[0]['precision'])} \\| {_pct(hit[0]['recall'])}" if hit else "not run"
+                cells.append(ours + (f" ({paper[0]:g} \\| {paper[1]:g})" if paper else ""))
+            out.append(f"| {100 * rate:.0f}% | " + " | ".join(cells) + " |")
+        out.append("")
+    return out
+
+
+def metrics_table(rows: list[dict]) -> list[str]:
+    head = ["model", "attack", "setting", "rate", "AUROC", "AUPRC", "FPR clean %", "FPR attacked %", "episodes detected %",
+            "median delay", "attribution %"]
+    out = ["| " + " | ".join(head) + " |", "|---" * len(head) + "|"]
+    for r in rows:
+        out.append(f"| {r['model']} | {r['attack']} | {r['setting']} | {100 * r['rate']:.0f}% | {r['auroc']:.3f} | "
+                   f"{r['auprc']:.3f} | {_pct(r['fpr_clean'])} | {_pct(r['fpr_attacked'])} | "
+                   f"{_pct(r['episode_detection'])} | {r['median_delay']:.1f} | {_pct(r.get('attribution'))} |")
+    return out
+
+
+def sequential_table(rows: list[dict]) -> list[str]:
+    out = ["| detector | attack | setting | rate | episodes | detected % | median delay | early alarm % | clean flagged % |",
+           "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        out.append(f"| {r['model']} | {r['attack']} | {r['setting']} | {100 * r['rate']:.0f}% | {r['episodes']} | "
+                   f"{_pct(r['detected'])} | {r['median_delay']:.1f} | {_pct(r['false_alarms'])} | {_pct(r['clean_flagged'])} |")
+    return out
+
+
+def markdown(env: str, result: dict) -> str:
+    rows = result["steps"]
+    lines = [f"# Detection on {env}: model set {result['model_set']} (team {result['team_id'][:12]})", ""]
+    for model in dict.fromkeys(r["model"] for r in rows):
+        lines += table3(env, rows, model)
+    lines += ["## Every metric per cell", ""] + metrics_table(rows) + ["", "## Sequential detector", ""]
+    lines += sequential_table(result["sequential"])
+    if result["skipped"]:
+        lines += ["", "## Cells not run", ""] + [f"- {s['attack']}/{s['setting']} at {100 * s['rate']:.0f}%: {s['why']}"
+                                                  for s in result["skipped"]]
+    return "\n".join(lines) + "\n"
