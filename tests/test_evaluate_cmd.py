@@ -1,0 +1,25 @@
+"""`marlguard evaluate` end to end on a tiny grid: test cells generated, scored with the shipped set, reported."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+
+from tests.conftest import marlguard
+
+
+def test_evaluate_reports_every_cell_and_says_which_it_could_not_run(tmp_path):
+    out = tmp_path / "eval"
+    done = subprocess.run(marlguard("evaluate", "--env", "deception", "--episodes", "6", "--attacks", "random,stealthy",
+                                    "--settings", "white", "--rates", "0.5,1.0", "--out", str(out)),
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    result = json.loads((out / "evaluation.json").read_text())
+    cells = {(r["attack"], r["rate"]) for r in result["steps"]}
+    assert cells == {("random", 0.5), ("random", 1.0), ("stealthy", 0.5)}
+    # stealthy overrides only plausible actions and cannot reach 100 %: reported, not crashed
+    assert [(s["attack"], s["rate"]) for s in result["skipped"]] == [("stealthy", 1.0)]
+    assert "reaches at most" in result["skipped"][0]["why"]
+    md = (out / "evaluation.md").read_text()
+    assert "(77 \\| 97)" in md  # the paper's deception white-box random 50 % cell beside ours
+    assert all(0.0 <= r["fpr_clean"] <= 1.0 for r in result["steps"])
