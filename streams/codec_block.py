@@ -1,11 +1,14 @@
-"""Decoding a message of many step frames at once: the live detector's hot path.
+"""Step frames in blocks: decoding a message of many step frames at once (the live detector's hot path) and
+encoding a batch of steps at once (the generator's).
 
 A generator sends every episode's step t of one run and shard as one message; those frames have one
 length and one layout, so they stack into an (n, frame_len) byte matrix whose columns are the fields.
 Every check of the frame-by-frame reader runs here too, on whole columns: equal headers, each frame's
 CRC32, one environment and run, the layout's shape fields, finite floats, actions in [0, 1], a valid
 target. Anything irregular returns None, and the caller decodes frame by frame, which names the error.
-The records are the same as frame-by-frame decoding gives (tests hold them equal).
+The records are the same as frame-by-frame decoding gives (tests hold them equal). Encoding stacks the
+steps' arrays and writes the frames column-wise, byte for byte what one-by-one encoding writes; steps that
+are not uniform or not valid return None, and the caller encodes one by one, which names the problem.
 """
 
 from __future__ import annotations
@@ -14,10 +17,12 @@ import zlib
 
 import numpy as np
 
+from . import validate as v
 from .codec_step import LAYOUTS
-from .envspec import ACTION_DIM
+from .envspec import ACTION_DIM, ENVS
+from .errors import CodecError
 from .records import NO_AGENT, Step
-from .wire import MAX_STRING
+from .wire import MAX_STRING, Writer
 
 HEADER_SIZE, CRC_SIZE = 8, 4
 
@@ -91,4 +96,74 @@ def _steps(run, spec, lay, episode, t, target, f32, f64) -> list[Step]:
                             rewards=rewards[k], agent_pos=agents[k], landmark_pos=landmarks[k], target=target[k],
                             _f32=f32[k])
         out.append(rec)
+    return out
+
+
+def encode_step_frames(steps: list[Step]) -> np.ndarray | None:
+    """(n, frame_len) uint8, row k the frame of ``steps[k]``; None unless all share one run and environment
+    and are valid (the one-by-one encoder then raises the precise error)."""
+    if len(steps) < 2 or len({(s.run, s.env) for s in steps}) != 1 or steps[0].env not in ENVS:
+        return None
+    try:
+        v.check_run(steps[0].run, "step")
+    except CodecError:
+        return None
+    lay = next(lay for lay in LAYOUTS.values() if lay.spec.name == steps[0].env)
+    blocks = _stack(steps, lay.spec)
+    if blocks is None:
+        return None
+    f32, f64, target = blocks
+    return _frames(steps, lay, f32, f64, target)
+
+
+def _stack(steps: list[Step], spec):
+    n, n_agents = len(steps), spec.n_agents
+    try:
+        # np.array of a list of equal arrays, not np.stack: a third of the cost for many small arrays
+        obs = [np.array([s.obs[i] for s in steps], "<f4") for i in range(n_agents)]
+        acts = np.array([s.actions for s in steps], "<f4")
+        f64 = np.concatenate([np.array([s.rewards for s in steps], "<f8"),
+                              np.array([s.agent_pos for s in steps], "<f8").reshape(n, -1),
+                              np.array([s.landmark_pos for s in steps], "<f8").reshape(n, -1)], axis=1)
+    except (ValueError, IndexError, TypeError):
+        return None
+    if tuple(o.shape[1] for o in obs) != spec.obs_sizes or any(len(s.obs) != n_agents for s in steps):
+        return None
+    if acts.shape[1:] != (n_agents, ACTION_DIM) or f64.shape[1] != 3 * n_agents + 2 * spec.n_landmarks:
+        return None
+    f32 = np.concatenate([*obs, acts.reshape(n, -1)], axis=1)
+    target = np.array([s.target for s in steps], np.int64)
+    ok_target = (target >= 0) & (target < spec.n_landmarks) if spec.has_target else target == NO_AGENT
+    if not (np.isfinite(f32).all() and np.isfinite(f64).all() and ok_target.all()):
+        return None
+    if acts.size and (acts.min() < 0.0 or acts.max() > 1.0):
+        return None
+    return f32, f64, target
+
+
+def _frames(steps, lay, f32, f64, target) -> np.ndarray:
+    n = len(steps)
+    w = Writer()
+    w.u8(lay.spec.code)
+    w.string(steps[0].run)
+    prefix = w.body()
+    fixed_at = HEADER_SIZE + len(prefix)
+    body_len = len(prefix) + lay.fixed.size + f32.shape[1] * 4 + f64.shape[1] * 8
+    head = b"MG" + bytes([1, 2]) + body_len.to_bytes(4, "little")  # magic, version 1, kind step, body_len
+    template = head + prefix + lay.fixed.pack(0, 0, *lay.shape_fields, 0)
+    frame_len = body_len + HEADER_SIZE + CRC_SIZE
+    out = np.zeros((n, frame_len), np.uint8)
+    out[:, : len(template)] = np.frombuffer(template, np.uint8)
+    episode = np.array([s.episode for s in steps], "<u8")
+    t = np.array([s.t for s in steps], "<u4")
+    out[:, fixed_at : fixed_at + 8] = episode.view(np.uint8).reshape(n, 8)
+    out[:, fixed_at + 8 : fixed_at + 12] = t.view(np.uint8).reshape(n, 4)
+    out[:, fixed_at + lay.fixed.size - 1] = target.astype(np.int8).view(np.uint8)
+    at32 = fixed_at + lay.fixed.size
+    at64 = at32 + f32.shape[1] * 4
+    out[:, at32:at64] = np.ascontiguousarray(f32).view(np.uint8)
+    out[:, at64 : frame_len - CRC_SIZE] = np.ascontiguousarray(f64).view(np.uint8)
+    body_end = frame_len - CRC_SIZE
+    crc = np.fromiter((zlib.crc32(row[:body_end]) for row in out), np.uint32, n)
+    out[:, body_end:] = crc.astype("<u4").view(np.uint8).reshape(n, CRC_SIZE)
     return out

@@ -15,6 +15,7 @@ import zenoh
 
 from . import keys
 from .codec import encode
+from .codec_block import encode_step_frames
 from .message import MESSAGE_TARGET, encode_messages
 from .records import Begin, End, Record, Step, Truth, Verdict
 
@@ -83,22 +84,28 @@ class RecordPublisher:
         for r in run:
             by_shard.setdefault(keys.shard_of(r.episode, self.n_shards), []).append(r)
         for shard, mine in by_shard.items():
-            pub = self._pubs[shard, kind]
-            for payload in encode_messages(mine):
-                pub.put(payload, attachment=stamp())
+            frames = encode_step_frames(mine) if kind == "step" else None  # column-wise: a third of the cost
+            if frames is not None:
+                self._put_frames(self._pubs[shard, kind], frames)
+            else:
+                for payload in encode_messages(mine):
+                    self._pubs[shard, kind].put(payload, attachment=stamp())
             self.sent += len(mine)
 
     def publish_frames(self, kind: str, frames, episodes) -> None:
         """Sends ready-made frames (an (n, frame_len) uint8 array, one record a row, e.g. from
         codec_verdicts) of episodes ``episodes`` on their shards' keys, as few messages as fit."""
         shards = np.asarray(episodes, np.int64) % self.n_shards  # keys.shard_of, for an array
-        per_message = max(1, MESSAGE_TARGET // max(1, frames.shape[1]))
         for shard in sorted(set(shards.tolist())):
             mine = frames[shards == shard] if self.n_shards > 1 else frames
-            pub = self._pubs[shard, kind]
-            for k in range(0, len(mine), per_message):
-                pub.put(mine[k : k + per_message].tobytes(), attachment=stamp())
+            self._put_frames(self._pubs[shard, kind], mine)
             self.sent += len(mine)
+
+    @staticmethod
+    def _put_frames(pub, frames) -> None:
+        per_message = max(1, MESSAGE_TARGET // max(1, frames.shape[1]))
+        for k in range(0, len(frames), per_message):
+            pub.put(frames[k : k + per_message].tobytes(), attachment=stamp())
 
     def matched(self, kind: str = "step") -> bool:
         """Whether every shard's publisher of ``kind`` has a matching subscriber now."""

@@ -68,6 +68,10 @@ def test_generator_can_wait_until_detectors_cover_every_shard(router):
         assert alive.wait_for_detectors(gen, "spread", 4, timeout_s=2.0) == set()
         assert alive.covered_shards(gen, "deception", 4) == set()  # other environment
         w0.undeclare()
+        # the token's loss takes a moment to reach the router: ask until it shows (a busy machine is slow)
+        deadline = time.monotonic() + 5.0
+        while alive.covered_shards(gen, "spread", 4) != {1, 3} and time.monotonic() < deadline:
+            time.sleep(0.05)
         assert alive.wait_for_detectors(gen, "spread", 4, timeout_s=0.5) == {0, 2}
         w1.undeclare()
 

@@ -56,6 +56,10 @@ def publish_main(endpoint: str, mode: str, n: int) -> None:
         with RecordPublisher(sess, "spread", "bench", 1, kinds=("step",)) as rp:
             rp.wait_for_subscribers(10.0)
             steps = [s for s, _ in pairs]
+            if mode == "batched":  # rounds of 128 steps, as a generator with 128 concurrent episodes sends them
+                for i in range(0, n, 128):
+                    rp.publish_many([steps[(i + k) % len(steps)] for k in range(min(128, n - i))])
+                return
             for i in range(n):
                 rp.publish(steps[i % len(steps)])
 
@@ -82,10 +86,11 @@ def _count_records(sess, n: int, timeout: float):
         got, first, last = 0, None, None
         deadline = time.monotonic() + timeout
         while got < n and time.monotonic() < deadline:
-            if sub.get(timeout_s=0.5) is not None:
+            batch = sub.get_batch(timeout_s=0.5)
+            if batch:
                 last = time.perf_counter()
                 first = first or last
-                got += 1
+                got += len(batch)
         yield (got / (last - first) if got > 1 else 0.0), got
 
 
@@ -111,15 +116,17 @@ def run_streams_bench(endpoint: str, quick: bool = False) -> None:
         time.sleep(0.5)
         raw, raw_got = through_router(endpoint, "raw", n)
         rec, rec_got = through_router(endpoint, "records", n)
+        many, many_got = through_router(endpoint, "batched", n)
     print(f"streams: {n} spread steps, publisher process -> marlguard router -> subscriber process")
     print(f"  {'path':44s} {'steps/s':>10s} {'received':>9s} {'of ceiling':>10s}")
     print(f"  {'raw Zenoh, same payload size (ceiling)':44s} {raw:10,.0f} {raw_got:9d} {'100%':>10s}")
     print(f"  {'marlguard: encode + publish, decode + queue':44s} {rec:10,.0f} {rec_got:9d} {rec / raw:10.0%}")
+    print(f"  {'marlguard, 128 steps a message':44s} {many:10,.0f} {many_got:9d} {many / raw:10.0%}")
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser("bench-publish", help="(internal) the publishing process of `marlguard bench`", description="benchmark helper: the publishing process")
     p.add_argument("endpoint")
-    p.add_argument("mode", choices=["raw", "records"])
+    p.add_argument("mode", choices=["raw", "records", "batched"])
     p.add_argument("n", type=int)
     p.set_defaults(func=lambda a: publish_main(a.endpoint, a.mode, a.n))
