@@ -26,6 +26,7 @@ from . import (
     fit_cmd,
     generate_cmd,
     inspect_cmd,
+    recon_cmd,
     router_cmd,
     score_cmd,
     synthetic,
@@ -33,7 +34,7 @@ from . import (
     train_cmd,
 )
 
-SUBCOMMANDS = (router_cmd, train_cmd, generate_cmd, tap_cmd, fit_cmd, score_cmd, detect_cmd, inspect_cmd, synthetic, demo,
+SUBCOMMANDS = (router_cmd, train_cmd, recon_cmd, generate_cmd, tap_cmd, fit_cmd, score_cmd, detect_cmd, inspect_cmd, synthetic, demo,
                bench, bench_streams)
 
 

@@ -25,7 +25,10 @@ def add_parser(sub) -> None:
     p.add_argument("--env", default="spread", choices=["spread", "deception"])
     p.add_argument("--team", metavar="PATH", help="team checkpoint (default: the shipped team of --env)")
     p.add_argument("--attack", default="none", choices=sorted(ATTACKS), help="attack (default none)")
-    p.add_argument("--setting", default="white", choices=["white", "black"])
+    p.add_argument("--setting", default="white", choices=["white", "black"],
+                   help="white: the attack reads the true policy; black: the black-box models (default white)")
+    p.add_argument("--blackbox", metavar="DIR", default=None,
+                   help="black-box models (marlguard recon) for --setting black (default: the shipped ones of --env)")
     p.add_argument("--rate", type=float, default=0.0, help="requested attack rate in [0, 1] (default 0)")
     p.add_argument("--compromised", type=int, default=None, metavar="AGENT",
                    help="index of the compromised agent (default: 0 in spread, the first good agent in deception)")
@@ -60,6 +63,8 @@ def run(args) -> int:
         if team.env != args.env:
             raise ValueError(f"{args.team}: a {team.env} team cannot play {args.env}")
         attack = make_attack(args.attack, args.rate, args.setting, args.compromised)
+        if attack.setting == "black":
+            attack.use_replica(_blackbox(args, team))
     except ValueError as err:
         print(f"marlguard generate: error: {err}", file=sys.stderr)
         return 2
@@ -88,6 +93,15 @@ def run(args) -> int:
     print(f"marlguard generate: {args.episodes} episodes ({args.episodes * args.episode_len} steps) in "
           f"{elapsed:.2f} s" + (f", wrote {args.out}" if args.out else ""), file=sys.stderr)
     return 0
+
+
+def _blackbox(args, team):
+    """The black-box models of ``team`` (refused when made for another team)."""
+    from marlguard.generator.blackbox import load, load_shipped_blackbox
+
+    if args.blackbox:
+        return load(args.blackbox, team.team_id, args.compromised)
+    return load_shipped_blackbox(args.env, team.team_id, args.compromised)
 
 
 def _open_sinks(args, team, seed: int) -> list:

@@ -13,11 +13,13 @@ class RandomlyTimed(Attack):
 
     fire_t ~ Bernoulli(p);  override_t = least_preferred(a_t^m, pi_m(.|o_t^m))  (reverse preference, in the
     policy's own action format). E[realised rate] = p, so p needs no calibration. White-box reads the true
-    pi_m; the black-box variant (attacks issue) ranks with its behavioural-cloning replica instead.
+    pi_m; black-box ranks with its behavioural-cloning replica instead (``use_replica``), which it asks at
+    every step, so the replica's observation window stays complete. The firing draws do not depend on the
+    setting: on the same seeds white and black fire at the same steps.
     """
 
     name = "random"
-    settings = ("white",)
+    settings = ("white", "black")
 
     def decide(self, view: StepView) -> tuple[np.ndarray, np.ndarray]:
         fire = np.array([rng.random() < self.rate for rng in self.rngs_], dtype=bool)

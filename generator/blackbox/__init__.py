@@ -1,0 +1,15 @@
+"""The black-box attacker's models: reconnaissance, behavioural-cloning replicas, a transition model.
+
+The attacker sees only observations and executed actions. ``collect`` records reconnaissance episodes,
+``fit`` trains the models, ``save``/``load`` keep them with the team id they were made for, and
+``BlackBoxModels`` answers an attack's ``probs`` and ``counterfactual_kl`` at attack time.
+"""
+
+from .actions import ActionCodec
+from .fit import FitConfig, fit
+from .recon import ReconData, collect
+from .replica import BlackBoxModels
+from .store import BlackBoxLoadError, load, load_shipped_blackbox, save, shipped_dir
+
+__all__ = ["ActionCodec", "BlackBoxLoadError", "BlackBoxModels", "FitConfig", "ReconData", "collect", "fit", "load",
+           "load_shipped_blackbox", "save", "shipped_dir"]

@@ -1,0 +1,151 @@
+"""Training the black-box models on reconnaissance episodes.
+
+Behavioural cloning minimises, over every agent j and recorded step t, the cross-entropy between the
+policy read back from the executed action and the replica,
+    L_BC = - sum_a pi*_j(a) log pi_j(a | window),   pi*_j = ActionCodec.decode(a_t^j)
+(for soft execution this is KL(pi* || pi_j) plus a constant, so the replica can match the true policy
+exactly), plus lambda times the squared error of the centred log-probabilities,
+    lambda * mean_a ( (log pi_j(a) - mean log pi_j) - (log pi*_j(a) - mean log pi*_j) )^2,
+log pi* floored at log 1e-6: cross-entropy barely weighs actions of probability 1e-4, yet the
+least-preferred override needs exactly their order. The transition model minimises the mean squared error of the normalised change
+    L_T = || (s_{t+1} - s_t - mu_out) / sigma_out - f(x_t) ||^2   over t = 0 .. T-2.
+Both use Adam with minibatches drawn by a seeded generator; normalisers are fitted first, on the same data.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+
+from .actions import ActionCodec
+from .bc_model import BCNet
+from .recon import ReconData
+from .replica import BlackBoxModels
+from .transition import TransitionNet
+from .windows import episode_windows
+
+
+@dataclass
+class FitConfig:
+    """Model sizes and training schedule (defaults: the shipped models; a few CPU-minutes per env)."""
+
+    window: int = 4  # steps of observation history (the paper's 3 previous + current)
+    hidden: int = 64  # trunk LSTM width (2 layers)
+    head_hidden: int = 32  # per-agent head LSTM width
+    transition_hidden: int = 96  # transition MLP width (2 hidden layers)
+    bc_epochs: int = 6
+    transition_epochs: int = 10
+    batch: int = 1024
+    lr: float = 5e-3
+    logit_weight: float = 0.0  # weight of the log-probability match (ranks the unlikely actions too)
+    seed: int = 0
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+Progress = Callable[[str, int, int, float], None]  # (stage, epoch, epochs, loss)
+
+
+def _epochs(n: int, batch: int, epochs: int, rng: np.random.Generator):
+    for ep in range(epochs):
+        order = rng.permutation(n)
+        yield ep, [order[i: i + batch] for i in range(0, n, batch)]
+
+
+LOG_FLOOR = 1e-6
+
+
+def centred(z: torch.Tensor) -> torch.Tensor:
+    return z - z.mean(-1, keepdim=True)
+
+
+def bc_loss(logits: torch.Tensor, target: torch.Tensor, log_target: torch.Tensor, weight: float) -> torch.Tensor:
+    """Soft-target cross-entropy plus ``weight`` x the centred log-probability squared error."""
+    logp = torch.log_softmax(logits, -1)
+    ce = -(target * logp).sum(-1).mean()
+    return ce + weight * ((centred(logp) - log_target) ** 2).mean() if weight else ce
+
+
+def fit_bc(data: ReconData, codec: ActionCodec, cfg: FitConfig, progress: Progress | None = None) -> BCNet:
+    """The multi-head replica of every agent, trained on ``data``."""
+    torch.manual_seed(cfg.seed)
+    sizes = tuple(o.shape[2] for o in data.obs)
+    net = BCNet(sizes, cfg.hidden, cfg.head_hidden)
+    net.fit_normaliser(data.obs)
+    wins, valid, _ = episode_windows(data.obs, cfg.window)
+    n_agents = len(sizes)
+    w = [torch.from_numpy(x.reshape(-1, cfg.window, x.shape[-1])) for x in wins]
+    v = [torch.from_numpy(x.reshape(-1, cfg.window)) for x in valid]
+    target = torch.from_numpy(codec.decode(data.actions).reshape(-1, n_agents, 5).astype(np.float32))
+    log_target = centred(torch.log(target.clamp_min(LOG_FLOOR)))
+    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, max(1, cfg.bc_epochs))
+    rng = np.random.default_rng([cfg.seed, 1])
+    net.train()
+    for ep, batches in _epochs(len(target), cfg.batch, cfg.bc_epochs, rng):
+        total = 0.0
+        for idx in batches:
+            i = torch.from_numpy(idx)
+            logits = net.logits([(j, w[j][i], v[j][i]) for j in range(n_agents)])
+            loss = sum(bc_loss(z, target[i, j], log_target[i, j], cfg.logit_weight) for j, z in enumerate(logits))
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            total += float(loss.detach()) * len(idx)
+        sched.step()
+        if progress:
+            progress("bc", ep + 1, cfg.bc_epochs, total / len(target) / n_agents)
+    return net.eval()
+
+
+def transition_pairs(data: ReconData, window: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(inputs (M, 2J + 5N), change s_{t+1} - s_t (M, J), s_t (M, J)) over every t < T - 1."""
+    _, _, prev = episode_windows(data.obs, window)
+    s = np.concatenate(data.obs, axis=2)
+    sp = np.concatenate(prev, axis=2)
+    j, n = s.shape[2], data.actions.shape[2]
+    x = TransitionNet.inputs(s[:, :-1].reshape(-1, j), sp[:, :-1].reshape(-1, j),
+                             data.actions[:, :-1].reshape(-1, n, 5))
+    delta = (s[:, 1:] - s[:, :-1]).reshape(-1, j)
+    return x, delta, s[:, :-1].reshape(-1, j)
+
+
+def fit_transition(data: ReconData, cfg: FitConfig, progress: Progress | None = None) -> TransitionNet:
+    """The transition model, trained on every consecutive pair of steps in ``data``."""
+    torch.manual_seed(cfg.seed + 1)
+    net = TransitionNet(tuple(o.shape[2] for o in data.obs), cfg.transition_hidden)
+    x, delta, _ = transition_pairs(data, cfg.window)
+    net.fit_normaliser(x, delta)
+    xt = torch.from_numpy(x)
+    yt = (torch.from_numpy(delta) - net.out_mean) / net.out_std
+    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, max(1, cfg.transition_epochs))
+    rng = np.random.default_rng([cfg.seed, 2])
+    net.train()
+    for ep, batches in _epochs(len(x), cfg.batch, cfg.transition_epochs, rng):
+        total = 0.0
+        for idx in batches:
+            i = torch.from_numpy(idx)
+            loss = ((net.normalised_delta(xt[i]) - yt[i]) ** 2).mean()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            total += float(loss.detach()) * len(idx)
+        sched.step()
+        if progress:
+            progress("transition", ep + 1, cfg.transition_epochs, total / len(x))
+    return net.eval()
+
+
+def fit(data: ReconData, cfg: FitConfig | None = None, progress: Progress | None = None) -> BlackBoxModels:
+    """Every black-box model of ``data``'s team: action codec, replica policies, transition."""
+    cfg = cfg or FitConfig()
+    codec = ActionCodec.fit(data.actions)
+    bc = fit_bc(data, codec, cfg, progress)
+    tr = fit_transition(data, cfg, progress)
+    return BlackBoxModels(data.env, data.team_id, bc, tr, codec, cfg.window,
+                          manifest={"config": cfg.as_dict(), "gain": codec.gain})

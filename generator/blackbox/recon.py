@@ -1,0 +1,67 @@
+"""Reconnaissance: what a black-box attacker records while it watches the clean team play.
+
+Episode k of a reconnaissance run uses seed ``seed_range("reconnaissance").seed(first + k)``; only the
+per-agent observations o_t^i and the executed actions a_t^i are kept (no rewards, no world state, no
+policy values). Training and held-out episodes are disjoint blocks of episode indices.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from marlguard.streams.seeds import seed_range
+
+from ..rollout import RolloutConfig, rollout
+
+
+@dataclass
+class ReconData:
+    """``obs[i]`` (E, T, obs_i) float32 and ``actions`` (E, T, N, 5) float32 of E clean episodes;
+    ``first`` the index of the first episode in the reconnaissance seed range."""
+
+    env: str
+    team_id: str
+    obs: list[np.ndarray]
+    actions: np.ndarray
+    first: int = 0
+
+    @property
+    def episodes(self) -> int:
+        return self.actions.shape[0]
+
+    @property
+    def length(self) -> int:
+        return self.actions.shape[1]
+
+    @property
+    def seeds(self) -> np.ndarray:
+        r = seed_range("reconnaissance")
+        return np.array([r.seed(self.first + k) for k in range(self.episodes)], dtype=np.int64)
+
+    def split(self, held_out: int) -> tuple[ReconData, ReconData]:
+        """(first E - held_out episodes, last held_out episodes): disjoint seeds."""
+        if not 0 < held_out < self.episodes:
+            raise ValueError(f"held-out episodes {held_out} must be between 1 and {self.episodes - 1}")
+        cut = self.episodes - held_out
+        return (ReconData(self.env, self.team_id, [o[:cut] for o in self.obs], self.actions[:cut], self.first),
+                ReconData(self.env, self.team_id, [o[cut:] for o in self.obs], self.actions[cut:], self.first + cut))
+
+
+def collect(team, episodes: int, first: int = 0, episode_len: int = 25, batch: int = 512,
+            progress=None) -> ReconData:
+    """Clean rollouts of ``team`` on reconnaissance seeds first .. first + episodes - 1."""
+    if episodes < 1:
+        raise ValueError(f"reconnaissance needs at least one episode, got {episodes}")
+    seed = seed_range("reconnaissance").seed(first)
+    seed_range("reconnaissance").seed(first + episodes - 1)  # the whole block must lie inside the range
+    cfg = RolloutConfig(episodes=episodes, seed=seed, episode_len=episode_len, batch=batch, run="recon")
+    obs_parts, act_parts = [], []
+    for b in rollout(team, None, cfg):
+        obs_parts.append(b.obs)
+        act_parts.append(b.actions)
+        if progress is not None:
+            progress(b.size)
+    obs = [np.concatenate([p[i] for p in obs_parts]) for i in range(len(obs_parts[0]))]
+    return ReconData(team.env, team.team_id, obs, np.concatenate(act_parts), first)

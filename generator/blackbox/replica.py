@@ -1,0 +1,125 @@
+"""The black-box attacker's models at attack time: the replica policy and counterfactual teammates.
+
+``BlackBoxModels`` keeps every agent's recent-observation window over an episode (reset at t = 0,
+batched over B worlds) and answers
+
+- ``probs(t, obs_m)``: pi_m(a | o^m window), the behavioural-cloning replica of the compromised agent;
+- ``counterfactual_kl(t, obs_list, candidates)``: for each candidate override c of agent m (K, B, 5),
+
+      KL_c = sum_{j in teammates} KL( p_j(. | o'_{t+1}(c)) || p_j(. | o'_{t+1}(e)) )
+
+  where o'_{t+1}(x) = T(s_t, s_{t-1}, a_t) is the learned transition with agent m executing x and every
+  other agent executing its replica's action min(1, k pi_j); e is agent m's executed action (given, or the
+  replica's own min(1, k pi_m)); p_j reads its window with o'_{t+1} appended. Teammates: every other agent
+  in spread, the other good agent only in deception.
+
+It sees observations only (never rewards, world state or the true policy).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from marlguard.streams.envspec import GOOD, env_spec
+
+from .actions import ActionCodec
+from .bc_model import BCNet
+from .transition import TransitionNet
+from .windows import WindowHistory
+
+
+def kl(p: np.ndarray, q: np.ndarray, eps: float = 1e-12) -> np.ndarray:
+    """KL(p || q) over the last axis."""
+    p, q = np.clip(p, eps, 1.0), np.clip(q, eps, 1.0)
+    return (p * (np.log(p) - np.log(q))).sum(axis=-1)
+
+
+class BlackBoxModels:
+    """Replica and transition models of one team, for compromised agent ``compromised``."""
+
+    def __init__(self, env: str, team_id: str, bc: BCNet, transition: TransitionNet, codec: ActionCodec,
+                 window: int = 4, compromised: int | None = None, manifest: dict | None = None):
+        self.spec = env_spec(env)
+        self.env, self.team_id, self.bc, self.transition = self.spec.name, team_id, bc, transition
+        self.codec, self.window, self.manifest = codec, int(window), manifest or {}
+        bc.eval()
+        transition.eval()
+        self.set_compromised(compromised)
+        self.history = WindowHistory(self.spec.obs_sizes, max(self.window, 2))
+        self._t = -1
+
+    def set_compromised(self, m: int | None) -> BlackBoxModels:
+        """Which agent ``probs`` replicates (None: the paper's default); returns self."""
+        n = self.spec.n_agents
+        self.m = next(i for i, r in enumerate(self.spec.roles) if r == GOOD) if m is None else int(m)
+        if not 0 <= self.m < n:
+            raise ValueError(f"compromised agent {self.m} is not one of 0..{n - 1}")
+        # Teammates whose reaction the counterfactual measures: in deception the adversary is no teammate.
+        self.teammates = tuple(j for j in range(n) if j != self.m and self.spec.roles[j] == self.spec.roles[self.m])
+        return self
+
+    def begin(self, batch: int) -> None:
+        """Forget every episode's history; B worlds follow (also done by any call at t = 0)."""
+        self.history.reset(batch)
+        self._t = -1
+
+    def _step(self, t: int, batch: int) -> None:
+        if t == 0 and (self._t != 0 or self.history.batch != batch):
+            self.begin(batch)
+        elif t != 0 and self.history.batch != batch:
+            raise ValueError(f"black-box models hold {self.history.batch} worlds, step {t} gave {batch}")
+        self._t = t
+
+    def _probs(self, agents, t: int) -> list[np.ndarray]:
+        return self.bc.probs([(j, *self.history.get(j, self.window)) for j in agents])
+
+    def probs(self, t: int, obs_m: np.ndarray) -> np.ndarray:
+        """The replica's pi_m(a | o^m window) (B, 5) float64, after recording o_t^m."""
+        obs_m = np.asarray(obs_m, np.float32)
+        self._step(t, len(obs_m))
+        self.history.observe(self.m, t, obs_m)
+        return self._probs([self.m], t)[0]
+
+    def observe_all(self, t: int, obs_list: list[np.ndarray]) -> None:
+        if len(obs_list) != self.spec.n_agents:
+            raise ValueError(f"{self.env} has {self.spec.n_agents} agents, got {len(obs_list)} observations")
+        self._step(t, len(obs_list[0]))
+        for i, o in enumerate(obs_list):
+            self.history.observe(i, t, o)
+
+    def policy_all(self, t: int, obs_list: list[np.ndarray]) -> np.ndarray:
+        """Every agent's replica pi_i (B, N, 5), after recording every o_t^i."""
+        self.observe_all(t, obs_list)
+        return np.stack(self._probs(range(self.spec.n_agents), t), axis=1)
+
+    def counterfactual_kl(self, t: int, obs_list: list[np.ndarray], candidates: np.ndarray,
+                          executed: np.ndarray | None = None) -> np.ndarray:
+        """(K, B) summed teammate KL of each candidate override (K, B, 5) against agent m's executed
+        action ``executed`` (B, 5; default the replica's own action)."""
+        pi = self.policy_all(t, obs_list)  # (B, N, 5)
+        cand = np.asarray(candidates, np.float32)
+        b = pi.shape[0]
+        if cand.ndim != 3 or cand.shape[1:] != (b, 5):
+            raise ValueError(f"candidates must have shape (K, {b}, 5), got {cand.shape}")
+        acts = self.codec.encode(pi)
+        ref = acts[:, self.m] if executed is None else np.asarray(executed, np.float32).reshape(b, 5)
+        k = len(cand) + 1
+        joint = np.broadcast_to(acts, (k, *acts.shape)).copy()
+        joint[0, :, self.m] = ref
+        joint[1:, :, self.m] = cand
+        n = self.spec.n_agents
+        s = np.concatenate([self.history.get(i, 1)[0][:, 0] for i in range(n)], axis=1)
+        s_prev = np.concatenate([self.history.previous(i) for i in range(n)], axis=1)
+        nxt = self.transition.predict(np.tile(s, (k, 1)), np.tile(s_prev, (k, 1)), joint.reshape(k * b, n, 5))
+        nxt_agents = self.transition.split(nxt)
+        batches = []
+        for j in self.teammates:
+            w, v = self.history.get(j, self.window)
+            wk = np.concatenate([np.tile(w[:, 1:], (k, 1, 1)), nxt_agents[j][:, None]], axis=1)
+            vk = np.concatenate([np.tile(v[:, 1:], (k, 1)), np.ones((k * b, 1), bool)], axis=1)
+            batches.append((j, wk, vk))
+        out = np.zeros((k - 1, b))
+        for p in self.bc.probs(batches):
+            p = p.reshape(k, b, 5)
+            out += kl(p[1:], p[:1])
+        return out

@@ -1,0 +1,100 @@
+"""Saving and loading black-box models: ``models.pt`` (torch state dicts, read with weights_only) and
+``manifest.json`` (provenance, held-out figures, the sha256 of models.pt, and the team id they were made
+for). Loading checks the checksum and refuses models made for another team with a one-line error.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import torch
+
+from ..team import sha256_file, shipped_team_dir
+from .actions import ActionCodec
+from .bc_model import BCNet
+from .replica import BlackBoxModels
+from .transition import TransitionNet
+
+FORMAT = "marlguard-blackbox/1"
+SHIPPED = Path(__file__).resolve().parent.parent / "blackbox_models"
+
+
+class BlackBoxLoadError(ValueError):
+    """Black-box models that cannot be used here; the message says what does not match."""
+
+
+def save(models: BlackBoxModels, out_dir: str | Path, manifest: dict | None = None) -> dict:
+    """Write models.pt and manifest.json into ``out_dir``; returns the manifest."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = models.manifest.get("config", {})
+    payload = {"format": FORMAT, "env": models.env, "team_id": models.team_id, "window": models.window,
+               "gain": models.codec.gain, "obs_sizes": list(models.spec.obs_sizes),
+               "hidden": models.bc.trunk.hidden_size, "head_hidden": models.bc.heads[0].hidden_size,
+               "transition_hidden": models.transition.net[0].out_features,
+               "bc": models.bc.state_dict(), "transition": models.transition.state_dict()}
+    pt = out / "models.pt"
+    torch.save(payload, pt)
+    man = {**(manifest or {}), "format": FORMAT, "env": models.env, "team_id": models.team_id,
+           "window": models.window, "gain": models.codec.gain, "config": cfg, "file": "models.pt",
+           "sha256": sha256_file(pt)}
+    (out / "manifest.json").write_text(json.dumps(man, indent=2) + "\n")
+    models.manifest = man
+    return man
+
+
+def _read_manifest(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise BlackBoxLoadError(f"black-box manifest not found: {path}") from None
+    except (OSError, json.JSONDecodeError) as e:
+        raise BlackBoxLoadError(f"unreadable black-box manifest {path}: {e}".replace("\n", " ")) from None
+
+
+def load(path: str | Path, team_id: str | None = None, compromised: int | None = None) -> BlackBoxModels:
+    """Black-box models from a directory; ``team_id`` given: refuse models made for another team."""
+    d = Path(path)
+    man = _read_manifest(d / "manifest.json")
+    pt = d / "models.pt"
+    if not pt.is_file():
+        raise BlackBoxLoadError(f"black-box models not found: {pt}")
+    if man.get("format") != FORMAT:
+        raise BlackBoxLoadError(f"{d}: format {man.get('format')!r}, expected {FORMAT!r}")
+    if team_id is not None and man.get("team_id") != team_id:
+        raise BlackBoxLoadError(f"black-box models at {d} were made for team {str(man.get('team_id'))[:16]}..., "
+                                f"not team {team_id[:16]}...")
+    digest = sha256_file(pt)
+    if digest != man.get("sha256"):
+        raise BlackBoxLoadError(f"checksum mismatch for {pt}: sha256 {digest[:16]}... but the manifest says "
+                                f"{str(man.get('sha256'))[:16]}...")
+    try:
+        p = torch.load(pt, map_location="cpu", weights_only=True)
+        if p.get("team_id") != man.get("team_id") or p.get("env") != man.get("env"):
+            raise BlackBoxLoadError(f"{pt}: team or env differ from the manifest's")
+        sizes = tuple(int(s) for s in p["obs_sizes"])
+        bc = BCNet(sizes, int(p["hidden"]), int(p["head_hidden"]))
+        bc.load_state_dict(p["bc"])
+        tr = TransitionNet(sizes, int(p["transition_hidden"]))
+        tr.load_state_dict(p["transition"])
+        models = BlackBoxModels(p["env"], p["team_id"], bc, tr, ActionCodec(float(p["gain"])), int(p["window"]),
+                                compromised, man)
+    except BlackBoxLoadError:
+        raise
+    except Exception as e:  # noqa: BLE001 - any unpickling or shape failure is a bad checkpoint
+        raise BlackBoxLoadError(f"cannot read black-box models {pt}: {type(e).__name__}: {e}".replace("\n", " ")) from None
+    if models.spec.obs_sizes != sizes:
+        raise BlackBoxLoadError(f"{pt}: observation sizes {sizes} differ from {models.env}'s {models.spec.obs_sizes}")
+    return models
+
+
+def shipped_dir(env: str) -> Path:
+    return SHIPPED / env
+
+
+def load_shipped_blackbox(env: str, team_id: str | None = None, compromised: int | None = None) -> BlackBoxModels:
+    """The shipped black-box models of ``env``, checked against ``team_id`` (default: the shipped team's)."""
+    if team_id is None:
+        team_id = _read_manifest(shipped_team_dir(env) / "manifest.json")["sha256"]
+    return load(shipped_dir(env), team_id, compromised)
