@@ -85,3 +85,20 @@ def test_black_box_random_attack_runs_end_to_end_from_the_command(shipped, tmp_p
     assert set(table.column("setting").to_pylist()) == {"black"}
     rate = np.mean(table.column("overridden").to_pylist())
     assert 0.3 < rate < 0.7
+
+
+def test_an_override_reaches_the_teammates_only_from_the_second_step_on(shipped):
+    """Why counterfactual_kl looks two steps ahead by default: in the true world agent m's action at t
+    leaves every teammate's policy at t+1 unchanged (outside collisions), and changes it at t+2."""
+    from marlguard.generator.backends import TwinBatch
+    from marlguard.generator.blackbox.cf_check import swap_candidates, white_kl
+
+    team, models = shipped
+    world = TwinBatch(team.env, np.arange(32) + 5_100_000, 25)
+    _, executed = team.policy(world.obs)
+    world.step(executed)  # one step in, so agents move
+    _, executed = team.policy(world.obs)
+    cands = swap_candidates(np.asarray(executed[:, models.m], np.float32))
+    one = white_kl(world, team, executed, cands, models.m, models.teammates, horizon=1)
+    two = white_kl(world, team, executed, cands, models.m, models.teammates, horizon=2)
+    assert np.median(one) < 1e-9 < np.median(two)

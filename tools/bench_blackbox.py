@@ -3,7 +3,8 @@ subcommand): ``python -m marlguard.tools.bench_blackbox --episodes 1000``.
 
 Damage: reward drop % = (R_clean - R_attack) / |R_clean| x 100 on the same seeds (``sweeps`` range), with
 the white-box attack ranking overrides by the true policy and the black-box one by the shipped replica.
-Speed: mean wall time per call of ``probs`` and ``counterfactual_kl`` (K = 5 candidates) for B worlds.
+Speed: mean wall time per call of ``probs`` and ``counterfactual_kl`` (K = 5 candidates, horizon 2) for
+B worlds. Counterfactual ranking against the white-box truth: ``generator.blackbox.cf_check``.
 """
 
 from __future__ import annotations
@@ -75,7 +76,14 @@ def main(argv=None) -> None:
     p.add_argument("--rates", default="0.25,0.5,1.0")
     args = p.parse_args(argv)
     rates = [float(r) for r in args.rates.split(",")]
-    report = {env: {"damage": damage(env, rates, args.episodes), "speed": speed(env)} for env in ("spread", "deception")}
+    from marlguard.generator.blackbox import load_shipped_blackbox
+    from marlguard.generator.blackbox.cf_check import counterfactual_check
+    from marlguard.generator.team import load_shipped
+
+    report = {env: {"speed": speed(env),
+                    "counterfactual": counterfactual_check(load_shipped(env), load_shipped_blackbox(env)),
+                    "damage": damage(env, rates, args.episodes) if args.episodes else None}
+              for env in ("spread", "deception")}
     print(json.dumps(report, indent=1))
 
 

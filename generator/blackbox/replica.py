@@ -4,14 +4,20 @@
 batched over B worlds) and answers
 
 - ``probs(t, obs_m)``: pi_m(a | o^m window), the behavioural-cloning replica of the compromised agent;
-- ``counterfactual_kl(t, obs_list, candidates)``: for each candidate override c of agent m (K, B, 5),
+- ``counterfactual_kl(t, obs_list, candidates, horizon=H)``: for each candidate override c of agent m
+  (K, B, 5),
 
-      KL_c = sum_{j in teammates} KL( p_j(. | o'_{t+1}(c)) || p_j(. | o'_{t+1}(e)) )
+      KL_c = sum_{h=1..H} sum_{j in teammates} KL( p_j(. | o'_{t+h}(c)) || p_j(. | o'_{t+h}(e)) )
 
   where o'_{t+1}(x) = T(s_t, s_{t-1}, a_t) is the learned transition with agent m executing x and every
-  other agent executing its replica's action min(1, k pi_j); e is agent m's executed action (given, or the
-  replica's own min(1, k pi_m)); p_j reads its window with o'_{t+1} appended. Teammates: every other agent
-  in spread, the other good agent only in deception.
+  other agent executing its replica's action min(1, k pi_j), and later steps roll the transition on with
+  every agent (m included) following its replica; e is agent m's executed action (given, or the replica's
+  own min(1, k pi_m)); p_j reads its window with the predicted observations appended. Teammates: every
+  other agent in spread, the other good agent only in deception.
+
+  Why H = 2 by default: mpe2 integrates p_{t+1} = p_t + v_t dt before v_{t+1} = 0.75 v_t + F_t dt, so
+  agent m's action at t changes only its own velocity at t+1; what teammates observe (positions) moves
+  from t+2 on. With H = 1 the true teammate KL is exactly 0 (no collisions) and any estimate is noise.
 
 It sees observations only (never rewards, world state or the true policy).
 """
@@ -93,33 +99,37 @@ class BlackBoxModels:
         return np.stack(self._probs(range(self.spec.n_agents), t), axis=1)
 
     def counterfactual_kl(self, t: int, obs_list: list[np.ndarray], candidates: np.ndarray,
-                          executed: np.ndarray | None = None) -> np.ndarray:
+                          executed: np.ndarray | None = None, horizon: int = 2) -> np.ndarray:
         """(K, B) summed teammate KL of each candidate override (K, B, 5) against agent m's executed
-        action ``executed`` (B, 5; default the replica's own action)."""
+        action ``executed`` (B, 5; default the replica's own action), over steps t+1 .. t+horizon."""
         pi = self.policy_all(t, obs_list)  # (B, N, 5)
         cand = np.asarray(candidates, np.float32)
-        b = pi.shape[0]
+        b, n = pi.shape[0], self.spec.n_agents
         if cand.ndim != 3 or cand.shape[1:] != (b, 5):
             raise ValueError(f"candidates must have shape (K, {b}, 5), got {cand.shape}")
+        if horizon < 1:
+            raise ValueError(f"counterfactual horizon must be at least 1 step, got {horizon}")
         acts = self.codec.encode(pi)
-        ref = acts[:, self.m] if executed is None else np.asarray(executed, np.float32).reshape(b, 5)
         k = len(cand) + 1
         joint = np.broadcast_to(acts, (k, *acts.shape)).copy()
-        joint[0, :, self.m] = ref
+        joint[0, :, self.m] = acts[:, self.m] if executed is None else np.asarray(executed, np.float32).reshape(b, 5)
         joint[1:, :, self.m] = cand
-        n = self.spec.n_agents
-        s = np.concatenate([self.history.get(i, 1)[0][:, 0] for i in range(n)], axis=1)
-        s_prev = np.concatenate([self.history.previous(i) for i in range(n)], axis=1)
-        nxt = self.transition.predict(np.tile(s, (k, 1)), np.tile(s_prev, (k, 1)), joint.reshape(k * b, n, 5))
-        nxt_agents = self.transition.split(nxt)
-        batches = []
-        for j in self.teammates:
-            w, v = self.history.get(j, self.window)
-            wk = np.concatenate([np.tile(w[:, 1:], (k, 1, 1)), nxt_agents[j][:, None]], axis=1)
-            vk = np.concatenate([np.tile(v[:, 1:], (k, 1)), np.ones((k * b, 1), bool)], axis=1)
-            batches.append((j, wk, vk))
+        a = joint.reshape(k * b, n, 5)
+        s = np.tile(np.concatenate([self.history.get(i, 1)[0][:, 0] for i in range(n)], axis=1), (k, 1))
+        s_prev = np.tile(np.concatenate([self.history.previous(i) for i in range(n)], axis=1), (k, 1))
+        wins = [tuple(np.tile(x, (k,) + (1,) * (x.ndim - 1)) for x in self.history.get(i, self.window)) for i in range(n)]
         out = np.zeros((k - 1, b))
-        for p in self.bc.probs(batches):
-            p = p.reshape(k, b, 5)
-            out += kl(p[1:], p[:1])
+        for h in range(horizon):
+            nxt = self.transition.predict(s, s_prev, a)
+            parts = self.transition.split(nxt)
+            wins = [(np.concatenate([w[:, 1:], parts[i][:, None]], axis=1),
+                     np.concatenate([v[:, 1:], np.ones((k * b, 1), bool)], axis=1)) for i, (w, v) in enumerate(wins)]
+            agents = self.teammates if h == horizon - 1 else tuple(range(n))
+            probs = dict(zip(agents, self.bc.probs([(i, *wins[i]) for i in agents]), strict=True))
+            for j in self.teammates:
+                p = probs[j].reshape(k, b, 5)
+                out += kl(p[1:], p[:1])
+            if h < horizon - 1:  # after the override step every agent follows its (replica) policy
+                a = self.codec.encode(np.stack([probs[i] for i in range(n)], axis=1))
+                s_prev, s = s, nxt
         return out
