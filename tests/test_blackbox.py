@@ -118,3 +118,21 @@ def test_counterfactual_kl_is_zero_for_the_executed_action_and_positive_elsewher
         np.testing.assert_allclose(got[0], 0.0, atol=1e-9)
         assert (got >= -1e-12).all() and (got[1:] > 0).any()
     assert models.teammates == tuple(j for j in range(team.n_agents) if j != m and team.spec.roles[j] == team.spec.roles[m])
+
+
+def test_continuing_a_shared_prefix_equals_running_the_whole_window(tiny):
+    team, _, held, out = tiny
+    models = load(out, team.team_id)
+    wins, valid, _ = episode_windows(held.obs, models.window)
+    rng = np.random.default_rng(0)
+    k, t, b = 3, 6, held.episodes
+    for p_len in (3, 2, 0):
+        batches, joined = [], []
+        for j in range(team.n_agents):
+            pw, pv = wins[j][:, t, models.window - p_len:], valid[j][:, t, models.window - p_len:]
+            sw = rng.normal(size=(k * b, models.window - p_len, pw.shape[-1])).astype(np.float32)
+            sv = np.ones((k * b, models.window - p_len), bool)
+            batches.append((j, pw, pv, sw, sv))
+            joined.append((j, np.concatenate([np.tile(pw, (k, 1, 1)), sw], 1), np.concatenate([np.tile(pv, (k, 1)), sv], 1)))
+        for fast, full in zip(models.bc.probs_continued(batches, k), models.bc.probs(joined), strict=True):
+            np.testing.assert_allclose(fast, full, atol=1e-6)

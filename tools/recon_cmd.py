@@ -30,6 +30,8 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--held-out", type=int, default=400, help="held-out episodes after them (default 400)")
     p.add_argument("--bc-epochs", type=int, default=None, help="behavioural-cloning epochs")
     p.add_argument("--transition-epochs", type=int, default=None, help="transition-model epochs")
+    p.add_argument("--logit-weight", type=float, default=None,
+                   help="weight of the log-probability match in the cloning loss (ranks unlikely actions)")
     p.add_argument("--seed", type=int, default=0, help="initialisation and minibatch seed (default 0)")
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=run)
@@ -55,6 +57,7 @@ def run(args) -> int:
     cfg = FitConfig(seed=args.seed)
     cfg.bc_epochs = args.bc_epochs if args.bc_epochs is not None else cfg.bc_epochs
     cfg.transition_epochs = args.transition_epochs if args.transition_epochs is not None else cfg.transition_epochs
+    cfg.logit_weight = args.logit_weight if args.logit_weight is not None else cfg.logit_weight
     t0 = time.perf_counter()
     total = args.episodes + args.held_out
     with tqdm(total=total, unit="ep", desc="reconnaissance", file=sys.stderr, disable=None) as bar:

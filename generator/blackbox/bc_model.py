@@ -81,3 +81,33 @@ class BCNet(nn.Module):
         ts = [(j, torch.from_numpy(np.ascontiguousarray(w, np.float32)), torch.from_numpy(np.asarray(v)))
               for j, w, v in batches]
         return [torch.softmax(z.double(), dim=-1).numpy() for z in self.logits(ts)]
+
+    @torch.no_grad()
+    def probs_continued(self, batches: list[tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]],
+                        k: int) -> list[np.ndarray]:
+        """pi_j (k B, 5) for windows that share a prefix: each item (agent j, prefix windows (B, P, obs_j),
+        prefix valid (B, P), suffixes (k B, S, obs_j) k-major, suffix valid (k B, S)). The LSTMs run over
+        the prefix once and continue from its state k times: the same answer as ``probs`` on the joined
+        windows (to float rounding), a fraction of the work when P is most of the window."""
+        t = [(j, torch.from_numpy(np.ascontiguousarray(pw, np.float32)), torch.from_numpy(np.asarray(pv)),
+              torch.from_numpy(np.ascontiguousarray(sw, np.float32)), torch.from_numpy(np.asarray(sv)))
+             for j, pw, pv, sw, sv in batches]
+        sizes = [len(pw) for _, pw, _, _, _ in t]
+        trunk_state, head_states = None, [None] * len(t)
+        if t[0][1].shape[1] > 0:
+            h, trunk_state = self.trunk(torch.cat([self.features(j, pw, pv) for j, pw, pv, _, _ in t]))
+            start = 0
+            for n, (j, *_rest) in enumerate(t):
+                _, st = self.heads[j](h[start: start + sizes[n]])
+                head_states[n] = tuple(x.repeat(1, k, 1) for x in st)
+                start += sizes[n]
+            # k-major suffix rows: row r of agent block n continues prefix row r mod B_n
+            trunk_state = tuple(torch.cat([x[:, a: a + b].repeat(1, k, 1) for a, b in zip(
+                np.cumsum([0, *sizes[:-1]]), sizes, strict=True)], dim=1) for x in trunk_state)
+        h, _ = self.trunk(torch.cat([self.features(j, sw, sv) for j, _, _, sw, sv in t]), trunk_state)
+        out, start = [], 0
+        for n, (j, _, _, sw, _) in enumerate(t):
+            hj, _ = self.heads[j](h[start: start + len(sw)], head_states[n])
+            out.append(torch.softmax(self.outs[j](hj[:, -1]).double(), dim=-1).numpy())
+            start += len(sw)
+        return out

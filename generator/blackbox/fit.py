@@ -40,7 +40,7 @@ class FitConfig:
     transition_epochs: int = 10
     batch: int = 1024
     lr: float = 5e-3
-    logit_weight: float = 0.0  # weight of the log-probability match (ranks the unlikely actions too)
+    logit_weight: float = 0.3  # weight of the log-probability match (ranks the unlikely actions too)
     seed: int = 0
 
     def as_dict(self) -> dict:

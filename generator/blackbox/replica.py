@@ -117,15 +117,19 @@ class BlackBoxModels:
         a = joint.reshape(k * b, n, 5)
         s = np.tile(np.concatenate([self.history.get(i, 1)[0][:, 0] for i in range(n)], axis=1), (k, 1))
         s_prev = np.tile(np.concatenate([self.history.previous(i) for i in range(n)], axis=1), (k, 1))
-        wins = [tuple(np.tile(x, (k,) + (1,) * (x.ndim - 1)) for x in self.history.get(i, self.window)) for i in range(n)]
+        hist = [self.history.get(i, self.window) for i in range(n)]
+        preds: list[list[np.ndarray]] = [[] for _ in range(n)]  # predicted observations, per agent
         out = np.zeros((k - 1, b))
         for h in range(horizon):
             nxt = self.transition.predict(s, s_prev, a)
-            parts = self.transition.split(nxt)
-            wins = [(np.concatenate([w[:, 1:], parts[i][:, None]], axis=1),
-                     np.concatenate([v[:, 1:], np.ones((k * b, 1), bool)], axis=1)) for i, (w, v) in enumerate(wins)]
+            for i, part in enumerate(self.transition.split(nxt)):
+                preds[i].append(part)
+            keep = max(self.window - h - 1, 0)  # history entries still in the window
             agents = self.teammates if h == horizon - 1 else tuple(range(n))
-            probs = dict(zip(agents, self.bc.probs([(i, *wins[i]) for i in agents]), strict=True))
+            batches = [(i, hist[i][0][:, self.window - keep:], hist[i][1][:, self.window - keep:],
+                        np.stack(preds[i][-(self.window - keep):], axis=1),
+                        np.ones((k * b, self.window - keep), bool)) for i in agents]
+            probs = dict(zip(agents, self.bc.probs_continued(batches, k), strict=True))
             for j in self.teammates:
                 p = probs[j].reshape(k, b, 5)
                 out += kl(p[1:], p[:1])
