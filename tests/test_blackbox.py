@@ -136,3 +136,19 @@ def test_continuing_a_shared_prefix_equals_running_the_whole_window(tiny):
             joined.append((j, np.concatenate([np.tile(pw, (k, 1, 1)), sw], 1), np.concatenate([np.tile(pv, (k, 1)), sv], 1)))
         for fast, full in zip(models.bc.probs_continued(batches, k), models.bc.probs(joined), strict=True):
             np.testing.assert_allclose(fast, full, atol=1e-6)
+
+
+def test_recon_command_writes_team_checked_models_with_their_provenance(tmp_path):
+    out = tmp_path / "bb"
+    res = subprocess.run(marlguard("recon", "--env", "deception", "--episodes", "16", "--held-out", "4",
+                                   "--bc-epochs", "1", "--transition-epochs", "1", "--out", str(out)),
+                         capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    man = json.loads((out / "manifest.json").read_text())
+    team = load_shipped("deception")
+    assert man["team_id"] == team.team_id and man["episodes"] == 16 and "recon" in man["command"]
+    assert man["heldout"]["episodes"] == 4 and man["heldout"]["first_episode"] == 16
+    load(out, team.team_id)
+    bad = subprocess.run(marlguard("recon", "--env", "spread", "--team", str(tmp_path / "none"), "--out", str(out)),
+                         capture_output=True, text=True)
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
