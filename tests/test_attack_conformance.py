@@ -33,12 +33,10 @@ def teams():
 
 
 def replica_for(team):
-    """The attacker's black-box models for ``team``, or None where this checkout has none."""
-    try:
-        from marlguard.generator import blackbox  # the black-box models branch
-    except ImportError:
-        return None
-    return blackbox.load_shipped_models(team)
+    """The attacker's shipped black-box models for ``team``."""
+    from marlguard.generator.blackbox import load_shipped_blackbox
+
+    return load_shipped_blackbox(team.env, team.team_id)
 
 
 def make(name, setting, team, rate):

@@ -6,7 +6,7 @@ stealthy), one JSON per env x attack x setting x compromised agent, and their ma
     marlguard calibrate ...                      (the same, as a subcommand)
 
 Each table is computed on the ``attack_calibration`` seed range (generator/attacks/calibrate_loop.py) for the
-shipped team of its environment, or --team; black-box tables need the attacker's learned models (--models).
+shipped team of its environment, or --team; black-box tables use the attacker's learned models (--blackbox, default the shipped ones).
 """
 
 from __future__ import annotations
@@ -36,21 +36,21 @@ def _arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--compromised", type=int, default=None, metavar="AGENT",
                    help="compromised agent (default: the paper's, 0 in spread, the first good agent in deception)")
     p.add_argument("--team", metavar="PATH", help="team directory (default: the shipped team of each env)")
-    p.add_argument("--models", metavar="PATH", help="the attacker's black-box models (for --setting black)")
+    p.add_argument("--blackbox", metavar="DIR", default=None,
+                   help="black-box models (marlguard recon) for --setting black (default: the shipped ones)")
     p.add_argument("--episodes", type=int, default=5000, help="episodes per closed-loop run (default 5000)")
     p.add_argument("--out", metavar="DIR", default=None, help="table folder (default: the shipped one)")
     p.add_argument("--quiet", action="store_true")
 
 
-def load_replica(team, path: str | None):
-    """The attacker's learned models for ``team`` (black-box): the object ``Attack.use_replica`` takes."""
-    if path is None:
-        raise ValueError("a black-box calibration needs the attacker's learned models: give --models PATH")
-    try:
-        from marlguard.generator import blackbox  # delivered by the black-box models branch
-    except ImportError:
-        raise ValueError("black-box attacks need marlguard.generator.blackbox, which this install lacks") from None
-    return blackbox.load_models(path, team)
+def load_replica(team, path: str | None, compromised: int | None = None):
+    """The attacker's learned models for ``team`` (black-box): the object ``Attack.use_replica`` takes;
+    ``path`` None = the shipped models of the team's environment (refused when made for another team)."""
+    from marlguard.generator.blackbox import load, load_shipped_blackbox
+
+    if path:
+        return load(path, team.team_id, compromised)
+    return load_shipped_blackbox(team.env, team.team_id, compromised)
 
 
 def run(args) -> int:
@@ -65,7 +65,7 @@ def run(args) -> int:
     for env in args.env:
         try:
             team = load_team(args.team, env=env) if args.team else load_shipped(env)
-            replicas = {s: load_replica(team, args.models) for s in args.setting if s == "black"}
+            replicas = {s: load_replica(team, args.blackbox) for s in args.setting if s == "black"}
         except ValueError as err:
             print(f"marlguard calibrate: error: {err}", file=sys.stderr)
             return 2
