@@ -47,6 +47,11 @@ def make(name, setting, team, rate):
             pytest.skip(f"no black-box models for {team.env} in this checkout (marlguard.generator.blackbox "
                         "is not installed), so the black-box attacks cannot run")
         attack.use_replica(replica)
+        if hasattr(attack, "ready") and rate not in (0.0, 1.0):
+            try:
+                attack.ready(team)
+            except ValueError as err:  # black-box tables are shipped where their closed loop was affordable
+                pytest.skip(f"no black-box calibration for {name} on {team.env}: {err}")
     return attack
 
 
