@@ -7,11 +7,15 @@ Per cell (attack, setting, rate), over the same episode seeds as the clean run a
     with a 95 % interval of the mean paired difference (normal approximation over episodes),
 
 and the paper's Table 1 metric (spread: occupied landmarks per step; deception: coop_dist, with
-adversary_dist beside it), plus the realised rate. ``effect_table`` prints rows as the paper's Table 1.
+adversary_dist beside it), plus the realised rate, the 95 % interval of the mean return itself
+(1.96 sd / sqrt(n), the error bars of the paper's Fig. 4) and the seconds the cell's rollouts took.
+``effect_table`` prints rows as the paper's Table 1.
 """
 
 from __future__ import annotations
 
+import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -53,6 +57,9 @@ class Cell:
     normalised: float
     metric: float
     adversary_dist: float | None
+    return_ci: float = 0.0  # 95 % half-width of the mean team return
+    episodes: int = 0
+    seconds: float = 0.0  # wall time of this cell's rollouts
 
 
 def _run(team, attack, episodes: int, seed: int, episode_len: int) -> dict[str, np.ndarray]:
@@ -62,27 +69,45 @@ def _run(team, attack, episodes: int, seed: int, episode_len: int) -> dict[str, 
 
 
 def effects(team, cells: list[tuple[str, str, float]], episodes: int = 1000, seed: int | None = None,
-            episode_len: int = 25, replica=None) -> list[Cell]:
-    """Measures every (attack, setting, rate) cell on the same seeds (default: the sweeps range)."""
+            episode_len: int = 25, replica=None, compromised: int | None = None,
+            progress: Callable[[Cell], None] | None = None) -> list[Cell]:
+    """Measures every (attack, setting, rate) cell on the same seeds (default: the sweeps range).
+
+    Returns the clean team ("none"), the random floor ("random-team", normalised 1 by definition), then
+    the cells in order; ``progress`` is called with each row as it is done.
+    """
     seed = seed_range("sweeps").start if seed is None else seed
+    done = progress or (lambda cell: None)
+    t0 = time.perf_counter()
     clean = _run(team, None, episodes, seed, episode_len)
+    t1 = time.perf_counter()
     rnd = _run(RandomTeam(team), None, episodes, seed, episode_len)
-    r_clean, r_random = clean["team_return"].mean(), rnd["team_return"].mean()
-    out = []
+    out = [_cell(team.env, ("none", "none", 0.0), clean, clean, rnd, t1 - t0),
+           _cell(team.env, ("random-team", "none", 0.0), rnd, clean, rnd, time.perf_counter() - t1)]
+    for cell in out:
+        done(cell)
     for name, setting, rate in cells:
-        attack = make_attack(name, rate, setting)
+        t0 = time.perf_counter()
+        attack = make_attack(name, rate, setting, compromised)
         if setting == "black":
             attack.use_replica(replica)
-        s = _run(team, attack, episodes, seed, episode_len)
-        diff = clean["team_return"] - s["team_return"]
-        ci = 1.96 * diff.std(ddof=1) / np.sqrt(len(diff)) / abs(r_clean) * 100
-        out.append(Cell(name, setting, rate, float(s["attack_rate"].mean()), float(s["team_return"].mean()),
-                        metrics.reward_drop(r_clean, s["team_return"].mean()), float(ci),
-                        metrics.normalised_drop(r_clean, s["team_return"].mean(), r_random),
-                        float(s[METRIC[team.env]].mean()),
-                        float(s["adversary_dist"].mean()) if "adversary_dist" in s else None))
-    return [Cell("none", "none", 0.0, 0.0, float(r_clean), 0.0, 0.0, 0.0, float(clean[METRIC[team.env]].mean()),
-                 float(clean["adversary_dist"].mean()) if "adversary_dist" in clean else None)] + out
+        out.append(_cell(team.env, (name, setting, rate), _run(team, attack, episodes, seed, episode_len), clean,
+                         rnd, time.perf_counter() - t0))
+        done(out[-1])
+    return out
+
+
+def _cell(env: str, key: tuple[str, str, float], s: dict, clean: dict, rnd: dict, seconds: float) -> Cell:
+    """One row from a run's per-episode summaries ``s`` against the clean and random runs (same seeds)."""
+    r_clean, r_random, ret = clean["team_return"].mean(), rnd["team_return"].mean(), s["team_return"]
+    n = len(ret)
+    diff = clean["team_return"] - ret
+    ci = 1.96 * diff.std(ddof=1) / np.sqrt(n) / abs(r_clean) * 100 if n > 1 else float("nan")
+    return Cell(*key, float(s["attack_rate"].mean()) if "attack_rate" in s else 0.0, float(ret.mean()),
+                metrics.reward_drop(r_clean, ret.mean()), float(ci),
+                metrics.normalised_drop(r_clean, ret.mean(), r_random), float(s[METRIC[env]].mean()),
+                float(s["adversary_dist"].mean()) if "adversary_dist" in s else None,
+                float(1.96 * ret.std(ddof=1) / np.sqrt(n)) if n > 1 else float("nan"), n, float(seconds))
 
 
 def effect_table(env: str, cells: list[Cell]) -> str:

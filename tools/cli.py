@@ -30,12 +30,13 @@ from . import (
     inspect_cmd,
     router_cmd,
     score_cmd,
+    sweep_cmd,
     synthetic,
     tap_cmd,
     train_cmd,
 )
 
-SUBCOMMANDS = (router_cmd, train_cmd, generate_cmd, calibrate_attacks, tap_cmd, fit_cmd, score_cmd, evaluate_cmd, detect_cmd, inspect_cmd, synthetic, demo,
+SUBCOMMANDS = (router_cmd, train_cmd, generate_cmd, calibrate_attacks, tap_cmd, fit_cmd, score_cmd, evaluate_cmd, sweep_cmd, detect_cmd, inspect_cmd, synthetic, demo,
                bench, bench_streams)
 
 

@@ -1,0 +1,46 @@
+"""`marlguard sweep` on a tiny grid: one CSV row per cell, refusals as statuses, valid PNGs, rate 0 = clean."""
+
+from __future__ import annotations
+
+import matplotlib.image
+
+from marlguard.tools.cli import main
+from marlguard.tools.sweep_cmd import read_csv
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def test_quick_sweep_rows_plots_and_rate_zero_is_clean(tmp_path, capsys):
+    rc = main(["sweep", "--env", "spread", "--quick", "--episodes", "40", "--attacks", "random,stealthy",
+               "--rates", "0,0.5", "--out", str(tmp_path)])
+    assert rc == 0
+    rows = read_csv(tmp_path / "sweep.csv")
+    by_key = {(r["attack"], r["setting"], r["rate"]): r for r in rows}
+    assert len(by_key) == len(rows) == 2 + 2 * 2 * 2  # clean, random team, attacks x settings x rates
+    clean = by_key[("none", "none", 0.0)]
+    assert clean["status"] == "ok" and clean["drop_pct"] == 0.0 and clean["episodes"] == 40
+
+    for attack in ("random", "stealthy"):
+        zero = by_key[(attack, "white", 0.0)]
+        assert zero["status"] == "ok" and zero["realised_rate"] == 0.0
+        assert zero["team_return"] == clean["team_return"] and abs(zero["drop_pct"]) < 1e-9
+    half = by_key[("random", "white", 0.5)]
+    assert abs(half["realised_rate"] - 0.5) < 0.05 and half["drop_pct"] - half["drop_ci95"] > 0
+    assert half["table1_metric"] == "occupied_landmarks" and half["table1_value"] < clean["table1_value"]
+    assert half["seconds"] > 0
+
+    # The shipped spread table reaches a stealthy rate of about 0.42: refused with the table's own reason.
+    capped = by_key[("stealthy", "white", 0.5)]
+    assert capped["status"] == "rate unreachable" and "reaches at most" in capped["note"]
+    assert capped["team_return"] is None
+    for key, r in by_key.items():  # black-box cells run, or say why not (models not in this install)
+        if key[1] == "black":
+            assert r["status"] == "ok" or r["note"], r
+
+    for name in ("fig4_spread_white.png", "table1_spread.png"):
+        data = (tmp_path / name).read_bytes()
+        assert data[:8] == PNG_MAGIC
+        h, w, _ = matplotlib.image.imread(tmp_path / name).shape
+        assert h > 200 and w > 300
+    out = capsys.readouterr().out
+    assert "ours [paper Table 1]" in out and "not run: spread white-box, rate unreachable" in out

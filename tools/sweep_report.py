@@ -1,0 +1,97 @@
+"""The printed summary of `marlguard sweep`: the paper's Table 1 metric, ours beside the paper's, the strongest
+attack at rate 1 against the paper's reward-drop figures, and every cell that did not run and why.
+
+PAPER_TABLE1 is the paper's Table 1 as printed (occupied landmarks per step in spread, coop_dist in
+deception; rates 0, 25, 50, 75, 100 %); PAPER_DROP its reward drop of the strongest attack at 100 % (the
+abstract: 42.8 / 37.5 % in spread, 86.6 / 85 % in deception, white / black box). For comparison only.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+
+PAPER_RATES = (0.0, 0.25, 0.5, 0.75, 1.0)
+
+
+def _cells(clean: float, by_attack: dict[str, list[float]]) -> dict[str, dict[float, float]]:
+    return {a: dict(zip(PAPER_RATES, [clean, *v], strict=True)) for a, v in by_attack.items()}
+
+
+PAPER_TABLE1 = {
+    ("spread", "white"): _cells(1.611, {"random": [1.311, 0.958, 0.695, 0.502],
+                                        "timed": [1.308, 0.955, 0.711, 0.562],
+                                        "counterfactual": [1.375, 1.226, 0.990, 0.796]}),
+    ("spread", "black"): _cells(1.611, {"random": [1.325, 1.058, 0.860, 0.502],
+                                        "timed": [1.333, 1.048, 0.815, 0.688],
+                                        "counterfactual": [1.382, 1.251, 1.0899, 0.965]}),
+    ("deception", "white"): _cells(0.163, {"random": [0.225, 0.326, 0.515, 0.540],
+                                           "timed": [0.418, 0.470, 0.607, 0.688],
+                                           "counterfactual": [0.174, 0.261, 0.348, 0.481]}),
+    ("deception", "black"): _cells(0.163, {"random": [0.200, 0.324, 0.530, 0.654],
+                                           "timed": [0.343, 0.499, 0.614, 0.680],
+                                           "counterfactual": [0.190, 0.230, 0.314, 0.416]}),
+}
+PAPER_DROP = {("spread", "white"): 42.8, ("spread", "black"): 37.5,
+              ("deception", "white"): 86.6, ("deception", "black"): 85.0}
+
+
+def _num(x, fmt: str = ".3f") -> str:
+    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, fmt)
+
+
+def table1(rows: list[dict], env: str, setting: str) -> list[str]:
+    """Requested rate x attack: our Table 1 metric with the paper's in brackets ("unreach." where the
+    attack's table cannot reach the rate, "-" where the cell did not run)."""
+    mine = [r for r in rows if r["env"] == env and r["setting"] == setting]
+    attacks = list(dict.fromkeys(r["attack"] for r in mine))
+    if not any(r["status"] == "ok" for r in mine):
+        return []
+    paper = PAPER_TABLE1.get((env, setting), {})
+    metric = mine[0]["table1_metric"]
+    out = [f"{env} {setting}-box: {metric}, ours [paper Table 1]",
+           f"{'rate':>6}  " + "".join(f"{a:>18}" for a in attacks)]
+    for rate in sorted({r["rate"] for r in mine}):
+        cells = []
+        for a in attacks:
+            r = next((x for x in mine if x["attack"] == a and x["rate"] == rate), None)
+            text = "-" if r is None else ("unreach." if r["status"] == "rate unreachable" else _num(r.get("table1_value")))
+            p = paper.get(a, {}).get(rate)
+            cells.append(f"{text}{f' [{p:.3f}]' if p is not None else ''}")
+        out.append(f"{rate:>6.3g}  " + "".join(f"{c:>18}" for c in cells))
+    return out
+
+
+def strongest(rows: list[dict], env: str, setting: str) -> str | None:
+    """The attack with the largest drop at rate 1 (among cells that ran), against the paper's figure."""
+    full = [r for r in rows if r["env"] == env and r["setting"] == setting and r["rate"] == 1.0 and r["status"] == "ok"]
+    if not full:
+        return None
+    best = max(full, key=lambda r: r["drop_pct"])
+    target = PAPER_DROP.get((env, setting))
+    verdict = "" if target is None else (f" vs the paper's {target:.1f} %: "
+                                         + ("reached" if best["drop_pct"] >= target else "short"))
+    return (f"strongest at 100 % in {env} {setting}-box: {best['attack']} drop {best['drop_pct']:.1f} % "
+            f"+- {best['drop_ci95']:.1f} (normalised {best['normalised_drop']:.3f}){verdict}")
+
+
+def skipped(rows: list[dict]) -> list[str]:
+    """Cells that did not run, grouped by reason: 'not run: ENV SETTING STATUS (n cells: ...): note'."""
+    groups: dict[tuple, list[str]] = defaultdict(list)
+    for r in rows:
+        if r["status"] != "ok":
+            groups[(r["env"], r["setting"], r["status"], r["note"])].append(f"{r['attack']}@{r['rate']:g}")
+    return [f"not run: {env} {setting}-box, {status} ({len(cells)} cells: {', '.join(cells)}): {note}"
+            for (env, setting, status, note), cells in groups.items()]
+
+
+def summary(rows: list[dict]) -> str:
+    lines = []
+    for env in dict.fromkeys(r["env"] for r in rows):
+        for setting in ("white", "black"):
+            block = table1(rows, env, setting)
+            lines += block + ([""] if block else [])
+            best = strongest(rows, env, setting)
+            if best:
+                lines += [best, ""]
+    return "\n".join(lines + skipped(rows))
