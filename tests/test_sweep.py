@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import hashlib
+import json
+
 import matplotlib.image
 
 from marlguard.tools.cli import main
@@ -42,5 +45,8 @@ def test_quick_sweep_rows_plots_and_rate_zero_is_clean(tmp_path, capsys):
         assert data[:8] == PNG_MAGIC
         h, w, _ = matplotlib.image.imread(tmp_path / name).shape
         assert h > 200 and w > 300
+    manifest = json.loads((tmp_path / "manifest.json").read_text())
+    assert manifest["files"]["sweep.csv"] == hashlib.sha256((tmp_path / "sweep.csv").read_bytes()).hexdigest()
+    assert manifest["episodes_per_cell"] == 40 and "--rates 0,0.5" in manifest["command"]
     out = capsys.readouterr().out
     assert "ours [paper Table 1]" in out and "not run: spread white-box, rate unreachable" in out

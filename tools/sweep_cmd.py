@@ -17,6 +17,9 @@ beside the paper's), and prints a Table 1-style summary.
 from __future__ import annotations
 
 import csv
+import hashlib
+import json
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -92,7 +95,7 @@ def run(args) -> int:
         print(f"marlguard sweep: error: {err}", file=sys.stderr)
         return 2
     t_all = time.perf_counter()
-    rows = []
+    rows, teams = [], {}
     for env in envs:
         try:
             checked = check_cells(env, attacks, settings, rates, args.models, args.compromised,
@@ -100,11 +103,14 @@ def run(args) -> int:
         except ValueError as err:
             print(f"marlguard sweep: error: {err}", file=sys.stderr)
             return 2
+        teams[env] = checked.team.team_id
         rows += _measure(env, checked, episodes, args)
     _write_csv(out / "sweep.csv", rows)
     from .sweep_plots import plot_all
 
     figures = plot_all(rows, out)
+    _write_manifest(out, [out / "sweep.csv", *figures], _command(args, episodes), teams, episodes, args,
+                    time.perf_counter() - t_all)
     from .sweep_report import summary
 
     print(summary(rows), flush=True)
@@ -150,6 +156,28 @@ def _write_csv(path: Path, rows: list[dict]) -> None:
         w.writeheader()
         for r in rows:
             w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in COLUMNS})
+
+
+def _command(args, episodes: int) -> str:
+    """The flags of this run spelled out, so the manifest's command reproduces it whatever the defaults."""
+    flags = ["--env", args.env, "--episodes", str(episodes), "--settings", args.settings, "--out", args.out,
+             "--episode-len", str(args.episode_len)]
+    for name in ("attacks", "rates", "models", "compromised"):
+        if getattr(args, name) is not None:
+            flags += [f"--{name}", str(getattr(args, name))]
+    return "marlguard sweep " + shlex.join(flags + (["--quick"] if args.quick else []))
+
+
+def _write_manifest(out: Path, files: list[Path], command: str, teams: dict[str, str], episodes: int, args,
+                    seconds: float) -> None:
+    """manifest.json beside the outputs: the command, seeds, team ids, wall time and each file's sha256."""
+    from marlguard.streams.seeds import seed_range
+
+    manifest = {"what": "marlguard sweep: attack x setting x rate, paired seeds", "command": command,
+                "seed_range": "sweeps", "first_seed": seed_range("sweeps").start, "episodes_per_cell": episodes,
+                "episode_len": args.episode_len, "team_ids": teams, "seconds": round(seconds, 1),
+                "files": {f.name: hashlib.sha256(f.read_bytes()).hexdigest() for f in files}}
+    (out / "manifest.json").write_text(json.dumps(manifest, indent=1) + "\n")
 
 
 def read_csv(path: Path) -> list[dict]:

@@ -64,7 +64,8 @@ def fig4(rows: list[dict], env: str, setting: str, path: Path) -> Path:
 
 
 def table1(rows: list[dict], env: str, path: Path) -> Path:
-    settings = [s for s in ("white", "black") if _ok(rows, env, s) or (env, s) in PAPER_TABLE1]
+    settings = [s for s in ("white", "black") if any(r["env"] == env and r["setting"] == s for r in rows)]
+    settings = settings or ["white"]
     fig = Figure(figsize=(5.2 * len(settings), 4.2), dpi=110)
     axes = fig.subplots(1, len(settings), squeeze=False)[0]
     metric = next(r["table1_metric"] for r in rows if r["env"] == env)

@@ -76,13 +76,18 @@ def strongest(rows: list[dict], env: str, setting: str) -> str | None:
 
 
 def skipped(rows: list[dict]) -> list[str]:
-    """Cells that did not run, grouped by reason: 'not run: ENV SETTING STATUS (n cells: ...): note'."""
-    groups: dict[tuple, list[str]] = defaultdict(list)
+    """Cells that did not run, grouped by reason ('not run: ENV SETTING-box, STATUS (n cells: ...): why');
+    a refused setting is one group, any other refusal one group per attack (its table says why)."""
+    groups: dict[tuple, list[dict]] = defaultdict(list)
     for r in rows:
         if r["status"] != "ok":
-            groups[(r["env"], r["setting"], r["status"], r["note"])].append(f"{r['attack']}@{r['rate']:g}")
-    return [f"not run: {env} {setting}-box, {status} ({len(cells)} cells: {', '.join(cells)}): {note}"
-            for (env, setting, status, note), cells in groups.items()]
+            per_attack = r["attack"] if r["status"] != "setting unavailable" else ""
+            groups[(r["env"], r["setting"], r["status"], per_attack)].append(r)
+    out = []
+    for (env, setting, status, _), cells in groups.items():
+        which = ", ".join(f"{c['attack']}@{c['rate']:g}" for c in cells)
+        out.append(f"not run: {env} {setting}-box, {status} ({len(cells)} cells: {which}): {cells[0]['note']}")
+    return out
 
 
 def summary(rows: list[dict]) -> str:
