@@ -184,5 +184,7 @@ def read_csv(path: Path) -> list[dict]:
     """The rows of a sweep.csv, numbers as floats (empty cells None): what the plots and report read."""
     text = {"env", "attack", "setting", "status", "table1_metric", "note"}
     with Path(path).open(newline="") as f:
-        return [{k: (v if k in text else (float(v) if v != "" else None)) for k, v in r.items()}
-                for r in csv.DictReader(f)]
+        reader = csv.DictReader(f)
+        if reader.fieldnames is None or not set(COLUMNS) <= set(reader.fieldnames):
+            raise ValueError(f"{path} is not a sweep.csv (it lacks the columns {', '.join(COLUMNS)})")
+        return [{k: (v if k in text else (float(v) if v != "" else None)) for k, v in r.items()} for r in reader]

@@ -91,6 +91,7 @@ def table1(rows: list[dict], env: str, path: Path) -> Path:
 def plot_all(rows: list[dict], out: Path) -> list[Path]:
     """Every figure the rows allow: a Fig. 4 per env and setting that ran, a Table 1 plot per env."""
     out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
     paths = []
     for env in dict.fromkeys(r["env"] for r in rows):
         for setting in ("white", "black"):
@@ -110,11 +111,11 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     try:
         rows = read_csv(Path(args.csv))
-    except OSError as err:
-        print(f"sweep_plots: error: {args.csv}: {err.strerror or err}", file=sys.stderr)
+        for path in plot_all(rows, Path(args.out or Path(args.csv).parent)):
+            print(path)
+    except (OSError, ValueError) as err:
+        print(f"sweep_plots: error: {args.csv}: {getattr(err, 'strerror', None) or err}", file=sys.stderr)
         return 2
-    for path in plot_all(rows, Path(args.out or Path(args.csv).parent)):
-        print(path)
     return 0
 
 
