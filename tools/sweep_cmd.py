@@ -51,7 +51,8 @@ def add_parser(sub) -> None:
                    help="comma-separated rates in [0, 1] (default 0,0.25,0.5,0.75,1; 0,0.5,1 with --quick)")
     p.add_argument("--quick", action="store_true",
                    help="a smoke run: 100 episodes, rates 0,0.5,1, no extra highest-reachable-rate cells")
-    p.add_argument("--models", metavar="PATH", help="the attacker's black-box models (black-box cells)")
+    p.add_argument("--blackbox", metavar="DIR", default=None,
+                   help="black-box models (marlguard recon) for the black-box cells (default: the shipped ones)")
     p.add_argument("--compromised", type=int, default=None, metavar="AGENT",
                    help="compromised agent (default: 0 in spread, the first good agent in deception)")
     p.add_argument("--episode-len", type=int, default=25, help="steps per episode (default 25)")
@@ -98,7 +99,7 @@ def run(args) -> int:
     rows, teams = [], {}
     for env in envs:
         try:
-            checked = check_cells(env, attacks, settings, rates, args.models, args.compromised,
+            checked = check_cells(env, attacks, settings, rates, args.blackbox, args.compromised,
                                   extend_reach=not args.quick)
         except ValueError as err:
             print(f"marlguard sweep: error: {err}", file=sys.stderr)
