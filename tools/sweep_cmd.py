@@ -7,7 +7,7 @@ team and a random team, so each drop is a paired difference (generator/attack_ef
     normalised = (R_clean - R_attack) / (R_clean - R_random)
 
 A cell the generator refuses is a CSV row with a status instead of figures: "setting unavailable" (no
-black-box models in this install, or none given with --models), "rate unreachable" (the stealthy attack's
+black-box models in this install, or --blackbox DIR not loadable), "rate unreachable" (the stealthy attack's
 calibration table reaches less than rate 1; the sweep then also runs its highest reachable rate), "not
 calibrated" (no threshold table for this team). Writes DIR/sweep.csv, DIR/fig4_ENV_SETTING.png (team
 return vs realised attack rate, paper Fig. 4) and DIR/table1_ENV.png (the paper's Table 1 metric, ours
@@ -163,7 +163,7 @@ def _command(args, episodes: int) -> str:
     """The flags of this run spelled out, so the manifest's command reproduces it whatever the defaults."""
     flags = ["--env", args.env, "--episodes", str(episodes), "--settings", args.settings, "--out", args.out,
              "--episode-len", str(args.episode_len)]
-    for name in ("attacks", "rates", "models", "compromised"):
+    for name in ("attacks", "rates", "blackbox", "compromised"):
         if getattr(args, name) is not None:
             flags += [f"--{name}", str(getattr(args, name))]
     return "marlguard sweep " + shlex.join(flags + (["--quick"] if args.quick else []))
