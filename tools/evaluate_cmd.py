@@ -74,7 +74,11 @@ def run(args) -> int:
     with tempfile.TemporaryDirectory(prefix="marlguard-evaluate-") as tmp:
         folder = Path(args.keep_data or tmp)
         folder.mkdir(parents=True, exist_ok=True)
-        datasets, skipped = [generate(args.env, None, args.episodes, base, folder)[0]], []
+        clean, why = generate(args.env, None, args.episodes, base, folder)
+        if clean is None:
+            print(f"marlguard evaluate: error: the clean test episodes could not be generated: {why}", file=sys.stderr)
+            return 2
+        datasets, skipped = [clean], []
         for k, cell in enumerate(tqdm(cells, desc="generate test cells", file=sys.stderr, disable=None)):
             path, why = generate(args.env, cell, args.episodes, base + (k + 1) * CELL_SEED_STRIDE, folder)
             (datasets.append(path) if path else skipped.append((cell, why)))
