@@ -163,7 +163,7 @@ class DetectorService:
         max_wait = self.cfg.max_wait_ms / 1e3
         while not should_stop():
             busy = self._pending or self._ending
-            wait = max(1e-4, min(0.001, oldest + max_wait - time.monotonic())) if oldest is not None else 0.1
+            wait = max(1e-4, min(3e-4, oldest + max_wait - time.monotonic())) if oldest is not None else 3e-4
             got = self.sub.get_batch(timeout_s=wait if busy else 0.1)
             now = time.monotonic()
             if got:

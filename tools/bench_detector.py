@@ -3,7 +3,7 @@ latency at paced loads, beside raw Zenoh loopback throughput with the same paylo
 
 This process stands in for the generator and for whoever reads verdicts: it publishes real episodes of the
 shipped team (a mix of clean and randomly-timed 25 % episodes, step-major across all concurrent episodes,
-as `marlguard generate` does) to a `marlguard router` child, and times every verdict that the detector child
+as `marlguard generate` does, without the truth records a production detector never reads) to a `marlguard router` child, and times every verdict that the detector child
 sends back. Latency = verdict received here - step sent from here (the verdict's own delivery included).
 """
 
@@ -22,7 +22,7 @@ import numpy as np
 from marlguard.streams import alive, keys
 from marlguard.streams.message import decode_message
 from marlguard.streams.publish import RecordPublisher
-from marlguard.streams.records import Step
+from marlguard.streams.records import Step, Truth
 from marlguard.streams.session import SessionSettings, session
 
 from .procs import child
@@ -50,7 +50,10 @@ def bench_records(env: str, concurrent: int, rounds: int, seed: int) -> list:
     for k, attack in enumerate((None, make_attack("random", 0.25))):
         cfg = RolloutConfig(episodes=half * rounds, seed=seed + k * half * rounds, batch=half, run=f"bench{k}")
         runs.append([list(batch.live_records()) for batch in rollout(team, attack, cfg)])
-    return [r for clean, attacked in zip(*runs, strict=True) for pair in zip(clean, attacked, strict=True) for r in pair]
+    records = [r for clean, attacked in zip(*runs, strict=True) for pair in zip(clean, attacked, strict=True) for r in pair]
+    # no truth records: the detector does not subscribe to them, and encoding them here would only hold
+    # this process's GIL while verdicts wait to be timed
+    return [r for r in records if not isinstance(r, Truth)]
 
 
 class VerdictSink:
