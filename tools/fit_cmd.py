@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-MODELS = "ensemble, binary_lstm, predictive_lstm, dense, random_forest, svm, knn, online_hst, action_only"
+MODELS = "ensemble, binary_lstm, predictive_lstm, dense, random_forest, svm, knn, online_hst, online_linear, action_only"
 
 
 def add_parser(sub) -> None:
