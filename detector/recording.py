@@ -17,18 +17,19 @@ on recordings per minute keeps disks safe (skipped ones are counted, never silen
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import queue
-import threading
 import time
 from collections import deque
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from marlguard.streams.envspec import ACTION_NAMES
+from marlguard.streams.envspec import ACTION_NAMES, env_spec
 
 RED, BLUE, GREY, GOLD = [230, 60, 60], [70, 130, 230], [150, 150, 150], [240, 190, 40]
 
@@ -37,11 +38,29 @@ def recording_name(run: str, episode: int) -> str:
     return f"episode-{run}-{episode}.rrd"
 
 
+@dataclass(frozen=True)
+class RecordingInfo:
+    """What a recording needs to know of the model set (small and picklable, unlike the models)."""
+
+    env: str
+    primary: str
+    id: str
+    thresholds: dict[str, float]
+
+    @classmethod
+    def of(cls, models) -> RecordingInfo:
+        if isinstance(models, RecordingInfo):
+            return models
+        return cls(models.env, models.primary, models.id, {n: float(m.threshold_) for n, m in models.models.items()})
+
+
 def write_recording(path: Path, ep, end, models, compromised: int = -1) -> Path:
-    """Writes the recording of one finished episode (``ep``: a LiveEpisode with steps and scores)."""
+    """Writes the recording of one finished episode (``ep``: a LiveEpisode with steps and scores; ``models``
+    the model set or its RecordingInfo)."""
+    models = RecordingInfo.of(models)
     steps = ep.steps
     t = np.array([s.t for s in steps])
-    spec = models.models[models.primary].spec_
+    spec = env_spec(models.env)
     blamed = compromised if compromised >= 0 else _most_blamed(ep)
     rec = rr.RecordingStream("marlguard", recording_id=f"{end.run}-{end.episode}", send_properties=False)
     rec.set_log_time_enabled(False)
@@ -61,11 +80,11 @@ def write_recording(path: Path, ep, end, models, compromised: int = -1) -> Path:
             static=True)
     for i, name in enumerate(spec.agents):
         rec.log(f"map/trails/{name}", rr.LineStrips2D([pos[:, i]], colors=[colors[i]]), static=True)
-    for name in models.models:
+    for name in models.thresholds:
         values = np.array([s[name] for s in ep.scores])
         rec.send_columns(f"scores/{name}", indexes=idx, columns=rr.Scalars.columns(scalars=values))
         rec.send_columns(f"scores/{name}/threshold", indexes=idx,
-                         columns=rr.Scalars.columns(scalars=np.full(len(t), models.models[name].threshold_)))
+                         columns=rr.Scalars.columns(scalars=np.full(len(t), models.thresholds[name])))
     actions = np.stack([s.actions for s in steps])  # (T, N, 5)
     for i, name in enumerate(spec.agents):
         rec.send_columns(f"actions/{name}", indexes=idx, columns=rr.Scalars.columns(scalars=actions[:, i]))
@@ -75,7 +94,7 @@ def write_recording(path: Path, ep, end, models, compromised: int = -1) -> Path:
         rec.set_time("step", sequence=step)
         score = ep.scores[int(np.flatnonzero(t == step)[0])][primary]
         rec.log("log", rr.TextLog(f"step {step}: flagged by {primary} (score {score:.4g} > threshold "
-                                  f"{models.models[primary].threshold_:.4g})", level="WARN"))
+                                  f"{models.thresholds[primary]:.4g})", level="WARN"))
     rec.log("episode", rr.TextDocument(_summary(ep, end, models, blamed), media_type="text/markdown"), static=True)
     rec.send_blueprint(rrb.Blueprint(rrb.Horizontal(
         rrb.Spatial2DView(origin="map", name="map"),
@@ -98,7 +117,7 @@ def _summary(ep, end, models, blamed: int) -> str:
     first = ep.flagged_at[0]
     return (f"# episode {end.run}/{end.episode}\n\n"
             f"- flagged at {len(ep.flagged_at)} of {len(ep.steps)} steps, first at step {first}\n"
-            f"- flagged by: {models.primary} (threshold {models.models[models.primary].threshold_:.4g}, "
+            f"- flagged by: {models.primary} (threshold {models.thresholds[models.primary]:.4g}, "
             f"model set {models.id})\n"
             f"- team {ep.begin.team_id}\n- {'compromised (truth)' if ep.compromised >= 0 else 'blamed'} agent: {blamed}\n"
             f"- team return {end.team_return:.3f}; " + ", ".join(f"{k} {v:.3f}" for k, v in end.metrics.items()) + "\n")
@@ -107,9 +126,10 @@ def _summary(ep, end, models, blamed: int) -> str:
 class Recorder:
     """Writes flagged episodes to ``folder``, at most ``per_minute`` recordings per minute.
 
-    With ``background`` (the live detector's way) a writer thread builds and saves the files, so a burst
-    of flagged episodes does not hold up scoring; :meth:`close` waits until every accepted one is on disk.
-    A recording that fails (disk full, permissions) is counted in ``failed`` with its last error.
+    With ``background`` (the live detector's way) a writer *process* builds and saves the files: building a
+    recording holds a GIL for milliseconds, which in a thread of the detector showed up in its latency. The
+    counts of written and failed recordings come back as they finish; :meth:`close` waits for every accepted
+    one. A recording that fails (disk full, permissions) is counted in ``failed`` with its last error.
     """
 
     def __init__(self, folder, per_minute: int = 60, background: bool = False):
@@ -119,11 +139,13 @@ class Recorder:
         self.written = self.skipped = self.failed = 0
         self.last_error = ""
         self._times: deque[float] = deque()
-        self._queue: queue.Queue | None = None
+        self._jobs = self._results = self._process = None
         if background:
-            self._queue = queue.Queue()
-            self._thread = threading.Thread(target=self._drain, name="marlguard-recorder")
-            self._thread.start()
+            ctx = multiprocessing.get_context("spawn")  # no fork of a process holding Zenoh and torch threads
+            self._jobs, self._results = ctx.Queue(), ctx.Queue()
+            self._process = ctx.Process(target=_writer_main, args=(self._jobs, self._results), daemon=True,
+                                        name="marlguard-recorder")
+            self._process.start()
 
     def record(self, ep, end, models, compromised: int = -1) -> Path | None:
         now = time.monotonic()
@@ -134,28 +156,48 @@ class Recorder:
             return None
         self._times.append(now)
         path = self.folder / recording_name(end.run, end.episode)
-        if self._queue is not None:
-            self._queue.put((path, ep, end, models, compromised))
+        if self._jobs is not None:
+            self._jobs.put((path, ep, end, RecordingInfo.of(models), compromised))
+            self.poll()
             return path
-        return self._write(path, ep, end, models, compromised)
+        return self._count(_write(path, ep, end, models, compromised))
 
-    def _write(self, path, ep, end, models, compromised) -> Path | None:
-        try:
-            write_recording(path, ep, end, models, compromised)
-        except Exception as err:  # one bad write must not stop the detector; it is counted and shown
-            self.failed += 1
-            self.last_error = f"{path}: {type(err).__name__}: {err}"
+    def _count(self, error: str | None) -> Path | None:
+        if error is None:
+            self.written += 1
             return None
-        self.written += 1
-        return path
+        self.failed += 1
+        self.last_error = error
+        return None
 
-    def _drain(self) -> None:
-        while (job := self._queue.get()) is not None:
-            self._write(*job)
+    def poll(self) -> None:
+        """Takes in the results of recordings finished in the background so far."""
+        while self._results is not None:
+            try:
+                self._count(self._results.get_nowait())
+            except queue.Empty:
+                return
 
     def close(self) -> None:
         """Waits for the recordings accepted so far (background mode)."""
-        if self._queue is not None:
-            self._queue.put(None)
-            self._thread.join()
-            self._queue = None
+        if self._process is None:
+            return
+        self._jobs.put(None)
+        self._process.join()
+        self.poll()
+        self._process = self._jobs = self._results = None
+
+
+def _write(path, ep, end, models, compromised) -> str | None:
+    """None when written, else the one-line error (one bad write must not stop the detector)."""
+    try:
+        write_recording(path, ep, end, models, compromised)
+    except Exception as err:
+        return f"{path}: {type(err).__name__}: {err}"
+    return None
+
+
+def _writer_main(jobs, results) -> None:
+    """The background writer process: one recording per job until None."""
+    while (job := jobs.get()) is not None:
+        results.put(_write(*job))

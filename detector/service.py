@@ -186,6 +186,7 @@ class DetectorService:
     def status_line(self) -> str:
         line = self.stats.line(len(self.tracker.open), self.sub.rejects, self.sub.pending())
         if self.recorder is not None:
+            self.recorder.poll()
             line += f" | recordings {self.recorder.written}" + (
                 f", {self.recorder.skipped} over the per-minute cap" if self.recorder.skipped else "") + (
                 f", {self.recorder.failed} failed (last: {self.recorder.last_error})" if self.recorder.failed else "")

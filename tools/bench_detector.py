@@ -93,15 +93,15 @@ def publish_paced(pub: RecordPublisher, records: list, steps_per_s: float) -> di
 
     last_kind = None
     for r in records:
-        kind = type(r)
-        if kind is not last_kind and pending:
+        kind = (type(r), r.t) if isinstance(r, Step) else type(r)  # a round = every episode's step t
+        if kind != last_kind and pending:
             flush()
             if period:
                 delay = start + n_steps * period - time.perf_counter()
                 if delay > 0:
                     time.sleep(delay)
         pending.append(r)
-        n_steps += kind is Step
+        n_steps += isinstance(r, Step)
         last_kind = kind
     flush()
     return sent
@@ -183,12 +183,11 @@ def raw_ceiling(sess, payload: bytes, n: int) -> float:
 def run_detector_bench(endpoint: str, quick: bool = False, env: str = "spread") -> None:
     from marlguard.streams.codec import encode
 
-    concurrent, rounds = 128, (4 if quick else 16)
+    rounds = 4 if quick else 16
     loads = (1_000, 5_000) if quick else (1_000, 5_000, 10_000, 20_000)
-    records = bench_records(env, concurrent, rounds, seed=9_500_000)
-    warm = bench_records(env, concurrent, 1, seed=9_400_000)
-    n_steps = sum(isinstance(r, Step) for r in records)
-    step = next(r for r in records if isinstance(r, Step))
+    sets = {c: bench_records(env, c, rounds * 128 // c, seed=9_500_000) for c in (128, 64)}
+    warm = bench_records(env, 128, 1, seed=9_400_000)
+    step = next(r for r in warm if isinstance(r, Step))
     recordings = tempfile.mkdtemp(prefix="marlguard-bench-rrd-")
     detector = ("detect", "--connect", endpoint, "--env", env, "--status-every", "3600", "--rerun-dir", recordings)
     with child("router", "--listen", endpoint, stdout=sys.stderr), child(*detector, stderr=sys.stderr), \
@@ -198,14 +197,15 @@ def run_detector_bench(endpoint: str, quick: bool = False, env: str = "spread") 
             return
         ceiling = raw_ceiling(sess, encode(step), 30_000 if quick else 100_000)
         run_live(sess, env, warm, 0, "w")  # first batches pay for torch's and Zenoh's warm-up
-        rows = [("flat out", run_live(sess, env, records, 0, "f"))]
-        rows += [(f"paced {load:,}/s", run_live(sess, env, records, load, f"p{load}")) for load in loads]
+        rows = [("flat out", 128, run_live(sess, env, sets[128], 0, "f"))]
+        rows += [(f"paced {load:,}/s", c, run_live(sess, env, sets[c], load, f"p{load}c{c}"))
+                 for load in loads for c in ((128, 64) if load == 5_000 else (128,))]
     n_rrd = len(list(Path(recordings).glob("*.rrd")))
     shutil.rmtree(recordings, ignore_errors=True)
     print(f"detector: one `marlguard detect` process, shipped {env} model set, recordings on ({n_rrd} written), "
-          f"{concurrent} concurrent episodes, {n_steps} steps per row, router on loopback")
-    print(f"  {'load':30s} {'steps/s':>10s} {'verdicts':>9s} {'of steps':>9s} {'p50 ms':>8s} {'p99 ms':>8s}")
-    print(f"  {'raw Zenoh, one step a message':30s} {ceiling:10,.0f}   (the ceiling: messages/s, this process to itself)")
-    for name, r in rows:
-        print(f"  {name:30s} {r.steps_per_s:10,.0f} {r.verdicts:9d} {r.verdicts / r.steps:9.0%} "
+          f"{rows[0][2].steps} steps per row, router on loopback")
+    print(f"  {'load':22s} {'episodes':>8s} {'steps/s':>10s} {'verdicts':>9s} {'of steps':>9s} {'p50 ms':>8s} {'p99 ms':>8s}")
+    print(f"  {'raw Zenoh, 1 step/msg':22s} {'':>8s} {ceiling:10,.0f}   (the ceiling: messages/s, this process to itself)")
+    for name, concurrent, r in rows:
+        print(f"  {name:22s} {concurrent:8d} {r.steps_per_s:10,.0f} {r.verdicts:9d} {r.verdicts / r.steps:9.0%} "
               f"{r.p50_ms:8.1f} {r.p99_ms:8.1f}")
