@@ -81,7 +81,8 @@ def test_the_planned_attack_brings_the_compromised_agent_to_the_target():
 
 def test_generate_refuses_unreachable_rates_and_missing_models_in_one_line(tmp_path):
     for args, words in ((("--attack", "stealthy", "--rate", "0.9"), "reaches at most"),
-                        (("--attack", "timed", "--rate", "0.5", "--setting", "black"), "learned models")):
+                        (("--attack", "timed", "--rate", "0.5", "--setting", "black", "--blackbox",
+                          str(tmp_path / "none")), "manifest not found")):
         res = subprocess.run(marlguard("generate", "--env", "spread", "--episodes", "2", *args,
                                        "--out", str(tmp_path / "x.parquet")), capture_output=True, text=True, timeout=60)
         assert res.returncode == 2 and res.stderr.count("\n") == 1 and words in res.stderr, res.stderr
