@@ -115,7 +115,7 @@ def open_session(s: SessionSettings) -> zenoh.Session:
         return zenoh.open(cfg)
     except Exception as err:
         where = ", ".join(s.listen if s.mode == "router" else s.connect) or "(configuration file)"
-        hint = "" if s.mode == "router" else " (is `marlguard router` running there?)"
+        hint = "" if s.mode == "router" else _client_hint(s)
         raise ConfigError(f"cannot open a Zenoh {s.mode} session on {where}: {_first_line(err)}{hint}") from None
 
 
@@ -128,6 +128,16 @@ def session(s: SessionSettings):
     finally:
         with contextlib.suppress(Exception):
             sess.close()
+
+
+def _client_hint(s: SessionSettings) -> str:
+    """Zenoh reports a refused TLS handshake or password as a plain timeout: name the likely causes."""
+    causes = ["is `marlguard router` running there?"]
+    if any(ep.startswith("tls/") for ep in s.connect) or s.tls:
+        causes.append("does --tls-ca sign the router's certificate for that host name?")
+    causes.append("a router with --users refuses clients without the right --user and password"
+                  if s.user is None else f"is the password of user {s.user!r} right and the user known there?")
+    return f" ({'; '.join(causes)}; RUST_LOG=zenoh=debug shows why)"
 
 
 def _first_line(err: Exception) -> str:

@@ -84,12 +84,18 @@ def add_zenoh_flags(p: argparse.ArgumentParser, connect: bool = True, listen: bo
                        help=f"endpoint to listen on (default {DEFAULT_ENDPOINT}; repeat for several)")
     p.add_argument("--config", metavar="FILE", default=None,
                    help="a Zenoh json5 configuration file (TLS, user/password, ACL ...); flags override it")
+    from .security_flags import add_security_flags
+
+    add_security_flags(p, router=listen)
 
 
 def client_settings(args):
     from marlguard.streams.session import DEFAULT_ENDPOINT, SessionSettings
 
-    return SessionSettings(mode="client", connect=args.connect or [DEFAULT_ENDPOINT], config_file=args.config)
+    from .security_flags import apply_security
+
+    settings = SessionSettings(mode="client", connect=args.connect or [DEFAULT_ENDPOINT], config_file=args.config)
+    return apply_security(settings, args)
 
 
 if __name__ == "__main__":

@@ -23,7 +23,10 @@ def add_parser(sub) -> None:
 
 def router_session_settings(args) -> SessionSettings:
     listen = args.listen or ([] if args.config else [DEFAULT_ENDPOINT])
-    return SessionSettings(mode="router", connect=list(args.peer_router), listen=listen, config_file=args.config)
+    from .security_flags import apply_security
+
+    settings = SessionSettings(mode="router", connect=list(args.peer_router), listen=listen, config_file=args.config)
+    return apply_security(settings, args)
 
 
 def run(args) -> int:
