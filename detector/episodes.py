@@ -1,8 +1,8 @@
 """What the live detector keeps per episode: its begin record, its window, and the steps it has seen.
 
 Steps must come in order. A step after a gap is scored with the missing rows masked out and its verdict
-carries ``gap`` = how many earlier steps never arrived (never silently bridged); a repeated or late step,
-or a step of an episode that never began, is rejected with a reason.
+carries ``gap`` = how many earlier steps never arrived (never silently bridged); a repeated step, a late
+one, or a step of an episode that never began, is rejected with a reason.
 """
 
 from __future__ import annotations
@@ -56,6 +56,8 @@ class EpisodeTracker:
         ep = self.open.get((rec.run, rec.episode))
         if ep is None:
             raise StepRejected("no_begin", f"step {rec.t} of {rec.run}/{rec.episode}, which never began")
+        if rec.t == ep.next_t - 1:
+            raise StepRejected("duplicate", f"step {rec.t} of {rec.run}/{rec.episode} arrived twice")
         if rec.t < ep.next_t:
             raise StepRejected("out_of_order", f"step {rec.t} of {rec.run}/{rec.episode} after step {ep.next_t - 1}")
         if rec.t >= ep.begin.episode_len:
