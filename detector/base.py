@@ -143,7 +143,9 @@ def load_model(folder) -> Detector:
     except ModelLoadError:
         raise
     except Exception as err:  # a corrupt or mismatched file of any kind: one line, named
-        raise ModelLoadError(f"{folder}: cannot load {meta.get('name')} ({type(err).__name__}: {err})".replace("\n", " ")) from None
+        detail = " ".join(str(err).split())
+        detail = detail if len(detail) <= 240 else detail[:240] + " ..."  # torch's refusals run to pages
+        raise ModelLoadError(f"{folder}: cannot load {meta.get('name')} ({type(err).__name__}: {detail})") from None
     if meta.get("threshold") is not None:
         model.threshold_, model.fpr_ = float(meta["threshold"]), meta.get("fpr")
     return model

@@ -88,12 +88,20 @@ class ModelSet:
         return folder
 
 
+MANIFEST_KEYS = ("id", "env", "team_id", "window", "fpr", "models", "files")
+
+
 def load_model_set(folder, models: list[str] | None = None) -> ModelSet:
     """Loads (a subset of) a model set, verifying every file's checksum."""
     folder = Path(folder)
     manifest = read_json(folder, "manifest.json", "model set")
     if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
-        raise ModelLoadError(f"{folder}: format {manifest.get('format')!r}, expected {FORMAT!r}")
+        found = manifest.get("format") if isinstance(manifest, dict) else type(manifest).__name__
+        raise ModelLoadError(f"{folder}/manifest.json: format {found!r}, expected {FORMAT!r}")
+    lacking = [k for k in MANIFEST_KEYS if k not in manifest]
+    if lacking or not isinstance(manifest["files"], dict) or not isinstance(manifest["models"], list):
+        raise ModelLoadError(f"{folder}/manifest.json: malformed model set manifest (missing or mistyped: "
+                             f"{', '.join(lacking) or 'files/models'})")
     actual = _digest(folder)
     for name, digest in manifest["files"].items():
         if actual.get(name) != digest:

@@ -54,8 +54,10 @@ class DatasetWriter:
         self._tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
         self._schema = step_schema(self.spec, has_truth)
         # Dictionary-encode only the string columns: trying it on float columns tripled the write time.
+        # Page checksums (CRC32 per data page, verified on read): a corrupted page fails loudly instead of
+        # decoding into plausible numbers.
         self._writer = pq.ParquetWriter(self._tmp, self._schema, compression="zstd",
-                                        use_dictionary=["run", "attack", "setting"])
+                                        use_dictionary=["run", "attack", "setting"], write_page_checksum=True)
 
     def add(self, step: Step, truth: Truth | None = None) -> None:
         if step.env != self.spec.name:
@@ -210,7 +212,7 @@ def read_dataset(path) -> Dataset:
     if not path.is_file():
         raise DatasetError(f"{path}: no such dataset file")
     try:
-        pf = pq.ParquetFile(path)
+        pf = pq.ParquetFile(path, page_checksum_verification=True)
         raw = pf.metadata.metadata or {}
     except Exception as err:
         raise DatasetError(f"{path}: not a readable Parquet file ({_short(err)})") from None

@@ -49,7 +49,10 @@ def run(args) -> int:
 
     try:
         worker, n_workers = parse_worker(args.worker)
-        models = load_model_set(args.models or shipped_model_set_dir(args.env), args.only.split(",") if args.only else None)
+        folder = args.models or shipped_model_set_dir(args.env)
+        models = load_model_set(folder, args.only.split(",") if args.only else None)
+        if models.env != args.env:  # refused before connecting, not after
+            raise ValueError(f"{folder}: model set {models.id} is for {models.env}, not --env {args.env}")
     except ValueError as err:
         print(f"marlguard detect: error: {err}", file=sys.stderr)
         return 2

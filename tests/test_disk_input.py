@@ -1,0 +1,208 @@
+"""Bad input on disk, through the commands: a one-line error naming the file and the problem, exit 2, no
+output left behind, no code run (crafted pickles would create a marker file if they ever were unpickled)."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from marlguard.detector.shipped import shipped_model_set_dir
+from tests.conftest import marlguard
+
+
+class Evil:
+    """Unpickling this runs ``open(marker, "w")``: the proof that a loader trusted the file."""
+
+    def __init__(self, marker: Path):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return exec, (f"open({self.marker!r}, 'w').close()",)
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    path = tmp_path_factory.mktemp("ds") / "ok.parquet"
+    res = subprocess.run(marlguard("generate", "--env", "spread", "--episodes", "4", "--seed-range", "detector_test",
+                                   "--batch", "4", "--out", str(path)), capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    return path
+
+
+def run_fails(args, names: str, out: Path | None = None, marker: Path | None = None, timeout=120):
+    res = subprocess.run(marlguard(*map(str, args)), capture_output=True, text=True, timeout=timeout)
+    lines = res.stderr.strip().splitlines()
+    assert res.returncode == 2, (res.returncode, res.stderr[-2000:])
+    assert len(lines) == 1 and "error:" in lines[0] and "Traceback" not in res.stderr, res.stderr[-2000:]
+    assert names in lines[0], (names, lines[0])
+    if out is not None:
+        assert not out.exists() and not list(out.parent.glob(f"{out.name}*")), f"{out} left behind"
+    if marker is not None:
+        assert not marker.exists(), "a crafted pickle ran code"
+    return lines[0]
+
+
+# -- datasets -----------------------------------------------------------------------------------------------
+def _truncated(src: Path, dst: Path):
+    dst.write_bytes(src.read_bytes()[: src.stat().st_size // 2])
+
+
+def _no_footer(src: Path, dst: Path):
+    dst.write_bytes(src.read_bytes()[:-9])
+
+
+def _corrupted(src: Path, dst: Path):
+    raw = bytearray(src.read_bytes())
+    mid = len(raw) // 3
+    raw[mid : mid + 256] = np.random.default_rng(0).integers(0, 256, 256, dtype=np.uint8).tobytes()
+    dst.write_bytes(bytes(raw))
+
+
+def _empty(src: Path, dst: Path):
+    dst.write_bytes(b"")
+
+
+def _json(src: Path, dst: Path):
+    dst.write_text(json.dumps({"not": "a dataset"}))
+
+
+def _pickle(src: Path, dst: Path):
+    torch.save(Evil(dst.parent / "ran"), dst)
+
+
+DATASETS = {"truncated": _truncated, "no footer": _no_footer, "corrupted pages": _corrupted, "empty": _empty,
+            "JSON named .parquet": _json, "pickle named .parquet": _pickle}
+
+
+@pytest.mark.parametrize("how", DATASETS)
+@pytest.mark.parametrize("command", ["score", "fit"])
+def test_a_bad_dataset_is_named_and_nothing_is_written(dataset, tmp_path, how, command):
+    bad = tmp_path / "bad.parquet"
+    DATASETS[how](dataset, bad)
+    out = tmp_path / ("scores.parquet" if command == "score" else "set")
+    args = (["score", bad, "--models", shipped_model_set_dir("spread"), "--out", out] if command == "score" else
+            ["fit", "--env", "spread", "--data", bad, "--out", out, "--epochs", "1"])
+    run_fails(args, str(bad), out=out, marker=tmp_path / "ran")
+
+
+# -- model sets ---------------------------------------------------------------------------------------------
+def _copy_set(tmp_path: Path, env: str = "spread") -> Path:
+    folder = tmp_path / f"set-{env}"
+    shutil.copytree(shipped_model_set_dir(env), folder)
+    return folder
+
+
+def _reseal(folder: Path, name: str) -> None:
+    """Updates the manifest's checksum of ``name``, as an attacker with write access would."""
+    manifest = json.loads((folder / "manifest.json").read_text())
+    manifest["files"][name] = hashlib.sha256((folder / name).read_bytes()).hexdigest()
+    (folder / "manifest.json").write_text(json.dumps(manifest))
+
+
+def _flip(folder: Path):
+    path = folder / "ensemble/binary/weights.pt"
+    raw = bytearray(path.read_bytes())
+    raw[len(raw) // 2] ^= 0x10
+    path.write_bytes(bytes(raw))
+    return "checksum"
+
+
+def _pickled_weights(folder: Path):
+    torch.save(Evil(folder.parent / "ran"), folder / "ensemble/binary/weights.pt")
+    _reseal(folder, "ensemble/binary/weights.pt")
+    return "weights_only"
+
+
+def _pickled_arrays(folder: Path):
+    with open(folder / "ensemble/predictive/arrays.npz", "wb") as f:
+        np.savez(f, w=np.array([Evil(folder.parent / "ran")], dtype=object))
+    _reseal(folder, "ensemble/predictive/arrays.npz")
+    return "allow_pickle=False"
+
+
+def _binary_json(folder: Path):
+    (folder / "ensemble/model.json").write_bytes(bytes(range(256)))
+    _reseal(folder, "ensemble/model.json")
+    return "model.json"
+
+
+def _manifest(text: str):
+    def make(folder: Path):
+        (folder / "manifest.json").write_text(text)
+        return "manifest.json"
+    return make
+
+
+def _other_team(folder: Path):
+    manifest = json.loads((folder / "manifest.json").read_text())
+    manifest["team_id"] = "ab" * 32
+    (folder / "manifest.json").write_text(json.dumps(manifest))
+    return "team"
+
+
+MODEL_SETS = {"bit flip": _flip, "pickled weights": _pickled_weights, "pickled arrays": _pickled_arrays,
+              "model.json not JSON": _binary_json, "manifest a list": _manifest("[1, 2]"),
+              "manifest without files": _manifest('{"format": "marlguard-model-set/1"}'),
+              "manifest not JSON": _manifest("\x00\x01 no"), "other team": _other_team}
+
+
+@pytest.mark.parametrize("how", MODEL_SETS)
+def test_a_bad_model_set_is_named_by_score(dataset, tmp_path, how):
+    folder = _copy_set(tmp_path)
+    problem = MODEL_SETS[how](folder)
+    out = tmp_path / "scores.parquet"
+    names = "model set" if how == "other team" else str(folder)  # the set's id and both teams
+    line = run_fails(["score", dataset, "--models", folder, "--out", out], names, out=out, marker=tmp_path / "ran")
+    assert problem in line
+
+
+def test_a_model_set_of_the_other_environment(dataset, tmp_path):
+    out = tmp_path / "scores.parquet"
+    line = run_fails(["score", dataset, "--models", shipped_model_set_dir("deception"), "--out", out], "deception", out=out)
+    assert "spread" in line
+
+
+@pytest.mark.parametrize("how", ["pickled weights", "other env"])
+def test_detect_refuses_a_bad_model_set_before_it_connects(tmp_path, how):
+    folder = _copy_set(tmp_path, "deception") if how == "other env" else _copy_set(tmp_path)
+    if how == "pickled weights":
+        _pickled_weights(folder)
+    run_fails(["detect", "--env", "spread", "--models", folder, "--connect", "tcp/127.0.0.1:9"], str(folder),
+              marker=tmp_path / "ran")
+
+
+# -- teams --------------------------------------------------------------------------------------------------
+def _copy_team(tmp_path: Path) -> Path:
+    from marlguard.generator.team import shipped_team_dir
+
+    folder = tmp_path / "team"
+    shutil.copytree(shipped_team_dir("spread"), folder)
+    return folder
+
+
+@pytest.mark.parametrize("how", ["pickled checkpoint", "bit flip", "other env"])
+def test_generate_refuses_a_bad_team(tmp_path, how):
+    folder = _copy_team(tmp_path)
+    pt, man = folder / "team.pt", folder / "manifest.json"
+    env = "spread"
+    if how == "pickled checkpoint":
+        torch.save(Evil(tmp_path / "ran"), pt)
+        manifest = json.loads(man.read_text())
+        manifest["sha256"] = hashlib.sha256(pt.read_bytes()).hexdigest()
+        man.write_text(json.dumps(manifest))
+    elif how == "bit flip":
+        raw = bytearray(pt.read_bytes())
+        raw[len(raw) // 2] ^= 1
+        pt.write_bytes(bytes(raw))
+    else:
+        env = "deception"
+    out = tmp_path / "gen.parquet"
+    run_fails(["generate", "--env", env, "--team", folder, "--episodes", "2", "--out", out], str(folder), out=out,
+              marker=tmp_path / "ran")
