@@ -23,6 +23,7 @@ from marlguard.streams.subscribe import RecordSubscriber
 from .episodes import EpisodeTracker, StepRejected
 from .live_stats import LiveStats
 from .model_set import ModelSet
+from .watchdog import EpisodeWatchdog, reap_abandoned, report_open_at_exit
 
 
 @dataclass
@@ -36,6 +37,7 @@ class ServiceConfig:
     status_every_s: float = 5.0
     truth: bool = False  # also subscribe to truth and keep live precision / recall
     keep_steps: bool = False  # keep each episode's steps (for recordings of flagged episodes)
+    episode_timeout_s: float = 30.0  # an open episode without a step for this long is closed as incomplete
 
 
 class DetectorService:
@@ -60,6 +62,7 @@ class DetectorService:
         self.token = alive.declare_detector(session, cfg.instance, cfg.env, cfg.n_shards, shards)
         self._pending: list = []
         self._ending: list = []  # end records waiting for their episode's last verdicts
+        self.watchdog = EpisodeWatchdog(session, cfg.episode_timeout_s)
 
     # -- records ----------------------------------------------------------------------------------------
     def handle(self, got) -> None:
@@ -139,7 +142,7 @@ class DetectorService:
 
     # -- the loop ---------------------------------------------------------------------------------------
     def run(self, should_stop=lambda: False, idle_exit_s: float | None = None) -> None:
-        last_status = last_data = time.monotonic()
+        last_status = last_data = last_reap = time.monotonic()
         while not should_stop():
             got = self.sub.get(timeout_s=0.001 if self._pending or self._ending else 0.1)
             now = time.monotonic()
@@ -148,6 +151,9 @@ class DetectorService:
                 self.handle(got)
             if (self._pending or self._ending) and (got is None or len(self._pending) >= self.cfg.batch):
                 self.flush()
+            if now - last_reap >= 0.5:  # abandoned episodes: generator gone or silent (watchdog.py)
+                reap_abandoned(self)
+                last_reap = now
             if now - last_status >= self.cfg.status_every_s:
                 self.out(self.status_line())
                 last_status = now
@@ -164,7 +170,9 @@ class DetectorService:
 
     def close(self) -> None:
         self.flush()
+        report_open_at_exit(self)
         for pub in self._pubs.values():
             pub.close()
         self.sub.close()
+        self.watchdog.close()
         self.token.undeclare()

@@ -122,4 +122,6 @@ def parse_detector_alive(key: str) -> tuple[str, int, set[int]] | None:
 
 
 ALIVE_DETECTORS = f"{ROOT}/alive/detector/**"
+ALIVE_GENERATORS = f"{ROOT}/alive/generator/*"
+"""A generator's token is alive/generator/<run>: detectors close the run's open episodes when it goes."""
 ALIVE_ALL = f"{ROOT}/alive/**"

@@ -51,6 +51,9 @@ class RecordPublisher:
                 self._pubs[shard, kind] = session.declare_publisher(
                     key, congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE
                 )
+        # A generator's liveliness token (alive/generator/<run>): detectors close the run's open episodes
+        # as incomplete when it disappears (process killed, link lost); undeclared after the final drain.
+        self._token = session.liveliness().declare_token(keys.alive_key("generator", run)) if "step" in kinds else None
         self._closed = False
 
     def publish(self, record: Record) -> None:
@@ -94,6 +97,9 @@ class RecordPublisher:
         for pub in self._pubs.values():
             with contextlib.suppress(Exception):
                 pub.undeclare()
+        if self._token is not None:
+            with contextlib.suppress(Exception):
+                self._token.undeclare()
 
     def __enter__(self):
         return self

@@ -120,6 +120,13 @@ class RecordSubscriber:
     def pending(self) -> int:
         return len(self._queue)
 
+    def oldest_pending_ns(self) -> int | None:
+        """Receive time of the oldest record still queued; None when the queue is empty."""
+        try:
+            return self._queue[0][3]
+        except IndexError:
+            return None
+
     def close(self) -> None:
         self._closed = True
         for sub in self._subs:

@@ -22,6 +22,9 @@ def add_parser(sub) -> None:
     p.add_argument("--truth", action="store_true", help="also subscribe to truth; report live precision / recall")
     p.add_argument("--rerun-dir", metavar="DIR", help="write a Rerun recording of every flagged episode here")
     p.add_argument("--idle-exit", type=float, default=None, metavar="S", help="exit after S seconds without data")
+    p.add_argument("--episode-timeout", type=float, default=30.0, metavar="S",
+                   help="close an episode as incomplete after S seconds without a step (default 30); one whose "
+                   "generator's liveliness token disappears is closed at once")
     p.add_argument("--status-every", type=float, default=5.0, metavar="S")
     p.set_defaults(func=run)
 
@@ -58,6 +61,7 @@ def run(args) -> int:
         return 2
     cfg = ServiceConfig(env=args.env, worker=worker, n_workers=n_workers, n_shards=args.shards,
                         instance=args.instance or f"w{worker}of{n_workers}", status_every_s=args.status_every,
+                        episode_timeout_s=args.episode_timeout,
                         truth=args.truth)
     recorder = None
     if args.rerun_dir:

@@ -1,0 +1,114 @@
+"""Process faults with real processes on loopback: nothing open is forgotten, nothing closes silently."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import time
+
+from marlguard.streams import keys
+from marlguard.streams.records import Diagnostic, End, Verdict
+from marlguard.streams.session import SessionSettings, session
+from marlguard.streams.subscribe import RecordSubscriber
+from tests.conftest import marlguard, stop
+from tests.test_live import start_detector
+
+
+def start_synth(router, run, rate=250, wait=20):
+    return subprocess.Popen(marlguard("synth", "--connect", router, "--episodes", "100000", "--rate", str(rate),
+                                      "--run", run, "--wait", str(wait)), stderr=subprocess.PIPE, text=True)
+
+
+def watch(router):
+    """One subscriber for verdicts, diagnostics and ends (the test's view of what happened)."""
+    sess = session(SessionSettings(connect=[router]))
+    s = sess.__enter__()
+    sub = RecordSubscriber(s, [keys.env_keyexpr("spread", "verdict"), keys.env_keyexpr("spread", "end"), keys.DIAG_ALL],
+                           "test", "faults")
+    return sess, sub
+
+
+def drain(sub, until, timeout_s=10.0):
+    """Records until ``until(records)`` holds or the timeout passes; then whatever is left."""
+    out, deadline = [], time.monotonic() + timeout_s
+    while not until(out) and time.monotonic() < deadline:
+        got = sub.get(timeout_s=0.2)
+        if got is not None:
+            out.append(got.record)
+    tail = time.monotonic() + 1.0  # stragglers, bounded: a live generator never stops sending
+    while time.monotonic() < tail and (got := sub.get(timeout_s=0.5)) is not None:
+        out.append(got.record)
+    return out
+
+
+def incomplete(records):
+    return [r for r in records if isinstance(r, Diagnostic) and r.reason == "incomplete"]
+
+
+def accounted(records, run):
+    """Every episode with a verdict ended, or was reported incomplete: (unaccounted episodes, incomplete ones)."""
+    scored = {r.episode for r in records if isinstance(r, Verdict) and r.run == run}
+    ended = {r.episode for r in records if isinstance(r, End) and r.run == run}
+    closed = {int(r.message.split(f"{run}/")[1].split()[0]) for r in incomplete(records) if f" {run}/" in r.message}
+    return scored - ended - closed, closed
+
+
+def test_a_killed_generator_leaves_no_episode_open(router):
+    det = start_detector(router, "--episode-timeout", "120")
+    sess, sub = watch(router)
+    try:
+        gen = start_synth(router, "killed")
+        time.sleep(3.0)
+        gen.kill()
+        gen.wait()
+        records = drain(sub, lambda rs: bool(incomplete(rs)), timeout_s=10)
+        missing, closed = accounted(records, "killed")
+        assert closed and not missing
+        assert all("liveliness" in r.message for r in incomplete(records))
+        assert det.poll() is None
+    finally:
+        sub.close()
+        sess.__exit__(None, None, None)
+        assert stop(det) == 0
+    assert "incomplete" in det.stderr.read()
+
+
+def test_a_hung_generator_times_out(router):
+    det = start_detector(router, "--episode-timeout", "1")
+    sess, sub = watch(router)
+    gen = start_synth(router, "hung")
+    try:
+        time.sleep(3.0)
+        gen.send_signal(signal.SIGSTOP)  # still connected, holds its token, sends nothing
+        t0 = time.monotonic()
+        records = drain(sub, lambda rs: bool(incomplete(rs)), timeout_s=8)
+        assert time.monotonic() - t0 < 6
+        missing, closed = accounted(records, "hung")
+        assert len(closed) == 1 and not missing
+        assert "no step for" in incomplete(records)[0].message
+    finally:
+        gen.send_signal(signal.SIGCONT)
+        gen.kill()
+        gen.wait()
+        sub.close()
+        sess.__exit__(None, None, None)
+        assert stop(det) == 0
+
+
+def test_a_stopped_detector_reports_its_open_episodes(router):
+    det = start_detector(router)
+    sess, sub = watch(router)
+    gen = start_synth(router, "stopped")
+    try:
+        time.sleep(3.0)
+        assert stop(det) == 0  # Ctrl-C while episodes are open
+        records = drain(sub, lambda rs: bool(incomplete(rs)), timeout_s=5)
+        missing, closed = accounted(records, "stopped")
+        assert closed and not missing
+        assert all("the detector stopped" in r.message for r in incomplete(records))
+    finally:
+        gen.kill()
+        gen.wait()
+        sub.close()
+        sess.__exit__(None, None, None)
+        stop(det)
