@@ -11,7 +11,7 @@ from marlguard.streams.records import Truth, Verdict
 
 
 class LiveStats:
-    def __init__(self, latency_window: int = 20_000):
+    def __init__(self, latency_window: int = 20_000, with_truth: bool = True, max_unmatched: int = 100_000):
         self.steps = self.flagged = self.episodes = self.flagged_episodes = self.incomplete = 0
         self.latency_ms: deque[float] = deque(maxlen=latency_window)
         self.t0 = time.monotonic()
@@ -20,13 +20,17 @@ class LiveStats:
         self.tp = self.fp = self.fn = self.tn = 0
         self._flags: dict[tuple, bool] = {}
         self._labels: dict[tuple, bool] = {}
+        # Without a truth subscription no label ever comes: keeping each flag for one leaked ~0.2 MiB/s in a
+        # soak at 500 steps/s. With one, a label or verdict lost on the way waits at most max_unmatched others.
+        self.with_truth, self.max_unmatched = with_truth, max_unmatched
 
     def verdict(self, v: Verdict, sent_ns: int | None) -> None:
         self.steps += 1
         self.flagged += v.flag
         if sent_ns is not None:
             self.latency_ms.append((time.time_ns() - sent_ns) / 1e6)
-        self._meet((v.run, v.episode, v.t), flag=v.flag)
+        if self.with_truth:
+            self._meet((v.run, v.episode, v.t), flag=v.flag)
 
     def truth(self, t: Truth) -> None:
         self._meet((t.run, t.episode, t.t), label=t.overridden)
@@ -35,11 +39,13 @@ class LiveStats:
         if flag is not None:
             if key not in self._labels:
                 self._flags[key] = flag
+                _cap(self._flags, self.max_unmatched)
                 return
             label = self._labels.pop(key)
         else:
             if key not in self._flags:
                 self._labels[key] = label
+                _cap(self._labels, self.max_unmatched)
                 return
             flag = self._flags.pop(key)
         self.tp += flag and label
@@ -69,3 +75,9 @@ class LiveStats:
         if rejects:
             parts.append("rejected " + ", ".join(f"{k} {v}" for k, v in sorted(rejects.items())))
         return "detect: " + " | ".join(parts)
+
+
+def _cap(d: dict, most: int) -> None:
+    """Drops the oldest entries beyond ``most`` (dicts keep insertion order)."""
+    while len(d) > most:
+        del d[next(iter(d))]

@@ -54,7 +54,7 @@ class DetectorService:
         else:
             exprs = keys.worker_keyexprs(cfg.env, cfg.worker, cfg.n_workers, cfg.n_shards)
         self.tracker = EpisodeTracker(self.spec, models.window, keep_steps=cfg.keep_steps or recorder is not None)
-        self.stats = LiveStats()
+        self.stats = LiveStats(with_truth=cfg.truth)
         self.warned_teams: set[str] = set()
         self.sub = RecordSubscriber(session, exprs, "detector", cfg.instance, kinds=kinds)
         self._pubs: dict[str, RecordPublisher] = {}

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import time
 
 import zenoh
@@ -45,3 +46,54 @@ def wait_for_detectors(session: zenoh.Session, env: str, n_shards: int, timeout_
         if not missing or time.monotonic() >= deadline:
             return missing
         time.sleep(0.05)
+
+
+class CoverageWatch:
+    """Which shards of ``env`` have no live detector, kept current by a liveliness subscriber.
+
+    A publisher asks :meth:`hold` before each record: while the record's shard is uncovered (its detector
+    died and no replacement is up yet) it waits, up to ``hold_s``, instead of sending into the void.
+    ``uncovered_sent`` counts records that went out uncovered anyway, so a loss is never silent.
+    """
+
+    def __init__(self, session: zenoh.Session, env: str, n_shards: int, hold_s: float, say=print):
+        self.env, self.n_shards, self.hold_s, self.say = env, n_shards, hold_s, say
+        self.uncovered: frozenset[int] = frozenset(range(n_shards))
+        self.uncovered_sent = 0
+        self._given_up: set[int] = set()  # shards held for hold_s in vain: sent (and counted) until covered
+        self._tokens: set[str] = set()
+        self._sub = session.liveliness().declare_subscriber(keys.ALIVE_DETECTORS, self._on_token, history=True)
+        self.uncovered = frozenset(wait_for_detectors(session, env, n_shards, 0.0))
+
+    def _on_token(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        (self._tokens.discard if sample.kind == zenoh.SampleKind.DELETE else self._tokens.add)(key)
+        covered: set[int] = set()
+        for k in list(self._tokens):
+            parsed = keys.parse_detector_alive(k)
+            if parsed and parsed[0] == self.env and parsed[1] == self.n_shards:
+                covered |= parsed[2]
+        self.uncovered = frozenset(set(range(self.n_shards)) - covered)
+        self._given_up &= self.uncovered
+
+    def hold(self, shard: int) -> None:
+        """Returns once ``shard`` is covered, or after ``hold_s`` (then the record is counted as uncovered)."""
+        if shard not in self.uncovered:
+            return
+        if shard in self._given_up:
+            self.uncovered_sent += 1
+            return
+        self.say(f"shard {shard} has no live detector; holding up to {self.hold_s:g} s")
+        deadline = time.monotonic() + self.hold_s
+        while shard in self.uncovered and time.monotonic() < deadline:
+            time.sleep(0.01)
+        if shard in self.uncovered:
+            self._given_up.add(shard)
+            self.uncovered_sent += 1
+            self.say(f"shard {shard} still has no detector; sending anyway, counting what goes out uncovered")
+        else:
+            self.say(f"shard {shard} covered again; carrying on")
+
+    def close(self) -> None:
+        with contextlib.suppress(Exception):  # closing twice, or the session already gone
+            self._sub.undeclare()

@@ -54,15 +54,24 @@ class RecordPublisher:
         # A generator's liveliness token (alive/generator/<run>): detectors close the run's open episodes
         # as incomplete when it disappears (process killed, link lost); undeclared after the final drain.
         self._token = session.liveliness().declare_token(keys.alive_key("generator", run)) if "step" in kinds else None
+        self.coverage = None  # an alive.CoverageWatch: hold records whose shard has no live detector
         self._closed = False
+
+    def hold_while_uncovered(self, hold_s: float, say=print) -> None:
+        """From now on, wait up to ``hold_s`` before a record whose shard no live detector serves."""
+        from .alive import CoverageWatch
+
+        self.coverage = CoverageWatch(self.session, self.env, self.n_shards, hold_s, say)
 
     def publish(self, record: Record) -> None:
         """Encodes and sends one record on the key of its kind and of its episode's shard."""
         self.publish_bytes(record.episode, KIND_OF[type(record)], encode(record))
 
     def publish_bytes(self, episode: int, kind: str, payload: bytes) -> None:
-        pub = self._pubs[keys.shard_of(episode, self.n_shards), kind]
-        pub.put(payload, attachment=stamp())
+        shard = keys.shard_of(episode, self.n_shards)
+        if self.coverage is not None and self.coverage.uncovered:
+            self.coverage.hold(shard)
+        self._pubs[shard, kind].put(payload, attachment=stamp())
         self.sent += 1
 
     def matched(self, kind: str = "step") -> bool:
@@ -100,6 +109,8 @@ class RecordPublisher:
         if self._token is not None:
             with contextlib.suppress(Exception):
                 self._token.undeclare()
+        if self.coverage is not None:
+            self.coverage.close()
 
     def __enter__(self):
         return self

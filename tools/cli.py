@@ -28,13 +28,14 @@ from . import (
     inspect_cmd,
     router_cmd,
     score_cmd,
+    soak,
     synthetic,
     tap_cmd,
     train_cmd,
 )
 
 SUBCOMMANDS = (router_cmd, train_cmd, generate_cmd, tap_cmd, fit_cmd, score_cmd, detect_cmd, inspect_cmd, synthetic, demo,
-               bench, bench_streams)
+               bench, bench_streams, soak)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -25,6 +25,9 @@ class ZenohSink:
             if missing:
                 print(f"marlguard generate: no detector covers shards {sorted(missing)} after "
                       f"{args.wait_detectors:g} s; publishing anyway", file=sys.stderr)
+            # A detector that dies later: hold its shards' records until a replacement is up (keys.py).
+            self.pub.hold_while_uncovered(args.wait_detectors, say=lambda m: print(f"marlguard generate: {m}",
+                                                                                   file=sys.stderr, flush=True))
         self._next = time.perf_counter()
 
     def add(self, batch) -> None:
@@ -40,6 +43,9 @@ class ZenohSink:
 
     def close(self) -> None:
         self.pub.close()
+        if self.pub.coverage is not None and self.pub.coverage.uncovered_sent:
+            print(f"marlguard generate: {self.pub.coverage.uncovered_sent} records went out while their shard had "
+                  "no live detector", file=sys.stderr)
         with contextlib.suppress(Exception):
             self.session.close()
 

@@ -89,6 +89,8 @@ def add_parser(sub) -> None:
     p.add_argument("--rate", type=float, default=0.0, help="steps per second (default 0 = as fast as possible)")
     p.add_argument("--wait", type=float, default=10.0,
                    help="seconds to wait for a subscriber on every shard before publishing (default 10)")
+    p.add_argument("--hold-detectors", type=float, default=0.0, metavar="S",
+                   help="while a shard has no live detector, hold its records up to S seconds (default 0: off)")
     p.set_defaults(func=run)
 
 
@@ -99,9 +101,15 @@ def run(args) -> int:
         if not pub.wait_for_subscribers(args.wait):
             print(f"marlguard synth: no subscriber on every shard after {args.wait:g} s; publishing anyway",
                   file=sys.stderr)
+        if args.hold_detectors > 0:
+            pub.hold_while_uncovered(args.hold_detectors, say=lambda m: print(f"marlguard synth: {m}", file=sys.stderr,
+                                                                              flush=True))
         t0 = time.perf_counter()
         sent = publish_episodes(pub, args.env, args.run, args.episodes, args.steps, args.seed, args.rate)
         pub.drain()
+        if pub.coverage is not None and pub.coverage.uncovered_sent:
+            print(f"marlguard synth: {pub.coverage.uncovered_sent} records went out while their shard had no live "
+                  "detector", file=sys.stderr)
         print(f"marlguard synth: published {args.episodes} episodes ({sent} records) in "
               f"{time.perf_counter() - t0:.2f} s", flush=True)
     return 0
