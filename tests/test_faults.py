@@ -112,3 +112,59 @@ def test_a_stopped_detector_reports_its_open_episodes(router):
         sub.close()
         sess.__exit__(None, None, None)
         stop(det)
+
+
+def test_a_slow_detector_lags_visibly_and_loses_nothing(router):
+    """A burst far above the detector's speed: its queue fills (backpressure holds the publisher back), the
+    status line shows the lag, and every step still gets exactly one verdict."""
+    det = start_detector(router, "--status-every", "0.3")
+    sess, sub = watch(router)
+    try:
+        res = subprocess.run(marlguard("synth", "--connect", router, "--episodes", "300", "--run", "burst"),
+                             capture_output=True, text=True, timeout=120)
+        assert res.returncode == 0, res.stderr
+        records = drain(sub, lambda rs: sum(isinstance(r, Verdict) for r in rs) >= 300 * 25, timeout_s=60)
+    finally:
+        sub.close()
+        sess.__exit__(None, None, None)
+        assert stop(det) == 0
+    verdicts = [(r.episode, r.t) for r in records if isinstance(r, Verdict)]
+    assert len(verdicts) == len(set(verdicts)) == 300 * 25
+    lags = [int(line.split("lag ")[1].split()[0]) for line in det.stderr.read().splitlines() if "lag " in line]
+    assert max(lags) > 0
+
+
+def test_a_restarted_router_is_rejoined_and_the_gap_reported(tmp_path):
+    """Router killed mid-stream and restarted on its port: generator and detector reconnect by themselves;
+    the generator held its records while no detector was reachable; what broke is reported, not lost."""
+    from tests.conftest import free_port, start_router
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    router = start_router(endpoint)
+    det = start_detector(endpoint)
+    gen = subprocess.Popen(marlguard("synth", "--connect", endpoint, "--episodes", "160", "--rate", "400",
+                                     "--run", "reroute", "--hold-detectors", "60"), stderr=subprocess.PIPE, text=True)
+    try:
+        time.sleep(3.0)
+        router.kill()
+        router.wait()
+        time.sleep(1.0)
+        router = start_router(endpoint)
+        sess, sub = watch(endpoint)
+        assert gen.wait(timeout=120) == 0
+        records = drain(sub, lambda rs: any(isinstance(r, End) and r.episode == 159 for r in rs), timeout_s=20)
+        assert det.poll() is None, "the detector died with the router"
+        sub.close()
+        sess.__exit__(None, None, None)
+    finally:
+        gen.kill()
+        stop(det)
+        stop(router)
+    status = det.stderr.read().strip().splitlines()[-1]
+    judged = int(status.split(" steps |")[0].split()[-1])
+    # Either the hold bridged the outage (every step judged) or the detector reported what broke.
+    assert judged == 160 * 25 or "incomplete" in status, status
+    log = gen.stderr.read()
+    assert "holding" in log and "went out while" not in log, log
+    late = {r.episode for r in records if isinstance(r, Verdict)}
+    assert 159 in late, "no verdicts after the restart"
