@@ -131,3 +131,37 @@ def test_an_authenticated_stream_goes_through_end_to_end(secure_router, tmp_path
         while sub.get(timeout_s=3.0) is not None:
             n += 1
     assert n == 2 * (2 + 2 * 5) and not sub.rejects
+
+
+def test_flags_alone_configure_tls_users_and_the_acl(tmp_path):
+    """No file: --tls-cert/--tls-key/--users/--acl build the same policy (here: a detector cannot feed)."""
+    certs = make_certs(tmp_path)
+    endpoint = f"tls/localhost:{free_port()}"
+    proc = start_router(endpoint, "--tls-cert", certs["cert"], "--tls-key", certs["key"], "--users", certs["users"],
+                        "--acl", "generator=generator;detector=detector;reader=observer")
+    try:
+        got = []
+        with session(client(endpoint, certs, "observer", USERS["observer"])) as obs:
+            obs.declare_subscriber(f"{keys.ROOT}/**", lambda s: got.append(s.payload.to_bytes()))
+            for user in ("detector", "generator"):
+                with session(client(endpoint, certs, user, USERS[user])) as sess:
+                    sess.put(keys.stream_key("spread", 0, "flags", "step"), user.encode())
+                    for _ in sess.liveliness().get(keys.ALIVE_ALL, timeout=2.0):
+                        pass
+            time.sleep(0.5)
+    finally:
+        stop(proc)
+    assert got == [b"generator"]
+
+
+@pytest.mark.parametrize("roles", ["generator=", "admin=x", "generator=a;detector"])
+def test_malformed_roles_are_named(roles):
+    from marlguard.streams.acl import parse_roles
+
+    with pytest.raises(ConfigError, match="--acl"):
+        parse_roles(roles)
+
+
+def test_an_acl_needs_both_sides():
+    with pytest.raises(ConfigError, match="generator and one detector"):
+        marlguard_acl(["g"], [])
