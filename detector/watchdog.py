@@ -18,44 +18,51 @@ from marlguard.streams import keys
 
 
 class EpisodeWatchdog:
-    """Tells the service which open episodes to close, and why; polled from the service's loop."""
+    """Tells the service which open episodes to close, and why; polled from the service's loop.
 
-    def __init__(self, session: zenoh.Session, timeout_s: float = 30.0):
-        self.timeout_s = timeout_s
-        self._lost: collections.deque[tuple[str, int]] = collections.deque()  # (run, when its token went)
-        self._waiting: list[tuple[str, int]] = []  # lost runs whose earlier records are still queued
+    A lost token closes its run's episodes only after ``grace_s`` without progress: the token's
+    disappearance travels on a thread of its own and can overtake the run's last records on the way in.
+    """
+
+    def __init__(self, session: zenoh.Session, timeout_s: float = 30.0, grace_s: float = 2.0):
+        self.timeout_s, self.grace_s = timeout_s, grace_s
+        self._events: collections.deque[tuple[str, bool, float]] = collections.deque()  # (run, alive, when)
+        self._lost: dict[str, float] = {}  # run -> when its generator's token went
         self._seen: dict[tuple[str, int], tuple[int, float]] = {}  # episode -> (next_t, since when)
         self._sub = session.liveliness().declare_subscriber(keys.ALIVE_GENERATORS, self._on_token)
 
     def _on_token(self, sample: zenoh.Sample) -> None:
-        if sample.kind == zenoh.SampleKind.DELETE:  # runs on Zenoh's thread: record and go
-            self._lost.append((str(sample.key_expr).rsplit("/", 1)[-1], time.time_ns()))
+        run = str(sample.key_expr).rsplit("/", 1)[-1]  # runs on Zenoh's thread: record and go
+        self._events.append((run, sample.kind != zenoh.SampleKind.DELETE, time.monotonic()))
 
     def due(self, open_episodes: dict, oldest_pending_ns: int | None) -> list[tuple[tuple[str, int], str]]:
         """(episode key, cause) of every open episode to close now.
 
-        ``oldest_pending_ns``: receive time of the oldest record still queued (None: queue empty). A loss
-        counts only once every record received before it has been handled (the end of an episode may sit
-        in the queue behind a token's disappearance), and a timeout only while nothing is queued.
+        ``oldest_pending_ns``: receive time of the oldest record still queued (None: queue empty); a
+        timeout counts only while nothing is queued, so a lagging detector does not close live episodes.
         """
         now = time.monotonic()
-        while self._lost:
-            self._waiting.append(self._lost.popleft())
-        ready = [w for w in self._waiting if oldest_pending_ns is None or w[1] < oldest_pending_ns]
-        self._waiting = [w for w in self._waiting if w not in ready]
-        lost = {run for run, _ in ready}
+        while self._events:
+            run, alive, when = self._events.popleft()
+            if alive:
+                self._lost.pop(run, None)  # back (a reconnect after a router restart)
+            else:
+                self._lost[run] = when
         out = []
         for key, ep in open_episodes.items():
-            if key[0] in lost:
-                out.append((key, "its generator's liveliness token disappeared"))
-                continue
             seen = self._seen.get(key)
             if seen is None or seen[0] != ep.next_t:
-                self._seen[key] = (ep.next_t, now)
+                seen = self._seen[key] = (ep.next_t, now)
+            lost_at = self._lost.get(key[0])
+            if lost_at is not None and now - max(lost_at, seen[1]) >= self.grace_s:
+                out.append((key, "its generator's liveliness token disappeared"))
             elif oldest_pending_ns is None and now - seen[1] >= self.timeout_s:
                 out.append((key, f"no step for {now - seen[1]:.0f} s"))
         for key in [k for k in self._seen if k not in open_episodes]:
             del self._seen[key]
+        open_runs = {run for run, _ in open_episodes}
+        for run in [r for r, when in self._lost.items() if r not in open_runs and now - when > 60.0]:
+            del self._lost[run]
         return out
 
     def close(self) -> None:

@@ -69,8 +69,10 @@ class RecordPublisher:
 
     def publish_bytes(self, episode: int, kind: str, payload: bytes) -> None:
         shard = keys.shard_of(episode, self.n_shards)
-        if self.coverage is not None and self.coverage.uncovered:
-            self.coverage.hold(shard)
+        if self.coverage is not None:
+            if self.coverage.uncovered:
+                self.coverage.hold(shard)
+            self.coverage.sent(shard, episode)
         self._pubs[shard, kind].put(payload, attachment=stamp())
         self.sent += 1
 

@@ -54,6 +54,9 @@ def test_a_replacement_worker_takes_over_and_nothing_is_silently_lost(router):
         if isinstance(r, Verdict):
             judged[r.episode].add(r.t)
     reported = {_episode_of(r.message, "takeover") for r in records if isinstance(r, Diagnostic)}
+    for line in log.splitlines():  # the generator names episodes in flight when their detector died
+        if "in flight" in line:
+            reported |= {int(e) for e in line.split("episodes ")[1].split(" in flight")[0].split(", ")}
     after = {r.episode % SHARDS for r in records[killed_at:] if isinstance(r, Verdict)}
     assert {0, 2} <= after, "the replacement did not take over shards 0 and 2"
     silent = [e for e in range(EPISODES) if len(judged[e]) < STEPS and e not in reported]
