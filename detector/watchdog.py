@@ -29,7 +29,8 @@ class EpisodeWatchdog:
         self._events: collections.deque[tuple[str, bool, float]] = collections.deque()  # (run, alive, when)
         self._lost: dict[str, float] = {}  # run -> when its generator's token went
         self._seen: dict[tuple[str, int], tuple[int, float]] = {}  # episode -> (next_t, since when)
-        self._sub = session.liveliness().declare_subscriber(keys.ALIVE_GENERATORS, self._on_token)
+        self._sub = session.liveliness().declare_subscriber(keys.ALIVE_GENERATORS, self._on_token,
+                                                            history=True)  # else no loss of earlier tokens
 
     def _on_token(self, sample: zenoh.Sample) -> None:
         run = str(sample.key_expr).rsplit("/", 1)[-1]  # runs on Zenoh's thread: record and go

@@ -66,7 +66,8 @@ class CoverageWatch:
         self.uncovered: frozenset[int] = frozenset()
         self._confirmed: frozenset[int] = frozenset(range(n_shards))  # as of the last query
         self._recent: dict[int, dict[int, float]] = {s: {} for s in range(n_shards)}  # shard -> episode -> sent
-        self._sub = session.liveliness().declare_subscriber(keys.ALIVE_DETECTORS, self._on_token)
+        # history=True: without it Zenoh does not tell of the loss of tokens declared before this subscriber
+        self._sub = session.liveliness().declare_subscriber(keys.ALIVE_DETECTORS, self._on_token, history=True)
         self._refresh()
 
     def _on_token(self, sample: zenoh.Sample) -> None:

@@ -145,7 +145,11 @@ def test_a_restarted_router_is_rejoined_and_the_gap_reported(tmp_path):
     gen = subprocess.Popen(marlguard("synth", "--connect", endpoint, "--episodes", "160", "--rate", "400",
                                      "--run", "reroute", "--hold-detectors", "60"), stderr=subprocess.PIPE, text=True)
     try:
-        time.sleep(3.0)
+        sess, sub = watch(endpoint)  # kill the router only once verdicts flow (start-up varies with load)
+        assert drain(sub, lambda rs: any(isinstance(r, Verdict) for r in rs), timeout_s=30)
+        sub.close()
+        sess.__exit__(None, None, None)
+        assert gen.poll() is None, "the generator finished before the fault"
         router.kill()
         router.wait()
         time.sleep(1.0)
