@@ -10,7 +10,6 @@ from collections import defaultdict
 
 import pytest
 
-from marlguard.streams import keys
 from marlguard.streams.records import Diagnostic, Verdict
 from tests.conftest import marlguard, stop
 from tests.test_faults import watch
@@ -87,4 +86,3 @@ def test_soak_briefly_loses_nothing_and_memory_stays_flat(tmp_path):
     assert s["lost"] == 0 and s["duplicates"] == 0 and s["judged"] == s["steps"] >= 40 * 400 * 0.9
     assert s["rss_mib"]["end"] - s["rss_mib"]["start"] < 50
     assert s["latency_ms"]["p50"] < 100
-    _ = keys
