@@ -24,6 +24,7 @@ from marlguard.streams.subscribe import RecordSubscriber
 from .episodes import EpisodeTracker, StepRejected
 from .live_stats import LiveStats
 from .model_set import ModelSet
+from .watchdog import EpisodeWatchdog, reap_abandoned, report_open_at_exit
 
 
 @dataclass
@@ -38,6 +39,7 @@ class ServiceConfig:
     status_every_s: float = 5.0
     truth: bool = False  # also subscribe to truth and keep live precision / recall
     keep_steps: bool = False  # keep each episode's steps (for recordings of flagged episodes)
+    episode_timeout_s: float = 30.0  # an open episode without a step for this long is closed as incomplete
 
 
 class DetectorService:
@@ -62,6 +64,7 @@ class DetectorService:
         self.token = alive.declare_detector(session, cfg.instance, cfg.env, cfg.n_shards, shards)
         self._pending: list = []
         self._ending: list = []  # end records waiting for their episode's last verdicts
+        self.watchdog = EpisodeWatchdog(session, cfg.episode_timeout_s)
 
     # -- records ----------------------------------------------------------------------------------------
     def handle(self, got) -> None:
@@ -158,7 +161,7 @@ class DetectorService:
         """Handles records until ``should_stop``; a micro-batch is scored when it is full, when no record
         is waiting, or when its oldest step has waited ``max_wait_ms`` (each scoring call has a fixed cost
         of a few hundred microseconds, so steady trickles are batched, but never for long)."""
-        last_status = last_data = time.monotonic()
+        last_status = last_data = last_reap = time.monotonic()
         oldest = None  # when the oldest step of the current micro-batch arrived
         max_wait = self.cfg.max_wait_ms / 1e3
         while not should_stop():
@@ -176,6 +179,9 @@ class DetectorService:
             if (self._pending or self._ending) and (not got or (oldest is not None and now - oldest >= max_wait)):
                 self.flush()
                 oldest = None
+            if now - last_reap >= 0.5:  # abandoned episodes: generator gone or silent (watchdog.py)
+                reap_abandoned(self)
+                last_reap = now
             if now - last_status >= self.cfg.status_every_s:
                 self.out(self.status_line())
                 last_status = now
@@ -194,9 +200,11 @@ class DetectorService:
 
     def close(self) -> None:
         self.flush()
+        report_open_at_exit(self)
         for pub in self._pubs.values():
             pub.close()
         self.sub.close()
+        self.watchdog.close()
         self.token.undeclare()
         if self.recorder is not None:
             self.recorder.close()

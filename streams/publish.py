@@ -54,16 +54,36 @@ class RecordPublisher:
                 self._pubs[shard, kind] = session.declare_publisher(
                     key, congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE
                 )
+        # A generator's liveliness token (alive/generator/<run>): detectors close the run's open episodes
+        # as incomplete when it disappears (process killed, link lost); undeclared after the final drain.
+        self._token = session.liveliness().declare_token(keys.alive_key("generator", run)) if "step" in kinds else None
+        self.coverage = None  # an alive.CoverageWatch: hold records whose shard has no live detector
         self._closed = False
+
+    def hold_while_uncovered(self, hold_s: float, say=print) -> None:
+        """From now on, wait up to ``hold_s`` before a record whose shard no live detector serves."""
+        from .alive import CoverageWatch
+
+        self.coverage = CoverageWatch(self.session, self.env, self.n_shards, hold_s, say)
 
     def publish(self, record: Record) -> None:
         """Encodes and sends one record on the key of its kind and of its episode's shard."""
         self.publish_bytes(record.episode, KIND_OF[type(record)], encode(record))
 
-    def publish_bytes(self, episode: int, kind: str, payload: bytes, n_records: int = 1) -> None:
-        pub = self._pubs[keys.shard_of(episode, self.n_shards), kind]
-        pub.put(payload, attachment=stamp())
-        self.sent += n_records
+    def publish_bytes(self, episode: int, kind: str, payload: bytes) -> None:
+        shard = keys.shard_of(episode, self.n_shards)
+        self._covered(shard, (episode,))
+        self._pubs[shard, kind].put(payload, attachment=stamp())
+        self.sent += 1
+
+    def _covered(self, shard: int, episodes) -> None:
+        """With a coverage watch: waits while ``shard`` has no live detector, and notes what goes out."""
+        if self.coverage is None:
+            return
+        if self.coverage.uncovered:
+            self.coverage.hold(shard)
+        for episode in episodes:
+            self.coverage.sent(shard, episode)
 
     def publish_many(self, records: list[Record]) -> None:
         """Sends ``records`` in as few messages as their keys allow, keeping their order where it matters.
@@ -84,6 +104,7 @@ class RecordPublisher:
         for r in run:
             by_shard.setdefault(keys.shard_of(r.episode, self.n_shards), []).append(r)
         for shard, mine in by_shard.items():
+            self._covered(shard, dict.fromkeys(r.episode for r in mine))
             frames = encode_step_frames(mine) if kind == "step" else None  # column-wise: a third of the cost
             if frames is not None:
                 self._put_frames(self._pubs[shard, kind], frames)
@@ -98,6 +119,7 @@ class RecordPublisher:
         shards = np.asarray(episodes, np.int64) % self.n_shards  # keys.shard_of, for an array
         for shard in sorted(set(shards.tolist())):
             mine = frames[shards == shard] if self.n_shards > 1 else frames
+            self._covered(shard, dict.fromkeys(np.asarray(episodes)[shards == shard].tolist()))
             self._put_frames(self._pubs[shard, kind], mine)
             self.sent += len(mine)
 
@@ -139,6 +161,11 @@ class RecordPublisher:
         for pub in self._pubs.values():
             with contextlib.suppress(Exception):
                 pub.undeclare()
+        if self._token is not None:
+            with contextlib.suppress(Exception):
+                self._token.undeclare()
+        if self.coverage is not None:
+            self.coverage.close()
 
     def __enter__(self):
         return self

@@ -31,6 +31,7 @@ from . import (
     recon_cmd,
     router_cmd,
     score_cmd,
+    soak,
     sweep_cmd,
     synthetic,
     tap_cmd,
@@ -39,7 +40,7 @@ from . import (
 
 SUBCOMMANDS = (router_cmd, train_cmd, recon_cmd, generate_cmd, calibrate_attacks, sweep_cmd, tap_cmd, fit_cmd, score_cmd,
                evaluate_cmd, detect_cmd, inspect_cmd, synthetic, demo,
-               bench, bench_streams)
+               bench, bench_streams, soak)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -89,12 +90,18 @@ def add_zenoh_flags(p: argparse.ArgumentParser, connect: bool = True, listen: bo
                        help=f"endpoint to listen on (default {DEFAULT_ENDPOINT}; repeat for several)")
     p.add_argument("--config", metavar="FILE", default=None,
                    help="a Zenoh json5 configuration file (TLS, user/password, ACL ...); flags override it")
+    from .security_flags import add_security_flags
+
+    add_security_flags(p, router=listen)
 
 
 def client_settings(args):
     from marlguard.streams.session import DEFAULT_ENDPOINT, SessionSettings
 
-    return SessionSettings(mode="client", connect=args.connect or [DEFAULT_ENDPOINT], config_file=args.config)
+    from .security_flags import apply_security
+
+    settings = SessionSettings(mode="client", connect=args.connect or [DEFAULT_ENDPOINT], config_file=args.config)
+    return apply_security(settings, args)
 
 
 if __name__ == "__main__":

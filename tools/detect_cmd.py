@@ -24,6 +24,9 @@ def add_parser(sub) -> None:
     p.add_argument("--max-recordings", type=int, default=60, metavar="N",
                    help="at most N recordings a minute; flagged episodes beyond it are counted, not written (default 60)")
     p.add_argument("--idle-exit", type=float, default=None, metavar="S", help="exit after S seconds without data")
+    p.add_argument("--episode-timeout", type=float, default=30.0, metavar="S",
+                   help="close an episode as incomplete after S seconds without a step (default 30); one whose "
+                   "generator's liveliness token disappears is closed at once")
     p.add_argument("--status-every", type=float, default=5.0, metavar="S")
     p.set_defaults(func=run)
 
@@ -51,12 +54,16 @@ def run(args) -> int:
 
     try:
         worker, n_workers = parse_worker(args.worker)
-        models = load_model_set(args.models or shipped_model_set_dir(args.env), args.only.split(",") if args.only else None)
+        folder = args.models or shipped_model_set_dir(args.env)
+        models = load_model_set(folder, args.only.split(",") if args.only else None)
+        if models.env != args.env:  # refused before connecting, not after
+            raise ValueError(f"{folder}: model set {models.id} is for {models.env}, not --env {args.env}")
     except ValueError as err:
         print(f"marlguard detect: error: {err}", file=sys.stderr)
         return 2
     cfg = ServiceConfig(env=args.env, worker=worker, n_workers=n_workers, n_shards=args.shards,
                         instance=args.instance or f"w{worker}of{n_workers}", status_every_s=args.status_every,
+                        episode_timeout_s=args.episode_timeout,
                         truth=args.truth)
     recorder = None
     if args.rerun_dir:
