@@ -2,9 +2,10 @@
 
 Per-message costs (a Zenoh put, a callback, a GIL hand-over) dwarfed the codec's per-record cost, so a
 publisher that has many records for one key at once (every episode's step t of a batch of worlds, every
-verdict of a micro-batch) sends them as one message. Every frame keeps its own header and CRC, so a bad
-frame is rejected alone; only when a frame header is unreadable is the rest of the message rejected, as
-one error that says how many bytes were lost.
+verdict of a micro-batch) sends them as one message. Every frame keeps its own header and CRC: a frame
+whose CRC holds but whose content breaks a rule is rejected alone and reading goes on; when a frame's CRC
+fails (or its header cannot be read) its length cannot be trusted either, so the rest of the message goes
+with it, as one error that says how many bytes were left unread.
 """
 
 from __future__ import annotations
@@ -18,6 +19,8 @@ from .records import Record
 
 MAX_MESSAGE_SIZE = 1 << 20
 """Largest payload a subscriber reads; larger ones are rejected unread (reason ``oversize``)."""
+UNTRUSTED_BOUNDARY = frozenset({"version", "kind", "length", "crc"})
+"""Reasons that leave a frame's own length in doubt (its CRC did not vouch for it): reading stops there."""
 MESSAGE_TARGET = 60_000
 """Publishers close a message before it would pass this many bytes (about 130 spread step frames)."""
 
@@ -45,6 +48,9 @@ def iter_message(payload: bytes | bytearray | memoryview) -> Iterator[Record | C
         try:
             yield decode(data[pos:end])
         except CodecError as err:
+            if err.reason in UNTRUSTED_BOUNDARY and end < n:  # its length may be what is wrong: stop here
+                yield _at(err, index, pos, f"; the last {n - end} bytes of the message are unread")
+                return
             yield _at(err, index, pos) if index or end < n else err
         pos, index = end, index + 1
 

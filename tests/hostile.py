@@ -50,7 +50,7 @@ def crafted(step) -> list[tuple[str, bytes]]:
         ("action_range", _patch_frame(body, actions_at, struct.pack("<f", 1.5))),
         ("action_range", _patch_frame(body, actions_at + 4, struct.pack("<f", -0.25))),
         ("trailing", frame(body + b"\0")),
-        ("oversize", b"MG" + bytes(MAX_RECORD_SIZE)),
+        ("version", b"MG" + bytes(MAX_RECORD_SIZE)),  # a version-0 header, then nothing a reader trusts
         ("oversize", bytes(4 * MAX_RECORD_SIZE)),
     ]
 

@@ -38,16 +38,15 @@ def test_mixed_kinds_in_one_message_decode_in_order():
     assert decode_message(payload) == records
 
 
-def test_a_flipped_bit_rejects_only_its_frame():
+def test_a_flipped_bit_rejects_its_frame_and_the_rest_once():
+    """A failed CRC cannot vouch for the frame's own length, so reading stops there, saying what was lost."""
     steps = _steps("spread", 2)
     payload = bytearray(encode_messages(steps)[0])
     frame = len(encode(steps[0]))
     payload[3 * frame + 40] ^= 0x10  # inside frame 3's body
     items = list(iter_message(bytes(payload)))
-    errors = [i for i in items if isinstance(i, CodecError)]
-    assert len(items) == len(steps) and len(errors) == 1
-    assert errors[0].reason == "crc" and "frame 3" in str(errors[0])
-    assert [i for i in items if not isinstance(i, CodecError)] == [s for k, s in enumerate(steps) if k != 3]
+    assert items[:3] == steps[:3] and len(items) == 4
+    assert items[3].reason == "crc" and "frame 3" in str(items[3]) and "unread" in str(items[3])
 
 
 def test_lost_framing_rejects_the_rest_once_and_says_so():
