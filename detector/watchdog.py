@@ -74,34 +74,27 @@ class EpisodeWatchdog:
 def reap_abandoned(service) -> int:
     """Closes the open episodes the watchdog names as incomplete, after flushing the verdicts in flight;
     reports each on the diagnostics key. Returns how many it closed."""
-    from marlguard.streams.keys import shard_of, stream_key
-
     service.flush()
     closed = 0
     for (run, episode), cause in service.watchdog.due(service.tracker.open, service.sub.oldest_pending_ns()):
-        ep = service.tracker.close(run, episode)
-        if ep is None:
-            continue
-        seen, length = ep.next_t - ep.missing, ep.begin.episode_len
-        service.stats.incomplete += 1
-        key = stream_key(ep.begin.env, shard_of(episode, ep.begin.n_shards), run, "end")
-        service.sub.reject("incomplete", key, f"episode {run}/{episode} closed incomplete with {seen} of {length} "
-                           f"steps seen: {cause}")
-        closed += 1
+        closed += _close_incomplete(service, run, episode, "closed incomplete", cause)
     return closed
+
+
+def _close_incomplete(service, run: str, episode: int, what: str, cause: str) -> int:
+    """Closes one open episode and reports it incomplete on the diagnostics key; 1 if it was open, else 0."""
+    ep = service.tracker.close(run, episode)
+    if ep is None:
+        return 0
+    service.stats.incomplete += 1
+    seen = f"{ep.next_t - ep.missing} of {ep.begin.episode_len}"
+    key = keys.stream_key(ep.begin.env, keys.shard_of(episode, ep.begin.n_shards), run, "end")
+    service.sub.reject("incomplete", key, f"episode {run}/{episode} {what} with {seen} steps seen: {cause}")
+    return 1
 
 
 def report_open_at_exit(service) -> int:
     """At shutdown: every episode still open is reported incomplete (its later steps will find no detector
     that knows it; a replacement rejects them as ``no_begin``, also reported)."""
-    from marlguard.streams.keys import shard_of, stream_key
-
-    n = 0
-    for (run, episode), ep in list(service.tracker.open.items()):
-        service.tracker.close(run, episode)
-        service.stats.incomplete += 1
-        key = stream_key(ep.begin.env, shard_of(episode, ep.begin.n_shards), run, "end")
-        service.sub.reject("incomplete", key, f"episode {run}/{episode} left open with {ep.next_t - ep.missing} of "
-                           f"{ep.begin.episode_len} steps seen: the detector stopped")
-        n += 1
-    return n
+    return sum(_close_incomplete(service, run, episode, "left open", "the detector stopped")
+               for run, episode in list(service.tracker.open))

@@ -50,10 +50,25 @@ class FitConfig:
 Progress = Callable[[str, int, int, float], None]  # (stage, epoch, epochs, loss)
 
 
-def _epochs(n: int, batch: int, epochs: int, rng: np.random.Generator):
+def _train(net, n: int, loss_of, epochs: int, cfg, rng: np.random.Generator, progress, name: str, per_row: int = 1):
+    """Adam with a cosine schedule over ``epochs`` seeded passes of minibatches; ``loss_of(rows)`` is a
+    minibatch's mean loss; ``progress(name, epoch, epochs, mean loss)`` after each pass."""
+    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, max(1, epochs))
+    net.train()
     for ep in range(epochs):
-        order = rng.permutation(n)
-        yield ep, [order[i: i + batch] for i in range(0, n, batch)]
+        order, total = rng.permutation(n), 0.0
+        for start in range(0, n, cfg.batch):
+            idx = torch.from_numpy(order[start : start + cfg.batch])
+            loss = loss_of(idx)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            total += float(loss.detach()) * len(idx)
+        sched.step()
+        if progress:
+            progress(name, ep + 1, epochs, total / n / per_row)
+    return net.eval()
 
 
 LOG_FLOOR = 1e-6
@@ -82,24 +97,13 @@ def fit_bc(data: ReconData, codec: ActionCodec, cfg: FitConfig, progress: Progre
     v = [torch.from_numpy(x.reshape(-1, cfg.window)) for x in valid]
     target = torch.from_numpy(codec.decode(data.actions).reshape(-1, n_agents, 5).astype(np.float32))
     log_target = centred(torch.log(target.clamp_min(LOG_FLOOR)))
-    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, max(1, cfg.bc_epochs))
-    rng = np.random.default_rng([cfg.seed, 1])
-    net.train()
-    for ep, batches in _epochs(len(target), cfg.batch, cfg.bc_epochs, rng):
-        total = 0.0
-        for idx in batches:
-            i = torch.from_numpy(idx)
-            logits = net.logits([(j, w[j][i], v[j][i]) for j in range(n_agents)])
-            loss = sum(bc_loss(z, target[i, j], log_target[i, j], cfg.logit_weight) for j, z in enumerate(logits))
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            total += float(loss.detach()) * len(idx)
-        sched.step()
-        if progress:
-            progress("bc", ep + 1, cfg.bc_epochs, total / len(target) / n_agents)
-    return net.eval()
+
+    def loss_of(i):
+        logits = net.logits([(j, w[j][i], v[j][i]) for j in range(n_agents)])
+        return sum(bc_loss(z, target[i, j], log_target[i, j], cfg.logit_weight) for j, z in enumerate(logits))
+
+    return _train(net, len(target), loss_of, cfg.bc_epochs, cfg, np.random.default_rng([cfg.seed, 1]), progress, "bc",
+                  per_row=n_agents)
 
 
 def transition_pairs(data: ReconData, window: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -122,23 +126,8 @@ def fit_transition(data: ReconData, cfg: FitConfig, progress: Progress | None = 
     net.fit_normaliser(x, delta)
     xt = torch.from_numpy(x)
     yt = (torch.from_numpy(delta) - net.out_mean) / net.out_std
-    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, max(1, cfg.transition_epochs))
-    rng = np.random.default_rng([cfg.seed, 2])
-    net.train()
-    for ep, batches in _epochs(len(x), cfg.batch, cfg.transition_epochs, rng):
-        total = 0.0
-        for idx in batches:
-            i = torch.from_numpy(idx)
-            loss = ((net.normalised_delta(xt[i]) - yt[i]) ** 2).mean()
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            total += float(loss.detach()) * len(idx)
-        sched.step()
-        if progress:
-            progress("transition", ep + 1, cfg.transition_epochs, total / len(x))
-    return net.eval()
+    return _train(net, len(x), lambda i: ((net.normalised_delta(xt[i]) - yt[i]) ** 2).mean(), cfg.transition_epochs,
+                  cfg, np.random.default_rng([cfg.seed, 2]), progress, "transition")
 
 
 def fit(data: ReconData, cfg: FitConfig | None = None, progress: Progress | None = None) -> BlackBoxModels:
