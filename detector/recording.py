@@ -160,15 +160,16 @@ class Recorder:
             self._jobs.put((path, ep, end, RecordingInfo.of(models), compromised))
             self.poll()
             return path
-        return self._count(_write(path, ep, end, models, compromised))
+        return path if self._count(_write(path, ep, end, models, compromised)) else None
 
-    def _count(self, error: str | None) -> Path | None:
+    def _count(self, error: str | None) -> bool:
+        """Counts one finished recording (``error`` None: written); True when it was written."""
         if error is None:
             self.written += 1
-            return None
+            return True
         self.failed += 1
         self.last_error = error
-        return None
+        return False
 
     def poll(self) -> None:
         """Takes in the results of recordings finished in the background so far."""

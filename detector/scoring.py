@@ -111,6 +111,16 @@ def report(ds: Dataset, w, scores, flags, attributed=None) -> list[dict]:
     return rows
 
 
+def truth_report(ds: Dataset, w, scores, flags, attributed, ms: ModelSet) -> tuple[list[dict], list[dict], str]:
+    """(step rows, sequential rows, their printed form): Table 3 and the metrics, or for clean episodes only
+    their false alarms, then the sequential detector's table."""
+    rows, seq = report(ds, w, scores, flags, attributed), sequential_report(ds, w, scores, ms)
+    parts = [format_table3(rows), format_metrics(rows)] if rows else [format_clean(ds, w, flags)]
+    if seq:
+        parts.append(format_sequential(seq))
+    return rows, seq, "\n".join(parts)
+
+
 def format_clean(ds: Dataset, w, flags) -> str:
     """For a dataset of clean episodes only: how often each model raises a false alarm."""
     out = [f"clean episodes only ({len(np.unique(w.episode))} episodes, {len(w)} steps): false alarms"]

@@ -18,13 +18,14 @@ import zlib
 import numpy as np
 
 from . import validate as v
-from .codec_step import LAYOUTS
+from .codec import CRC, HEADER, KIND_STEP, MAGIC, SCHEMA_VERSION
+from .codec_step import LAYOUT_OF, LAYOUTS
 from .envspec import ACTION_DIM, ENVS
 from .errors import CodecError
 from .records import NO_AGENT, Step
 from .wire import MAX_STRING, Writer
 
-HEADER_SIZE, CRC_SIZE = 8, 4
+HEADER_SIZE, CRC_SIZE = HEADER.size, CRC.size
 
 
 def decode_step_frames(data: bytes, start: int, n: int, frame_len: int) -> list[Step] | None:
@@ -108,7 +109,7 @@ def encode_step_frames(steps: list[Step]) -> np.ndarray | None:
         v.check_run(steps[0].run, "step")
     except CodecError:
         return None
-    lay = next(lay for lay in LAYOUTS.values() if lay.spec.name == steps[0].env)
+    lay = LAYOUT_OF[steps[0].env]
     blocks = _stack(steps, lay.spec)
     if blocks is None:
         return None
@@ -149,8 +150,7 @@ def _frames(steps, lay, f32, f64, target) -> np.ndarray:
     prefix = w.body()
     fixed_at = HEADER_SIZE + len(prefix)
     body_len = len(prefix) + lay.fixed.size + f32.shape[1] * 4 + f64.shape[1] * 8
-    head = b"MG" + bytes([1, 2]) + body_len.to_bytes(4, "little")  # magic, version 1, kind step, body_len
-    template = head + prefix + lay.fixed.pack(0, 0, *lay.shape_fields, 0)
+    template = HEADER.pack(MAGIC, SCHEMA_VERSION, KIND_STEP, body_len) + prefix + lay.fixed.pack(0, 0, *lay.shape_fields, 0)
     frame_len = body_len + HEADER_SIZE + CRC_SIZE
     out = np.zeros((n, frame_len), np.uint8)
     out[:, : len(template)] = np.frombuffer(template, np.uint8)

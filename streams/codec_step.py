@@ -38,13 +38,13 @@ class StepLayout:
 
 
 LAYOUTS = {code: StepLayout.of(spec) for code, spec in ENVS_BY_CODE.items()}
-_BY_NAME = {lay.spec.name: lay for lay in LAYOUTS.values()}
+LAYOUT_OF = {lay.spec.name: lay for lay in LAYOUTS.values()}
 
 
 def write_step(w: Writer, r: Step) -> None:
     """Appends the body of ``r`` after checking it as a decoder would."""
     spec = v.check_step_shapes(r)
-    lay = _BY_NAME[spec.name]
+    lay = LAYOUT_OF[spec.name]
     f32 = np.concatenate([*r.obs, r.actions.reshape(-1)])
     f64 = np.concatenate([r.rewards, r.agent_pos.reshape(-1), r.landmark_pos.reshape(-1)])
     if not (np.isfinite(f32).all() and np.isfinite(f64).all()):
@@ -87,4 +87,4 @@ def _explain_shape(shape: tuple, lay: StepLayout) -> None:
     raise CodecError("landmarks", f"step has {shape[-1]} landmarks, {spec.name} has {spec.n_landmarks}")
 
 
-__all__ = ["ENVS", "LAYOUTS", "read_step", "write_step"]
+__all__ = ["ENVS", "LAYOUTS", "LAYOUT_OF", "read_step", "write_step"]

@@ -104,7 +104,7 @@ class RecordPublisher:
         for r in run:
             by_shard.setdefault(keys.shard_of(r.episode, self.n_shards), []).append(r)
         for shard, mine in by_shard.items():
-            self._covered(shard, dict.fromkeys(r.episode for r in mine))
+            self._covered(shard, (r.episode for r in mine))
             frames = encode_step_frames(mine) if kind == "step" else None  # column-wise: a third of the cost
             if frames is not None:
                 self._put_frames(self._pubs[shard, kind], frames)
@@ -119,7 +119,7 @@ class RecordPublisher:
         shards = np.asarray(episodes, np.int64) % self.n_shards  # keys.shard_of, for an array
         for shard in sorted(set(shards.tolist())):
             mine = frames[shards == shard] if self.n_shards > 1 else frames
-            self._covered(shard, dict.fromkeys(np.asarray(episodes)[shards == shard].tolist()))
+            self._covered(shard, (e for e, s in zip(episodes, shards.tolist(), strict=True) if s == shard))
             self._put_frames(self._pubs[shard, kind], mine)
             self.sent += len(mine)
 

@@ -11,7 +11,7 @@ import struct
 import zlib
 
 from marlguard.streams.codec import CRC, HEADER, KIND_STEP, MAGIC, MAX_RECORD_SIZE, SCHEMA_VERSION, encode
-from marlguard.streams.codec_step import _BY_NAME
+from marlguard.streams.codec_step import LAYOUT_OF
 
 
 def frame(body: bytes, version: int = SCHEMA_VERSION, kind: int = KIND_STEP) -> bytes:
@@ -25,7 +25,7 @@ def _body(step) -> bytes:
 
 def _f32_at(step) -> int:
     """Offset of the float32 block in a step body (observations, then actions)."""
-    lay = _BY_NAME[step.env]
+    lay = LAYOUT_OF[step.env]
     return len(_body(step)) - 8 * lay.n_f64 - 4 * lay.n_f32
 
 
@@ -35,7 +35,7 @@ def _patch(body: bytes, at: int, raw: bytes) -> bytes:
 
 def crafted(step) -> list[tuple[str, bytes]]:
     """Records with a valid frame whose content breaks one rule each."""
-    lay, body, at = _BY_NAME[step.env], _body(step), _f32_at(step)
+    lay, body, at = LAYOUT_OF[step.env], _body(step), _f32_at(step)
     actions_at = at + 4 * lay.obs_cuts[-1]
     fixed_at = at - lay.fixed.size
     return [

@@ -89,23 +89,14 @@ def run(args) -> int:
 
 
 def score_and_report(ms, paths: list[Path], skipped: list) -> dict:
-    from marlguard.detector.scoring import (
-        format_metrics,
-        format_sequential,
-        format_table3,
-        report,
-        score_dataset,
-        sequential_report,
-    )
+    from marlguard.detector.scoring import score_dataset, truth_report
     from marlguard.streams.dataset import concat_datasets, read_dataset
 
     ds = concat_datasets([read_dataset(p) for p in paths])
     with tqdm(total=len(ds), unit="step", desc="score", file=sys.stderr, disable=None) as bar:
         scores, flags, attributed, w = score_dataset(ds, ms, bar)
-    rows, seq = report(ds, w, scores, flags, attributed), sequential_report(ds, w, scores, ms)
-    print(format_table3(rows))
-    print(format_metrics(rows))
-    print(format_sequential(seq))
+    rows, seq, text = truth_report(ds, w, scores, flags, attributed, ms)
+    print(text)
     for (attack, setting, rate), why in skipped:
         print(f"not run: {attack}/{setting} at {rate:.0%}: {why}")
     return {"model_set": ms.id, "team_id": ms.team_id, "steps": rows, "sequential": seq,

@@ -28,16 +28,7 @@ def run(args) -> int:
     import torch
 
     from marlguard.detector.model_set import load_model_set
-    from marlguard.detector.scoring import (
-        format_clean,
-        format_metrics,
-        format_sequential,
-        format_table3,
-        report,
-        score_dataset,
-        sequential_report,
-        write_scores,
-    )
+    from marlguard.detector.scoring import score_dataset, truth_report, write_scores
     from marlguard.streams.dataset import concat_datasets, read_dataset
 
     torch.set_num_threads(1)
@@ -64,15 +55,8 @@ def run(args) -> int:
         write_scores(args.out, ds, ms, scores, flags, attributed)
         print(f"marlguard score: wrote {args.out} ({len(ds)} rows)", file=sys.stderr)
     if ds.has_truth:
-        rows = report(ds, w, scores, flags, attributed)
-        seq_rows = sequential_report(ds, w, scores, ms)
-        if rows:
-            print(format_table3(rows))
-            print(format_metrics(rows))
-        else:
-            print(format_clean(ds, w, flags))
-        if seq_rows:
-            print(format_sequential(seq_rows))
+        rows, seq_rows, text = truth_report(ds, w, scores, flags, attributed, ms)
+        print(text)
         if args.json:
             with open(args.json, "w") as f:
                 json.dump({"steps": rows, "sequential": seq_rows}, f, indent=1)
