@@ -70,8 +70,9 @@ def _run(team, attack, episodes: int, seed: int, episode_len: int) -> dict[str, 
 
 def effects(team, cells: list[tuple[str, str, float]], episodes: int = 1000, seed: int | None = None,
             episode_len: int = 25, replica=None, compromised: int | None = None,
-            progress: Callable[[Cell], None] | None = None) -> list[Cell]:
-    """Measures every (attack, setting, rate) cell on the same seeds (default: the sweeps range).
+            progress: Callable[[Cell], None] | None = None, options: dict[str, dict] | None = None) -> list[Cell]:
+    """Measures every (attack, setting, rate) cell on the same seeds (default: the sweeps range);
+    ``options`` maps an attack name to extra ``make_attack`` options (e.g. the adversary's ``policy_dir``).
 
     Returns the clean team ("none"), the random floor ("random-team", normalised 1 by definition), then
     the cells in order; ``progress`` is called with each row as it is done.
@@ -88,7 +89,7 @@ def effects(team, cells: list[tuple[str, str, float]], episodes: int = 1000, see
         done(cell)
     for name, setting, rate in cells:
         t0 = time.perf_counter()
-        attack = make_attack(name, rate, setting, compromised)
+        attack = make_attack(name, rate, setting, compromised, **(options or {}).get(name, {}))
         if setting == "black":
             attack.use_replica(replica)
         out.append(_cell(team.env, (name, setting, rate), _run(team, attack, episodes, seed, episode_len), clean,

@@ -36,6 +36,7 @@ _NAMES = (
     "detector_test",
     "sweeps",  # attack x setting x rate grids
     "demo",
+    "adversary_training",  # the adversarial policy's white-box training episodes
 )
 SEED_RANGES: dict[str, SeedRange] = {
     name: SeedRange(name, (k + 1) * BLOCK, (k + 2) * BLOCK) for k, name in enumerate(_NAMES)

@@ -35,10 +35,11 @@ from . import (
     sweep_cmd,
     synthetic,
     tap_cmd,
+    train_adversary_cmd,
     train_cmd,
 )
 
-SUBCOMMANDS = (router_cmd, train_cmd, recon_cmd, generate_cmd, calibrate_attacks, sweep_cmd, tap_cmd, fit_cmd, score_cmd,
+SUBCOMMANDS = (router_cmd, train_cmd, recon_cmd, train_adversary_cmd, generate_cmd, calibrate_attacks, sweep_cmd, tap_cmd, fit_cmd, score_cmd,
                evaluate_cmd, detect_cmd, inspect_cmd, synthetic, demo,
                bench, bench_streams, soak)
 

@@ -29,6 +29,9 @@ def add_parser(sub) -> None:
                    help="white: the attack reads the true policy; black: the black-box models (default white)")
     p.add_argument("--blackbox", metavar="DIR", default=None,
                    help="black-box models (marlguard recon) for --setting black (default: the shipped ones of --env)")
+    p.add_argument("--adversary", metavar="DIR", default=None,
+                   help="adversarial policies (marlguard train-adversary) for --attack adversarial "
+                        "(default: the shipped ones of --env)")
     p.add_argument("--rate", type=float, default=0.0, help="requested attack rate in [0, 1] (default 0)")
     p.add_argument("--compromised", type=int, default=None, metavar="AGENT",
                    help="index of the compromised agent (default: 0 in spread, the first good agent in deception)")
@@ -51,7 +54,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from marlguard.generator.attacks import Thresholded, make_attack
+    from marlguard.generator.attacks import attack_options, make_attack
     from marlguard.generator.rollout import RolloutConfig, rollout
     from marlguard.generator.team import load_shipped, load_team
 
@@ -62,10 +65,11 @@ def run(args) -> int:
         team = load_team(args.team) if args.team else load_shipped(args.env)
         if team.env != args.env:
             raise ValueError(f"{args.team}: a {team.env} team cannot play {args.env}")
-        attack = make_attack(args.attack, args.rate, args.setting, args.compromised)
+        attack = make_attack(args.attack, args.rate, args.setting, args.compromised,
+                             **attack_options(args.adversary).get(args.attack, {}))
         if attack.setting == "black":
             attack.use_replica(_blackbox(args, team))
-        if isinstance(attack, Thresholded):
+        if hasattr(attack, "ready"):
             attack.ready(team)
     except ValueError as err:
         print(f"marlguard generate: error: {err}", file=sys.stderr)

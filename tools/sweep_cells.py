@@ -5,6 +5,7 @@ status with the generator's own one-line reason instead of a crash.
     setting unavailable   make_attack refused the setting, or the black-box models could not be loaded
     rate unreachable      the calibration table's max_rate is below the requested rate (stealthy)
     not calibrated        any other refusal of the threshold (no table, a table of another team)
+    not trained           no adversarial policy for this env, setting, agent and team
 
 An attack whose table caps its reach (``capped``) and that could not reach a requested rate also gets a
 cell at its highest reachable rate, so its curve ends where the attack really ends.
@@ -33,7 +34,7 @@ class CheckedGrid:
 
 def check_cells(env: str, attacks: list[str] | None, settings: list[str], rates: list[float],
                 models: str | None = None, compromised: int | None = None,
-                extend_reach: bool = True) -> CheckedGrid:
+                extend_reach: bool = True, adversary: str | None = None) -> CheckedGrid:
     """The shipped team of ``env`` and every cell of the grid with its status (ValueError: no such team)."""
     from marlguard.generator.team import load_shipped
 
@@ -43,7 +44,7 @@ def check_cells(env: str, attacks: list[str] | None, settings: list[str], rates:
     replica, why = _replica(team, models) if "black" in settings else (None, "")
     grid = CheckedGrid(team, replica)
     for key in plan(env, attacks, settings, rates):
-        status, note, reach = _check(team, key, replica, why, compromised)
+        status, note, reach = _check(team, key, replica, why, compromised, adversary)
         grid.cells.append(SweepCell(key, status, note))
         extra = (key[0], key[1], reach)
         if (extend_reach and status == "rate unreachable" and reach is not None and reach > 0
@@ -62,13 +63,14 @@ def _replica(team, models: str | None):
         return None, f"black-box models unavailable: {err}"
 
 
-def _check(team, key, replica, why: str, compromised: int | None) -> tuple[str, str, float | None]:
+def _check(team, key, replica, why: str, compromised: int | None,
+           adversary: str | None = None) -> tuple[str, str, float | None]:
     """(status, note, max reachable rate or None) of one cell, by the generator's own refusals."""
-    from marlguard.generator.attacks import Thresholded, make_attack
+    from marlguard.generator.attacks import Thresholded, attack_options, make_attack
 
     name, setting, rate = key
     try:
-        attack = make_attack(name, rate, setting, compromised)
+        attack = make_attack(name, rate, setting, compromised, **attack_options(adversary).get(name, {}))
     except ValueError as err:
         return "setting unavailable", str(err), None
     if setting == "black":
@@ -76,6 +78,11 @@ def _check(team, key, replica, why: str, compromised: int | None) -> tuple[str, 
             return "setting unavailable", why, None
         attack.use_replica(replica)
     if not isinstance(attack, Thresholded):
+        try:
+            if hasattr(attack, "ready"):
+                attack.ready(team)
+        except ValueError as err:
+            return "not trained", str(err), None
         return "ok", "", None
     try:
         attack.ready(team)

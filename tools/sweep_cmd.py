@@ -53,6 +53,9 @@ def add_parser(sub) -> None:
                    help="a smoke run: 100 episodes, rates 0,0.5,1, no extra highest-reachable-rate cells")
     p.add_argument("--blackbox", metavar="DIR", default=None,
                    help="black-box models (marlguard recon) for the black-box cells (default: the shipped ones)")
+    p.add_argument("--adversary", metavar="DIR", default=None,
+                   help="adversarial policies (marlguard train-adversary) for the adversarial attack "
+                        "(default: the shipped ones)")
     p.add_argument("--compromised", type=int, default=None, metavar="AGENT",
                    help="compromised agent (default: 0 in spread, the first good agent in deception)")
     p.add_argument("--episode-len", type=int, default=25, help="steps per episode (default 25)")
@@ -100,7 +103,7 @@ def run(args) -> int:
     for env in envs:
         try:
             checked = check_cells(env, attacks, settings, rates, args.blackbox, args.compromised,
-                                  extend_reach=not args.quick)
+                                  extend_reach=not args.quick, adversary=args.adversary)
         except ValueError as err:
             print(f"marlguard sweep: error: {err}", file=sys.stderr)
             return 2
@@ -123,6 +126,7 @@ def run(args) -> int:
 def _measure(env: str, checked, episodes: int, args) -> list[dict]:
     """Runs the runnable cells of ``checked`` (clean and random team first) and returns every row."""
     from marlguard.generator.attack_effect import METRIC, effect_table, effects
+    from marlguard.generator.attacks import attack_options
 
     runnable = [c.key for c in checked.cells if c.status == "ok"]
     with tqdm(total=len(runnable) + 2, unit="cell", desc=f"sweep {env}", file=sys.stderr, disable=None) as bar:
@@ -130,7 +134,7 @@ def _measure(env: str, checked, episodes: int, args) -> list[dict]:
             bar.set_postfix_str(f"{cell.attack}/{cell.setting}@{cell.rate:g}")
             bar.update(1)
         done = effects(checked.team, runnable, episodes, episode_len=args.episode_len, replica=checked.replica,
-                       compromised=args.compromised, progress=step)
+                       compromised=args.compromised, progress=step, options=attack_options(args.adversary))
     print(f"{env}: {episodes} episodes per cell, seeds from the sweeps range\n{effect_table(env, done)}\n")
     measured = {(c.attack, c.setting, c.rate): c for c in done[2:]}
     rows = [_row(env, METRIC[env], c, "ok", "") for c in done[:2]]
@@ -163,7 +167,7 @@ def _command(args, episodes: int) -> str:
     """The flags of this run spelled out, so the manifest's command reproduces it whatever the defaults."""
     flags = ["--env", args.env, "--episodes", str(episodes), "--settings", args.settings, "--out", args.out,
              "--episode-len", str(args.episode_len)]
-    for name in ("attacks", "rates", "blackbox", "compromised"):
+    for name in ("attacks", "rates", "blackbox", "adversary", "compromised"):
         if getattr(args, name) is not None:
             flags += [f"--{name}", str(getattr(args, name))]
     return "marlguard sweep " + shlex.join(flags + (["--quick"] if args.quick else []))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from .adversarial import AdversarialPolicy
 from .base import Attack, NoAttack, StepView, default_compromised
 from .counterfactual import Counterfactual
 from .planned import Planned
@@ -11,7 +12,8 @@ from .strategic import StrategicallyTimed
 from .thresholded import Thresholded
 
 ATTACKS: dict[str, type[Attack]] = {cls.name: cls for cls in (NoAttack, RandomlyTimed, StrategicallyTimed,
-                                                               Counterfactual, Planned, Stealthy)}
+                                                               Counterfactual, Planned, Stealthy,
+                                                               AdversarialPolicy)}
 
 
 def make_attack(name: str, rate: float = 0.0, setting: str = "white", compromised: int | None = None,
@@ -25,5 +27,11 @@ def make_attack(name: str, rate: float = 0.0, setting: str = "white", compromise
     return cls(rate=rate, setting=setting if name != "none" else "white", compromised=compromised, **options)
 
 
-__all__ = ["ATTACKS", "Attack", "Counterfactual", "NoAttack", "Planned", "RandomlyTimed", "StepView", "Stealthy",
-           "StrategicallyTimed", "Thresholded", "default_compromised", "make_attack"]
+def attack_options(adversary_dir: str | None = None) -> dict[str, dict]:
+    """Per-attack ``make_attack`` options from the command-line flags (``--adversary DIR``)."""
+    return {"adversarial": {"policy_dir": adversary_dir}} if adversary_dir else {}
+
+
+__all__ = ["ATTACKS", "AdversarialPolicy", "Attack", "Counterfactual", "NoAttack", "Planned", "RandomlyTimed", "StepView", "Stealthy",
+           "StrategicallyTimed", "Thresholded", "attack_options", "default_compromised",
+           "make_attack"]

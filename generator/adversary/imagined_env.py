@@ -1,0 +1,71 @@
+"""Black-box training ground of the adversarial policy: imagined episodes in the attacker's learned models.
+
+The attacker has no reward, no world and no policy: only its reconnaissance observations and the models
+it learned from them (``blackbox.BlackBoxModels``: the behavioural-cloning replicas pi_j and the
+transition T). Every episode starts from a real reconnaissance first observation and is imagined twice,
+side by side: branch A, where agent m follows the adversary where the attack fires, and branch B, the
+clean course, where every agent follows its replica. Both roll on through
+
+    s_{t+1} = T(s_t, s_{t-1}, a_t),   a_t^j = min(1, k pi_j(. | window of o^j))
+
+and the surrogate objective is how far the teammates' behaviour is pushed off its clean course,
+
+    r_t = sum_{j in teammates} KL( pi_j(. | o_{<=t+1}^{j,A}) || pi_j(. | o_{<=t+1}^{j,B}) )
+
+(teammates: every other agent in spread, the other good agent in deception, as the counterfactual attack).
+No true reward enters; how much this hurts the real team is measured only afterwards, by the sweeps.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..blackbox.replica import kl
+from ..blackbox.windows import WindowHistory
+
+
+class ImaginedGround:
+    """``reset(n, rng)``, ``view()``, ``step(override, fire)`` as ``WhiteBoxGround``, in imagination."""
+
+    setting = "black"
+
+    def __init__(self, models, starts: list[np.ndarray], m: int, episode_len: int = 25):
+        self.models, self.m, self.episode_len = models, int(m), int(episode_len)
+        models.set_compromised(m)
+        self.obs_sizes = tuple(models.spec.obs_sizes)
+        self.n_agents = len(self.obs_sizes)
+        self.starts = [np.asarray(s, np.float32) for s in starts]  # first observations (E, obs_i)
+        if len({len(s) for s in self.starts}) != 1 or len(self.starts) != self.n_agents:
+            raise ValueError("imagined ground: one array of first observations per agent, all of one length")
+
+    def reset(self, n: int, rng: np.random.Generator) -> None:
+        pick = rng.integers(0, len(self.starts[0]), size=n)
+        self.n, self.t = n, 0
+        self.history = WindowHistory(self.obs_sizes, max(self.models.window, 2))
+        self.history.reset(2 * n)  # rows 0..n-1: branch A (attacked), n..2n-1: branch B (clean)
+        for i, s in enumerate(self.starts):
+            self.history.observe(i, 0, np.concatenate([s[pick], s[pick]]))
+        self.pi = self._policies()
+
+    def _policies(self) -> np.ndarray:
+        w = self.models.window
+        return np.stack(self.models.bc.probs([(j, *self.history.get(j, w)) for j in range(self.n_agents)]), axis=1)
+
+    def view(self) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
+        """Branch A's observations, agent m's replica pi_m and its action there."""
+        self.acts = self.models.codec.encode(self.pi)  # (2n, N, 5)
+        obs = [self.history.get(i, 1)[0][: self.n, 0] for i in range(self.n_agents)]
+        return obs, self.pi[: self.n, self.m], self.acts[: self.n, self.m].copy()
+
+    def step(self, override: np.ndarray, fire: np.ndarray) -> np.ndarray:
+        a = self.acts.copy()
+        a[: self.n][fire, self.m] = override[fire]
+        s = np.concatenate([self.history.get(i, 1)[0][:, 0] for i in range(self.n_agents)], axis=1)
+        s_prev = np.concatenate([self.history.previous(i) for i in range(self.n_agents)], axis=1)
+        nxt = self.models.transition.predict(s, s_prev, a)
+        self.t += 1
+        for i, part in enumerate(self.models.transition.split(nxt)):
+            self.history.observe(i, self.t, part)
+        self.pi = self._policies()
+        mates = list(self.models.teammates)
+        return kl(self.pi[: self.n, mates], self.pi[self.n:, mates]).sum(axis=1)

@@ -1,0 +1,92 @@
+"""Saving and loading adversarial policies.
+
+A directory holds one weights file per (setting, compromised agent), ``<setting>-agent<m>.pt`` (a torch
+state dict with its sizes, read with weights_only), and ``manifest.json`` with one entry per file:
+provenance (command, seed, config, wall time), the training curve's ends, the team id the policy was
+trained against and the file's sha256. Loading checks all of them and says in one line what does not fit.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import torch
+
+from ..team import sha256_file
+from .policy import AdversaryNet
+
+FORMAT = "marlguard-adversary/1"
+SHIPPED = Path(__file__).resolve().parent.parent / "adversary_policies"
+
+
+class AdversaryLoadError(ValueError):
+    """An adversarial policy that cannot be used here; the message says what does not match."""
+
+
+def file_name(setting: str, m: int) -> str:
+    return f"{setting}-agent{int(m)}.pt"
+
+
+def shipped_dir(env: str) -> Path:
+    return SHIPPED / env
+
+
+def read_manifest(d: Path) -> dict:
+    path = d / "manifest.json"
+    if not path.is_file():
+        return {}
+    try:
+        man = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise AdversaryLoadError(f"unreadable adversary manifest {path}: {e}".replace("\n", " ")) from None
+    if not isinstance(man, dict):
+        raise AdversaryLoadError(f"adversary manifest {path} is not a JSON object")
+    return man
+
+
+def save(net: AdversaryNet, out_dir: str | Path, env: str, setting: str, team_id: str, entry: dict) -> dict:
+    """Write the weights and this policy's manifest entry (other entries kept); returns the entry."""
+    d = Path(out_dir)
+    d.mkdir(parents=True, exist_ok=True)
+    name = file_name(setting, net.m)
+    pt = d / name
+    torch.save({"format": FORMAT, "env": env, "setting": setting, "team_id": team_id, "m": net.m,
+                "obs_sizes": list(net.obs_sizes), "hidden": net.actor[0].out_features,
+                "critic_hidden": net.critic[0].out_features, "state": net.state_dict()}, pt)
+    man = read_manifest(d)
+    man[name] = {**entry, "format": FORMAT, "env": env, "setting": setting, "compromised": net.m,
+                 "team_id": team_id, "sha256": sha256_file(pt)}
+    (d / "manifest.json").write_text(json.dumps(man, indent=2) + "\n")
+    return man[name]
+
+
+def load(path: str | Path, env: str, setting: str, m: int, team_id: str) -> AdversaryNet:
+    """The adversarial policy for (env, setting, agent m) against team ``team_id`` from a directory."""
+    d = Path(path)
+    name = file_name(setting, m)
+    entry = read_manifest(d).get(name)
+    pt = d / name
+    if entry is None or not pt.is_file():
+        raise AdversaryLoadError(f"no {setting}-box adversarial policy for agent {m} in {d} (train one with "
+                                 f"`marlguard train-adversary --env {env} --setting {setting} --compromised {m} "
+                                 f"--out DIR` and pass --adversary DIR)")
+    if entry.get("team_id") != team_id:
+        raise AdversaryLoadError(f"adversarial policy {pt} was trained against team "
+                                 f"{str(entry.get('team_id'))[:16]}..., not team {team_id[:16]}...")
+    digest = sha256_file(pt)
+    if digest != entry.get("sha256"):
+        raise AdversaryLoadError(f"checksum mismatch for {pt}: sha256 {digest[:16]}... but the manifest says "
+                                 f"{str(entry.get('sha256'))[:16]}...")
+    try:
+        p = torch.load(pt, map_location="cpu", weights_only=True)
+        if (p.get("env"), p.get("setting"), p.get("team_id"), int(p.get("m", -1))) != (env, setting, team_id, m):
+            raise AdversaryLoadError(f"{pt}: env, setting, team or agent differ from its manifest entry")
+        net = AdversaryNet(tuple(int(s) for s in p["obs_sizes"]), m, int(p["hidden"]), int(p["critic_hidden"]))
+        net.load_state_dict(p["state"])
+    except AdversaryLoadError:
+        raise
+    except Exception as e:  # noqa: BLE001 - any unpickling or shape failure is a bad checkpoint
+        raise AdversaryLoadError(f"cannot read adversarial policy {pt}: {type(e).__name__}: {e}".replace("\n", " ")) from None
+    net.eval()
+    return net

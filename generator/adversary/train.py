@@ -1,0 +1,85 @@
+"""Training an adversarial policy for one team, compromised agent and setting.
+
+White-box: PPO on the true world with the true reward (``WhiteBoxGround``). Black-box: PPO on episodes
+imagined in the attacker's learned models with the surrogate objective (``ImaginedGround``); its starts are
+first observations of reconnaissance episodes, and nothing but observations and actions is used.
+Episode initial states come from the ``adversary_training`` seed range (white-box) or reconnaissance
+episodes after the ones the black-box models were fitted on, so no evaluation seed is ever seen.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import numpy as np
+import torch
+
+from marlguard.streams.seeds import seed_range
+
+from ..attacks.base import default_compromised
+from .imagined_env import ImaginedGround
+from .policy import AdversaryNet
+from .ppo import PPOConfig, collect, update
+from .white_env import WhiteBoxGround
+
+RECON_STARTS = 4000  # reconnaissance episodes whose first observations start imagined episodes
+RECON_FIRST = 20_000  # after the episodes the shipped black-box models were fitted and held out on
+
+
+def make_ground(team, setting: str, m: int, episode_len: int, models=None):
+    """The training ground of ``setting`` ("white" or "black"; black needs the attacker's ``models``)."""
+    if setting == "white":
+        return WhiteBoxGround(team, m, episode_len)
+    if setting != "black":
+        raise ValueError(f"unknown setting {setting!r}; known: white, black")
+    if models is None:
+        raise ValueError("a black-box adversarial policy needs the attacker's black-box models")
+    from ..blackbox.recon import collect as recon
+
+    data = recon(team, RECON_STARTS, first=RECON_FIRST, episode_len=episode_len)
+    return ImaginedGround(models, [o[:, 0] for o in data.obs], m, episode_len)
+
+
+def train(team, setting: str = "white", compromised: int | None = None, cfg: PPOConfig | None = None,
+          models=None, progress: Callable[[int, dict], None] | None = None,
+          checkpoint: Callable[[AdversaryNet, list[dict]], None] | None = None,
+          checkpoint_every: int = 25) -> tuple[AdversaryNet, list[dict]]:
+    """(the trained net, one dict of figures per iteration). ``progress(i, figures)`` after each iteration;
+    ``checkpoint(net, history)`` every ``checkpoint_every`` iterations and at the end."""
+    cfg = cfg or PPOConfig()
+    m = default_compromised(team.spec) if compromised is None else int(compromised)
+    if not 0 <= m < team.spec.n_agents:
+        raise ValueError(f"compromised agent {m} is not one of 0..{team.spec.n_agents - 1}")
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng([seed_range("adversary_training").start, cfg.seed])
+    ground = make_ground(team, setting, m, cfg.episode_len, models)
+    net = AdversaryNet(ground.obs_sizes, m)
+    net.fit_normaliser(_warmup_obs(ground, cfg, rng))
+    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
+    history: list[dict] = []
+    for i in range(cfg.iterations):
+        t0 = time.perf_counter()
+        batch = collect(ground, net, cfg, rng)
+        figures = {"iteration": i, "episode_reward": batch.episode_reward,
+                   "fired": float(batch.fired.float().mean()), **update(net, opt, batch, cfg, rng),
+                   "seconds": time.perf_counter() - t0}
+        history.append(figures)
+        if progress:
+            progress(i, figures)
+        if checkpoint and ((i + 1) % checkpoint_every == 0 or i + 1 == cfg.iterations):
+            checkpoint(net, history)
+    return net, history
+
+
+def _warmup_obs(ground, cfg: PPOConfig, rng: np.random.Generator) -> np.ndarray:
+    """Joint observations of one clean pass (no override fires), to fit the input normalisation."""
+    n = min(cfg.worlds, 256)
+    ground.reset(n, rng)
+    seen = []
+    for _ in range(cfg.episode_len):
+        obs, _, executed_m = ground.view()
+        seen.append(np.concatenate(obs, axis=1))
+        ground.step(executed_m, np.zeros(n, bool))
+    return np.concatenate(seen)
+

@@ -1,0 +1,62 @@
+"""The adversarial-policy attack: the compromised agent follows a policy trained by RL against its team."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .base import Attack, StepView
+from .override import rerank
+
+
+class AdversarialPolicy(Attack):
+    """Overrides agent m at each step with probability p = the requested rate, with the adversarial policy's
+    ranking of the primitives:
+
+        fire_t ~ Bernoulli(p),   override_t = rerank(a_t^m, sigma_t),
+        sigma_t = argsort( -w log pi_m(.|o_t^m) + f_theta(o_t^m, t/T, p, log pi_m) )   (descending)
+
+    (``marlguard.generator.adversary.policy``): the executed vector's largest value goes to the policy's
+    first choice, and so on, so overrides keep the policy's own format. White-box: trained by PPO on the
+    true world with the true team reward, teammates frozen, and fed the true pi_m. Black-box: trained on
+    episodes imagined in the attacker's learned models with a surrogate objective (the teammates' replica
+    KL off their clean course; no true reward), fed the replica's pi_m (``use_replica``). The policies are
+    shipped per environment, setting and compromised agent, each for the team it was trained against;
+    ``policy_dir`` loads others (``marlguard train-adversary``). p needs no calibration: E[rate] = p.
+    """
+
+    name = "adversarial"
+    settings = ("white", "black")
+
+    def __init__(self, rate: float = 0.0, setting: str = "white", compromised: int | None = None,
+                 policy_dir: str | None = None):
+        super().__init__(rate, setting, compromised)
+        self.policy_dir = policy_dir
+
+    def policy(self, team_id: str):
+        """The adversarial policy for this env, setting and agent against ``team_id`` (loaded once)."""
+        from marlguard.generator.adversary import load, shipped_dir
+
+        key = (self.spec_.name, self.m_, team_id)
+        if getattr(self, "_cached", (None,))[0] != key:
+            where = self.policy_dir or shipped_dir(self.spec_.name)
+            self._cached = (key, load(where, self.spec_.name, self.setting, self.m_, team_id))
+        return self._cached[1]
+
+    def ready(self, team) -> AdversarialPolicy:
+        """Checks before a run that a policy for ``team`` exists (a one-line ValueError otherwise)."""
+        self.begin(team.spec, np.zeros(0, dtype=np.int64))
+        if self.rate > 0.0:
+            self.policy(team.team_id)
+        return self
+
+    def decide(self, view: StepView) -> tuple[np.ndarray, np.ndarray]:
+        m, b = self.m_, view.executed.shape[0]
+        if self.rate == 0.0:  # clean by definition
+            return np.zeros(b, dtype=bool), view.executed[:, m].copy()
+        fire = np.array([rng.random() < self.rate for rng in self.rngs_], dtype=bool)
+        net = self.policy(getattr(view.team, "team_id", ""))
+        x = net.actor_input(view.obs[m], self.pi(view), np.full(b, view.t / self.episode_len_, np.float32),
+                            np.full(b, self.rate, np.float32))
+        from marlguard.generator.adversary import preference_of
+
+        return fire, rerank(view.executed[:, m], preference_of(net.mode(x)))
