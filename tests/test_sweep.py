@@ -50,3 +50,21 @@ def test_quick_sweep_rows_plots_and_rate_zero_is_clean(tmp_path, capsys):
     assert manifest["episodes_per_cell"] == 40 and "--rates 0,0.5" in manifest["command"]
     out = capsys.readouterr().out
     assert "ours [paper Table 1]" in out and "not run: spread white-box, rate unreachable" in out
+
+
+def test_sweep_of_a_given_team_lists_untrained_adversary_cells(tmp_path):
+    """--team plays a team from a folder (here the shipped one's); with an --adversary folder that holds no
+    policy, the adversarial cells are refused as "not trained", saying how to train one."""
+    from marlguard.generator.team import shipped_team_dir
+
+    empty = tmp_path / "no-policies"
+    empty.mkdir()
+    rc = main(["sweep", "--env", "deception", "--team", str(shipped_team_dir("deception")), "--quick",
+               "--episodes", "20", "--attacks", "random,adversarial", "--settings", "white", "--rates", "0.5",
+               "--adversary", str(empty), "--out", str(tmp_path / "out")])
+    assert rc == 0
+    rows = {(r["attack"], r["rate"]): r for r in read_csv(tmp_path / "out" / "sweep.csv")}
+    assert rows[("random", 0.5)]["status"] == "ok"
+    refused = rows[("adversarial", 0.5)]
+    assert refused["status"] == "not trained" and "train-adversary" in refused["note"]
+    assert main(["sweep", "--env", "all", "--team", str(empty), "--out", str(tmp_path / "x")]) == 2

@@ -34,11 +34,13 @@ class CheckedGrid:
 
 def check_cells(env: str, attacks: list[str] | None, settings: list[str], rates: list[float],
                 models: str | None = None, compromised: int | None = None,
-                extend_reach: bool = True, adversary: str | None = None) -> CheckedGrid:
-    """The shipped team of ``env`` and every cell of the grid with its status (ValueError: no such team)."""
-    from marlguard.generator.team import load_shipped
+                extend_reach: bool = True, adversary: str | None = None,
+                team_dir: str | None = None) -> CheckedGrid:
+    """The shipped team of ``env`` (or the one in ``team_dir``) and every cell of the grid with its status
+    (ValueError: no such team)."""
+    from marlguard.generator.team import load_shipped, load_team
 
-    team = load_shipped(env)
+    team = load_team(team_dir, env=env) if team_dir else load_shipped(env)
     if compromised is not None and not 0 <= compromised < team.spec.n_agents:
         raise ValueError(f"--compromised: agent {compromised} is not one of 0..{team.spec.n_agents - 1} in {env}")
     replica, why = _replica(team, models) if "black" in settings else (None, "")

@@ -53,6 +53,8 @@ def add_parser(sub) -> None:
                    help="a smoke run: 100 episodes, rates 0,0.5,1, no extra highest-reachable-rate cells")
     p.add_argument("--blackbox", metavar="DIR", default=None,
                    help="black-box models (marlguard recon) for the black-box cells (default: the shipped ones)")
+    p.add_argument("--team", metavar="DIR", default=None,
+                   help="a team directory (marlguard train) instead of the shipped team; needs a single --env")
     p.add_argument("--adversary", metavar="DIR", default=None,
                    help="adversarial policies (marlguard train-adversary) for the adversarial attack "
                         "(default: the shipped ones)")
@@ -67,6 +69,8 @@ def _options(args) -> tuple[list[str], list[str] | None, list[str], list[float],
     from marlguard.generator.attacks import ATTACKS
 
     envs = ["spread", "deception"] if args.env == "all" else [args.env]
+    if args.team and len(envs) != 1:
+        raise ValueError("--team: give the one --env the team plays")
     attacks = [a for a in args.attacks.split(",") if a] if args.attacks else None
     for a in attacks or []:
         if a not in ATTACKS or a == "none":
@@ -103,7 +107,8 @@ def run(args) -> int:
     for env in envs:
         try:
             checked = check_cells(env, attacks, settings, rates, args.blackbox, args.compromised,
-                                  extend_reach=not args.quick, adversary=args.adversary)
+                                  extend_reach=not args.quick, adversary=args.adversary,
+                                  team_dir=args.team)
         except ValueError as err:
             print(f"marlguard sweep: error: {err}", file=sys.stderr)
             return 2
@@ -167,7 +172,7 @@ def _command(args, episodes: int) -> str:
     """The flags of this run spelled out, so the manifest's command reproduces it whatever the defaults."""
     flags = ["--env", args.env, "--episodes", str(episodes), "--settings", args.settings, "--out", args.out,
              "--episode-len", str(args.episode_len)]
-    for name in ("attacks", "rates", "blackbox", "adversary", "compromised"):
+    for name in ("attacks", "rates", "team", "blackbox", "adversary", "compromised"):
         if getattr(args, name) is not None:
             flags += [f"--{name}", str(getattr(args, name))]
     return "marlguard sweep " + shlex.join(flags + (["--quick"] if args.quick else []))

@@ -79,6 +79,7 @@ def run(args) -> int:
     def entry(history: list[dict]) -> dict:
         ends = [h["episode_reward"] for h in history]
         return {"command": command, "seed": cfg.seed, "config": cfg.as_dict(), "iterations_run": len(history),
+                "blackbox_sha256": models.manifest.get("sha256") if models is not None else None,
                 "wall_time_s": round(time.perf_counter() - t0, 1),
                 "objective": "true team reward" if args.setting == "white" else "surrogate: teammates' replica KL",
                 "objective_first10": sum(ends[:10]) / len(ends[:10]), "objective_last10": sum(ends[-10:]) / len(ends[-10:])}

@@ -11,10 +11,12 @@ sampled in training by sorting s + Gumbel noise, and played at attack time as it
 attack is deterministic given its firing draws. The scores start from the least-preferred rule and learn
 corrections to it,
 
-    s = -w log pi_m(. | o^m) + f_theta(x),   x = (o^m normalised, t / T, rate, log pi_m),   w = 1 at first,
+    s = -4 w pi_m(. | o^m) + f_theta(x),   x = (o^m normalised, t / T, rate, pi_m),   w = 1 at first,
 
 where pi_m is agent m's policy as the setting knows it (white-box: the true one; black-box: the replica):
-with f_theta = 0 the mode reverses pi's preference order, the least-preferred override. The episode clock
+with f_theta = 0 the mode reverses pi's preference order, the least-preferred override. The prior is
+bounded (score gaps <= 4), so sampling still explores the other orders and f_theta can overrule it where
+the reward says so (a -log pi prior, tried first, pinned the policy to the rule). The episode clock
 matters in a 25-step episode, and one policy serves every attack rate. A critic V(z) on the joint
 observation z = (o^1..o^N normalised, t / T, rate) is trained beside it (PPO); only the actor is used at
 attack time.
@@ -25,6 +27,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 from torch import nn
+
+PRIOR_SCALE = 4.0  # score gap of the least-preferred prior between pi = 1 and pi = 0
 
 
 def _mlp(n_in: int, hidden: int, n_out: int) -> nn.Sequential:
@@ -65,15 +69,15 @@ class AdversaryNet(nn.Module):
         return slice(start, start + self.obs_sizes[self.m])
 
     def actor_input(self, obs_m: np.ndarray, pi_m: np.ndarray, t_frac: np.ndarray, rate: np.ndarray) -> torch.Tensor:
-        """x (M, obs_m + 7); its last five columns are log pi_m (clipped at log 1e-6)."""
+        """x (M, obs_m + 7); its last five columns are pi_m."""
         sl = self._own_slice()
         z = (torch.from_numpy(np.asarray(obs_m, np.float32)) - self.obs_mean[sl]) / self.obs_std[sl]
-        logpi = torch.from_numpy(np.log(np.clip(np.asarray(pi_m, np.float64), 1e-6, 1.0)).astype(np.float32))
-        return torch.cat([z, _col(t_frac), _col(rate), logpi], dim=-1)
+        pi = torch.from_numpy(np.asarray(pi_m, np.float32))
+        return torch.cat([z, _col(t_frac), _col(rate), pi], dim=-1)
 
     def scores(self, x: torch.Tensor) -> torch.Tensor:
-        """s = -w log pi_m + f_theta(x) (M, 5)."""
-        return self.actor(x) - self.prior * x[:, -5:]
+        """s = -4 w pi_m + f_theta(x) (M, 5)."""
+        return self.actor(x) - PRIOR_SCALE * self.prior * x[:, -5:]
 
     def critic_input(self, joint_obs: np.ndarray, t_frac: np.ndarray, rate: np.ndarray) -> torch.Tensor:
         z = (torch.from_numpy(np.asarray(joint_obs, np.float32)) - self.obs_mean) / self.obs_std

@@ -29,7 +29,7 @@ from .policy import AdversaryNet, plackett_luce_logp, preference_of
 class PPOConfig:
     """Training budget and PPO settings (defaults: what the shipped policies were trained with)."""
 
-    iterations: int = 300  # each plays ``worlds`` episodes
+    iterations: int = 500  # each plays ``worlds`` episodes
     worlds: int = 512
     episode_len: int = 25
     min_rate: float = 0.1  # per-episode attack rates ~ U[min_rate, 1]

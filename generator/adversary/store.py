@@ -89,4 +89,5 @@ def load(path: str | Path, env: str, setting: str, m: int, team_id: str) -> Adve
     except Exception as e:  # noqa: BLE001 - any unpickling or shape failure is a bad checkpoint
         raise AdversaryLoadError(f"cannot read adversarial policy {pt}: {type(e).__name__}: {e}".replace("\n", " ")) from None
     net.eval()
+    net.manifest = entry
     return net

@@ -13,7 +13,7 @@ class AdversarialPolicy(Attack):
     ranking of the primitives:
 
         fire_t ~ Bernoulli(p),   override_t = rerank(a_t^m, sigma_t),
-        sigma_t = argsort( -w log pi_m(.|o_t^m) + f_theta(o_t^m, t/T, p, log pi_m) )   (descending)
+        sigma_t = argsort( -4 w pi_m(.|o_t^m) + f_theta(o_t^m, t/T, p, pi_m) )   (descending)
 
     (``marlguard.generator.adversary.policy``): the executed vector's largest value goes to the policy's
     first choice, and so on, so overrides keep the policy's own format. White-box: trained by PPO on the
@@ -39,8 +39,18 @@ class AdversarialPolicy(Attack):
         key = (self.spec_.name, self.m_, team_id)
         if getattr(self, "_cached", (None,))[0] != key:
             where = self.policy_dir or shipped_dir(self.spec_.name)
-            self._cached = (key, load(where, self.spec_.name, self.setting, self.m_, team_id))
+            net = load(where, self.spec_.name, self.setting, self.m_, team_id)
+            self._check_models(net)
+            self._cached = (key, net)
         return self._cached[1]
+
+    def _check_models(self, net) -> None:
+        """A black-box policy reads its replica's pi_m: it must run with the models it was trained in."""
+        want = net.manifest.get("blackbox_sha256")
+        have = getattr(getattr(self, "replica_", None), "manifest", {}).get("sha256")
+        if self.setting == "black" and want and have and want != have:
+            raise ValueError(f"the black-box adversarial policy was trained in black-box models {want[:16]}..., "
+                             f"not the ones given ({have[:16]}...); train it in these (marlguard train-adversary)")
 
     def ready(self, team) -> AdversarialPolicy:
         """Checks before a run that a policy for ``team`` exists (a one-line ValueError otherwise)."""
