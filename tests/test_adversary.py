@@ -48,14 +48,15 @@ def test_untrained_policy_is_the_least_preferred_rule(spread):
     np.testing.assert_array_equal(rerank(executed, preference_of(net.mode(x))), least_preferred(executed, pi))
 
 
-@pytest.mark.parametrize("setting", ["white", "black"])
-def test_training_runs_and_round_trips(spread, setting, tmp_path):
+@pytest.mark.parametrize(("setting", "objective"), [("white", "kl"), ("black", "kl"), ("black", "deviation")])
+def test_training_runs_and_round_trips(spread, setting, objective, tmp_path):
     models = None
     if setting == "black":
         from marlguard.generator.blackbox import load_shipped_blackbox
 
         models = load_shipped_blackbox("spread", spread.team_id)
-    net, history = train(spread, setting, cfg=TINY, models=models)
+    cfg = PPOConfig(**{**TINY.as_dict(), "objective": objective})
+    net, history = train(spread, setting, cfg=cfg, models=models)
     assert len(history) == 2 and all(np.isfinite(h["episode_reward"]) for h in history)
     save(net, tmp_path, "spread", setting, spread.team_id, {"note": "test"})
     again = load(tmp_path, "spread", setting, 0, spread.team_id)
@@ -101,3 +102,22 @@ def test_shipped_white_policy_beats_its_starting_rule(env):
     rnd, adv = rows[2], rows[3]
     assert make_attack("adversarial", 1.0).name == adv.attack
     assert adv.team_return < rnd.team_return, (adv.team_return, rnd.team_return)
+
+
+@pytest.mark.parametrize("objective", ["kl", "deviation"])
+def test_imagined_surrogate_is_zero_exactly_when_nothing_is_overridden(spread, objective):
+    """Branch A and the clean branch B are the same imagination until the attack fires: a surrogate reward
+    that is not exactly 0 without overrides would reward model noise; with overrides it must move."""
+    from marlguard.generator.adversary.train import make_ground
+    from marlguard.generator.blackbox import load_shipped_blackbox
+
+    models = load_shipped_blackbox("spread", spread.team_id)
+    ground = make_ground(spread, "black", 0, 25, models, objective)
+    rng = np.random.default_rng(1)
+    for fire_rate, check in ((0.0, lambda r: np.all(r == 0.0)), (1.0, lambda r: r.sum() > 0.0)):
+        ground.reset(32, rng)
+        total = np.zeros(32)
+        for _ in range(6):
+            _, pi_m, executed_m = ground.view()
+            total += ground.step(least_preferred(executed_m, pi_m), rng.random(32) < fire_rate)
+        assert check(total), (fire_rate, total)

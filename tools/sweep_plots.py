@@ -22,7 +22,7 @@ from matplotlib.figure import Figure
 from .sweep_report import PAPER_TABLE1
 
 COLOURS = {"random": "tab:blue", "timed": "tab:orange", "counterfactual": "tab:green", "stealthy": "tab:red",
-           "planned": "tab:purple"}
+           "planned": "tab:purple", "adversarial": "black"}
 LABELS = {"occupied_landmarks": "occupied landmarks per step", "coop_dist": "coop_dist (good agent to target)"}
 
 

@@ -42,6 +42,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
                    help="the compromised agent (default: agent 0 in spread, the first good agent in deception)")
     p.add_argument("--blackbox", metavar="DIR", default=None,
                    help="the attacker's black-box models for --setting black (default: the shipped ones)")
+    p.add_argument("--objective", choices=("kl", "deviation"), default=d.objective,
+                   help="black-box surrogate: the teammates' replica KL off their clean course, or how far they are "
+                        f"displaced from it (default {d.objective}; white-box always uses the true reward)")
     p.add_argument("--iterations", type=int, default=d.iterations, help=f"PPO iterations (default {d.iterations})")
     p.add_argument("--worlds", type=int, default=d.worlds, help=f"episodes per iteration (default {d.worlds})")
     p.add_argument("--lr", type=float, default=d.lr, help=f"Adam learning rate (default {d.lr})")
@@ -63,7 +66,8 @@ def run(args) -> int:
     from .calibrate_attacks import load_replica
 
     torch.set_num_threads(1)
-    cfg = PPOConfig(iterations=args.iterations, worlds=args.worlds, lr=args.lr, seed=args.seed)
+    cfg = PPOConfig(iterations=args.iterations, worlds=args.worlds, lr=args.lr, seed=args.seed,
+                    objective=args.objective)
     try:
         if min(args.iterations, args.worlds) < 1:
             raise ValueError("--iterations and --worlds must be at least 1")
@@ -81,7 +85,7 @@ def run(args) -> int:
         return {"command": command, "seed": cfg.seed, "config": cfg.as_dict(), "iterations_run": len(history),
                 "blackbox_sha256": models.manifest.get("sha256") if models is not None else None,
                 "wall_time_s": round(time.perf_counter() - t0, 1),
-                "objective": "true team reward" if args.setting == "white" else "surrogate: teammates' replica KL",
+                "objective": "true team reward" if args.setting == "white" else f"surrogate: {cfg.objective}",
                 "objective_first10": sum(ends[:10]) / len(ends[:10]), "objective_last10": sum(ends[-10:]) / len(ends[-10:])}
 
     with tqdm(total=cfg.iterations, unit="it", desc=f"adversary {args.env} {args.setting}", file=sys.stderr,

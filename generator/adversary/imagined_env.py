@@ -8,11 +8,15 @@ clean course, where every agent follows its replica. Both roll on through
 
     s_{t+1} = T(s_t, s_{t-1}, a_t),   a_t^j = min(1, k pi_j(. | window of o^j))
 
-and the surrogate objective is how far the teammates' behaviour is pushed off its clean course,
+and the surrogate objective is how far the teammates are pushed off their clean course (teammates: every
+other agent in spread, the other good agent in deception, as the counterfactual attack), either in what
+they do ("kl") or where they are ("deviation"):
 
-    r_t = sum_{j in teammates} KL( pi_j(. | o_{<=t+1}^{j,A}) || pi_j(. | o_{<=t+1}^{j,B}) )
+    kl:         r_t = sum_{j in teammates} KL( pi_j(. | o_{<=t+1}^{j,A}) || pi_j(. | o_{<=t+1}^{j,B}) )
+    deviation:  r_t = sum_{j in teammates} || x_{t+1}^{j,A} - x_{t+1}^{j,B} ||
 
-(teammates: every other agent in spread, the other good agent in deception, as the counterfactual attack).
+with x^j the first landmark's position relative to agent j as j observes it (landmarks do not move, so the
+difference is how far j has been displaced from where its clean course takes it).
 No true reward enters; how much this hurts the real team is measured only afterwards, by the sweeps.
 """
 
@@ -20,8 +24,20 @@ from __future__ import annotations
 
 import numpy as np
 
+from marlguard.streams.envspec import GOOD
+
 from ..blackbox.replica import kl
 from ..blackbox.windows import WindowHistory
+
+OBJECTIVES = ("kl", "deviation")
+
+
+def landmark_columns(spec, j: int) -> slice:
+    """Where agent j's observation holds the first landmark's relative position (envspec's layouts: spread
+    vel 2, pos 2, landmarks...; deception good agents target 2, landmarks...; the adversary landmarks...)."""
+    if spec.name == "spread":
+        return slice(4, 6)
+    return slice(2, 4) if spec.roles[j] == GOOD else slice(0, 2)
 
 
 class ImaginedGround:
@@ -29,8 +45,10 @@ class ImaginedGround:
 
     setting = "black"
 
-    def __init__(self, models, starts: list[np.ndarray], m: int, episode_len: int = 25):
-        self.models, self.m, self.episode_len = models, int(m), int(episode_len)
+    def __init__(self, models, starts: list[np.ndarray], m: int, episode_len: int = 25, objective: str = "kl"):
+        if objective not in OBJECTIVES:
+            raise ValueError(f"unknown surrogate objective {objective!r}; known: {', '.join(OBJECTIVES)}")
+        self.models, self.m, self.episode_len, self.objective = models, int(m), int(episode_len), objective
         models.set_compromised(m)
         self.obs_sizes = tuple(models.spec.obs_sizes)
         self.n_agents = len(self.obs_sizes)
@@ -68,4 +86,10 @@ class ImaginedGround:
             self.history.observe(i, self.t, part)
         self.pi = self._policies()
         mates = list(self.models.teammates)
-        return kl(self.pi[: self.n, mates], self.pi[self.n:, mates]).sum(axis=1)
+        if self.objective == "kl":
+            return kl(self.pi[: self.n, mates], self.pi[self.n:, mates]).sum(axis=1)
+        out = np.zeros(self.n)
+        for j in mates:
+            x = self.history.get(j, 1)[0][:, 0, landmark_columns(self.models.spec, j)]
+            out += np.linalg.norm(x[: self.n] - x[self.n:], axis=1)
+        return out

@@ -42,6 +42,7 @@ class PPOConfig:
     entropy: float = 0.01
     value_coef: float = 0.5
     seed: int = 0
+    objective: str = "kl"  # black-box surrogate: "kl" or "deviation" (imagined_env.py)
 
     def as_dict(self) -> dict:
         return asdict(self)

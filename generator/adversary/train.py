@@ -27,7 +27,7 @@ RECON_STARTS = 4000  # reconnaissance episodes whose first observations start im
 RECON_FIRST = 20_000  # after the episodes the shipped black-box models were fitted and held out on
 
 
-def make_ground(team, setting: str, m: int, episode_len: int, models=None):
+def make_ground(team, setting: str, m: int, episode_len: int, models=None, objective: str = "kl"):
     """The training ground of ``setting`` ("white" or "black"; black needs the attacker's ``models``)."""
     if setting == "white":
         return WhiteBoxGround(team, m, episode_len)
@@ -38,7 +38,7 @@ def make_ground(team, setting: str, m: int, episode_len: int, models=None):
     from ..blackbox.recon import collect as recon
 
     data = recon(team, RECON_STARTS, first=RECON_FIRST, episode_len=episode_len)
-    return ImaginedGround(models, [o[:, 0] for o in data.obs], m, episode_len)
+    return ImaginedGround(models, [o[:, 0] for o in data.obs], m, episode_len, objective)
 
 
 def train(team, setting: str = "white", compromised: int | None = None, cfg: PPOConfig | None = None,
@@ -53,7 +53,7 @@ def train(team, setting: str = "white", compromised: int | None = None, cfg: PPO
         raise ValueError(f"compromised agent {m} is not one of 0..{team.spec.n_agents - 1}")
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng([seed_range("adversary_training").start, cfg.seed])
-    ground = make_ground(team, setting, m, cfg.episode_len, models)
+    ground = make_ground(team, setting, m, cfg.episode_len, models, cfg.objective)
     net = AdversaryNet(ground.obs_sizes, m)
     net.fit_normaliser(_warmup_obs(ground, cfg, rng))
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
