@@ -108,7 +108,7 @@ def test_shipped_white_policy_beats_its_starting_rule(env):
 def test_imagined_surrogate_is_zero_exactly_when_nothing_is_overridden(spread, objective):
     """Branch A and the clean branch B are the same imagination until the attack fires: a surrogate reward
     that is not exactly 0 without overrides would reward model noise; with overrides it must move."""
-    from marlguard.generator.adversary.train import make_ground
+    from marlguard.generator.adversary.training import make_ground
     from marlguard.generator.blackbox import load_shipped_blackbox
 
     models = load_shipped_blackbox("spread", spread.team_id)

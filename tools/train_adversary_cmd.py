@@ -18,9 +18,9 @@ training curve, team id, sha256).
   white  the true world and the true team reward (the adversary minimises the team return);
   black  episodes imagined in the attacker's learned models (--blackbox, default the shipped ones), started
          from reconnaissance observations; the objective is a surrogate (the teammates' replica KL off their
-         clean course), no true reward is used.
+         clean course, or with --objective deviation how far they are displaced from it), no true reward.
 
-Each training episode draws its attack rate from U[--min-rate, 1] and fires per step with that
+Each training episode draws its attack rate from U[0.1, 1] and fires per step with that
 probability, as the `adversarial` attack does at run time, so one policy serves every rate. Afterwards the
 real damage is measured (the team's true return on held-out `adversary_training` seeds, at rates 0.25, 0.5,
 1, beside the least-preferred randomly-timed attack on the same episodes) and kept in the manifest: for the

@@ -3,8 +3,9 @@
 White-box: PPO on the true world with the true reward (``WhiteBoxGround``). Black-box: PPO on episodes
 imagined in the attacker's learned models with the surrogate objective (``ImaginedGround``); its starts are
 first observations of reconnaissance episodes, and nothing but observations and actions is used.
-Episode initial states come from the ``adversary_training`` seed range (white-box) or reconnaissance
-episodes after the ones the black-box models were fitted on, so no evaluation seed is ever seen.
+White-box initial states are drawn by a generator seeded with the ``adversary_training`` range's start and
+the config seed (never an evaluation or sweep seed); black-box starts are first observations of
+reconnaissance episodes after the ones the shipped black-box models were fitted and held out on.
 """
 
 from __future__ import annotations
@@ -18,10 +19,10 @@ import torch
 from marlguard.streams.seeds import seed_range
 
 from ..attacks.base import default_compromised
-from .imagined_env import ImaginedGround
+from .imagined_ground import ImaginedGround
 from .policy import AdversaryNet
 from .ppo import PPOConfig, collect, update
-from .white_env import WhiteBoxGround
+from .white_ground import WhiteBoxGround
 
 RECON_STARTS = 4000  # reconnaissance episodes whose first observations start imagined episodes
 RECON_FIRST = 20_000  # after the episodes the shipped black-box models were fitted and held out on
