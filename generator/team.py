@@ -41,6 +41,14 @@ def sha256_file(path: str | Path) -> str:
     return h.hexdigest()
 
 
+def check_sha256(path: Path, expected, error: type[ValueError]) -> str:
+    """The file's sha256, or ``error`` in one line when it is not the ``expected`` one of its manifest."""
+    digest = sha256_file(path)
+    if digest != expected:
+        raise error(f"checksum mismatch for {path}: sha256 {digest[:16]}... but the manifest says {str(expected)[:16]}...")
+    return digest
+
+
 class Team:
     """Actors of every agent of ``env``; ``groups`` = [(members, actor)], one actor per parameter group."""
 
@@ -192,10 +200,7 @@ def load_team(path: str | Path, env: str | None = None) -> Team:
         manifest = json.loads(man_path.read_text())
     except (OSError, json.JSONDecodeError) as e:
         raise TeamLoadError(f"unreadable team manifest {man_path}: {e}".replace("\n", " ")) from None
-    digest = sha256_file(pt)
-    if digest != manifest.get("sha256"):
-        raise TeamLoadError(f"checksum mismatch for {pt}: sha256 {digest[:16]}... but the manifest says "
-                            f"{str(manifest.get('sha256'))[:16]}...")
+    digest = check_sha256(pt, manifest.get("sha256"), TeamLoadError)
     if env is not None and manifest.get("env") != env:
         raise TeamLoadError(f"team at {pt.parent} is for env {manifest.get('env')!r}, not {env!r}")
     try:

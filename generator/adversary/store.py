@@ -13,7 +13,7 @@ from pathlib import Path
 
 import torch
 
-from ..team import sha256_file
+from ..team import check_sha256, sha256_file
 from .policy import AdversaryNet
 
 FORMAT = "marlguard-adversary/1"
@@ -74,10 +74,7 @@ def load(path: str | Path, env: str, setting: str, m: int, team_id: str) -> Adve
     if entry.get("team_id") != team_id:
         raise AdversaryLoadError(f"adversarial policy {pt} was trained against team "
                                  f"{str(entry.get('team_id'))[:16]}..., not team {team_id[:16]}...")
-    digest = sha256_file(pt)
-    if digest != entry.get("sha256"):
-        raise AdversaryLoadError(f"checksum mismatch for {pt}: sha256 {digest[:16]}... but the manifest says "
-                                 f"{str(entry.get('sha256'))[:16]}...")
+    check_sha256(pt, entry.get("sha256"), AdversaryLoadError)
     try:
         p = torch.load(pt, map_location="cpu", weights_only=True)
         if (p.get("env"), p.get("setting"), p.get("team_id"), int(p.get("m", -1))) != (env, setting, team_id, m):

@@ -32,6 +32,6 @@ def attack_options(adversary_dir: str | None = None) -> dict[str, dict]:
     return {"adversarial": {"policy_dir": adversary_dir}} if adversary_dir else {}
 
 
-__all__ = ["ATTACKS", "AdversarialPolicy", "Attack", "Counterfactual", "NoAttack", "Planned", "RandomlyTimed", "StepView", "Stealthy",
-           "StrategicallyTimed", "Thresholded", "attack_options", "default_compromised",
+__all__ = ["ATTACKS", "AdversarialPolicy", "Attack", "Counterfactual", "NoAttack", "Planned", "RandomlyTimed",
+           "StepView", "Stealthy", "StrategicallyTimed", "Thresholded", "attack_options", "default_compromised",
            "make_attack"]

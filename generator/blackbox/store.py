@@ -10,7 +10,7 @@ from pathlib import Path
 
 import torch
 
-from ..team import sha256_file, shipped_team_dir
+from ..team import check_sha256, sha256_file, shipped_team_dir
 from .actions import ActionCodec
 from .bc_model import BCNet
 from .replica import BlackBoxModels
@@ -65,10 +65,7 @@ def load(path: str | Path, team_id: str | None = None, compromised: int | None =
     if team_id is not None and man.get("team_id") != team_id:
         raise BlackBoxLoadError(f"black-box models at {d} were made for team {str(man.get('team_id'))[:16]}..., "
                                 f"not team {team_id[:16]}...")
-    digest = sha256_file(pt)
-    if digest != man.get("sha256"):
-        raise BlackBoxLoadError(f"checksum mismatch for {pt}: sha256 {digest[:16]}... but the manifest says "
-                                f"{str(man.get('sha256'))[:16]}...")
+    check_sha256(pt, man.get("sha256"), BlackBoxLoadError)
     try:
         p = torch.load(pt, map_location="cpu", weights_only=True)
         if p.get("team_id") != man.get("team_id") or p.get("env") != man.get("env"):
