@@ -25,6 +25,11 @@ SEED = seed_range("detector_test").start + 500_000  # not the calibration seeds
 
 CASES = [(name, setting, env) for name, cls in sorted(ATTACKS.items()) if name != "none"
          for setting in cls.settings for env in cls.envs]
+# Black-box attacks that roll candidates through the learned models at every step take 17-30 s each here:
+# they run with the slow tests (CI's second step); every other case runs by default.
+MODEL_ROLLERS = ("counterfactual", "stealthy")
+PARAMS = [pytest.param(*c, id="-".join(c), marks=[pytest.mark.slow] if c[1] == "black" and c[0] in MODEL_ROLLERS
+                       else []) for c in CASES]
 
 
 @pytest.fixture(scope="module")
@@ -65,7 +70,7 @@ def run(team, attack, episodes, seed=SEED):
     return cat
 
 
-@pytest.mark.parametrize(("name", "setting", "env"), CASES, ids=["-".join(c) for c in CASES])
+@pytest.mark.parametrize(("name", "setting", "env"), PARAMS)
 def test_attack_conforms(name, setting, env, teams):
     team = teams[env]
     attack = make(name, setting, team, RATE)

@@ -112,6 +112,7 @@ def test_missing_files(tmp_path):
     assert "manifest not found" in _one_line(err)
 
 
+@pytest.mark.slow  # 30 s of MADDPG training
 def test_short_training_beats_random(tmp_path):
     """A ~20 s seeded spread run already plays far better than uniform random actions."""
     from marlguard.generator.train import TrainConfig, train
