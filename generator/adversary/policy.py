@@ -3,7 +3,7 @@
 The override must keep the policy's own action format (DESIGN section 3), so the adversary does not emit
 a free action: it ranks the primitives, and the override gives the executed vector's largest value to
 its first choice, the second largest to its second, ... (``override.rerank``). The ranking is a
-Plackett-Luce distribution over the 5! orders with scores s = f_theta(x):
+Plackett-Luce distribution over the 5! orders with scores s(x) (below):
 
     P(sigma | x) = prod_{k=1..5} exp(s_sigma(k)) / sum_{l >= k} exp(s_sigma(l))
 
