@@ -13,10 +13,10 @@ import pytest
 import torch
 
 from marlguard.generator.adversary import AdversaryLoadError, AdversaryNet, PPOConfig, load, save, train
-from marlguard.generator.adversary.policy import plackett_luce_logp, preference_of
+from marlguard.generator.adversary.policy import plackett_luce_logp
 from marlguard.generator.attack_effect import effects
 from marlguard.generator.attacks import make_attack
-from marlguard.generator.attacks.override import least_preferred, rerank
+from marlguard.generator.attacks.override import by_order, least_preferred
 from marlguard.generator.team import load_shipped
 from marlguard.streams.seeds import seed_range
 
@@ -45,7 +45,7 @@ def test_untrained_policy_is_the_least_preferred_rule(spread):
     executed = pi.astype(np.float32)
     obs = rng.normal(size=(64, spread.spec.obs_sizes[0])).astype(np.float32)
     x = net.actor_input(obs, pi, np.zeros(64), np.full(64, 0.5))
-    np.testing.assert_array_equal(rerank(executed, preference_of(net.mode(x))), least_preferred(executed, pi))
+    np.testing.assert_array_equal(by_order(executed, net.mode(x)), least_preferred(executed, pi))
 
 
 @pytest.mark.parametrize(("setting", "objective"), [("white", "kl"), ("black", "kl"), ("black", "deviation")])

@@ -6,7 +6,7 @@ Names are imported on first use, so reading ``PPOConfig``'s defaults (the comman
 
 from importlib import import_module
 
-_HOME = {"AdversaryNet": "policy", "preference_of": "policy", "PPOConfig": "config", "AdversaryLoadError": "store",
+_HOME = {"AdversaryNet": "policy", "PPOConfig": "config", "AdversaryLoadError": "store",
          "load": "store", "save": "store", "shipped_dir": "store", "train": "training"}
 
 

@@ -2,7 +2,7 @@
 
 The override must keep the policy's own action format (DESIGN section 3), so the adversary does not emit
 a free action: it ranks the primitives, and the override gives the executed vector's largest value to
-its first choice, the second largest to its second, ... (``override.rerank``). The ranking is a
+its first choice, the second largest to its second, ... (``override.by_order``). The ranking is a
 Plackett-Luce distribution over the 5! orders with scores s(x) (below):
 
     P(sigma | x) = prod_{k=1..5} exp(s_sigma(k)) / sum_{l >= k} exp(s_sigma(l))
@@ -95,13 +95,6 @@ class AdversaryNet(nn.Module):
     def mode(self, x: torch.Tensor) -> np.ndarray:
         """The most likely order (M, 5): the primitives by descending score."""
         return torch.argsort(self.scores(x), dim=-1, descending=True, stable=True).numpy()
-
-
-def preference_of(order: np.ndarray) -> np.ndarray:
-    """A preference vector (M, 5) for ``override.rerank`` from orders (most preferred first)."""
-    pref = np.empty(order.shape, np.float32)
-    np.put_along_axis(pref, order, np.arange(5, 0, -1, dtype=np.float32)[None].repeat(len(order), 0), axis=-1)
-    return pref
 
 
 def _col(v) -> torch.Tensor:

@@ -21,9 +21,9 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from ..attacks.override import rerank
+from ..attacks.override import by_order
 from .config import PPOConfig
-from .policy import AdversaryNet, plackett_luce_logp, preference_of
+from .policy import AdversaryNet, plackett_luce_logp
 
 
 @dataclass
@@ -50,7 +50,7 @@ def collect(ground, net: AdversaryNet, cfg: PPOConfig, rng: np.random.Generator)
         x = net.actor_input(obs[m], pi_m, t_frac, rate)
         order, logp = net.sample(x, rng)
         fire = rng.random(n) < rate
-        rewards.append(ground.step(rerank(executed_m, preference_of(order)), fire))
+        rewards.append(ground.step(by_order(executed_m, order), fire))
         xs.append(x)
         zs.append(net.critic_input(np.concatenate(obs, axis=1), t_frac, rate))
         orders.append(order)

@@ -5,14 +5,14 @@ from __future__ import annotations
 import numpy as np
 
 from .base import Attack, StepView
-from .override import rerank
+from .override import by_order
 
 
 class AdversarialPolicy(Attack):
     """Overrides agent m at each step with probability p = the requested rate, with the adversarial policy's
     ranking of the primitives:
 
-        fire_t ~ Bernoulli(p),   override_t = rerank(a_t^m, sigma_t),
+        fire_t ~ Bernoulli(p),   override_t = by_order(a_t^m, sigma_t),
         sigma_t = argsort( -4 w pi_m(.|o_t^m) + f_theta(o_t^m, t/T, p, pi_m) )   (descending)
 
     (``marlguard.generator.adversary.policy``): the executed vector's largest value goes to the policy's
@@ -67,6 +67,4 @@ class AdversarialPolicy(Attack):
         net = self.policy(getattr(view.team, "team_id", ""))
         x = net.actor_input(view.obs[m], self.pi(view), np.full(b, view.t / self.episode_len_, np.float32),
                             np.full(b, self.rate, np.float32))
-        from marlguard.generator.adversary import preference_of
-
-        return fire, rerank(view.executed[:, m], preference_of(net.mode(x)))
+        return fire, by_order(view.executed[:, m], net.mode(x))

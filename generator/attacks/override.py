@@ -14,17 +14,18 @@ import numpy as np
 
 def least_preferred(executed: np.ndarray, probs: np.ndarray) -> np.ndarray:
     """Reverse-rank overrides: ``executed`` (B, 5) float32 re-assigned against ``probs`` (B, 5)."""
-    order = np.argsort(probs, axis=-1, kind="stable")  # ascending preference
-    values = -np.sort(-executed, axis=-1)  # the executed values, largest first
-    out = np.empty_like(executed)
-    np.put_along_axis(out, order, values, axis=-1)  # least preferred gets the largest value
-    return out
+    return by_order(executed, np.argsort(probs, axis=-1, kind="stable"))  # least preferred first
 
 
 def rerank(executed: np.ndarray, preference: np.ndarray) -> np.ndarray:
     """The executed values re-assigned by ``preference`` (B, 5): the most preferred primitive gets the largest
     executed component, the next one the second largest, ... (``least_preferred`` = rerank by -pi)."""
-    order = np.argsort(-preference, axis=-1, kind="stable")  # most preferred first
+    return by_order(executed, np.argsort(-preference, axis=-1, kind="stable"))
+
+
+def by_order(executed: np.ndarray, order: np.ndarray) -> np.ndarray:
+    """The executed values re-assigned by ``order`` (B, 5), the primitives most preferred first: order[:, 0]
+    gets the largest executed component, order[:, 1] the second largest, ..."""
     values = -np.sort(-executed, axis=-1)
     out = np.empty_like(executed)
     np.put_along_axis(out, order, values, axis=-1)
