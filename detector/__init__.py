@@ -3,7 +3,15 @@
 Importing it registers every model family in ``base.REGISTRY``.
 """
 
-from . import action_only, ensemble, models_nets, models_sklearn, online_linear, online_river, predictive  # noqa: F401  (registration)
-from .base import REGISTRY, Detector, ModelLoadError, load_model
+from marlguard.detector.models import (  # noqa: F401  (registration)
+    action_only,
+    ensemble,
+    nets,
+    online_linear,
+    online_river,
+    predictive,
+    sklearn_models,
+)
+from marlguard.detector.models.base import REGISTRY, Detector, ModelLoadError, load_model
 
 __all__ = ["REGISTRY", "Detector", "ModelLoadError", "load_model"]

@@ -10,10 +10,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from marlguard.streams.dataset import Dataset
+from marlguard.detector.features import DEFAULT_WINDOW, dataset_windows, step_features
+from marlguard.streams.datasets.dataset import Dataset
 from marlguard.streams.envspec import EnvSpec
-
-from .features import DEFAULT_WINDOW, dataset_windows, step_features
 
 
 @dataclass

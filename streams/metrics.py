@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .envspec import EnvSpec, env_spec
+from marlguard.streams.envspec import EnvSpec, env_spec
 
 OCCUPIED_RADIUS = 0.1
 """A landmark is occupied when its nearest agent is within this distance."""

@@ -10,8 +10,16 @@ import random
 import struct
 import zlib
 
-from marlguard.streams.codec import CRC, HEADER, KIND_STEP, MAGIC, MAX_RECORD_SIZE, SCHEMA_VERSION, encode
-from marlguard.streams.codec_step import LAYOUT_OF
+from marlguard.streams.codec.frame import (
+    CRC,
+    HEADER,
+    KIND_STEP,
+    MAGIC,
+    MAX_RECORD_SIZE,
+    SCHEMA_VERSION,
+    encode,
+)
+from marlguard.streams.codec.step import LAYOUT_OF
 
 
 def frame(body: bytes, version: int = SCHEMA_VERSION, kind: int = KIND_STEP) -> bytes:

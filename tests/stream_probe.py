@@ -11,8 +11,8 @@ import sys
 import time
 
 from marlguard.streams.records import Begin, End, Step, Truth
-from marlguard.streams.session import SessionSettings, session
-from marlguard.streams.subscribe import RecordSubscriber
+from marlguard.streams.transport.session import SessionSettings, session
+from marlguard.streams.transport.subscribe import RecordSubscriber
 
 
 def main() -> int:

@@ -14,10 +14,10 @@ import torch
 
 from marlguard.generator.adversary import AdversaryLoadError, AdversaryNet, PPOConfig, load, save, train
 from marlguard.generator.adversary.policy import plackett_luce_logp
-from marlguard.generator.attack_effect import effects
 from marlguard.generator.attacks import make_attack
 from marlguard.generator.attacks.override import by_order, least_preferred
-from marlguard.generator.team import load_shipped
+from marlguard.generator.maddpg.team import load_shipped
+from marlguard.generator.rollout.effect import effects
 from marlguard.streams.seeds import seed_range
 
 TINY = PPOConfig(iterations=2, worlds=16, minibatch=64)

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from marlguard.generator.attacks import ATTACKS, make_attack
-from marlguard.generator.rollout import RolloutConfig, rollout
-from marlguard.generator.team import load_shipped
+from marlguard.generator.maddpg.team import load_shipped
+from marlguard.generator.rollout.loop import RolloutConfig, rollout
 from marlguard.streams.seeds import seed_range
 
 RATE = 0.25  # within every attack's reach (the stealthy one included), far from both trivial ends

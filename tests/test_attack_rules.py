@@ -13,9 +13,9 @@ from marlguard.generator.attacks import make_attack
 from marlguard.generator.attacks.calibration import TABLE_DIR, load_table, read_table
 from marlguard.generator.attacks.override import top_swaps
 from marlguard.generator.attacks.world_kl import simulate_kl, teammates
-from marlguard.generator.backends import TwinBatch
-from marlguard.generator.rollout import RolloutConfig, rollout
-from marlguard.generator.team import load_shipped
+from marlguard.generator.envs.backends import TwinBatch
+from marlguard.generator.maddpg.team import load_shipped
+from marlguard.generator.rollout.loop import RolloutConfig, rollout
 from tests.conftest import marlguard
 
 

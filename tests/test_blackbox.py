@@ -13,7 +13,7 @@ from marlguard.generator.blackbox import ActionCodec, BlackBoxLoadError, FitConf
 from marlguard.generator.blackbox.bc_model import fit_scale
 from marlguard.generator.blackbox.fit import transition_pairs
 from marlguard.generator.blackbox.windows import episode_windows
-from marlguard.generator.team import load_shipped
+from marlguard.generator.maddpg.team import load_shipped
 from tests.conftest import marlguard
 
 ENVS = ["spread", "deception"]

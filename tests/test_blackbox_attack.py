@@ -13,9 +13,9 @@ from marlguard.generator.attacks.override import least_preferred
 from marlguard.generator.blackbox import collect, load_shipped_blackbox
 from marlguard.generator.blackbox.evaluate import policy_figures
 from marlguard.generator.blackbox.replica import kl
-from marlguard.generator.rollout import RolloutConfig, rollout
-from marlguard.generator.team import load_shipped
-from marlguard.streams.dataset import read_dataset
+from marlguard.generator.maddpg.team import load_shipped
+from marlguard.generator.rollout.loop import RolloutConfig, rollout
+from marlguard.streams.datasets.dataset import read_dataset
 from tests.conftest import marlguard
 
 ENVS = ["spread", "deception"]
@@ -90,8 +90,8 @@ def test_black_box_random_attack_runs_end_to_end_from_the_command(shipped, tmp_p
 def test_an_override_reaches_the_teammates_only_from_the_second_step_on(shipped):
     """Why counterfactual_kl looks two steps ahead by default: in the true world agent m's action at t
     leaves every teammate's policy at t+1 unchanged (outside collisions), and changes it at t+2."""
-    from marlguard.generator.backends import TwinBatch
     from marlguard.generator.blackbox.cf_check import swap_candidates, white_kl
+    from marlguard.generator.envs.backends import TwinBatch
 
     team, models = shipped
     world = TwinBatch(team.env, np.arange(32) + 5_100_000, 25)

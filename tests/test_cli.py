@@ -42,6 +42,6 @@ def test_tap_to_an_unwritable_place(router, tmp_path):
 
 def test_fit_help_names_every_registered_model():
     from marlguard.detector import REGISTRY
-    from marlguard.tools.fit_cmd import MODELS
+    from marlguard.tools.commands.fit import MODELS
 
     assert sorted(m.strip() for m in MODELS.split(",")) == sorted(REGISTRY)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 
-from marlguard.streams.codec import HEADER, MAX_RECORD_SIZE, decode, encode
+from marlguard.streams.codec.frame import HEADER, MAX_RECORD_SIZE, decode, encode
 from marlguard.streams.errors import CodecError
 from marlguard.streams.records import Step, Verdict
 from tests.strategies import any_record, step_records

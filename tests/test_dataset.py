@@ -10,10 +10,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from marlguard.streams.dataset import DatasetWriter, read_dataset
-from marlguard.streams.dataset_schema import EpisodeInfo
+from marlguard.streams.datasets.dataset import DatasetWriter, read_dataset
+from marlguard.streams.datasets.schema import EpisodeInfo
 from marlguard.streams.errors import DatasetError
-from marlguard.tools.synthetic import synthetic_episode
+from marlguard.tools.commands.synth import synthetic_episode
 from tests.strategies import step_records, truth_records
 
 

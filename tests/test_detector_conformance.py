@@ -11,7 +11,7 @@ import pytest
 
 from marlguard.detector import REGISTRY, ModelLoadError, load_model
 from marlguard.detector.windows import windows_of
-from marlguard.streams.dataset import read_dataset
+from marlguard.streams.datasets.dataset import read_dataset
 from marlguard.streams.seeds import seed_range
 from tests.conftest import marlguard
 

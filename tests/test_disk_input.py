@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import torch
 
-from marlguard.detector.shipped import shipped_model_set_dir
+from marlguard.detector.modelsets.shipped import shipped_model_set_dir
 from tests.conftest import marlguard
 
 
@@ -180,7 +180,7 @@ def test_detect_refuses_a_bad_model_set_before_it_connects(tmp_path, how):
 
 # -- teams --------------------------------------------------------------------------------------------------
 def _copy_team(tmp_path: Path) -> Path:
-    from marlguard.generator.team import shipped_team_dir
+    from marlguard.generator.maddpg.team import shipped_team_dir
 
     folder = tmp_path / "team"
     shutil.copytree(shipped_team_dir("spread"), folder)

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from marlguard.detector.evaluation import detection_metrics
+from marlguard.detector.offline.evaluation import detection_metrics
 
 
 def test_precision_recall_delay_and_false_alarms():

@@ -6,10 +6,10 @@ import signal
 import subprocess
 import time
 
-from marlguard.streams import keys
 from marlguard.streams.records import Diagnostic, End, Verdict
-from marlguard.streams.session import SessionSettings, session
-from marlguard.streams.subscribe import RecordSubscriber
+from marlguard.streams.transport import keys
+from marlguard.streams.transport.session import SessionSettings, session
+from marlguard.streams.transport.subscribe import RecordSubscriber
 from tests.conftest import marlguard, stop
 from tests.test_live import start_detector
 

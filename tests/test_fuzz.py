@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from marlguard.streams.codec import MAGIC, decode, encode
+from marlguard.streams.codec.frame import MAGIC, decode, encode
 from marlguard.streams.errors import CodecError
 from tests.strategies import any_record
 

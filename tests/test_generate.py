@@ -9,10 +9,10 @@ import pytest
 
 from marlguard.generator.attacks import make_attack
 from marlguard.generator.attacks.override import least_preferred
-from marlguard.generator.rollout import RolloutConfig, rollout
-from marlguard.generator.team import load_shipped
+from marlguard.generator.maddpg.team import load_shipped
+from marlguard.generator.rollout.loop import RolloutConfig, rollout
 from marlguard.streams import metrics
-from marlguard.streams.dataset import read_dataset
+from marlguard.streams.datasets.dataset import read_dataset
 from marlguard.streams.seeds import seed_range
 from tests.conftest import marlguard
 
@@ -113,7 +113,7 @@ def test_generate_to_parquet_is_reproducible_and_recomputable(tmp_path, team):
 
 
 def test_an_unknown_or_mismatched_team_is_a_one_line_error(tmp_path):
-    from marlguard.generator.team import shipped_team_dir
+    from marlguard.generator.maddpg.team import shipped_team_dir
 
     res = subprocess.run(marlguard("generate", "--env", "spread", "--team", str(shipped_team_dir("deception")),
                                    "--episodes", "1", "--out", str(tmp_path / "x.parquet")),

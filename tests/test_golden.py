@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from marlguard.streams.codec import decode, encode
+from marlguard.streams.codec.frame import decode, encode
 from tests.golden.records import build
 
 VECTORS = json.loads((Path(__file__).parent / "golden" / "vectors.json").read_text())

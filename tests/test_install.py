@@ -25,7 +25,7 @@ def test_wheel_layout_and_import(tmp_path):
     names = zipfile.ZipFile(wheel).namelist()
     tops = {n.split("/")[0] for n in names}
     assert {t for t in tops if not t.endswith(".dist-info")} == {"marlguard"}
-    for module in ("streams/codec.py", "streams/SCHEMA.md", "generator/__init__.py", "detector/__init__.py",
+    for module in ("streams/codec/frame.py", "streams/SCHEMA.md", "generator/__init__.py", "detector/__init__.py",
                    "tools/cli.py", "generator/teams/spread/team.pt", "generator/teams/deception/manifest.json",
                    "detector/model_sets/spread/manifest.json", "detector/model_sets/deception/ensemble/binary/weights.pt",
                    "generator/blackbox/replica.py", "generator/blackbox_models/spread/models.pt",
@@ -34,7 +34,7 @@ def test_wheel_layout_and_import(tmp_path):
     site = tmp_path / "site"
     zipfile.ZipFile(wheel).extractall(site)
     env = {**os.environ, "PYTHONPATH": str(site)}
-    code = "import marlguard.streams.codec as c, marlguard.tools.cli; print(c.__file__)"
+    code = "import marlguard.streams.codec.frame as c, marlguard.tools.cli; print(c.__file__)"
     out = subprocess.run([sys.executable, "-c", code], env=env, cwd=tmp_path, capture_output=True, text=True,
                          check=True).stdout
     assert Path(out.strip()).is_relative_to(site)

@@ -7,7 +7,7 @@ import zenoh
 from hypothesis import given
 from hypothesis import strategies as st
 
-from marlguard.streams import keys
+from marlguard.streams.transport import keys
 
 
 @given(st.sampled_from(["spread", "deception"]), st.integers(0, 999), st.from_regex(r"[A-Za-z0-9_.-]{1,64}", fullmatch=True),

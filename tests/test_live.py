@@ -9,11 +9,11 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from marlguard.detector.inspect_rrd import read_recording
-from marlguard.streams import keys
+from marlguard.detector.recording.inspect import read_recording
 from marlguard.streams.records import Verdict
-from marlguard.streams.session import SessionSettings, session
-from marlguard.streams.subscribe import RecordSubscriber
+from marlguard.streams.transport import keys
+from marlguard.streams.transport.session import SessionSettings, session
+from marlguard.streams.transport.subscribe import RecordSubscriber
 from tests.conftest import marlguard, stop
 
 
@@ -99,7 +99,7 @@ def test_two_workers_give_exactly_one_verdict_per_step(router, verdict_sub, tmp_
 
 
 def _shipped():
-    from marlguard.detector.shipped import shipped_model_set_dir
+    from marlguard.detector.modelsets.shipped import shipped_model_set_dir
 
     return shipped_model_set_dir("spread")
 

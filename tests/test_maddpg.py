@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 import torch
 
-from marlguard.generator.maddpg_gumbel import gumbel_softmax, gumbel_softmax_np, softmax_np
-from marlguard.generator.maddpg_learner import LearnerConfig, Maddpg, agent_groups
-from marlguard.generator.maddpg_replay import ReplayBuffer
-from marlguard.generator.maddpg_symmetry import ACT_PERMS, MATS, Symmetry
-from marlguard.generator.train import _add_n_step
-from marlguard.generator.twin import Twin
+from marlguard.generator.envs.twin import Twin
+from marlguard.generator.maddpg.gumbel import gumbel_softmax, gumbel_softmax_np, softmax_np
+from marlguard.generator.maddpg.learner import LearnerConfig, Maddpg, agent_groups
+from marlguard.generator.maddpg.replay import ReplayBuffer
+from marlguard.generator.maddpg.symmetry import ACT_PERMS, MATS, Symmetry
+from marlguard.generator.maddpg.train import _add_n_step
 from marlguard.streams.envspec import env_spec
 
 

@@ -8,12 +8,12 @@ import zlib
 import numpy as np
 import pytest
 
-from marlguard.streams.codec import decode, encode
-from marlguard.streams.codec_verdicts import encode_verdict_frames
+from marlguard.streams.codec.frame import decode, encode
+from marlguard.streams.codec.message import MAX_MESSAGE_SIZE, decode_message, encode_messages, iter_message
+from marlguard.streams.codec.verdicts import encode_verdict_frames
 from marlguard.streams.errors import CodecError
-from marlguard.streams.message import MAX_MESSAGE_SIZE, decode_message, encode_messages, iter_message
 from marlguard.streams.records import Verdict
-from marlguard.tools.synthetic import synthetic_episode
+from marlguard.tools.commands.synth import synthetic_episode
 
 
 def _steps(env: str, episodes: int = 12) -> list:

@@ -13,11 +13,11 @@ from pathlib import Path
 
 import pytest
 
-from marlguard.streams import keys
-from marlguard.streams.acl import marlguard_acl
 from marlguard.streams.errors import ConfigError
-from marlguard.streams.session import SessionSettings, TlsSettings, open_session, session
-from marlguard.streams.subscribe import RecordSubscriber
+from marlguard.streams.transport import keys
+from marlguard.streams.transport.acl import marlguard_acl
+from marlguard.streams.transport.session import SessionSettings, TlsSettings, open_session, session
+from marlguard.streams.transport.subscribe import RecordSubscriber
 from tests.conftest import REPO, free_port, marlguard, start_router, stop
 
 EXAMPLE = REPO / "tools" / "examples" / "secure-router.json5"
@@ -156,7 +156,7 @@ def test_flags_alone_configure_tls_users_and_the_acl(tmp_path):
 
 @pytest.mark.parametrize("roles", ["generator=", "admin=x", "generator=a;detector"])
 def test_malformed_roles_are_named(roles):
-    from marlguard.streams.acl import parse_roles
+    from marlguard.streams.transport.acl import parse_roles
 
     with pytest.raises(ConfigError, match="--acl"):
         parse_roles(roles)

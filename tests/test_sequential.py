@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from marlguard.detector.sequential import Cusum, cusum_paths, sequential_metrics
+from marlguard.detector.models.sequential import Cusum, cusum_paths, sequential_metrics
 
 
 def test_cusum_recursion_on_a_hand_case():

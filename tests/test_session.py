@@ -7,7 +7,7 @@ import json
 import pytest
 
 from marlguard.streams.errors import ConfigError
-from marlguard.streams.session import (
+from marlguard.streams.transport.session import (
     SessionSettings,
     TlsSettings,
     build_config,

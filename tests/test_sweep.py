@@ -8,7 +8,7 @@ import json
 import matplotlib.image
 
 from marlguard.tools.cli import main
-from marlguard.tools.sweep_cmd import read_csv
+from marlguard.tools.commands.sweep import read_csv
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -55,7 +55,7 @@ def test_quick_sweep_rows_plots_and_rate_zero_is_clean(tmp_path, capsys):
 def test_sweep_of_a_given_team_lists_untrained_adversary_cells(tmp_path):
     """--team plays a team from a folder (here the shipped one's); with an --adversary folder that holds no
     policy, the adversarial cells are refused as "not trained", saying how to train one."""
-    from marlguard.generator.team import shipped_team_dir
+    from marlguard.generator.maddpg.team import shipped_team_dir
 
     empty = tmp_path / "no-policies"
     empty.mkdir()

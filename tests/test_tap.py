@@ -8,12 +8,12 @@ import time
 import pytest
 import zenoh
 
-from marlguard.streams import keys
-from marlguard.streams.codec import decode, encode
-from marlguard.streams.dataset import read_dataset
+from marlguard.streams.codec.frame import decode, encode
+from marlguard.streams.datasets.dataset import read_dataset
 from marlguard.streams.records import Diagnostic
-from marlguard.streams.session import SessionSettings, session
-from marlguard.tools.synthetic import synthetic_episode
+from marlguard.streams.transport import keys
+from marlguard.streams.transport.session import SessionSettings, session
+from marlguard.tools.commands.synth import synthetic_episode
 from tests.conftest import marlguard, stop
 
 
@@ -79,7 +79,7 @@ def test_malformed_payloads_are_counted_reported_and_never_written(router, tmp_p
 
 
 def test_ctrl_c_writes_what_arrived_and_lists_unfinished_episodes(router, tmp_path):
-    from marlguard.streams.publish import RecordPublisher
+    from marlguard.streams.transport.publish import RecordPublisher
 
     out = tmp_path / "partial.parquet"
     tap = start_tap(router, out)

@@ -9,8 +9,14 @@ import numpy as np
 import pytest
 import torch
 
-from marlguard.generator import evaluate as ev
-from marlguard.generator.team import TeamLoadError, load_shipped, load_team, sha256_file, shipped_team_dir
+from marlguard.generator.maddpg.team import (
+    TeamLoadError,
+    load_shipped,
+    load_team,
+    sha256_file,
+    shipped_team_dir,
+)
+from marlguard.generator.rollout import evaluate as ev
 from marlguard.streams.envspec import env_spec
 
 ENVS = ("spread", "deception")
@@ -115,7 +121,7 @@ def test_missing_files(tmp_path):
 @pytest.mark.slow  # 30 s of MADDPG training
 def test_short_training_beats_random(tmp_path):
     """A ~20 s seeded spread run already plays far better than uniform random actions."""
-    from marlguard.generator.train import TrainConfig, train
+    from marlguard.generator.maddpg.train import TrainConfig, train
 
     cfg = TrainConfig(env="spread", episodes=3072, seed=3, warmup_episodes=512, eval_every=1536,
                       eval_episodes=200, final_eval_episodes=200)

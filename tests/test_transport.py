@@ -8,7 +8,7 @@ import subprocess
 import sys
 import time
 
-from marlguard.streams import keys
+from marlguard.streams.transport import keys
 from tests.conftest import free_port, marlguard, start_router, stop
 
 
@@ -37,10 +37,10 @@ def test_fifty_episodes_arrive_whole_in_order_and_every_process_exits(tmp_path):
 
 def test_publisher_waits_for_a_subscriber_then_loses_nothing_at_close(router):
     """The tail is the fragile part: the last records go out just before the publisher closes."""
-    from marlguard.streams.publish import RecordPublisher
-    from marlguard.streams.session import SessionSettings, session
-    from marlguard.streams.subscribe import RecordSubscriber
-    from marlguard.tools.synthetic import publish_episodes
+    from marlguard.streams.transport.publish import RecordPublisher
+    from marlguard.streams.transport.session import SessionSettings, session
+    from marlguard.streams.transport.subscribe import RecordSubscriber
+    from marlguard.tools.commands.synth import publish_episodes
 
     settings = SessionSettings(connect=[router])
     with session(settings) as s_sub, RecordSubscriber(s_sub, [keys.env_keyexpr("deception")], "t", "t") as sub:
@@ -56,8 +56,8 @@ def test_publisher_waits_for_a_subscriber_then_loses_nothing_at_close(router):
 
 
 def test_generator_can_wait_until_detectors_cover_every_shard(router):
-    from marlguard.streams import alive
-    from marlguard.streams.session import SessionSettings, session
+    from marlguard.streams.transport import alive
+    from marlguard.streams.transport.session import SessionSettings, session
 
     settings = SessionSettings(connect=[router])
     with session(settings) as gen, session(settings) as det:
@@ -77,11 +77,11 @@ def test_generator_can_wait_until_detectors_cover_every_shard(router):
 
 
 def test_send_time_travels_in_the_attachment_not_the_payload(router):
-    from marlguard.streams.codec import encode
-    from marlguard.streams.publish import RecordPublisher
-    from marlguard.streams.session import SessionSettings, session
-    from marlguard.streams.subscribe import RecordSubscriber
-    from marlguard.tools.synthetic import synthetic_episode
+    from marlguard.streams.codec.frame import encode
+    from marlguard.streams.transport.publish import RecordPublisher
+    from marlguard.streams.transport.session import SessionSettings, session
+    from marlguard.streams.transport.subscribe import RecordSubscriber
+    from marlguard.tools.commands.synth import synthetic_episode
 
     begin, _, _ = synthetic_episode("spread", "lat", 0, 0)
     settings = SessionSettings(connect=[router])
@@ -105,10 +105,10 @@ def test_sigterm_stops_a_publisher_cleanly(router):
 
 
 def test_a_slow_consumer_holds_the_publisher_back_without_losing_anything(router):
-    from marlguard.streams.publish import RecordPublisher
-    from marlguard.streams.session import SessionSettings, session
-    from marlguard.streams.subscribe import RecordSubscriber
-    from marlguard.tools.synthetic import publish_episodes
+    from marlguard.streams.transport.publish import RecordPublisher
+    from marlguard.streams.transport.session import SessionSettings, session
+    from marlguard.streams.transport.subscribe import RecordSubscriber
+    from marlguard.tools.commands.synth import publish_episodes
 
     settings = SessionSettings(connect=[router])
     with (session(settings) as s_sub, RecordSubscriber(s_sub, [keys.env_keyexpr()], "t", "t", max_pending=50) as sub,

@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from marlguard.generator.mpe_adapter import MpeEnv, executed_actions, mpe2_initial_state
-from marlguard.generator.twin import Twin
+from marlguard.generator.envs.mpe import MpeEnv, executed_actions, mpe2_initial_state
+from marlguard.generator.envs.twin import Twin
 from marlguard.streams.envspec import env_spec
 
 TOL = 1e-9

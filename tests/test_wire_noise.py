@@ -7,13 +7,13 @@ import random
 import time
 from collections import Counter
 
-from marlguard.streams import alive, keys
-from marlguard.streams.codec import encode
-from marlguard.streams.publish import RecordPublisher
+from marlguard.streams.codec.frame import encode
 from marlguard.streams.records import Diagnostic
-from marlguard.streams.session import SessionSettings, session
-from marlguard.streams.subscribe import RecordSubscriber
-from marlguard.tools.synthetic import synthetic_episode
+from marlguard.streams.transport import alive, keys
+from marlguard.streams.transport.publish import RecordPublisher
+from marlguard.streams.transport.session import SessionSettings, session
+from marlguard.streams.transport.subscribe import RecordSubscriber
+from marlguard.tools.commands.synth import synthetic_episode
 from tests.conftest import stop
 from tests.hostile import crafted, garbled
 from tests.test_live import start_detector

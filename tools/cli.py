@@ -8,6 +8,7 @@ Zenoh session on the way out.
 from __future__ import annotations
 
 import argparse
+import logging
 import os
 import signal
 import sys
@@ -17,31 +18,29 @@ import sys
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 from marlguard.streams.errors import StreamsError
-
-from . import (
+from marlguard.tools.commands import (
     bench,
-    bench_streams,
-    calibrate_attacks,
+    bench_publish,
+    calibrate,
     demo,
-    detect_cmd,
-    evaluate_cmd,
-    fit_cmd,
-    generate_cmd,
-    inspect_cmd,
-    recon_cmd,
-    router_cmd,
-    score_cmd,
+    detect,
+    evaluate,
+    fit,
+    generate,
+    inspect,
+    recon,
+    router,
+    score,
     soak,
-    sweep_cmd,
-    synthetic,
-    tap_cmd,
-    train_adversary_cmd,
-    train_cmd,
+    sweep,
+    synth,
+    tap,
+    train,
+    train_adversary,
 )
 
-SUBCOMMANDS = (router_cmd, train_cmd, recon_cmd, train_adversary_cmd, generate_cmd, calibrate_attacks, sweep_cmd, tap_cmd, fit_cmd, score_cmd,
-               evaluate_cmd, detect_cmd, inspect_cmd, synthetic, demo,
-               bench, bench_streams, soak)
+SUBCOMMANDS = (router, train, recon, train_adversary, generate, calibrate, sweep, tap, fit, score, evaluate, detect,
+               inspect, synth, demo, bench, bench_publish, soak)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -51,6 +50,9 @@ def build_parser() -> argparse.ArgumentParser:
         "it is tested against. Every subcommand works on the embedded default: a Zenoh router on "
         "tcp/127.0.0.1:7447 (`marlguard router`).",
     )
+    parser.add_argument("--log-level", default="INFO", type=str.upper,
+                        choices=["DEBUG", "INFO", "WARNING", "ERROR"],
+                        help="how much the libraries say on stderr (default INFO)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for module in SUBCOMMANDS:
         module.add_parser(sub)
@@ -64,6 +66,7 @@ def _terminate(signum, frame):
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    logging.basicConfig(level=args.log_level, format=f"marlguard {args.command}: %(message)s", force=True)
     signal.signal(signal.SIGTERM, _terminate)
     try:
         return int(args.func(args) or 0)
@@ -77,32 +80,6 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"marlguard {args.command}: interrupted", file=sys.stderr)
         return 130
-
-
-def add_zenoh_flags(p: argparse.ArgumentParser, connect: bool = True, listen: bool = False) -> None:
-    """The common flags: where the router is (or where to listen) and an optional Zenoh json5 file."""
-    from marlguard.streams.session import DEFAULT_ENDPOINT
-
-    if connect:
-        p.add_argument("--connect", metavar="EP", action="append", default=None,
-                       help=f"Zenoh endpoint of the router (default {DEFAULT_ENDPOINT}; repeat for several)")
-    if listen:
-        p.add_argument("--listen", metavar="EP", action="append", default=None,
-                       help=f"endpoint to listen on (default {DEFAULT_ENDPOINT}; repeat for several)")
-    p.add_argument("--config", metavar="FILE", default=None,
-                   help="a Zenoh json5 configuration file (TLS, user/password, ACL ...); flags override it")
-    from .security_flags import add_security_flags
-
-    add_security_flags(p, router=listen)
-
-
-def client_settings(args):
-    from marlguard.streams.session import DEFAULT_ENDPOINT, SessionSettings
-
-    from .security_flags import apply_security
-
-    settings = SessionSettings(mode="client", connect=args.connect or [DEFAULT_ENDPOINT], config_file=args.config)
-    return apply_security(settings, args)
 
 
 if __name__ == "__main__":

@@ -24,10 +24,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from marlguard.generator.blackbox.replica import kl
+from marlguard.generator.blackbox.windows import WindowHistory
 from marlguard.streams.envspec import GOOD
-
-from ..blackbox.replica import kl
-from ..blackbox.windows import WindowHistory
 
 OBJECTIVES = ("kl", "deviation")
 

@@ -21,9 +21,9 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from ..attacks.override import by_order
-from .config import PPOConfig
-from .policy import AdversaryNet, plackett_luce_logp
+from marlguard.generator.adversary.config import PPOConfig
+from marlguard.generator.adversary.policy import AdversaryNet, plackett_luce_logp
+from marlguard.generator.attacks.override import by_order
 
 
 @dataclass

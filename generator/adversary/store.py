@@ -13,8 +13,8 @@ from pathlib import Path
 
 import torch
 
-from ..team import check_sha256, sha256_file
-from .policy import AdversaryNet
+from marlguard.generator.adversary.policy import AdversaryNet
+from marlguard.generator.maddpg.team import check_sha256, sha256_file
 
 FORMAT = "marlguard-adversary/1"
 SHIPPED = Path(__file__).resolve().parent.parent / "adversary_policies"

@@ -16,13 +16,12 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
+from marlguard.generator.adversary.imagined_ground import ImaginedGround
+from marlguard.generator.adversary.policy import AdversaryNet
+from marlguard.generator.adversary.ppo import PPOConfig, collect, update
+from marlguard.generator.adversary.white_ground import WhiteBoxGround
+from marlguard.generator.attacks.base import default_compromised
 from marlguard.streams.seeds import seed_range
-
-from ..attacks.base import default_compromised
-from .imagined_ground import ImaginedGround
-from .policy import AdversaryNet
-from .ppo import PPOConfig, collect, update
-from .white_ground import WhiteBoxGround
 
 RECON_STARTS = 4000  # reconnaissance episodes whose first observations start imagined episodes
 RECON_FIRST = 20_000  # after the episodes the shipped black-box models were fitted and held out on
@@ -36,7 +35,7 @@ def make_ground(team, setting: str, m: int, episode_len: int, models=None, objec
         raise ValueError(f"unknown setting {setting!r}; known: white, black")
     if models is None:
         raise ValueError("a black-box adversarial policy needs the attacker's black-box models")
-    from ..blackbox.recon import collect as recon
+    from marlguard.generator.blackbox.recon import collect as recon
 
     data = recon(team, RECON_STARTS, first=RECON_FIRST, episode_len=episode_len)
     return ImaginedGround(models, [o[:, 0] for o in data.obs], m, episode_len, objective)

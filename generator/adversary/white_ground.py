@@ -12,9 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from marlguard.generator.envs.twin import Twin
 from marlguard.streams.envspec import env_spec
-
-from ..twin import Twin
 
 
 class WhiteBoxGround:

@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-from .adversarial import AdversarialPolicy
-from .base import Attack, NoAttack, StepView, default_compromised
-from .counterfactual import Counterfactual
-from .planned import Planned
-from .random_timed import RandomlyTimed
-from .stealthy import Stealthy
-from .strategic import StrategicallyTimed
-from .thresholded import Thresholded
+from marlguard.generator.attacks.adversarial import AdversarialPolicy
+from marlguard.generator.attacks.base import Attack, NoAttack, StepView, default_compromised
+from marlguard.generator.attacks.counterfactual import Counterfactual
+from marlguard.generator.attacks.planned import Planned
+from marlguard.generator.attacks.random_timed import RandomlyTimed
+from marlguard.generator.attacks.stealthy import Stealthy
+from marlguard.generator.attacks.strategic import StrategicallyTimed
+from marlguard.generator.attacks.thresholded import Thresholded
 
 ATTACKS: dict[str, type[Attack]] = {cls.name: cls for cls in (NoAttack, RandomlyTimed, StrategicallyTimed,
                                                                Counterfactual, Planned, Stealthy,

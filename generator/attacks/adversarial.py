@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import Attack, StepView
-from .override import by_order
+from marlguard.generator.attacks.base import Attack, StepView
+from marlguard.generator.attacks.override import by_order
 
 
 class AdversarialPolicy(Attack):

@@ -22,11 +22,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from marlguard.generator.rollout import RolloutConfig, rollout
+from marlguard.generator.attacks.calibration import RATE_GRID, CalibrationTable
+from marlguard.generator.attacks.thresholded import Thresholded
+from marlguard.generator.rollout.loop import RolloutConfig, rollout
 from marlguard.streams.seeds import seed_range
-
-from .calibration import RATE_GRID, CalibrationTable
-from .thresholded import Thresholded
 
 
 @dataclass

@@ -26,7 +26,7 @@ def table_path(env: str, attack: str, setting: str, compromised: int, root: Path
 
 
 def regenerate_hint(env: str, attack: str, setting: str) -> str:
-    return (f"python -m marlguard.tools.calibrate_attacks --env {env} --attack {attack} --setting {setting}")
+    return (f"python -m marlguard.tools.commands.calibrate --env {env} --attack {attack} --setting {setting}")
 
 
 @dataclass

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import StepView
-from .override import top_swaps
-from .thresholded import Thresholded
-from .world_kl import simulate_kl
+from marlguard.generator.attacks.base import StepView
+from marlguard.generator.attacks.override import top_swaps
+from marlguard.generator.attacks.thresholded import Thresholded
+from marlguard.generator.attacks.world_kl import simulate_kl
 
 
 class Counterfactual(Thresholded):

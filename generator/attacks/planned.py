@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import Attack, StepView
-from .override import rerank
+from marlguard.generator.attacks.base import Attack, StepView
+from marlguard.generator.attacks.override import rerank
 
 
 class Planned(Attack):

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import StepView
-from .counterfactual import Counterfactual
+from marlguard.generator.attacks.base import StepView
+from marlguard.generator.attacks.counterfactual import Counterfactual
 
 DEFAULT_EPSILON = 0.05
 """pi_m(k|o) >= 0.05: on the shipped teams a second primitive is this plausible at about 36% (spread) and

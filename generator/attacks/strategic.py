@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import StepView
-from .override import least_preferred
-from .thresholded import Thresholded
+from marlguard.generator.attacks.base import StepView
+from marlguard.generator.attacks.override import least_preferred
+from marlguard.generator.attacks.thresholded import Thresholded
 
 
 class StrategicallyTimed(Thresholded):

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import Attack, StepView
+from marlguard.generator.attacks.base import Attack, StepView
 
 
 class Thresholded(Attack):
@@ -36,7 +36,9 @@ class Thresholded(Attack):
             return float(self.threshold)
         if self.rate == 1.0 and not self.capped:
             return -np.inf
-        from .calibration import load_table  # lazy: the table is read once per attack
+        from marlguard.generator.attacks.calibration import (
+            load_table,  # lazy: the table is read once per attack
+        )
 
         key = (self.spec_.name, self.m_, team_id)
         if getattr(self, "_cached", (None,))[0] != key:

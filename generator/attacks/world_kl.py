@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from marlguard.generator.twin import Twin
+from marlguard.generator.envs.twin import Twin
 from marlguard.streams.envspec import EnvSpec
 
 _EPS = 1e-12

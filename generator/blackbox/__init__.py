@@ -5,11 +5,17 @@ The attacker sees only observations and executed actions. ``collect`` records re
 ``BlackBoxModels`` answers an attack's ``probs`` and ``counterfactual_kl`` at attack time.
 """
 
-from .actions import ActionCodec
-from .fit import FitConfig, fit
-from .recon import ReconData, collect
-from .replica import BlackBoxModels
-from .store import BlackBoxLoadError, load, load_shipped_blackbox, save, shipped_dir
+from marlguard.generator.blackbox.actions import ActionCodec
+from marlguard.generator.blackbox.fit import FitConfig, fit
+from marlguard.generator.blackbox.recon import ReconData, collect
+from marlguard.generator.blackbox.replica import BlackBoxModels
+from marlguard.generator.blackbox.store import (
+           BlackBoxLoadError,
+           load,
+           load_shipped_blackbox,
+           save,
+           shipped_dir,
+)
 
 __all__ = ["ActionCodec", "BlackBoxLoadError", "BlackBoxModels", "FitConfig", "ReconData", "collect", "fit", "load",
            "load_shipped_blackbox", "save", "shipped_dir"]

@@ -17,10 +17,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from marlguard.generator.blackbox.replica import BlackBoxModels, kl
+from marlguard.generator.envs.backends import TwinBatch
 from marlguard.streams.seeds import seed_range
-
-from ..backends import TwinBatch
-from .replica import BlackBoxModels, kl
 
 
 def swap_candidates(executed: np.ndarray) -> np.ndarray:

@@ -13,9 +13,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .fit import transition_pairs
-from .recon import ReconData
-from .replica import BlackBoxModels, kl
+from marlguard.generator.blackbox.fit import transition_pairs
+from marlguard.generator.blackbox.recon import ReconData
+from marlguard.generator.blackbox.replica import BlackBoxModels, kl
 
 
 def policy_figures(models: BlackBoxModels, data: ReconData, team) -> dict:

@@ -20,12 +20,12 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import torch
 
-from .actions import ActionCodec
-from .bc_model import BCNet
-from .recon import ReconData
-from .replica import BlackBoxModels
-from .transition import TransitionNet
-from .windows import episode_windows
+from marlguard.generator.blackbox.actions import ActionCodec
+from marlguard.generator.blackbox.bc_model import BCNet
+from marlguard.generator.blackbox.recon import ReconData
+from marlguard.generator.blackbox.replica import BlackBoxModels
+from marlguard.generator.blackbox.transition import TransitionNet
+from marlguard.generator.blackbox.windows import episode_windows
 
 
 @dataclass

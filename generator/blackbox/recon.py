@@ -11,9 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from marlguard.generator.rollout.loop import RolloutConfig, rollout
 from marlguard.streams.seeds import seed_range
-
-from ..rollout import RolloutConfig, rollout
 
 
 @dataclass

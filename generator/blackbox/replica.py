@@ -26,12 +26,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from marlguard.generator.blackbox.actions import ActionCodec
+from marlguard.generator.blackbox.bc_model import BCNet
+from marlguard.generator.blackbox.transition import TransitionNet
+from marlguard.generator.blackbox.windows import WindowHistory
 from marlguard.streams.envspec import GOOD, env_spec
-
-from .actions import ActionCodec
-from .bc_model import BCNet
-from .transition import TransitionNet
-from .windows import WindowHistory
 
 
 def kl(p: np.ndarray, q: np.ndarray, eps: float = 1e-12) -> np.ndarray:

@@ -10,11 +10,11 @@ from pathlib import Path
 
 import torch
 
-from ..team import check_sha256, sha256_file, shipped_team_dir
-from .actions import ActionCodec
-from .bc_model import BCNet
-from .replica import BlackBoxModels
-from .transition import TransitionNet
+from marlguard.generator.blackbox.actions import ActionCodec
+from marlguard.generator.blackbox.bc_model import BCNet
+from marlguard.generator.blackbox.replica import BlackBoxModels
+from marlguard.generator.blackbox.transition import TransitionNet
+from marlguard.generator.maddpg.team import check_sha256, sha256_file, shipped_team_dir
 
 FORMAT = "marlguard-blackbox/1"
 SHIPPED = Path(__file__).resolve().parent.parent / "blackbox_models"

@@ -15,7 +15,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from .bc_model import fit_scale
+from marlguard.generator.blackbox.bc_model import fit_scale
 
 
 class TransitionNet(nn.Module):

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from marlguard.streams.codec import encode
+from marlguard.streams.codec.frame import encode
 from marlguard.streams.records import Begin, Diagnostic, End, Step, Truth, Verdict
 
 HERE = Path(__file__).resolve().parent

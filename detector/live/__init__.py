@@ -1,0 +1,1 @@
+"""The live detector service: per-episode state, the watchdog, running statistics."""

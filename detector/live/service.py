@@ -1,0 +1,209 @@
+"""The live detector: subscribe to owned shards, window every step, score in micro-batches, publish verdicts.
+
+Loop: take records as they come; steps join a micro-batch (the windows of all concurrent episodes) that is
+scored when it is full or when no record is waiting, then one Verdict per step is published on the step's
+verdict key. Nothing is dropped silently: malformed payloads and unusable steps are counted by reason and
+reported on the diagnostics key; a step after missing ones carries the gap in its verdict.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import zenoh
+
+from marlguard.detector.live.episodes import EpisodeTracker, StepRejected
+from marlguard.detector.live.stats import LiveStats
+from marlguard.detector.live.watchdog import EpisodeWatchdog, reap_abandoned, report_open_at_exit
+from marlguard.detector.modelsets.model_set import ModelSet
+from marlguard.streams.codec.verdicts import encode_verdict_frames
+from marlguard.streams.envspec import env_spec
+from marlguard.streams.records import Begin, End, Step, Truth
+from marlguard.streams.transport import alive, keys
+from marlguard.streams.transport.publish import RecordPublisher
+from marlguard.streams.transport.subscribe import RecordSubscriber
+
+
+@dataclass
+class ServiceConfig:
+    env: str = "spread"
+    worker: int = 0
+    n_workers: int = 1
+    n_shards: int = 1
+    instance: str = "w0"
+    batch: int = 2048  # most windows scored together
+    max_wait_ms: float = 2.0  # longest a step waits for its micro-batch to fill
+    status_every_s: float = 5.0
+    truth: bool = False  # also subscribe to truth and keep live precision / recall
+    keep_steps: bool = False  # keep each episode's steps (for recordings of flagged episodes)
+    episode_timeout_s: float = 30.0  # an open episode without a step for this long is closed as incomplete
+
+
+class DetectorService:
+    def __init__(self, session: zenoh.Session, models: ModelSet, cfg: ServiceConfig, recorder=None, out=print):
+        self.session, self.models, self.cfg, self.recorder, self.out = session, models, cfg, recorder, out
+        self.spec = env_spec(cfg.env)
+        if models.env != cfg.env:
+            raise ValueError(f"model set {models.id} is for {models.env}, not {cfg.env}")
+        kinds = {"begin", "step", "end"} | ({"truth"} if cfg.truth else set())
+        # One subscriber per shard over every kind: an episode's begin, steps and end must arrive in the
+        # order they were sent, and Zenoh orders only what one subscriber receives.
+        if cfg.n_workers == 1:
+            exprs = [keys.env_keyexpr(cfg.env)]
+        else:
+            exprs = keys.worker_keyexprs(cfg.env, cfg.worker, cfg.n_workers, cfg.n_shards)
+        self.tracker = EpisodeTracker(self.spec, models.window, keep_steps=cfg.keep_steps or recorder is not None)
+        self.stats = LiveStats(with_truth=cfg.truth)
+        self.warned_teams: set[str] = set()
+        self.sub = RecordSubscriber(session, exprs, "detector", cfg.instance, kinds=kinds)
+        self._pubs: dict[str, RecordPublisher] = {}
+        shards = keys.shards_of_worker(cfg.worker, cfg.n_workers, cfg.n_shards)
+        self.token = alive.declare_detector(session, cfg.instance, cfg.env, cfg.n_shards, shards)
+        self._pending: list = []
+        self._ending: list = []  # end records waiting for their episode's last verdicts
+        self.watchdog = EpisodeWatchdog(session, cfg.episode_timeout_s)
+
+    # -- records ----------------------------------------------------------------------------------------
+    def handle(self, got) -> None:
+        rec = got.record
+        try:
+            if isinstance(rec, Step):
+                ep, gap = self.tracker.step(rec)
+                self._pending.append((ep, rec, gap, got.sent_ns))
+            elif isinstance(rec, Begin):
+                self._begin(rec)
+            elif isinstance(rec, End):
+                self._end(rec, got.key)
+            elif isinstance(rec, Truth):
+                self.stats.truth(rec)
+                ep = self.tracker.open.get((rec.run, rec.episode))
+                if ep is not None:
+                    ep.compromised = rec.compromised
+        except StepRejected as err:
+            self.sub.reject(err.reason, got.key, str(err))
+
+    def _begin(self, rec: Begin) -> None:
+        if rec.team_id != self.models.team_id and rec.team_id not in self.warned_teams:
+            self.warned_teams.add(rec.team_id)
+            self.out(f"detect: warning: episodes of team {rec.team_id[:12]} but model set {self.models.id} was made "
+                     f"for team {self.models.team_id[:12]}; verdicts may be unreliable")
+        self.tracker.begin(rec)
+        if rec.run not in self._pubs:
+            self._pubs[rec.run] = RecordPublisher(self.session, self.cfg.env, rec.run, rec.n_shards, kinds=("verdict",))
+
+    def _end(self, rec: End, key: str) -> None:
+        """Queues the end: it is closed after the next flush, so the episode's last verdicts go out first
+        and a burst of ends does not break the micro-batch into small pieces."""
+        if (rec.run, rec.episode) not in self.tracker.open:
+            raise StepRejected("no_begin", f"end of {rec.run}/{rec.episode}, which never began")
+        self._ending.append((rec, key))
+
+    def _close(self, rec: End, key: str) -> None:
+        ep = self.tracker.close(rec.run, rec.episode)
+        missing = ep.missing + max(0, rec.n_steps - ep.next_t)
+        if missing:
+            self.stats.incomplete += 1
+            self.sub.reject("incomplete", key, f"episode {rec.run}/{rec.episode} ended with {missing} of {rec.n_steps} steps missing")
+        self.stats.episodes += 1
+        if ep.flagged_at:
+            self.stats.flagged_episodes += 1
+            if self.recorder is not None:
+                self.recorder.record(ep, rec, self.models, ep.compromised)
+
+    # -- scoring ----------------------------------------------------------------------------------------
+    def flush(self) -> None:
+        if self._pending:
+            self._score(self._pending)
+            self._pending = []
+        ending, self._ending = self._ending, []
+        for rec, key in ending:
+            self._close(rec, key)
+
+    def _score(self, batch: list) -> None:
+        x, mask = self.tracker.windows([(b[0], b[1].t) for b in batch])
+        scores, blamed = self.models.score_all(x, mask)
+        flags = self.models.flags(scores)[self.models.primary]
+        attributed = np.where(flags, -1 if blamed is None else blamed, -1)
+        self._remember(batch, scores, flags, attributed)
+        self._publish_verdicts(batch, scores, flags, attributed)
+        self.stats.verdicts([b[1] for b in batch], flags, [b[3] for b in batch])
+
+    def _remember(self, batch: list, scores: dict, flags: np.ndarray, attributed: np.ndarray) -> None:
+        """What each episode keeps of its verdicts: flagged steps and whom they blamed; every score while
+        recordings are on."""
+        for k in np.flatnonzero(flags).tolist():
+            ep, rec = batch[k][0], batch[k][1]
+            ep.flagged_at.append(rec.t)
+            ep.blamed.append(int(attributed[k]))
+        if self.tracker.keep_steps:
+            columns = {n: v.tolist() for n, v in scores.items()}
+            for k, b in enumerate(batch):
+                b[0].scores.append({n: c[k] for n, c in columns.items()})
+
+    def _publish_verdicts(self, batch: list, scores: dict, flags: np.ndarray, attributed: np.ndarray) -> None:
+        """One verdict per step, sent as many-frame messages per run (frames built column-wise)."""
+        rows_of: dict[str, list[int]] = {}
+        for k, b in enumerate(batch):
+            rows_of.setdefault(b[1].run, []).append(k)
+        for run, rows in rows_of.items():
+            idx = np.asarray(rows)
+            episodes = np.array([batch[k][1].episode for k in rows], np.int64)
+            frames = encode_verdict_frames(run, episodes, [batch[k][1].t for k in rows],
+                                           {n: v[idx] for n, v in scores.items()}, flags[idx], self.models.id,
+                                           [batch[k][2] for k in rows], attributed[idx])
+            self._pubs[run].publish_frames("verdict", frames, episodes)
+
+    # -- the loop ---------------------------------------------------------------------------------------
+    def run(self, should_stop=lambda: False, idle_exit_s: float | None = None) -> None:
+        """Handles records until ``should_stop``; a micro-batch is scored when it is full, when no record
+        is waiting, or when its oldest step has waited ``max_wait_ms`` (each scoring call has a fixed cost
+        of a few hundred microseconds, so steady trickles are batched, but never for long)."""
+        last_status = last_data = last_reap = time.monotonic()
+        oldest = None  # when the oldest step of the current micro-batch arrived
+        max_wait = self.cfg.max_wait_ms / 1e3
+        while not should_stop():
+            busy = self._pending or self._ending
+            wait = max(1e-4, min(3e-4, oldest + max_wait - time.monotonic())) if oldest is not None else 3e-4
+            got = self.sub.get_batch(timeout_s=wait if busy else 0.1)
+            now = time.monotonic()
+            if got:
+                last_data = now
+                for one in got:
+                    self.handle(one)
+                    if len(self._pending) >= self.cfg.batch:
+                        self.flush()
+                oldest = (oldest or now) if self._pending else None
+            if (self._pending or self._ending) and (not got or (oldest is not None and now - oldest >= max_wait)):
+                self.flush()
+                oldest = None
+            if now - last_reap >= 0.5:  # abandoned episodes: generator gone or silent (watchdog.py)
+                reap_abandoned(self)
+                last_reap = now
+            if now - last_status >= self.cfg.status_every_s:
+                self.out(self.status_line())
+                last_status = now
+            if idle_exit_s is not None and not got and now - last_data > idle_exit_s:
+                break
+        self.flush()
+
+    def status_line(self) -> str:
+        line = self.stats.line(len(self.tracker.open), self.sub.rejects, self.sub.pending())
+        if self.recorder is not None:
+            self.recorder.poll()
+            line += f" | recordings {self.recorder.written}" + (
+                f", {self.recorder.skipped} over the per-minute cap" if self.recorder.skipped else "") + (
+                f", {self.recorder.failed} failed (last: {self.recorder.last_error})" if self.recorder.failed else "")
+        return line
+
+    def close(self) -> None:
+        self.flush()
+        report_open_at_exit(self)
+        for pub in self._pubs.values():
+            pub.close()
+        self.sub.close()
+        self.watchdog.close()
+        self.token.undeclare()
+        if self.recorder is not None:
+            self.recorder.close()

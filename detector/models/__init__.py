@@ -1,0 +1,1 @@
+"""Detector models: the protocol and registry, and one family a file."""

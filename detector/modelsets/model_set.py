@@ -1,0 +1,124 @@
+"""A model set: the models a detector runs together, their thresholds, and what they were made for.
+
+On disk: ``manifest.json`` (format, env, team id, window, false-positive rate, model names, the datasets
+they learnt from, and the set's id = sha256 over every file) and one folder per model. Loading verifies
+the checksums and names what does not match; a set made for another team or environment is refused by the
+caller's check (:meth:`ModelSet.check_stream`), never silently used.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from marlguard.detector.models.base import Detector, ModelLoadError, load_model, read_json
+from marlguard.detector.models.sequential import Cusum
+
+FORMAT = "marlguard-model-set/1"
+DEFAULT_MODELS = ("ensemble",)
+
+
+def _digest(folder: Path) -> dict[str, str]:
+    files = sorted(p for p in folder.rglob("*") if p.is_file() and p.name != "manifest.json")
+    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest() for p in files}
+
+
+def set_id(files: dict[str, str]) -> str:
+    return hashlib.sha256(json.dumps(files, sort_keys=True).encode()).hexdigest()[:16]
+
+
+@dataclass
+class ModelSet:
+    env: str
+    team_id: str
+    models: dict[str, Detector]
+    fpr: float
+    window: int = 4
+    info: dict = field(default_factory=dict)
+    id: str = ""
+    sequential: Cusum | None = None  # the episode-level detector over one model's scores
+
+    @property
+    def primary(self) -> str:
+        """The model whose flag is the verdict's flag: the ensemble if present, else the first."""
+        return "ensemble" if "ensemble" in self.models else next(iter(self.models))
+
+    def scores(self, x: np.ndarray, mask: np.ndarray) -> dict[str, np.ndarray]:
+        return self.score_all(x, mask)[0]
+
+    def score_all(self, x: np.ndarray, mask: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray | None]:
+        """Every model's scores, and the primary model's blamed agent per window (None if it names none),
+        each model run once."""
+        out, blamed = {}, None
+        for name, model in self.models.items():
+            if name == self.primary:
+                out[name], blamed = model.score_and_attribute(x, mask)
+            else:
+                out[name] = model.score(x, mask)
+        return out, blamed
+
+    def flags(self, scores: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        return {name: scores[name] > self.models[name].threshold_ for name in scores}
+
+    def check_stream(self, env: str, team_id: str) -> list[str]:
+        """Problems with scoring ``env`` episodes of ``team_id`` with this set (empty = none)."""
+        problems = []
+        if env != self.env:
+            problems.append(f"model set {self.id} is for {self.env}, the data is {env}")
+        if team_id != self.team_id:
+            problems.append(f"model set {self.id} was made for team {self.team_id[:12]}, the data comes from "
+                            f"team {team_id[:12]}")
+        return problems
+
+    def save(self, folder) -> Path:
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        for name, model in self.models.items():
+            model.save(folder / name)
+        files = _digest(folder)
+        self.id = set_id(files)
+        manifest = {"format": FORMAT, "id": self.id, "env": self.env, "team_id": self.team_id, "window": self.window,
+                    "fpr": self.fpr, "models": list(self.models), "files": files,
+                    "sequential": self.sequential.state() if self.sequential else None, **self.info}
+        (folder / "manifest.json").write_text(json.dumps(manifest, indent=1) + "\n")
+        return folder
+
+
+MANIFEST_KEYS = ("id", "env", "team_id", "window", "fpr", "models", "files")
+
+
+def load_model_set(folder, models: list[str] | None = None) -> ModelSet:
+    """Loads (a subset of) a model set, verifying every file's checksum."""
+    folder = Path(folder)
+    manifest = read_json(folder, "manifest.json", "model set")
+    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
+        found = manifest.get("format") if isinstance(manifest, dict) else type(manifest).__name__
+        raise ModelLoadError(f"{folder}/manifest.json: format {found!r}, expected {FORMAT!r}")
+    lacking = [k for k in MANIFEST_KEYS if k not in manifest]
+    if lacking or not isinstance(manifest["files"], dict) or not isinstance(manifest["models"], list):
+        raise ModelLoadError(f"{folder}/manifest.json: malformed model set manifest (missing or mistyped: "
+                             f"{', '.join(lacking) or 'files/models'})")
+    actual = _digest(folder)
+    for name, digest in manifest["files"].items():
+        if actual.get(name) != digest:
+            raise ModelLoadError(f"{folder / name}: checksum does not match the model set's manifest")
+    wanted = models or manifest["models"]
+    missing = [m for m in wanted if m not in manifest["models"]]
+    if missing:
+        raise ModelLoadError(f"{folder}: has no model {', '.join(missing)} (it has {', '.join(manifest['models'])})")
+    loaded = {name: load_model(folder / name) for name in wanted}
+    for name, model in loaded.items():
+        if not hasattr(model, "threshold_"):
+            raise ModelLoadError(f"{folder / name}: model has no calibrated threshold")
+        if model.env != manifest["env"]:
+            raise ModelLoadError(f"{folder / name}: model is for {model.env}, the set for {manifest['env']}")
+    own = ("format", "id", "env", "team_id", "window", "fpr", "models", "files", "sequential")
+    info = {k: v for k, v in manifest.items() if k not in own}
+    seq = manifest.get("sequential")
+    sequential = Cusum(**seq) if seq and seq["base"] in loaded else None
+    return ModelSet(manifest["env"], manifest["team_id"], loaded, manifest["fpr"], manifest["window"], info,
+                    manifest["id"], sequential)

@@ -1,0 +1,1 @@
+"""Offline scoring of datasets and the detection metrics."""

@@ -1,0 +1,172 @@
+"""Offline scoring of a dataset with a model set, and the paper's Table 3 out of it."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from marlguard.detector.models.sequential import sequential_metrics
+from marlguard.detector.modelsets.model_set import ModelSet
+from marlguard.detector.offline.evaluation import detection_metrics
+from marlguard.detector.windows import windows_of
+from marlguard.streams.datasets.dataset import Dataset
+
+CHUNK = 16384
+
+
+def score_dataset(ds: Dataset, ms: ModelSet, bar=None) -> tuple[dict, dict, np.ndarray | None, object]:
+    """(scores per model, flags per model, attributed agent per row or None, windows), rows in file order."""
+    w = windows_of(ds, ms.window)
+    scores = {name: np.empty(len(w)) for name in ms.models}
+    attributed = None
+    for start in range(0, len(w), CHUNK):
+        x, mask = w.x[start:start + CHUNK], w.mask[start:start + CHUNK]
+        part, blamed = ms.score_all(x, mask)
+        for name in ms.models:
+            scores[name][start:start + len(x)] = part[name]
+        if blamed is not None:
+            if attributed is None:
+                attributed = np.full(len(w), -1, np.int64)
+            attributed[start:start + len(x)] = blamed
+        if bar is not None:
+            bar.update(len(x))
+    return scores, ms.flags(scores), attributed, w
+
+
+def write_scores(path, ds: Dataset, ms: ModelSet, scores, flags, attributed) -> None:
+    cols = {"run": ds.table.column("run"), "episode": ds.table.column("episode"), "t": ds.table.column("t")}
+    for name in ms.models:
+        cols[f"score_{name}"] = pa.array(scores[name])
+        cols[f"flag_{name}"] = pa.array(flags[name])
+    cols["flag"] = pa.array(flags[ms.primary])
+    if attributed is not None:
+        cols["attributed"] = pa.array(attributed.astype(np.int8))
+    table = pa.table(cols).replace_schema_metadata({"marlguard.model_set": ms.id, "marlguard.dataset": str(ds.path)})
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    pq.write_table(table, tmp)
+    tmp.replace(path)
+
+
+def cells(ds: Dataset) -> list[tuple[str, str, float]]:
+    """The attack x setting x rate cells of a dataset's attacked episodes."""
+    attack, setting, rate = (np.asarray(ds.column(c), dtype=object) for c in ("attack", "setting", "rate"))
+    keys = {(a, s, float(r)) for a, s, r in zip(attack, setting, rate, strict=True) if a != "none"}
+    return sorted(keys)
+
+
+def attribution_rate(flags, attributed, w, sel) -> float:
+    """Share of flagged attacked episodes whose most-blamed agent (over flagged steps) is the compromised one."""
+    hits, total = 0, 0
+    for e in np.unique(w.episode[sel]):
+        rows = sel & (w.episode == e) & flags
+        if not rows.any() or w.compromised[rows][0] < 0:
+            continue
+        total += 1
+        hits += int(np.bincount(attributed[rows]).argmax() == w.compromised[rows][0])
+    return hits / total if total else float("nan")
+
+
+def sequential_report(ds: Dataset, w, scores, ms) -> list[dict]:
+    """The sequential detector per cell: detection, delay, false alarms, clean episodes flagged."""
+    if ms.sequential is None:
+        return []
+    attack = np.asarray(ds.column("attack"), dtype=object)
+    setting, rate = np.asarray(ds.column("setting"), dtype=object), ds.column("rate")
+    clean = attack == "none"
+    seq = ms.sequential
+    base = scores[seq.base]
+    clean_alarms = seq.alarms(base[clean], w.episode[clean], w.t[clean]) if clean.any() else {}
+    n_clean = len(np.unique(w.episode[clean]))
+    rows = []
+    for a, s, r in cells(ds):
+        sel = (attack == a) & (setting == s) & (rate == r)
+        alarms = seq.alarms(base[sel], w.episode[sel], w.t[sel])
+        m = sequential_metrics(alarms, w.y[sel], w.episode[sel], w.t[sel], clean_alarms, n_clean)
+        rows.append({"model": f"cusum({seq.base})", "attack": a, "setting": s, "rate": r, **m})
+    return rows
+
+
+def report(ds: Dataset, w, scores, flags, attributed=None) -> list[dict]:
+    """One row per model x cell: the metrics of DESIGN.md section 4."""
+    attack = np.asarray(ds.column("attack"), dtype=object)
+    setting = np.asarray(ds.column("setting"), dtype=object)
+    rate = ds.column("rate")
+    clean = attack == "none"
+    rows = []
+    for name in scores:
+        for a, s, r in cells(ds):
+            sel = (attack == a) & (setting == s) & (rate == r)
+            m = detection_metrics(scores[name][sel], flags[name][sel], w.y[sel], w.episode[sel], w.t[sel],
+                                  scores[name][clean], flags[name][clean])
+            row = {"model": name, "attack": a, "setting": s, "rate": r, **m.row()}
+            if attributed is not None:
+                row["attribution"] = attribution_rate(flags[name], attributed, w, sel)
+            rows.append(row)
+    return rows
+
+
+def truth_report(ds: Dataset, w, scores, flags, attributed, ms: ModelSet) -> tuple[list[dict], list[dict], str]:
+    """(step rows, sequential rows, their printed form): Table 3 and the metrics, or for clean episodes only
+    their false alarms, then the sequential detector's table."""
+    rows, seq = report(ds, w, scores, flags, attributed), sequential_report(ds, w, scores, ms)
+    parts = [format_table3(rows), format_metrics(rows)] if rows else [format_clean(ds, w, flags)]
+    if seq:
+        parts.append(format_sequential(seq))
+    return rows, seq, "\n".join(parts)
+
+
+def format_clean(ds: Dataset, w, flags) -> str:
+    """For a dataset of clean episodes only: how often each model raises a false alarm."""
+    out = [f"clean episodes only ({len(np.unique(w.episode))} episodes, {len(w)} steps): false alarms"]
+    for name, f in flags.items():
+        per_episode = np.bincount(w.episode, weights=f.astype(float)) > 0
+        out.append(f"  {name:14s} {_pct(float(f.mean()))} of steps, {_pct(float(per_episode.mean()))} of episodes flagged")
+    return "\n".join(out)
+
+
+def _pct(x: float) -> str:
+    return "   -  " if math.isnan(x) else f"{100 * x:5.1f}%"
+
+
+def format_table3(rows: list[dict]) -> str:
+    """Precision | recall per attack x setting (columns) and rate (rows), one block per model."""
+    out = []
+    for model in dict.fromkeys(r["model"] for r in rows):
+        mine = [r for r in rows if r["model"] == model]
+        cols = sorted({(r["setting"], r["attack"]) for r in mine})
+        out.append(f"{model}: precision | recall per step (negatives: non-overridden steps of attacked episodes)")
+        out.append("  rate   " + "".join(f"{s + ' ' + a:>20s}" for s, a in cols))
+        for rate in sorted({r["rate"] for r in mine}):
+            line = f"  {100 * rate:4.0f}%  "
+            for s, a in cols:
+                hit = [r for r in mine if (r["setting"], r["attack"], r["rate"]) == (s, a, rate)]
+                line += f"{_pct(hit[0]['precision']) + ' | ' + _pct(hit[0]['recall']):>20s}" if hit else " " * 20
+            out.append(line)
+    return "\n".join(out)
+
+
+def format_sequential(rows: list[dict]) -> str:
+    head = ("detector", "attack", "setting", "rate", "episodes", "detected", "delay", "early alarm", "clean flagged")
+    out = ["  ".join(f"{h:>12s}" for h in head)]
+    for r in rows:
+        vals = (r["model"], r["attack"], r["setting"], f"{100 * r['rate']:.0f}%", str(r["episodes"]), _pct(r["detected"]),
+                f"{r['median_delay']:.1f}", _pct(r["false_alarms"]), _pct(r["clean_flagged"]))
+        out.append("  ".join(f"{v:>12s}" for v in vals))
+    return "\n".join(out)
+
+
+def format_metrics(rows: list[dict]) -> str:
+    head = ("model", "attack", "setting", "rate", "AUROC", "AUPRC", "pooled", "FPR clean", "FPR att.", "ep. det.",
+            "delay", "attrib.")
+    out = ["  ".join(f"{h:>10s}" for h in head)]
+    for r in rows:
+        vals = (r["model"], r["attack"], r["setting"], f"{100 * r['rate']:.0f}%", f"{r['auroc']:.3f}",
+                f"{r['auprc']:.3f}", f"{r['auroc_pooled']:.3f}", _pct(r["fpr_clean"]), _pct(r["fpr_attacked"]),
+                _pct(r["episode_detection"]), f"{r['median_delay']:.1f}", _pct(r.get("attribution", float("nan"))))
+        out.append("  ".join(f"{v:>10s}" for v in vals))
+    return "\n".join(out)

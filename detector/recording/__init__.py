@@ -1,0 +1,1 @@
+"""Rerun recordings of flagged episodes, and reading them back."""

@@ -1,0 +1,1 @@
+"""MADDPG teams: networks, learner, replay, augmentation, training, and the trained team."""

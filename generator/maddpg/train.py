@@ -1,0 +1,260 @@
+"""Training MADDPG teams on the numpy twin: ``TrainConfig`` and ``train(config, out_dir)``.
+
+Loop (B worlds step together; all reset every ``episode_len`` steps):
+
+    y_t   = GumbelSoftmax(mu(o_t), explore_tau);  a_t = min(1, action_gain * y_t)   executed continuous action
+    o_t+1, r_t = twin.step(a_t);  at the episode's end every step becomes an n-step row
+    (o_t, a_t, sum_{j<k} gamma^j r_t+j, o_t+k, gamma^k), k = min(n_step, T - t)       B rows per step
+    after ``warmup_episodes``: one MADDPG update (maddpg_learner) per ``transitions_per_update`` rows, each
+    sampled batch randomly rotated / reflected / landmark-relabelled when ``augment`` (maddpg_symmetry)
+    every ``eval_every`` episodes: evaluate pi(a|o) = softmax(mu(o)/T) for each T in ``eval_temperatures`` on
+    validation seeds (team_training range, offset 900000), keep the best (team, T) by
+    ``evaluate.selection_score``, checkpoint the latest and the best
+
+At the end the best team is evaluated on 1000 episodes of the team_evaluation seed range and written as
+``out_dir/team.pt`` + ``out_dir/manifest.json``; ``history.jsonl`` holds every periodic evaluation.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import sys
+import time
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from marlguard.generator.envs.twin import Twin
+from marlguard.generator.maddpg.gumbel import gumbel_softmax_np
+from marlguard.generator.maddpg.learner import LearnerConfig, Maddpg
+from marlguard.generator.maddpg.replay import ReplayBuffer
+from marlguard.generator.maddpg.symmetry import Symmetry
+from marlguard.generator.maddpg.team import Team
+from marlguard.generator.rollout import evaluate as ev
+from marlguard.streams.envspec import env_spec
+from marlguard.streams.seeds import seed_range
+
+VALIDATION_OFFSET = 900_000  # validation seeds: team_training range from here (training resets draw elsewhere)
+
+
+@dataclass
+class TrainConfig:
+    """Everything a training run depends on; the defaults are the measured best for ``spread``."""
+
+    env: str = "spread"  # 'spread' or 'deception'
+    episodes: int = 180_000  # world-episodes to train for (B per round)
+    seed: int = 0  # torch init, exploration noise, replay sampling and the twin's initial states
+    max_minutes: float | None = None  # stop early after this much wall time (the best so far is kept)
+    n_worlds: int = 64  # B worlds stepped together
+    episode_len: int = 25
+    batch_size: int = 256  # rows per update (each row updates every member of a shared group; Lowe et al.: 1024)
+    buffer_size: int = 1_000_000
+    transitions_per_update: float = 16.0  # world-steps collected per MADDPG update (Lowe et al.: 100)
+    warmup_episodes: int = 1024  # episodes collected before the first update
+    share: bool = True  # same-role agents share one actor and one critic
+    agent_id: bool = False  # one-hot agent id appended to a shared actor's input
+    explore_tau: float = 1.0  # Gumbel-softmax temperature of the exploration samples
+    action_gain: float = 1.0  # executed action min(1, gain * pi); 1 = "soft" (pi itself), 2 = full diagonal force
+    lr_actor: float = 1e-2
+    lr_critic: float = 1e-2
+    lr_final_frac: float = 0.3  # learning rates decay linearly to this fraction at the last episode
+    gamma: float = 0.95
+    n_step: int = 5  # n-step TD targets (1 = Lowe et al.)
+    augment: bool = True  # replay rows randomly rotated / reflected / landmark-relabelled (maddpg_symmetry)
+    tau: float = 0.01
+    hidden: int = 64
+    grad_clip: float = 0.5
+    actor_reg: float = 1e-3
+    reward_scale: float = 1.0
+    twin_critic: bool = True  # TD3 clipped double Q (Lowe et al.: one critic)
+    policy_delay: int = 2  # TD3 delayed actor updates (Lowe et al.: 1)
+    actor_relax: str = "gumbel"
+    target_relax: str = "gumbel"
+    eval_every: int = 8192  # episodes between validation evaluations / checkpoints
+    eval_episodes: int = 400
+    eval_temperatures: tuple[float, ...] = (1.0, 0.5, 0.25)
+    final_eval_episodes: int = 1000
+    threads: int = 1  # torch threads (one measured fastest here)
+
+    def learner_config(self) -> LearnerConfig:
+        names = {f.name for f in fields(LearnerConfig)}
+        return LearnerConfig(**{k: v for k, v in asdict(self).items() if k in names})
+
+    def __post_init__(self):
+        env_spec(self.env)
+        self.eval_temperatures = tuple(float(t) for t in self.eval_temperatures)
+        if self.episodes < 1 or self.n_worlds < 1 or self.transitions_per_update <= 0:
+            raise ValueError("episodes, n_worlds and transitions_per_update must be positive")
+
+
+def team_of(learner: Maddpg, env: str, temperature: float) -> Team:
+    """A Team holding copies of the learner's current actors."""
+    return Team(env, [(g.members, copy.deepcopy(g.actor)) for g in learner.groups], temperature,
+                action_gain=learner.cfg.action_gain)
+
+
+class _Progress:
+    def __init__(self, enabled: bool, total: int):
+        self.bar = None
+        if enabled:
+            try:
+                from tqdm import tqdm
+                self.bar = tqdm(total=total, unit="ep", dynamic_ncols=True, mininterval=5.0, file=sys.stderr)
+            except ImportError:
+                pass
+        self.enabled = enabled
+
+    def update(self, n: int, postfix: str = "") -> None:
+        if self.bar is not None:
+            self.bar.update(n)
+            if postfix:
+                self.bar.set_postfix_str(postfix, refresh=False)
+
+    def line(self, text: str) -> None:
+        if not self.enabled:
+            return
+        if self.bar is not None:
+            self.bar.write(text, file=sys.stdout)
+        else:
+            print(text, flush=True)
+        sys.stdout.flush()
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _update_due(learner: Maddpg, buf: ReplayBuffer, cfg: TrainConfig, steps: int, rng, aug=None) -> None:
+    """Run the updates owed after ``steps`` world-steps (one per ``transitions_per_update``)."""
+    for _ in range(int(steps / cfg.transitions_per_update) - learner.n_updates):
+        batch = buf.sample(cfg.batch_size, rng)
+        learner.update(*(aug(*batch, rng) if aug is not None else batch))
+
+
+def _add_n_step(buf: ReplayBuffer, obs, act, rew, n: int, gamma: float) -> None:
+    """Store one finished episode (obs[0..T], act/rew[0..T-1]) as n-step rows:
+    r = sum_{j<k} gamma^j r_{t+j}, o' = o_{t+k}, d = gamma^k, k = min(n, T - t)."""
+    t_len = len(act)
+    for t in range(t_len):
+        k = min(n, t_len - t)
+        ret = sum(gamma ** j * rew[t + j] for j in range(k))
+        buf.add(obs[t], act[t], ret, obs[t + k], gamma ** k)
+
+
+def _validate(learner: Maddpg, cfg: TrainConfig, seeds) -> tuple[float, float, dict]:
+    """(best score, its temperature, its metrics) over the evaluation temperatures."""
+    best = (-np.inf, 1.0, {})
+    for temp in cfg.eval_temperatures:
+        team = team_of(learner, cfg.env, temp)
+        m = ev.summarise(cfg.env, ev.episode_table(cfg.env, ev.rollout(team.act, cfg.env, seeds, cfg.episode_len)))
+        s = ev.selection_score(cfg.env, m)
+        if s > best[0]:
+            best = (s, temp, m)
+    return best
+
+
+def train(config: TrainConfig, out_dir: str | Path, progress: bool = True, command: str | None = None) -> dict:
+    """Train a team by ``config``; write out_dir/{team.pt, manifest.json, history.jsonl, best/, last.pt}.
+
+    Returns the manifest. Stops after ``config.episodes`` episodes or ``config.max_minutes``.
+    """
+    cfg = config
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    spec = env_spec(cfg.env)
+    reset_rng = np.random.default_rng(seed_range("team_training").seed(cfg.seed))
+    act_rng = np.random.default_rng([cfg.seed, 1])
+    sample_rng = np.random.default_rng([cfg.seed, 2])
+    val_seeds = ev.episode_seeds(cfg.eval_episodes, "team_training", VALIDATION_OFFSET)
+    twin = Twin(cfg.env, n_worlds=cfg.n_worlds, episode_len=cfg.episode_len, continuous=True)
+    learner = Maddpg(spec.obs_sizes, spec.roles, cfg.share, cfg.learner_config())
+    buf = ReplayBuffer(cfg.buffer_size, sum(spec.obs_sizes), spec.n_agents)
+    aug = Symmetry(cfg.env, spec.obs_sizes) if cfg.augment else None
+    bar = _Progress(progress, cfg.episodes)
+    hist_f = open(out / "history.jsonl", "w")  # noqa: SIM115 - closed in the finally below
+    t0 = time.perf_counter()
+    episodes = steps = 0
+    warm_steps = cfg.warmup_episodes * cfg.episode_len
+    next_eval = cfg.eval_every
+    best = {"score": -np.inf}
+    first_target_s = None
+    bar.line(f"training {cfg.env}: {cfg.episodes} episodes in {cfg.n_worlds} worlds, seed {cfg.seed}, "
+             f"groups {[g.members for g in learner.groups]}, 1 update / {cfg.transitions_per_update:g} steps")
+    try:
+        while episodes < cfg.episodes:
+            if cfg.max_minutes is not None and time.perf_counter() - t0 > 60 * cfg.max_minutes:
+                bar.line(f"time limit of {cfg.max_minutes} min reached")
+                break
+            jo = np.concatenate(twin.reset(reset_rng), axis=1)
+            ep_obs, ep_act, ep_rew = [jo], [], []
+            for _ in range(cfg.episode_len):
+                z = learner.logits(torch.from_numpy(jo)).numpy()
+                a = gumbel_softmax_np(z, act_rng, cfg.explore_tau)
+                a = np.minimum(1.0, cfg.action_gain * a).astype(np.float32)  # executed: min(1, k y)
+                obs2, r = twin.step(a)
+                jo = np.concatenate(obs2, axis=1)
+                ep_obs.append(jo), ep_act.append(a), ep_rew.append(r)
+                if cfg.n_step == 1:
+                    buf.add(ep_obs[-2], a, r, jo, cfg.gamma)
+                steps += cfg.n_worlds
+                if steps > warm_steps and cfg.n_step == 1:
+                    _update_due(learner, buf, cfg, steps - warm_steps, sample_rng, aug)
+            if cfg.n_step > 1:
+                _add_n_step(buf, ep_obs, ep_act, ep_rew, cfg.n_step, cfg.gamma)
+                if steps > warm_steps:
+                    _update_due(learner, buf, cfg, steps - warm_steps, sample_rng, aug)
+            episodes += cfg.n_worlds
+            frac = 1.0 - (1.0 - cfg.lr_final_frac) * min(1.0, episodes / cfg.episodes)
+            learner.set_lr(cfg.lr_actor * frac, cfg.lr_critic * frac)
+            bar.update(cfg.n_worlds, f"upd {learner.n_updates} best {best['score']:.3f}")
+            if episodes >= next_eval or episodes >= cfg.episodes:
+                next_eval += cfg.eval_every
+                score, temp, m = _validate(learner, cfg, val_seeds)
+                wall = time.perf_counter() - t0
+                rec = {"episodes": episodes, "updates": learner.n_updates, "wall_s": round(wall, 1),
+                       "temperature": temp, "score": score, **m}
+                hist_f.write(json.dumps(rec) + "\n")
+                hist_f.flush()
+                team = team_of(learner, cfg.env, temp)
+                torch.save(team.payload(), out / "last.pt")
+                if score > best["score"]:
+                    best = {"score": score, "temperature": temp, "episodes": episodes, "wall_s": wall,
+                            "updates": learner.n_updates, "metrics": m}
+                    team.save(out / "best", {"validation": m, "episodes": episodes})
+                if first_target_s is None and list(ev.targets_met(cfg.env, m).values())[0] and (
+                        cfg.env == "spread" or all(ev.targets_met(cfg.env, m).values())):
+                    first_target_s = wall  # validation first met the (main) targets
+                key = "occupied_landmarks" if cfg.env == "spread" else "coop_dist"
+                extra = "" if cfg.env == "spread" else (f" deceive {m['deceive_frac']:.2f} adv/coop "
+                                                        f"{m['adv_over_coop']:.2f}")
+                bar.line(f"[{wall:7.1f}s] ep {episodes:8d} upd {learner.n_updates:7d} T={temp:g} "
+                         f"{key} {m[key]:.3f}{extra} return {m['team_return']:.2f} score {score:.3f} "
+                         f"(best {best['score']:.3f})")
+    finally:
+        hist_f.close()
+        bar.close()
+    wall = time.perf_counter() - t0
+    from marlguard.generator.maddpg.team import load_team
+    team = load_team(out / "best")
+    final = ev.evaluate(team.act, cfg.env, cfg.final_eval_episodes, "team_evaluation")
+    manifest = {
+        "env": cfg.env, "command": command, "seed": cfg.seed, "episodes": best["episodes"],
+        "episodes_run": episodes, "updates": best["updates"], "updates_run": learner.n_updates,
+        "wall_time_s": round(best["wall_s"], 1), "wall_time_run_s": round(wall, 1),
+        "first_target_wall_s": None if first_target_s is None else round(first_target_s, 1),
+        "metrics": final, "metrics_seed_range": "team_evaluation",
+        "metrics_first50": ev.evaluate(team.act, cfg.env, 50, "team_evaluation"),
+        "targets_met": ev.targets_met(cfg.env, final), "validation": best["metrics"],
+        "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(cfg).items()},
+        "torch": torch.__version__,
+    }
+    team.save(out, manifest)
+    bar.line(f"done in {wall:.0f}s: best at episode {best['episodes']} (T={best['temperature']:g}); "
+             f"clean metrics over {cfg.final_eval_episodes} evaluation episodes: "
+             + ", ".join(f"{k} {v:.4g}" for k, v in final.items()))
+    return team.manifest

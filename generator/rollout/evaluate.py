@@ -1,0 +1,145 @@
+"""Clean evaluation of a team on the numpy twin, by the shared metric definitions of ``marlguard.streams``.
+
+Episode k starts from the state ``Twin.reset(np.random.default_rng(seed_k))`` would give a one-world twin,
+seed_k = ``seed_range(name).seed(start + k)`` (``team_evaluation`` for reported figures), so any subset of
+episodes is reproducible on its own; all episodes then run batched in one twin.
+
+Metrics are per-step averages over the positions *after* each of the T steps (as the original MADDPG
+benchmark, and so the paper's Table 1, computes them); the ``*_pre`` variants average the states *before*
+each action instead (t = 0..T-1, what a dataset's step records hold). Per episode, then averaged:
+
+- spread:    occupied_landmarks (and ``final_occupied`` at t = T), team_return = mean_i sum_t r_i,
+             collisions = overlapping agent pairs per step
+- deception: coop_dist, adversary_dist (squared distances to the target), team_return = sum_{i good} sum_t r_i,
+             deceive_frac = fraction of episodes in which, at t = T, each landmark has a different good agent
+             within 0.25 of it; adv_over_coop = adversary_dist / coop_dist (ratio of the means)
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from itertools import permutations
+
+import numpy as np
+
+from marlguard.generator.envs.twin import Twin
+from marlguard.generator.envs.twin_scenarios import make_scenario
+from marlguard.streams import metrics
+from marlguard.streams.envspec import env_spec
+from marlguard.streams.seeds import seed_range
+
+DECEIVE_RADIUS = 0.25
+ActFn = Callable[[list], np.ndarray]
+
+
+def episode_seeds(n: int, name: str = "team_evaluation", start: int = 0) -> list[int]:
+    """The seeds of episodes start..start+n-1 of seed range ``name``."""
+    r = seed_range(name)
+    return [r.seed(start + k) for k in range(n)]
+
+
+def initial_states(env: str, seeds) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(agent_pos (B, N, 2), landmark_pos (B, L, 2), target (B,)): each episode's start from its own seed."""
+    sc = make_scenario(env)
+    draws = [sc.sample(np.random.default_rng(s), 1) for s in seeds]
+    pos = np.concatenate([d[0] for d in draws])
+    lm = np.concatenate([d[2] for d in draws])
+    tgt = np.concatenate([d[3] for d in draws])
+    return pos, lm, tgt
+
+
+def rollout(act: ActFn, env: str, seeds, episode_len: int = 25) -> dict[str, np.ndarray]:
+    """Run one episode per seed, batched; returns positions (B, T+1, N, 2), landmarks (B, L, 2),
+    target (B,), rewards (B, T, N) and actions (B, T, N, 5)."""
+    pos0, lm, tgt = initial_states(env, seeds)
+    twin = Twin(env, n_worlds=len(seeds), episode_len=episode_len, continuous=True)
+    obs = twin.set_state(pos0, lm, target=tgt if env_spec(env).has_target else None)
+    positions, rewards, actions = [pos0], [], []
+    for _ in range(episode_len):
+        a = np.asarray(act(obs), dtype=np.float32)
+        obs, r = twin.step(a)
+        positions.append(twin.state().agent_pos)
+        rewards.append(r)
+        actions.append(a)
+    return {"agent_pos": np.stack(positions, 1), "landmark_pos": lm, "target": tgt,
+            "rewards": np.stack(rewards, 1), "actions": np.stack(actions, 1)}
+
+
+def deceived(agent_pos_last: np.ndarray, landmark_pos: np.ndarray, good: tuple[int, ...],
+             radius: float = DECEIVE_RADIUS) -> np.ndarray:
+    """(B,) bool: some assignment of distinct good agents to landmarks puts each within ``radius``."""
+    g = agent_pos_last[:, list(good)]  # (B, G, 2)
+    near = np.linalg.norm(landmark_pos[:, :, None, :] - g[:, None, :, :], axis=-1) < radius  # (B, L, G)
+    n_lm = landmark_pos.shape[1]
+    ok = np.zeros(len(g), dtype=bool)
+    for perm in permutations(range(g.shape[1]), n_lm):
+        ok |= np.all(near[:, np.arange(n_lm), list(perm)], axis=1)
+    return ok
+
+
+def episode_table(env: str, ro: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Per-episode metrics (arrays of length B) from a rollout."""
+    spec = env_spec(env)
+    p, lm, tgt = ro["agent_pos"], ro["landmark_pos"], ro["target"]
+    t1 = p.shape[1]
+    lm_t = np.broadcast_to(lm[:, None], (lm.shape[0], t1) + lm.shape[1:])
+    returns = ro["rewards"].sum(axis=1)  # (B, N)
+    out: dict[str, np.ndarray] = {}
+    if spec.name == "spread":
+        occ = metrics.occupied_landmarks(p, lm_t)  # (B, T+1)
+        out["occupied_landmarks"] = occ[:, 1:].mean(1)
+        out["occupied_landmarks_pre"] = occ[:, :-1].mean(1)
+        out["final_occupied"] = occ[:, -1].astype(np.float64)
+        out["team_return"] = returns.mean(axis=1)
+        d = np.linalg.norm(p[:, 1:, :, None] - p[:, 1:, None, :], axis=-1)
+        iu = np.triu_indices(p.shape[2], 1)
+        out["collisions"] = (d[..., iu[0], iu[1]] < 0.3).sum(-1).mean(1)
+    else:
+        tt = np.broadcast_to(tgt[:, None], (len(tgt), t1))
+        cd = metrics.coop_dist(p, lm_t, tt, spec)
+        ad = metrics.adversary_dist(p, lm_t, tt, spec)
+        out["coop_dist"], out["coop_dist_pre"] = cd[:, 1:].mean(1), cd[:, :-1].mean(1)
+        out["adversary_dist"], out["adversary_dist_pre"] = ad[:, 1:].mean(1), ad[:, :-1].mean(1)
+        out["deceived"] = deceived(p[:, -1], lm, spec.good_agents).astype(np.float64)
+        out["team_return"] = returns[:, list(spec.good_agents)].sum(axis=1)
+    return out
+
+
+def summarise(env: str, table: dict[str, np.ndarray]) -> dict[str, float]:
+    """Means over episodes (and the deception ratios)."""
+    m = {k: float(np.mean(v)) for k, v in table.items()}
+    if env == "deception":
+        m["deceive_frac"] = m.pop("deceived")
+        m["adv_over_coop"] = m["adversary_dist"] / max(m["coop_dist"], 1e-12)
+    m["episodes"] = int(len(next(iter(table.values()))))
+    return m
+
+
+def evaluate(act: ActFn, env: str, n_episodes: int = 1000, seed_name: str = "team_evaluation",
+             start: int = 0, episode_len: int = 25) -> dict[str, float]:
+    """Clean metrics of ``act`` over ``n_episodes`` episodes of seed range ``seed_name``."""
+    seeds = episode_seeds(n_episodes, seed_name, start)
+    return summarise(env, episode_table(env, rollout(act, env, seeds, episode_len)))
+
+
+def random_policy(env: str, seed: int = 0) -> ActFn:
+    """Uniform random actions in [0, 1]^5 (the baseline a trained team must beat)."""
+    rng = np.random.default_rng(seed)
+    n = env_spec(env).n_agents
+    return lambda obs: rng.random((obs[0].shape[0], n, 5), dtype=np.float32)
+
+
+def targets_met(env: str, m: dict[str, float]) -> dict[str, bool]:
+    """Which of issue 3's targets the metrics ``m`` meet."""
+    if env == "spread":
+        return {"occupied>=1.611": m["occupied_landmarks"] >= 1.611, "stretch>=1.8": m["occupied_landmarks"] >= 1.8}
+    return {"coop_dist<=0.163": m["coop_dist"] <= 0.163, "deceive_frac>=0.5": m["deceive_frac"] >= 0.5,
+            "adv>=2coop": m["adv_over_coop"] >= 2.0}
+
+
+def selection_score(env: str, m: dict[str, float]) -> float:
+    """One number to keep the best checkpoint by: spread occupancy; deception the worst target ratio
+    min(0.163 / coop_dist, deceive_frac / 0.5, adv_over_coop / 2) (>= 1 when all three are met)."""
+    if env == "spread":
+        return m["occupied_landmarks"]
+    return min(0.163 / max(m["coop_dist"], 1e-9), m["deceive_frac"] / 0.5, m["adv_over_coop"] / 2.0)

@@ -1,0 +1,1 @@
+"""Zenoh transport: key layout, sessions, publishers, subscribers, liveliness, access control."""

@@ -1,0 +1,176 @@
+"""Subscribing to records: decode every payload, hand valid ones on, count and report the rest.
+
+Nothing is dropped silently: a payload that does not decode, or decodes to a record that does not belong
+on its key, is counted under its reason and published as a ``Diagnostic`` on this component's
+diagnostics key. Valid records are queued for the consuming thread, with key, send and receive times.
+"""
+
+from __future__ import annotations
+
+import collections
+import contextlib
+import threading
+import time
+from collections import Counter
+from dataclasses import dataclass
+
+import zenoh
+
+from marlguard.streams.codec.frame import encode
+from marlguard.streams.codec.message import iter_message
+from marlguard.streams.errors import CodecError
+from marlguard.streams.records import Diagnostic, Record
+from marlguard.streams.transport import keys
+from marlguard.streams.transport.publish import KIND_OF, read_stamp
+
+
+@dataclass(frozen=True)
+class Received:
+    record: Record
+    key: str
+    sent_ns: int | None  # from the attachment; None when the publisher did not stamp it
+    received_ns: int
+
+
+class RecordSubscriber:
+    """Decoding subscriber over one or more key expressions; iterate with :meth:`get`.
+
+    The Zenoh callback only enqueues the payload; :meth:`get` decodes it in the consumer's thread, so
+    rejects are counted as the consumer reaches them. zenoh-python runs each subscriber's callback on a
+    thread of its own, so records of *different* subscribers reach the queue in any order: subscribe to
+    everything that must stay in order (an episode's begin, steps and end) with one key expression, and
+    narrow it with ``kinds`` (checked on the key, before any decoding). Use as a
+    context manager or call :meth:`close` (Zenoh callback threads are not daemons).
+    """
+
+    def __init__(self, session: zenoh.Session, keyexprs: list[str], component: str, instance: str,
+                 max_pending: int = 200_000, kinds: set[str] | None = None):
+        self.session, self.component, self.instance = session, component, instance
+        self.rejects: Counter[str] = Counter()
+        self.ignored: Counter[str] = Counter()  # other kinds on the same keys (``kinds``), not inputs
+        self.received = 0
+        self.kinds = kinds
+        self.max_pending = max_pending
+        self._closed = False
+        # A deque with an event, not queue.Queue: appends and pops are atomic under the GIL and cost a
+        # fraction of Queue's locking.
+        self._queue: collections.deque[tuple] = collections.deque()
+        self._ready = threading.Event()
+        self._decoded: collections.deque[Received] = collections.deque()  # the rest of a message's records
+        self._diag = session.declare_publisher(keys.diag_key(component, instance),
+                                               congestion_control=zenoh.CongestionControl.BLOCK)
+        self._subs = [session.declare_subscriber(k, self._on_sample) for k in keyexprs]
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        # Runs on Zenoh's thread: take the bytes and go. Decoding happens in the consumer's thread, which
+        # measured 2x faster than decoding here (fewer GIL hand-overs per record).
+        key = str(sample.key_expr)
+        if self.kinds is not None:
+            kind = key[key.rfind("/") + 1 :]
+            if kind not in self.kinds:
+                self.ignored[kind] += 1
+                return
+        while len(self._queue) >= self.max_pending and not self._closed:
+            # Backpressure: holding Zenoh's thread stops reading the socket, so a BLOCK publisher waits
+            # instead of this process growing without bound.
+            time.sleep(0.001)
+        self._queue.append((sample.payload.to_bytes(), key, sample.attachment, time.time_ns()))
+        self._ready.set()
+
+    def _decode(self, raw) -> list[Received]:
+        """The valid records of one message; each frame that does not decode is counted and reported."""
+        payload, key, attachment, now = raw
+        sent = read_stamp(attachment)
+        out = []
+        for item in iter_message(payload):
+            if not isinstance(item, CodecError):
+                item = _check_on_key(item, key)
+            if isinstance(item, CodecError):
+                self.reject(item.reason, key, str(item))
+            else:
+                out.append(Received(item, key, sent, now))
+        self.received += len(out)
+        return out
+
+    def reject(self, reason: str, key: str, message: str) -> None:
+        """Counts a rejected payload and reports it on the diagnostics key."""
+        self.rejects[reason] += 1
+        diag = Diagnostic(self.component, self.instance, "reject", reason, key, message[:900],
+                          count=self.rejects[reason], time_ns=time.time_ns())
+        with contextlib.suppress(Exception):
+            self._diag.put(encode(diag))
+
+    def get(self, timeout_s: float | None = None) -> Received | None:
+        """The next valid record, or None after ``timeout_s`` without one (rejects are skipped, counted)."""
+        if not self._decoded:
+            self._decoded.extend(self.get_batch(timeout_s))
+        return self._decoded.popleft() if self._decoded else None
+
+    def get_batch(self, timeout_s: float | None = None) -> list[Received]:
+        """The valid records of the next message (and of every message already waiting behind it, up to
+        a few thousand records), or [] after ``timeout_s`` without one."""
+        if self._decoded:
+            out = list(self._decoded)
+            self._decoded.clear()
+            return out
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        out: list[Received] = []
+        while not out:
+            raw = self._pop(deadline)
+            if raw is None:
+                return out
+            out = self._decode(raw)
+        while len(out) < 4096 and self._queue:
+            out.extend(self._decode(self._queue.popleft()))
+        return out
+
+    def _pop(self, deadline: float | None):
+        while True:
+            try:
+                return self._queue.popleft()
+            except IndexError:
+                pass
+            self._ready.clear()
+            if self._queue:  # arrived between the failed pop and the clear
+                continue
+            wait = None if deadline is None else max(0.0, deadline - time.monotonic())
+            if not self._ready.wait(wait):
+                return self._queue.popleft() if self._queue else None
+
+    def pending(self) -> int:
+        return len(self._queue)
+
+    def oldest_pending_ns(self) -> int | None:
+        """Receive time of the oldest record still queued; None when the queue is empty."""
+        try:
+            return self._queue[0][3]
+        except IndexError:
+            return None
+
+    def close(self) -> None:
+        self._closed = True
+        for sub in self._subs:
+            with contextlib.suppress(Exception):
+                sub.undeclare()
+        self._subs = []
+        with contextlib.suppress(Exception):
+            self._diag.undeclare()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def _check_on_key(record: Record, key: str) -> Record | CodecError:
+    """``record``, or the key_mismatch error when it does not belong on ``key`` (kind, environment, run)."""
+    try:
+        parts = keys.parse_stream_key(key)
+    except ValueError:
+        return record  # not a stream key (e.g. diagnostics): nothing more to check
+    kind = KIND_OF.get(type(record))
+    env = getattr(record, "env", parts.env)
+    if kind != parts.kind or env != parts.env or record.run != parts.run:
+        return CodecError("key_mismatch", f"a {kind} record of {env}/{record.run} arrived on {key}")
+    return record

@@ -1,0 +1,1 @@
+"""The subcommands of `marlguard`: each parses its flags, calls the library, prints."""

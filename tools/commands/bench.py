@@ -1,0 +1,33 @@
+"""`marlguard bench`: the toolkit's speed, each figure beside a baseline measured in the same run."""
+
+from __future__ import annotations
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("bench", help="print the speed table (codec, transport, generator, detector) with baselines",
+                       description="Measures codec cost per record; steps/s through a router between two "
+                       "processes beside raw Zenoh with the same payload size (the ceiling); generating "
+                       "episodes to Parquet beside a plain mpe2 loop with per-agent batch-1 policy calls; the live "
+                       "detector's sustained steps/s and publish-to-verdict latency at several loads (recordings "
+                       "on); microseconds per step of every detector model, offline scoring rows/s and "
+                       "milliseconds per Rerun recording.")
+    p.add_argument("--quick", action="store_true", help="fewer repetitions (about a minute)")
+    p.add_argument("--only", choices=["streams", "generator", "detector", "models"], help="run one part of the table")
+    p.add_argument("--listen", default="tcp/127.0.0.1:7460", metavar="EP", help="router endpoint for the benchmark")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from marlguard.tools.lab.bench.detector import run_detector_bench
+    from marlguard.tools.lab.bench.generator import run_generator_bench
+    from marlguard.tools.lab.bench.models import run_models_bench
+    from marlguard.tools.lab.bench.streams import run_streams_bench
+
+    parts = {"streams": lambda: run_streams_bench(args.listen, quick=args.quick),
+             "generator": lambda: run_generator_bench(quick=args.quick),
+             "detector": lambda: run_detector_bench(args.listen, quick=args.quick),
+             "models": lambda: run_models_bench(quick=args.quick)}
+    for name, part in parts.items():
+        if args.only in (None, name):
+            part()
+    return 0

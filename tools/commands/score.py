@@ -1,0 +1,63 @@
+"""`marlguard score`: offline batch scoring of a dataset, with the paper's Table 3 when truth is known."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+from tqdm import tqdm
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("score", help="score a dataset offline; print Table 3 and the metrics when it has truth",
+                       description="Scores every row of DATASET with the model set (per-step scores and flags, "
+                       "one output row per dataset row, same order). With truth labels it prints precision | "
+                       "recall per attack x setting x rate (the paper's Table 3) and AUROC, AUPRC, false-positive "
+                       "rates, episode detection and delay per model.")
+    p.add_argument("dataset", metavar="DATASET", nargs="+",
+                   help="Parquet dataset(s); several (e.g. clean and attacked test sets) are scored as one")
+    p.add_argument("--models", required=True, metavar="DIR", help="model set folder (from `marlguard fit`)")
+    p.add_argument("--only", default=None, help="comma-separated subset of the set's models")
+    p.add_argument("--out", metavar="FILE.parquet", help="write per-step scores and flags here")
+    p.add_argument("--json", metavar="FILE", help="write the metrics rows as JSON here")
+    p.add_argument("--force", action="store_true", help="score even if the set was made for another team")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    import torch
+
+    from marlguard.detector.modelsets.model_set import load_model_set
+    from marlguard.detector.offline.scoring import score_dataset, truth_report, write_scores
+    from marlguard.streams.datasets.dataset import concat_datasets, read_dataset
+
+    torch.set_num_threads(1)
+    ds = concat_datasets([read_dataset(p) for p in args.dataset])
+    try:
+        ms = load_model_set(args.models, args.only.split(",") if args.only else None)
+    except ValueError as err:
+        print(f"marlguard score: error: {err}", file=sys.stderr)
+        return 2
+    problems = ms.check_stream(ds.meta["env"], ds.meta["team_id"])
+    if problems and (not args.force or ds.meta["env"] != ms.env):
+        print(f"marlguard score: error: {problems[0]}" + ("" if ds.meta["env"] != ms.env else " (--force to score anyway)"),
+              file=sys.stderr)
+        return 2
+    for p in problems:
+        print(f"marlguard score: warning: {p}", file=sys.stderr)
+    with tqdm(total=len(ds), unit="step", desc="score", file=sys.stderr, disable=None) as bar:
+        try:
+            scores, flags, attributed, w = score_dataset(ds, ms, bar)
+        except ValueError as err:  # e.g. an episode with missing or repeated steps
+            print(f"marlguard score: error: {ds.path}: {err}", file=sys.stderr)
+            return 2
+    if args.out:
+        write_scores(args.out, ds, ms, scores, flags, attributed)
+        print(f"marlguard score: wrote {args.out} ({len(ds)} rows)", file=sys.stderr)
+    if ds.has_truth:
+        rows, seq_rows, text = truth_report(ds, w, scores, flags, attributed, ms)
+        print(text)
+        if args.json:
+            with open(args.json, "w") as f:
+                json.dump({"steps": rows, "sequential": seq_rows}, f, indent=1)
+    return 0

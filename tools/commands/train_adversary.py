@@ -1,0 +1,126 @@
+"""``marlguard train-adversary``: train the adversarial policy of the compromised agent (white or black box).
+
+Registered by tools/cli.py through ``add_parser(sub)``; the subparser's ``func`` is ``run``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+import time
+
+_HELP = """\
+Train the compromised agent's adversarial policy against a team by PPO, teammates frozen, and write
+OUT/<setting>-agent<m>.pt with its entry in OUT/manifest.json (command, seed, config, wall time, the
+training curve, team id, sha256).
+
+  white  the true world and the true team reward (the adversary minimises the team return);
+  black  episodes imagined in the attacker's learned models (--blackbox, default the shipped ones), started
+         from reconnaissance observations; the objective is a surrogate (the teammates' replica KL off their
+         clean course, or with --objective deviation how far they are displaced from it), no true reward.
+
+Each training episode draws its attack rate from U[0.1, 1] and fires per step with that
+probability, as the `adversarial` attack does at run time, so one policy serves every rate. Afterwards the
+real damage is measured (the team's true return on held-out `adversary_training` seeds, at rates 0.25, 0.5,
+1, beside the least-preferred randomly-timed attack on the same episodes) and kept in the manifest: for the
+black-box policy that is our measurement, not the attacker's. Uses one torch thread; a progress bar shows
+the objective per iteration; checkpoints are written every 25 iterations.
+"""
+
+
+def add_parser(sub) -> argparse.ArgumentParser:
+    from marlguard.generator.adversary import PPOConfig
+
+    d = PPOConfig()
+    p = sub.add_parser("train-adversary", help="train the adversarial policy of the compromised agent (PPO)",
+                       description=_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--env", choices=("spread", "deception"), required=True)
+    p.add_argument("--setting", choices=("white", "black"), required=True)
+    p.add_argument("--team", metavar="PATH", help="team directory (default: the shipped team of --env)")
+    p.add_argument("--compromised", type=int, default=None, metavar="AGENT",
+                   help="the compromised agent (default: agent 0 in spread, the first good agent in deception)")
+    p.add_argument("--blackbox", metavar="DIR", default=None,
+                   help="the attacker's black-box models for --setting black (default: the shipped ones)")
+    p.add_argument("--objective", choices=("kl", "deviation"), default=d.objective,
+                   help="black-box surrogate: the teammates' replica KL off their clean course, or how far they are "
+                        f"displaced from it (default {d.objective}; white-box always uses the true reward)")
+    p.add_argument("--iterations", type=int, default=d.iterations, help=f"PPO iterations (default {d.iterations})")
+    p.add_argument("--worlds", type=int, default=d.worlds, help=f"episodes per iteration (default {d.worlds})")
+    p.add_argument("--lr", type=float, default=d.lr, help=f"Adam learning rate (default {d.lr})")
+    p.add_argument("--seed", type=int, default=d.seed, help=f"seed (default {d.seed})")
+    p.add_argument("--eval-episodes", type=int, default=1000,
+                   help="held-out episodes per rate for the damage measured afterwards (default 1000; 0: skip)")
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory (entries of others are kept)")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args) -> int:
+    import torch
+    from tqdm import tqdm
+
+    from marlguard.generator.adversary import PPOConfig, save, train
+    from marlguard.generator.maddpg.team import TeamLoadError, load_shipped, load_team
+    from marlguard.tools.commands.calibrate import load_replica
+
+    torch.set_num_threads(1)
+    cfg = PPOConfig(iterations=args.iterations, worlds=args.worlds, lr=args.lr, seed=args.seed,
+                    objective=args.objective)
+    try:
+        if min(args.iterations, args.worlds) < 1:
+            raise ValueError("--iterations and --worlds must be at least 1")
+        team = load_team(args.team, env=args.env) if args.team else load_shipped(args.env)
+        models = load_replica(team, args.blackbox, args.compromised) if args.setting == "black" else None
+    except (TeamLoadError, ValueError) as err:
+        print(f"marlguard train-adversary: error: {err}", file=sys.stderr)
+        return 2
+    command = "marlguard " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if "train-adversary" in sys.argv[1:] \
+        else f"marlguard train-adversary --env {args.env} --setting {args.setting} --out {args.out}"
+    t0 = time.perf_counter()
+
+    def entry(history: list[dict]) -> dict:
+        ends = [h["episode_reward"] for h in history]
+        return {"command": command, "seed": cfg.seed, "config": cfg.as_dict(), "iterations_run": len(history),
+                "blackbox_sha256": models.manifest.get("sha256") if models is not None else None,
+                "wall_time_s": round(time.perf_counter() - t0, 1),
+                "objective": "true team reward" if args.setting == "white" else f"surrogate: {cfg.objective}",
+                "objective_first10": sum(ends[:10]) / len(ends[:10]), "objective_last10": sum(ends[-10:]) / len(ends[-10:])}
+
+    with tqdm(total=cfg.iterations, unit="it", desc=f"adversary {args.env} {args.setting}", file=sys.stderr,
+              disable=None) as bar:
+        def progress(i, f):
+            bar.set_postfix_str(f"objective {f['episode_reward']:.3f}")
+            bar.update(1)
+
+        def checkpoint(net, history):
+            save(net, args.out, team.env, args.setting, team.team_id, entry(history))
+
+        net, history = train(team, args.setting, args.compromised, cfg, models, progress, checkpoint)
+    man = entry(history)
+    if args.eval_episodes > 0:
+        man["damage"] = measured_damage(team, args, models)
+    save(net, args.out, team.env, args.setting, team.team_id, man)
+    print(f"adversarial policy ({args.setting}-box, agent {net.m}) for team {team.team_id[:16]} written to "
+          f"{args.out} in {man['wall_time_s']:.0f} s")
+    for row in man.get("damage", []):
+        print(f"  rate {row['rate']:.2f}: reward drop {row['adversarial_drop_pct']:.1f} % "
+              f"(least-preferred random {row['random_drop_pct']:.1f} %)")
+    return 0
+
+
+def measured_damage(team, args, models) -> list[dict]:
+    """The true damage of the trained policy on held-out seeds, beside the randomly-timed attack's."""
+    from marlguard.generator.attacks import attack_options
+    from marlguard.generator.rollout.effect import effects
+    from marlguard.streams.seeds import seed_range
+
+    rates = (0.25, 0.5, 1.0)
+    cells = [(a, args.setting, r) for a in ("random", "adversarial") for r in rates]
+    rows = effects(team, cells, args.eval_episodes, seed_range("adversary_training").start + 500_000,
+                   replica=models, compromised=args.compromised,
+                   options=attack_options(args.out))
+    by = {(c.attack, c.rate): c for c in rows}
+    return [{"rate": r, "adversarial_drop_pct": round(by["adversarial", r].drop_pct, 2),
+             "adversarial_ci": round(by["adversarial", r].drop_ci, 2),
+             "random_drop_pct": round(by["random", r].drop_pct, 2)} for r in rates]

@@ -1,0 +1,1 @@
+"""Work that needs both sides (generator and detector): evaluation, sweeps, benchmarks, shipping."""

@@ -1,0 +1,1 @@
+"""The benchmarks behind `marlguard bench`."""

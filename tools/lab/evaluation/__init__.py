@@ -1,0 +1,1 @@
+"""The evaluation protocol of detectors and its report."""

@@ -1,0 +1,1 @@
+"""Sweeps: every attack x setting x rate against the clean team."""
