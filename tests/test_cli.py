@@ -7,9 +7,10 @@ import subprocess
 from tests.conftest import free_port, marlguard, start_router, stop
 
 
-def one_line_failure(*args: str) -> str:
+def one_line_failure(*args: str, code: int = 2) -> str:
+    """Runs the command; it must fail with ``code`` (2 user error, 1 runtime failure) and one line."""
     res = subprocess.run(marlguard(*args), capture_output=True, text=True, timeout=60)
-    assert res.returncode == 2, res.stderr
+    assert res.returncode == code, res.stderr
     assert res.stderr.count("\n") == 1 and "Traceback" not in res.stderr, res.stderr
     return res.stderr
 
@@ -18,7 +19,7 @@ def test_router_on_a_busy_port_says_so():
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     router = start_router(endpoint)
     try:
-        msg = one_line_failure("router", "--listen", endpoint)
+        msg = one_line_failure("router", "--listen", endpoint, code=1)
         assert "cannot open a Zenoh router session on " + endpoint in msg
     finally:
         assert stop(router) == 0

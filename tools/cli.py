@@ -1,8 +1,9 @@
 """The `marlguard` command: one dispatcher, one module per subcommand.
 
-Every subcommand prints a one-line error and exits 2 on bad input (a missing file, a malformed dataset, a
-router that does not answer) instead of a traceback; Ctrl-C and SIGTERM stop it cleanly, closing every
-Zenoh session on the way out.
+Exit codes: 0 success, 1 runtime failure (a router that does not answer, a child that died), 2 user error
+(a bad flag, a missing file, a malformed dataset or model), 130 Ctrl-C. Every error is one line,
+``marlguard <command>: error: <what and where>``, printed here and nowhere else, never a traceback. Ctrl-C and
+SIGTERM stop a command cleanly, closing every Zenoh session on the way out.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import sys
 # another busy process. Set before torch is first imported (every torch import in the command is lazy).
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-from marlguard.streams.errors import StreamsError
+from marlguard.streams.errors import MarlguardError
 from marlguard.tools.commands import (
     bench,
     bench_publish,
@@ -70,9 +71,9 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, _terminate)
     try:
         return int(args.func(args) or 0)
-    except StreamsError as err:
+    except MarlguardError as err:  # the one place errors are printed: one line, the error's own exit code
         print(f"marlguard {args.command}: error: {err}", file=sys.stderr)
-        return 2
+        return err.exit_code
     except OSError as err:  # a file that cannot be read or written: say which, no traceback
         where = f"{err.filename}: " if err.filename else ""
         print(f"marlguard {args.command}: error: {where}{err.strerror or err}", file=sys.stderr)

@@ -12,10 +12,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from marlguard.detector.features import EpisodeRows, feature_size
+from marlguard.streams.errors import MarlguardError
 from marlguard.streams.records import Begin, Step
 
 
-class StepRejected(Exception):
+class StepRejected(MarlguardError):
     def __init__(self, reason: str, message: str):
         super().__init__(message)
         self.reason = reason

@@ -20,12 +20,13 @@ from typing import ClassVar
 import numpy as np
 
 from marlguard.streams.envspec import env_spec
+from marlguard.streams.errors import ArtifactError
 
 FORMAT = "marlguard-detector/1"
 REGISTRY: dict[str, type[Detector]] = {}
 
 
-class ModelLoadError(ValueError):
+class ModelLoadError(ArtifactError):
     """A saved model that cannot be used; the message names the folder and the problem."""
 
 

@@ -8,8 +8,10 @@ from pathlib import Path
 import numpy as np
 from rerun.chunk import RrdReader
 
+from marlguard.streams.errors import MarlguardError
 
-class RecordingError(ValueError):
+
+class RecordingError(MarlguardError, ValueError):
     """A file that is not a readable marlguard recording."""
 
 

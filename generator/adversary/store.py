@@ -15,12 +15,13 @@ import torch
 
 from marlguard.generator.adversary.policy import AdversaryNet
 from marlguard.generator.maddpg.team import check_sha256, sha256_file
+from marlguard.streams.errors import ArtifactError
 
 FORMAT = "marlguard-adversary/1"
 SHIPPED = Path(__file__).resolve().parent.parent / "adversary_policies"
 
 
-class AdversaryLoadError(ValueError):
+class AdversaryLoadError(ArtifactError):
     """An adversarial policy that cannot be used here; the message says what does not match."""
 
 

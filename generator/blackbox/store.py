@@ -15,12 +15,13 @@ from marlguard.generator.blackbox.bc_model import BCNet
 from marlguard.generator.blackbox.replica import BlackBoxModels
 from marlguard.generator.blackbox.transition import TransitionNet
 from marlguard.generator.maddpg.team import check_sha256, sha256_file, shipped_team_dir
+from marlguard.streams.errors import ArtifactError
 
 FORMAT = "marlguard-blackbox/1"
 SHIPPED = Path(__file__).resolve().parent.parent / "blackbox_models"
 
 
-class BlackBoxLoadError(ValueError):
+class BlackBoxLoadError(ArtifactError):
     """Black-box models that cannot be used here; the message says what does not match."""
 
 

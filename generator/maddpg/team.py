@@ -24,12 +24,13 @@ import torch
 
 from marlguard.generator.maddpg.nets import Actor
 from marlguard.streams.envspec import env_spec
+from marlguard.streams.errors import ArtifactError
 
 FORMAT = "marlguard-team/1"
 EXECUTIONS = ("soft", "gain")
 
 
-class TeamLoadError(ValueError):
+class TeamLoadError(ArtifactError):
     """A team checkpoint that cannot be used; the message says what does not match."""
 
 

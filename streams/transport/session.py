@@ -15,7 +15,7 @@ from pathlib import Path
 
 import zenoh
 
-from marlguard.streams.errors import ConfigError
+from marlguard.streams.errors import ConfigError, ConnectError
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 MODES = ("router", "peer", "client")
@@ -109,14 +109,14 @@ def _entries(s: SessionSettings):
 
 
 def open_session(s: SessionSettings) -> zenoh.Session:
-    """Opens a Zenoh session; ConfigError with a one-line reason when it cannot."""
+    """Opens a Zenoh session; ConnectError (exit 1) with a one-line reason when it cannot."""
     cfg = build_config(s)
     try:
         return zenoh.open(cfg)
     except Exception as err:
         where = ", ".join(s.listen if s.mode == "router" else s.connect) or "(configuration file)"
         hint = "" if s.mode == "router" else _client_hint(s)
-        raise ConfigError(f"cannot open a Zenoh {s.mode} session on {where}: {_first_line(err)}{hint}") from None
+        raise ConnectError(f"cannot open a Zenoh {s.mode} session on {where}: {_first_line(err)}{hint}") from None
 
 
 @contextlib.contextmanager
