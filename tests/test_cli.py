@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 
 from tests.conftest import free_port, marlguard, start_router, stop
 
 
-def one_line_failure(*args: str, code: int = 2) -> str:
+def one_line_failure(*args: str, code: int = 2, env: dict | None = None) -> str:
     """Runs the command; it must fail with ``code`` (2 user error, 1 runtime failure) and one line."""
-    res = subprocess.run(marlguard(*args), capture_output=True, text=True, timeout=60)
+    res = subprocess.run(marlguard(*args), capture_output=True, text=True, timeout=60,
+                         env={**os.environ, **(env or {})})
     assert res.returncode == code, res.stderr
     assert res.stderr.count("\n") == 1 and "Traceback" not in res.stderr, res.stderr
     return res.stderr
@@ -46,3 +48,25 @@ def test_fit_help_names_every_registered_model():
     from marlguard.tools.commands.fit import MODELS
 
     assert sorted(m.strip() for m in MODELS.split(",")) == sorted(REGISTRY)
+
+
+def test_version():
+    res = subprocess.run(marlguard("--version"), capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0 and res.stdout.startswith("marlguard ") and res.stdout.split()[1][0].isdigit()
+
+
+def test_an_unreachable_router_is_a_runtime_failure_and_rust_log_explains_it():
+    closed = f"tcp/127.0.0.1:{free_port()}"
+    msg = one_line_failure("synth", "--connect", closed, "--episodes", "1", code=1, env={"RUST_LOG": ""})
+    assert "cannot open a Zenoh client session on " + closed in msg
+    res = subprocess.run(marlguard("synth", "--connect", closed, "--episodes", "1"), capture_output=True,
+                         text=True, timeout=60, env={**os.environ, "RUST_LOG": "zenoh=debug"})
+    assert res.returncode == 1
+    # zenoh's tracing log goes to stdout (its choice); marlguard's one-line error to stderr
+    assert sum("zenoh" in line for line in res.stdout.splitlines()) >= 1, res.stdout + res.stderr
+
+
+def test_zenoh_config_from_the_environment_is_the_base(tmp_path):
+    missing = tmp_path / "nowhere.json5"
+    msg = one_line_failure("synth", "--episodes", "1", env={"ZENOH_CONFIG": str(missing)})
+    assert f"{missing}: Zenoh configuration file not found" in msg

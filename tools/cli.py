@@ -51,6 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
         "it is tested against. Every subcommand works on the embedded default: a Zenoh router on "
         "tcp/127.0.0.1:7447 (`marlguard router`).",
     )
+    parser.add_argument("--version", action="version", version=f"marlguard {_version()}")
     parser.add_argument("--log-level", default="INFO", type=str.upper,
                         choices=["DEBUG", "INFO", "WARNING", "ERROR"],
                         help="how much the libraries say on stderr (default INFO)")
@@ -58,6 +59,15 @@ def build_parser() -> argparse.ArgumentParser:
     for module in SUBCOMMANDS:
         module.add_parser(sub)
     return parser
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("marlguard")
+    except PackageNotFoundError:  # running from a source tree that was never installed
+        return "unknown (not installed)"
 
 
 def _terminate(signum, frame):

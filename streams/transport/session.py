@@ -4,12 +4,20 @@ Every marlguard process opens its session through :func:`open_session`, so mode,
 security settings mean the same everywhere. Multicast scouting is off by default: sessions find each other
 through the endpoints they are given, never by surprise on a shared network. TLS, user/password and the
 access-control list are passed through as Zenoh configuration (see zenoh's DEFAULT_CONFIG.json5).
+
+Precedence, lowest first: the file named by the ``ZENOH_CONFIG`` environment variable (zenoh's own convention),
+replaced by ``--config FILE`` when one is given; then the fields of :class:`SessionSettings` (``--connect``,
+``--listen`` and the security flags). Zenoh's own log (Rust) follows ``RUST_LOG`` (default: errors only), e.g.
+``RUST_LOG=zenoh=debug`` shows why a connection was refused (zenoh writes it to stdout); ``--log-level`` sets marlguard's Python logging
+only.
 """
 
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -58,10 +66,16 @@ def router_settings(listen: str = DEFAULT_ENDPOINT, **kw) -> SessionSettings:
     return SessionSettings(mode="router", connect=[], listen=[listen], **kw)
 
 
+def base_config_file(s: SessionSettings) -> str | None:
+    """The json5 file the settings start from: ``config_file``, else ``$ZENOH_CONFIG``, else none."""
+    return s.config_file or os.environ.get("ZENOH_CONFIG") or None
+
+
 def build_config(s: SessionSettings) -> zenoh.Config:
     """The zenoh.Config these settings describe; ConfigError naming the key that Zenoh refused."""
-    if s.config_file:
-        path = Path(s.config_file)
+    base = base_config_file(s)
+    if base:
+        path = Path(base)
         if not path.is_file():
             raise ConfigError(f"{path}: Zenoh configuration file not found")
         try:
@@ -79,25 +93,36 @@ def build_config(s: SessionSettings) -> zenoh.Config:
 
 
 def _entries(s: SessionSettings):
+    """(key, value) pairs of the Zenoh configuration, in the order they are inserted."""
     yield "mode", s.mode
-    if s.connect or not s.config_file:
+    has_file = base_config_file(s) is not None
+    if s.connect or not has_file:
         yield "connect/endpoints", list(s.connect)
-    if s.listen or not s.config_file:
+    if s.listen or not has_file:
         yield "listen/endpoints", list(s.listen)
     yield "scouting/multicast/enabled", s.multicast_scouting
     if s.mode == "client":
         yield "connect/timeout_ms", s.connect_timeout_ms
     if s.tls:
-        base = "transport/link/tls"
-        if s.tls.root_ca:
-            yield f"{base}/root_ca_certificate", s.tls.root_ca
-        if s.tls.certificate:
-            yield f"{base}/listen_certificate", s.tls.certificate
-            yield f"{base}/connect_certificate", s.tls.certificate
-        if s.tls.private_key:
-            yield f"{base}/listen_private_key", s.tls.private_key
-            yield f"{base}/connect_private_key", s.tls.private_key
-        yield f"{base}/enable_mtls", s.tls.mtls
+        yield from _tls_entries(s.tls)
+    yield from _auth_entries(s)
+    yield from s.extra.items()
+
+
+def _tls_entries(tls: TlsSettings):
+    base = "transport/link/tls"
+    if tls.root_ca:
+        yield f"{base}/root_ca_certificate", tls.root_ca
+    if tls.certificate:
+        yield f"{base}/listen_certificate", tls.certificate
+        yield f"{base}/connect_certificate", tls.certificate
+    if tls.private_key:
+        yield f"{base}/listen_private_key", tls.private_key
+        yield f"{base}/connect_private_key", tls.private_key
+    yield f"{base}/enable_mtls", tls.mtls
+
+
+def _auth_entries(s: SessionSettings):
     if s.user is not None:
         yield "transport/auth/usrpwd/user", s.user
         yield "transport/auth/usrpwd/password", s.password or ""
@@ -105,11 +130,11 @@ def _entries(s: SessionSettings):
         yield "transport/auth/usrpwd/dictionary_file", s.credentials_file
     if s.acl is not None:
         yield "access_control", s.acl
-    yield from s.extra.items()
 
 
 def open_session(s: SessionSettings) -> zenoh.Session:
     """Opens a Zenoh session; ConnectError (exit 1) with a one-line reason when it cannot."""
+    init_zenoh_log()
     cfg = build_config(s)
     try:
         return zenoh.open(cfg)
@@ -117,6 +142,12 @@ def open_session(s: SessionSettings) -> zenoh.Session:
         where = ", ".join(s.listen if s.mode == "router" else s.connect) or "(configuration file)"
         hint = "" if s.mode == "router" else _client_hint(s)
         raise ConnectError(f"cannot open a Zenoh {s.mode} session on {where}: {_first_line(err)}{hint}") from None
+
+
+@functools.cache
+def init_zenoh_log() -> None:
+    """Zenoh's Rust log, from ``RUST_LOG`` (errors only by default); zenoh ignores RUST_LOG until asked."""
+    zenoh.init_log_from_env_or("error")
 
 
 @contextlib.contextmanager
