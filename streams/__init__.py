@@ -1,15 +1,17 @@
-"""marlguard.streams: the contract between the generator and the detector.
+"""marlguard.streams: the contract between the generator and the detector (ARCHITECTURE.md, "Packages").
 
 Where to find what:
 
 - ``records``      the record types (Begin, Step, Truth, End, Verdict, Diagnostic)
-- ``codec``        encode/decode of one record (byte layout in SCHEMA.md); ``codec_step`` its hot path
-- ``validate``     the rules a record must satisfy, shared by both directions
+- ``codec/``       the binary codec (byte layout in SCHEMA.md): ``frame`` one record, ``step`` the step body's
+                   hot path, ``block`` many step frames at once, ``verdicts`` a micro-batch of verdicts,
+                   ``message`` frames back to back, ``wire`` bounds-checked primitives, ``validate`` the rules
+                   a record must satisfy in both directions
+- ``transport/``   Zenoh: ``keys`` (layout, shards), ``session`` (configuration from one place), ``publish`` /
+                   ``subscribe`` / ``alive`` (publishers, decoding subscribers, liveliness), ``acl``
+- ``datasets/``    Parquet: ``schema`` (the layout), ``dataset`` (writer and reader), ``tap`` (a live stream
+                   into a dataset)
 - ``envspec``      agents, roles, observation sizes and landmarks of each environment
-- ``keys``         Zenoh key layout, shards, liveliness and diagnostics keys
-- ``session``      Zenoh session configuration from one place (mode, endpoints, TLS, auth, ACL)
-- ``publish`` / ``subscribe`` / ``alive``   long-lived publishers, decoding subscribers, liveliness
-- ``dataset`` / ``dataset_schema`` / ``tap``   Parquet datasets and recording a live stream into one
 - ``metrics`` / ``seeds``   the shared definitions: returns, drops, environment metrics, seed ranges
-- ``errors``       CodecError, DatasetError, ConfigError: one-line messages for commands to print
+- ``errors``       the one error hierarchy of marlguard (MarlguardError and its exit codes)
 """

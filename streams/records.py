@@ -1,4 +1,4 @@
-"""The record types of the streams contract (DESIGN.md section 2).
+"""The record types of the streams contract (ARCHITECTURE.md, "Contracts"; the streams contract is SCHEMA.md).
 
 A generator publishes ``Begin``, one ``Step`` per environment step, ``Truth`` labels (evaluation only) and
 ``End``; a detector publishes one ``Verdict`` per step it scored; every component publishes ``Diagnostic``

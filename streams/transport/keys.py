@@ -1,4 +1,4 @@
-"""The Zenoh key layout (DESIGN.md section 2), with shards as functions.
+"""The Zenoh key layout (ARCHITECTURE.md, "Contracts"; the streams contract is SCHEMA.md), with shards as functions.
 
 ::
 
