@@ -91,7 +91,7 @@ def test_the_cli_names_the_refusal_in_one_line(secure_router, tmp_path):
     res = subprocess.run(marlguard("synth", "--connect", endpoint, "--tls-ca", certs["ca"], "--user", "generator",
                                    "--password-file", str(pw), "--episodes", "1", "--wait", "0"),
                          capture_output=True, text=True, timeout=60)
-    assert res.returncode == 2 and res.stderr.count("\n") == 1 and "error: cannot open" in res.stderr
+    assert res.returncode == 1 and res.stderr.count("\n") == 1 and "error: cannot open" in res.stderr
 
 
 def test_the_acl_lets_only_generators_feed_and_only_detectors_judge(secure_router):

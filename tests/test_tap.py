@@ -103,7 +103,7 @@ def test_tap_without_a_router_fails_in_one_line(tmp_path):
 
     res = subprocess.run(marlguard("tap", "--connect", f"tcp/127.0.0.1:{free_port()}", "--out", str(tmp_path / "x.parquet")),
                          capture_output=True, text=True, timeout=30)
-    assert res.returncode == 2
+    assert res.returncode == 1  # a runtime failure, not a user error
     assert res.stderr.count("\n") == 1 and "cannot open a Zenoh client session" in res.stderr
     assert not (tmp_path / "x.parquet").exists()
 
