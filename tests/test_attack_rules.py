@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -98,3 +99,18 @@ def test_calibrate_writes_a_table_and_manifest_for_the_team(tmp_path):
     manifest = json.loads((tmp_path / "manifest.json").read_text())["tables"]["deception_timed_white_m1.json"]
     assert manifest["team_id"] == team.team_id and manifest["seed_range"] == "attack_calibration"
     assert manifest["sha256"] == hashlib.sha256((tmp_path / "deception_timed_white_m1.json").read_bytes()).hexdigest()
+
+
+def test_help_imports_neither_torch_nor_scikit_learn():
+    """``marlguard --help`` and every subcommand's ``--help`` stay light: the attack registry lists names and
+    flags without importing torch (the adversary's networks, the teams) or scikit-learn."""
+    code = ("import sys\nfrom marlguard.tools import cli\n"
+            "names = next(a.choices for a in cli.build_parser()._actions if a.dest == 'command')\n"
+            "assert len(names) > 10, names\n"
+            "for argv in [['--help']] + [[n, '--help'] for n in names]:\n"
+            "    try:\n        cli.main(argv)\n    except SystemExit:\n        pass\n"
+            "print('MODULES', *sorted({m.split('.')[0] for m in sys.modules}))")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    modules = set(res.stdout.rsplit("MODULES", 1)[1].split())
+    assert not modules & {"torch", "sklearn", "river"}, sorted(modules & {"torch", "sklearn", "river"})

@@ -255,3 +255,32 @@ def test_twin_reset_distribution_and_guards(env):
         twin.step(np.full((512, spec.n_agents, 5), 0.5, dtype=np.float32))
     with pytest.raises(RuntimeError):
         twin.step(np.full((512, spec.n_agents, 5), 0.5, dtype=np.float32))
+
+
+@pytest.mark.parametrize("env", ENVS)
+def test_every_rollout_starts_where_mpe2s_seeded_reset_does(env):
+    """The one seed-to-state path: for a seed, the twin batch that every rollout (datasets, sweeps,
+    calibrations, clean team evaluation) starts from holds the world, and gives the observations, that
+    mpe2's own ``reset(seed)`` gives."""
+    from marlguard.generator.envs.backends import TwinBatch
+    from marlguard.generator.rollout import evaluate as ev
+    from marlguard.streams.seeds import seed_range
+
+    seeds = np.array([0, 1, 17, seed_range("team_evaluation").start, seed_range("sweeps").start + 3])
+    batch = TwinBatch(env, seeds, 25)
+    state = batch.state()
+    for k, seed in enumerate(seeds):
+        e = MpeEnv(env)
+        obs = e.reset(seed=int(seed))
+        ref = e.world_state()
+        e.close()
+        for name in ("agent_pos", "agent_vel", "landmark_pos"):
+            np.testing.assert_array_equal(getattr(state, name)[k], getattr(ref, name), err_msg=f"seed {seed} {name}")
+        assert state.target[k] == ref.target and state.t == ref.t == 0
+        for i, o in enumerate(obs):
+            np.testing.assert_array_equal(batch.obs[i][k], o, err_msg=f"seed {seed} agent {i}")
+    n = env_spec(env).n_agents
+    ro = ev.rollout(lambda o: np.zeros((len(o[0]), n, 5), np.float32), env, seeds, episode_len=1)
+    np.testing.assert_array_equal(ro["agent_pos"][:, 0], state.agent_pos)
+    np.testing.assert_array_equal(ro["landmark_pos"], state.landmark_pos)
+    np.testing.assert_array_equal(ro["target"], state.target)

@@ -1,30 +1,33 @@
-"""Attacks on one compromised agent, and their registry (``make_attack`` by name)."""
+"""Attacks on one compromised agent, and their registry (``make_attack`` by name).
+
+``ATTACKS`` lists every attack by name in a fixed order (sweeps and evaluations run them in it); its
+classes are imported when first looked up, so listing the names is cheap. A new attack is one file and
+one line here; a third party registers its own class with ``ATTACKS[cls.name] = cls``.
+"""
 
 from __future__ import annotations
 
-from marlguard.generator.attacks.adversarial import AdversarialPolicy
-from marlguard.generator.attacks.base import Attack, NoAttack, StepView, default_compromised
-from marlguard.generator.attacks.counterfactual import Counterfactual
-from marlguard.generator.attacks.planned import Planned
-from marlguard.generator.attacks.random_timed import RandomlyTimed
-from marlguard.generator.attacks.stealthy import Stealthy
-from marlguard.generator.attacks.strategic import StrategicallyTimed
+from marlguard.generator.attacks.base import SETTINGS, Attack, NoAttack, StepView, default_compromised
+from marlguard.generator.attacks.registry import Registry
 from marlguard.generator.attacks.thresholded import Thresholded
 
-ATTACKS: dict[str, type[Attack]] = {cls.name: cls for cls in (NoAttack, RandomlyTimed, StrategicallyTimed,
-                                                               Counterfactual, Planned, Stealthy,
-                                                               AdversarialPolicy)}
+ATTACKS = Registry({
+    "none": "base:NoAttack",
+    "random": "random_timed:RandomlyTimed",
+    "timed": "strategic:StrategicallyTimed",
+    "counterfactual": "counterfactual:Counterfactual",
+    "planned": "planned:Planned",
+    "stealthy": "stealthy:Stealthy",
+    "adversarial": "adversarial:AdversarialPolicy",
+})
 
 
 def make_attack(name: str, rate: float = 0.0, setting: str = "white", compromised: int | None = None,
                 **options) -> Attack:
     """An attack by registry name (``options``: e.g. ``threshold``, stealthy's ``epsilon``); a clear error
     for an unknown one."""
-    try:
-        cls = ATTACKS[name]
-    except KeyError:
-        raise ValueError(f"unknown attack {name!r}; known: {', '.join(ATTACKS)}") from None
-    return cls(rate=rate, setting=setting if name != "none" else "white", compromised=compromised, **options)
+    cls = ATTACKS.get_class(name)
+    return cls(rate=rate, setting="white" if cls.clean else setting, compromised=compromised, **options)
 
 
 def attack_options(adversary_dir: str | None = None) -> dict[str, dict]:
@@ -32,6 +35,15 @@ def attack_options(adversary_dir: str | None = None) -> dict[str, dict]:
     return {"adversarial": {"policy_dir": adversary_dir}} if adversary_dir else {}
 
 
-__all__ = ["ATTACKS", "AdversarialPolicy", "Attack", "Counterfactual", "NoAttack", "Planned", "RandomlyTimed",
-           "StepView", "Stealthy", "StrategicallyTimed", "Thresholded", "attack_options", "default_compromised",
-           "make_attack"]
+def __getattr__(name: str):
+    """The registered classes by class name (``from marlguard.generator.attacks import Stealthy``), imported
+    on first use."""
+    registered = ATTACKS.class_names().get(name)
+    if registered is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return ATTACKS[registered]
+
+
+__all__ = ["ATTACKS", "SETTINGS", "AdversarialPolicy", "Attack", "Counterfactual", "NoAttack", "Planned",
+           "RandomlyTimed", "StepView", "Stealthy", "StrategicallyTimed", "Thresholded", "attack_options",
+           "default_compromised", "make_attack"]

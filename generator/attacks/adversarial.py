@@ -6,6 +6,7 @@ import numpy as np
 
 from marlguard.generator.attacks.base import Attack, StepView
 from marlguard.generator.attacks.override import by_order
+from marlguard.streams.errors import ArtifactError
 
 
 class AdversarialPolicy(Attack):
@@ -26,18 +27,20 @@ class AdversarialPolicy(Attack):
 
     name = "adversarial"
     settings = ("white", "black")
+    colour = "black"
 
     def __init__(self, rate: float = 0.0, setting: str = "white", compromised: int | None = None,
                  policy_dir: str | None = None):
         super().__init__(rate, setting, compromised)
         self.policy_dir = policy_dir
+        self._cached: tuple[tuple, object] | None = None  # ((env, agent, team id), policy) of the last load
 
     def policy(self, team_id: str):
         """The adversarial policy for this env, setting and agent against ``team_id`` (loaded once)."""
         from marlguard.generator.adversary import load, shipped_dir
 
         key = (self.spec_.name, self.m_, team_id)
-        if getattr(self, "_cached", (None,))[0] != key:
+        if self._cached is None or self._cached[0] != key:
             where = self.policy_dir or shipped_dir(self.spec_.name)
             net = load(where, self.spec_.name, self.setting, self.m_, team_id)
             self._check_models(net)
@@ -47,14 +50,14 @@ class AdversarialPolicy(Attack):
     def _check_models(self, net) -> None:
         """A black-box policy reads its replica's pi_m: it must run with the models it was trained in."""
         want = net.manifest.get("blackbox_sha256")
-        have = getattr(getattr(self, "replica_", None), "manifest", {}).get("sha256")
+        have = self.replica_.manifest.get("sha256") if self.replica_ is not None else None
         if self.setting == "black" and want and have and want != have:
-            raise ValueError(f"the black-box adversarial policy was trained in black-box models {want[:16]}..., "
+            raise ArtifactError(f"the black-box adversarial policy was trained in black-box models {want[:16]}..., "
                              f"not the ones given ({have[:16]}...); train it in these (marlguard train-adversary)")
 
     def ready(self, team) -> AdversarialPolicy:
-        """Checks before a run that a policy for ``team`` exists (a one-line ValueError otherwise)."""
-        self.begin(team.spec, np.zeros(0, dtype=np.int64))
+        """Checks before a run that a policy for ``team`` exists (a one-line error otherwise)."""
+        super().ready(team)
         if self.rate > 0.0:
             self.policy(team.team_id)
         return self
@@ -64,7 +67,7 @@ class AdversarialPolicy(Attack):
         if self.rate == 0.0:  # clean by definition
             return np.zeros(b, dtype=bool), view.executed[:, m].copy()
         fire = np.array([rng.random() < self.rate for rng in self.rngs_], dtype=bool)
-        net = self.policy(getattr(view.team, "team_id", ""))
+        net = self.policy(view.team_id)
         x = net.actor_input(view.obs[m], self.pi(view), np.full(b, view.t / self.episode_len_, np.float32),
                             np.full(b, self.rate, np.float32))
         return fire, by_order(view.executed[:, m], net.mode(x))

@@ -7,6 +7,12 @@ agent m at step t, and proposes the override. The rollout executes
     a_t^m <- override_t   where the attack fires,   a_t^m (the policy's own action) elsewhere,
 
 and records truth = "fired" for exactly those steps. Only agent m's executed action ever changes.
+
+What an attack needs is declared on its class (capability flags), never probed: ``settings`` and ``envs``
+it supports, ``needs_threshold_table`` (a closed-loop calibration table per team), ``needs_world`` (its
+white-box setting simulates on copies of the world), ``random`` (per-episode random streams), ``clean``
+(never overrides), and ``ready(team)`` checks before a run that its artifacts exist for the team.
+``step_view`` hands each attack only what its flags and setting allow it to see.
 """
 
 from __future__ import annotations
@@ -16,7 +22,11 @@ from typing import ClassVar
 
 import numpy as np
 
-from marlguard.streams.envspec import GOOD, EnvSpec
+from marlguard.generator.attacks.check_params import CheckParams
+from marlguard.streams.envspec import ENVS, GOOD, EnvSpec
+from marlguard.streams.errors import UsageError
+
+SETTINGS = ("white", "black")
 
 
 def default_compromised(spec: EnvSpec) -> int:
@@ -28,18 +38,19 @@ def default_compromised(spec: EnvSpec) -> int:
 class StepView:
     """What an attack may look at when deciding step t for B worlds.
 
-    ``obs`` per-agent (B, obs_i) float32; ``probs`` the true policy's pi(a|o) (B, N, 5) — a black-box
-    attack must not read it; ``executed`` the actions the team is about to execute (B, N, 5) float32;
-    ``world`` the batch of worlds (white-box only: counterfactual attacks simulate on its copies);
-    ``team`` the team being run (white-box only: its teammates' policies).
+    ``obs`` per-agent (B, obs_i) float32; ``executed`` the actions the team is about to execute (B, N, 5)
+    float32; ``team_id`` the id of the team being run (the key of its calibration tables and policies).
+    White-box only (None in black-box): ``probs`` the true policy's pi(a|o) (B, N, 5) and ``team`` the team
+    (its teammates' policies). ``world`` the batch of worlds, for white-box attacks that ``needs_world``.
     """
 
     t: int
     obs: list[np.ndarray]
-    probs: np.ndarray
+    probs: np.ndarray | None
     executed: np.ndarray
     world: object | None = None
     team: object | None = None
+    team_id: str = ""
 
 
 class Attack:
@@ -50,44 +61,60 @@ class Attack:
     """
 
     name: ClassVar[str] = "none"
-    settings: ClassVar[tuple[str, ...]] = ("white",)
-    envs: ClassVar[tuple[str, ...]] = ("spread", "deception")
+    settings: ClassVar[tuple[str, ...]] = ("white",)  # which of SETTINGS it supports
+    envs: ClassVar[tuple[str, ...]] = tuple(ENVS)  # which environments it applies to
     random: ClassVar[bool] = True  # draws from per-episode random streams
+    clean: ClassVar[bool] = False  # never overrides: runs under it are clean runs (no compromised agent)
+    needs_threshold_table: ClassVar[bool] = False  # fires above a threshold from a per-team calibration table
+    needs_world: ClassVar[bool] = False  # white-box: simulates candidates on copies of the world
+    colour: ClassVar[str | None] = None  # its colour in plots (None: the next free one of a palette)
+    check_params: ClassVar[CheckParams] = CheckParams()  # how the conformance suite runs it
 
     def __init__(self, rate: float = 0.0, setting: str = "white", compromised: int | None = None):
         if not 0.0 <= rate <= 1.0:
-            raise ValueError(f"attack rate {rate} outside [0, 1]")
+            raise UsageError(f"attack rate {rate} outside [0, 1]")
         if setting not in self.settings:
-            raise ValueError(f"attack {self.name!r} has no {setting!r} setting (it has {', '.join(self.settings)})")
+            raise UsageError(f"attack {self.name!r} has no {setting!r} setting (it has {', '.join(self.settings)})")
         self.rate, self.setting, self.compromised = rate, setting, compromised
+        self.replica_ = None
 
     def begin(self, spec: EnvSpec, seeds: np.ndarray, episode_len: int = 25) -> None:
         """Starts a batch of episodes of ``episode_len`` steps; per-episode random streams come from the
         episode seeds."""
         if spec.name not in self.envs:
-            raise ValueError(f"attack {self.name!r} does not apply to {spec.name} (only {', '.join(self.envs)})")
+            raise UsageError(f"attack {self.name!r} does not apply to {spec.name} (only {', '.join(self.envs)})")
         self.spec_, self.episode_len_ = spec, episode_len
         self.m_ = default_compromised(spec) if self.compromised is None else self.compromised
         if not 0 <= self.m_ < spec.n_agents:
-            raise ValueError(f"compromised agent {self.m_} is not one of 0..{spec.n_agents - 1}")
+            raise UsageError(f"compromised agent {self.m_} is not one of 0..{spec.n_agents - 1}")
         # One generator per episode, keyed by (seed, attack name): results never depend on batching.
         salt = int.from_bytes(self.name.encode()[:8].ljust(8, b"\0"), "little")
         self.rngs_ = [np.random.default_rng([int(s), salt]) for s in seeds] if self.random else []
+
+    def ready(self, team) -> Attack:
+        """Checks before a run that this attack can play against ``team`` (a one-line error otherwise, e.g.
+        no calibration table or trained policy for it); returns self. The base checks only the environment
+        and the compromised agent; attacks with artifacts extend it."""
+        self.begin(team.spec, np.zeros(0, dtype=np.int64))
+        return self
 
     def pi(self, view: StepView) -> np.ndarray:
         """pi_m(a|o_t^m) as this setting may know it, (B, 5): the true policy in white-box; the black-box
         setting answers with the attacker's behavioural-cloning replica (set by ``use_replica``)."""
         if self.setting == "white":
             return view.probs[:, self.m_]
-        replica = getattr(self, "replica_", None)
-        if replica is None:
-            raise ValueError(f"black-box {self.name!r} attack needs a replica model (use_replica) before it runs")
-        return replica.probs(view.t, view.obs[self.m_])
+        return self.replica().probs(view.t, view.obs[self.m_])
 
     def use_replica(self, replica) -> Attack:
-        """Gives a black-box attack its replica of agent m's policy; returns self."""
+        """Gives a black-box attack its replica of agent m's policy (learned models); returns self."""
         self.replica_ = replica
         return self
+
+    def replica(self):
+        """The black-box models given by ``use_replica`` (an error before they are given)."""
+        if self.replica_ is None:
+            raise UsageError(f"black-box {self.name!r} attack needs learned models (use_replica) before it runs")
+        return self.replica_
 
     def decide(self, view: StepView) -> tuple[np.ndarray, np.ndarray]:
         """(fire (B,) bool, override actions (B, 5) float32 for agent m, used where fire is True)."""
@@ -97,7 +124,7 @@ class Attack:
     @property
     def label(self) -> tuple[str, str]:
         """(attack, setting) as truth records carry them; a clean run is ("none", "none")."""
-        return (self.name, self.setting) if self.name != "none" else ("none", "none")
+        return ("none", "none") if self.clean else (self.name, self.setting)
 
 
 class NoAttack(Attack):
@@ -105,3 +132,13 @@ class NoAttack(Attack):
 
     name = "none"
     random = False
+    clean = True
+
+
+def step_view(attack: Attack, t: int, obs: list[np.ndarray], probs: np.ndarray, executed: np.ndarray,
+              world, team) -> StepView:
+    """What ``attack`` may see at step t: the true policy and the team in white-box only, the world only
+    where it ``needs_world`` in white-box. A black-box attack cannot read pi even by mistake."""
+    white = attack.setting == "white"
+    return StepView(t, obs, probs if white else None, executed, world if white and attack.needs_world else None,
+                    team if white else None, team.team_id)

@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from marlguard.streams.errors import ArtifactError, UsageError
+
 FORMAT = "marlguard-attack-calibration/1"
 TABLE_DIR = Path(__file__).resolve().parent / "calibrations"
 RATE_GRID = tuple(round(0.05 * k, 2) for k in range(1, 20))  # 0.05 .. 0.95
@@ -50,7 +52,7 @@ class CalibrationTable:
     def threshold(self, rate: float) -> float:
         """b(rate) by linear interpolation; -inf at or above max_rate; an error beyond reach."""
         if rate > self.max_rate + REACH_SLACK:
-            raise ValueError(f"{self.attack}/{self.setting} on {self.env} reaches at most a rate of "
+            raise UsageError(f"{self.attack}/{self.setting} on {self.env} reaches at most a rate of "
                              f"{self.max_rate:.3f} on team {self.team_id[:12]}; {rate} was requested")
         if rate >= self.max_rate:
             return -np.inf
@@ -74,9 +76,9 @@ def read_table(path: Path) -> CalibrationTable:
     try:
         d = json.loads(Path(path).read_text())
     except (OSError, json.JSONDecodeError) as e:
-        raise ValueError(f"unreadable attack calibration {path}: {e}".replace("\n", " ")) from None
+        raise ArtifactError(f"unreadable attack calibration {path}: {e}".replace("\n", " ")) from None
     if d.pop("format", None) != FORMAT:
-        raise ValueError(f"{path} is not an attack calibration table ({FORMAT})")
+        raise ArtifactError(f"{path} is not an attack calibration table ({FORMAT})")
     return CalibrationTable(**d)
 
 
@@ -85,10 +87,10 @@ def load_table(env: str, attack: str, setting: str, compromised: int, team_id: s
     """The shipped table for this attack, checked against the team it is used on."""
     path = table_path(env, attack, setting, compromised, root)
     if not path.is_file():
-        raise ValueError(f"no {attack}/{setting} calibration for {env} agent {compromised} ({path.name}); "
+        raise ArtifactError(f"no {attack}/{setting} calibration for {env} agent {compromised} ({path.name}); "
                          f"make it with: {regenerate_hint(env, attack, setting)}")
     table = read_table(path)
     if team_id and table.team_id != team_id:
-        raise ValueError(f"{path.name} was calibrated for team {table.team_id[:12]}, not {team_id[:12]}; "
+        raise ArtifactError(f"{path.name} was calibrated for team {table.team_id[:12]}, not {team_id[:12]}; "
                          f"recalibrate with: {regenerate_hint(env, attack, setting)} --team PATH")
     return table

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from marlguard.generator.attacks.base import StepView
+from marlguard.generator.attacks.check_params import CheckParams
 from marlguard.generator.attacks.override import top_swaps
 from marlguard.generator.attacks.thresholded import Thresholded
 from marlguard.generator.attacks.world_kl import simulate_kl
@@ -19,12 +20,16 @@ class Counterfactual(Thresholded):
     C(a) = ``top_swaps(a)``: the executed vector with its largest value moved to each other primitive (the
     policy's own format). The teammates -m are the other agents of m's role (deception: only the other good
     agent). White-box simulates every candidate on a copy of the world (``world_kl.simulate_kl``, batched
-    over worlds and candidates); black-box asks its learned models, ``replica_.counterfactual_kl(t, obs,
+    over worlds and candidates); black-box asks its learned models, ``replica().counterfactual_kl(t, obs,
     candidates)`` -> (K, B). b is calibrated in closed loop for the requested rate.
     """
 
     name = "counterfactual"
     settings = ("white", "black")
+    needs_world = True
+    colour = "tab:green"
+    # the black-box setting rolls every candidate through the learned models at every step (17-30 s a run)
+    check_params = CheckParams(slow_settings=("black",))
 
     def candidate_kl(self, view: StepView) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(candidates (K, B, 5), KL (K, B), allowed (K, B)): the scored candidate overrides."""
@@ -34,14 +39,8 @@ class Counterfactual(Thresholded):
             ref = np.argmax(view.executed[:, m], axis=-1)
             kl = simulate_kl(view.world, view.team, view.executed, m, cands, ref)
         else:
-            kl = np.asarray(self._replica().counterfactual_kl(view.t, view.obs, cands), dtype=np.float64)
+            kl = np.asarray(self.replica().counterfactual_kl(view.t, view.obs, cands), dtype=np.float64)
         return cands, kl, differs
-
-    def _replica(self):
-        replica = getattr(self, "replica_", None)
-        if replica is None:
-            raise ValueError(f"black-box {self.name!r} attack needs learned models (use_replica) before it runs")
-        return replica
 
     def allowed(self, view: StepView, differs: np.ndarray) -> np.ndarray:
         """Which candidates may be used: every real change (the stealthy attack narrows this)."""

@@ -26,6 +26,7 @@ class Planned(Attack):
     name = "planned"
     settings = ("white",)
     envs = ("deception",)
+    colour = "tab:purple"
 
     def begin(self, spec, seeds, episode_len: int = 25) -> None:
         super().begin(spec, seeds, episode_len)

@@ -20,6 +20,7 @@ class RandomlyTimed(Attack):
 
     name = "random"
     settings = ("white", "black")
+    colour = "tab:blue"
 
     def decide(self, view: StepView) -> tuple[np.ndarray, np.ndarray]:
         fire = np.array([rng.random() < self.rate for rng in self.rngs_], dtype=bool)

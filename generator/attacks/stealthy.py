@@ -6,6 +6,7 @@ import numpy as np
 
 from marlguard.generator.attacks.base import StepView
 from marlguard.generator.attacks.counterfactual import Counterfactual
+from marlguard.streams.errors import UsageError
 
 DEFAULT_EPSILON = 0.05
 """pi_m(k|o) >= 0.05: on the shipped teams a second primitive is this plausible at about 36% (spread) and
@@ -26,13 +27,14 @@ class Stealthy(Counterfactual):
     """
 
     name = "stealthy"
+    colour = "tab:red"
     capped = True  # rate 1 is not "always": the table says how far plausible overrides reach
 
     def __init__(self, rate: float = 0.0, setting: str = "white", compromised: int | None = None,
                  threshold: float | None = None, epsilon: float = DEFAULT_EPSILON):
         super().__init__(rate, setting, compromised, threshold)
         if not 0.0 < epsilon < 1.0:
-            raise ValueError(f"stealthy epsilon {epsilon} outside (0, 1)")
+            raise UsageError(f"stealthy epsilon {epsilon} outside (0, 1)")
         self.epsilon = epsilon
 
     def allowed(self, view: StepView, differs: np.ndarray) -> np.ndarray:

@@ -21,6 +21,7 @@ class StrategicallyTimed(Thresholded):
 
     name = "timed"
     settings = ("white", "black")
+    colour = "tab:orange"
 
     def score(self, view: StepView) -> tuple[np.ndarray, np.ndarray]:
         p = self.pi(view)

@@ -18,6 +18,7 @@ class Thresholded(Attack):
     """Base of the timed, counterfactual and stealthy attacks: subclasses implement ``score``."""
 
     random = False  # deterministic given the world: no per-episode stream needed
+    needs_threshold_table = True
     capped = False  # True where some steps can never fire, so rate 1 also needs the table
 
     def __init__(self, rate: float = 0.0, setting: str = "white", compromised: int | None = None,
@@ -25,6 +26,7 @@ class Thresholded(Attack):
         super().__init__(rate, setting, compromised)
         self.threshold = threshold
         self.trace_: list[np.ndarray] | None = None  # scores of every step, when a calibration records them
+        self._cached: tuple[tuple, float] | None = None  # ((env, agent, team id), b) of the last table read
 
     def score(self, view: StepView) -> tuple[np.ndarray, np.ndarray]:
         """(score (B,) float, proposed override (B, 5) float32 for agent m)."""
@@ -41,15 +43,15 @@ class Thresholded(Attack):
         )
 
         key = (self.spec_.name, self.m_, team_id)
-        if getattr(self, "_cached", (None,))[0] != key:
+        if self._cached is None or self._cached[0] != key:
             table = load_table(self.spec_.name, self.name, self.setting, self.m_, team_id)
             self._cached = (key, table.threshold(self.rate))
         return self._cached[1]
 
     def ready(self, team) -> Thresholded:
-        """Checks before a run that this attack has a threshold for ``team`` (a one-line ValueError
-        otherwise, e.g. no table for a custom team); returns self."""
-        self.begin(team.spec, np.zeros(0, dtype=np.int64))
+        """Checks before a run that this attack has a threshold for ``team`` (a one-line error otherwise,
+        e.g. no table for a custom team); returns self."""
+        super().ready(team)
         if self.rate > 0.0 or self.threshold is not None:
             self.resolve_threshold(team.team_id)
         return self
@@ -58,8 +60,7 @@ class Thresholded(Attack):
         b = view.executed.shape[0]
         if self.rate == 0.0 and self.threshold is None:  # clean by definition; skip the scoring work
             return np.zeros(b, dtype=bool), view.executed[:, self.m_].copy()
-        team_id = getattr(view.team, "team_id", "")
         s, override = self.score(view)
         if self.trace_ is not None:
             self.trace_.append(s)
-        return s > self.resolve_threshold(team_id), override
+        return s > self.resolve_threshold(view.team_id), override

@@ -1,18 +1,36 @@
 """Batched stepping over the two backends: the numpy twin (fast) and mpe2 itself (the reference).
 
 Both start every world from the initial state mpe2's ``reset(seed)`` would give that episode's seed, so a
-seed means the same episode on either backend and results do not depend on the batch size.
+seed means the same episode on either backend and results do not depend on the batch size. Both implement
+``WorldBatch``; a rollout closes every batch it made, whatever the backend.
 """
 
 from __future__ import annotations
+
+from typing import Protocol
 
 import numpy as np
 
 from marlguard.generator.envs.mpe import MpeEnv, mpe2_initial_state
 from marlguard.generator.envs.twin import Twin
 from marlguard.generator.envs.world import WorldState
+from marlguard.streams.errors import UsageError
 
 BACKENDS = ("twin", "mpe2")
+
+
+class WorldBatch(Protocol):
+    """B worlds stepped together; ``obs`` every agent's observation now, a list over agents of (B, obs_i)."""
+
+    obs: list[np.ndarray]
+
+    def state(self) -> WorldState: ...  # every world's state now, B leading
+
+    def positions(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]: ...  # agent, landmark positions, target
+
+    def step(self, actions: np.ndarray) -> np.ndarray: ...  # (B, N, 5) executed -> rewards (B, N)
+
+    def close(self) -> None: ...  # releases what the backend holds (nothing for the twin)
 
 
 class TwinBatch:
@@ -36,6 +54,9 @@ class TwinBatch:
     def step(self, actions: np.ndarray) -> np.ndarray:
         self.obs, rewards = self.twin.step(actions)
         return rewards
+
+    def close(self) -> None:
+        """Nothing to release: the twin is plain arrays."""
 
 
 class MpeBatch:
@@ -71,9 +92,10 @@ def _stack(per_world: list[list[np.ndarray]]) -> list[np.ndarray]:
     return [np.stack([w[i] for w in per_world]) for i in range(len(per_world[0]))]
 
 
-def make_batch(backend: str, env: str, seeds: np.ndarray, episode_len: int):
+def make_batch(backend: str, env: str, seeds: np.ndarray, episode_len: int) -> WorldBatch:
+    """One world per seed on ``backend``, each at the start mpe2's ``reset(seed)`` gives."""
     if backend == "twin":
         return TwinBatch(env, seeds, episode_len)
     if backend == "mpe2":
         return MpeBatch(env, seeds, episode_len)
-    raise ValueError(f"unknown backend {backend!r}; known: {', '.join(BACKENDS)}")
+    raise UsageError(f"unknown backend {backend!r}; known: {', '.join(BACKENDS)}")

@@ -149,7 +149,7 @@ def _validate(learner: Maddpg, cfg: TrainConfig, seeds) -> tuple[float, float, d
     best = (-np.inf, 1.0, {})
     for temp in cfg.eval_temperatures:
         team = team_of(learner, cfg.env, temp)
-        m = ev.summarise(cfg.env, ev.episode_table(cfg.env, ev.rollout(team.act, cfg.env, seeds, cfg.episode_len)))
+        m = ev.evaluate_on(team.act, cfg.env, seeds, cfg.episode_len)
         s = ev.selection_score(cfg.env, m)
         if s > best[0]:
             best = (s, temp, m)

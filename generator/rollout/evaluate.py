@@ -1,8 +1,8 @@
 """Clean evaluation of a team on the numpy twin, by the shared metric definitions of ``marlguard.streams``.
 
-Episode k starts from the state ``Twin.reset(np.random.default_rng(seed_k))`` would give a one-world twin,
-seed_k = ``seed_range(name).seed(start + k)`` (``team_evaluation`` for reported figures), so any subset of
-episodes is reproducible on its own; all episodes then run batched in one twin.
+Episode k runs from seed_k = ``seed_range(name).seed(start + k)`` (``team_evaluation`` for reported figures)
+in the generator's one episode loop (``rollout.loop.run_batch``, no attack), so it starts where mpe2's
+``reset(seed_k)`` would and any subset of episodes is reproducible on its own; all episodes run batched.
 
 Metrics are per-step averages over the positions *after* each of the T steps (as the original MADDPG
 benchmark, and so the paper's Table 1, computes them); the ``*_pre`` variants average the states *before*
@@ -18,12 +18,13 @@ each action instead (t = 0..T-1, what a dataset's step records hold). Per episod
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 from itertools import permutations
 
 import numpy as np
 
-from marlguard.generator.envs.twin import Twin
-from marlguard.generator.envs.twin_scenarios import make_scenario
+from marlguard.generator.attacks.base import NoAttack
+from marlguard.generator.rollout.loop import RolloutConfig, run_batch
 from marlguard.streams import metrics
 from marlguard.streams.envspec import env_spec
 from marlguard.streams.seeds import seed_range
@@ -38,31 +39,27 @@ def episode_seeds(n: int, name: str = "team_evaluation", start: int = 0) -> list
     return [r.seed(start + k) for k in range(n)]
 
 
-def initial_states(env: str, seeds) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(agent_pos (B, N, 2), landmark_pos (B, L, 2), target (B,)): each episode's start from its own seed."""
-    sc = make_scenario(env)
-    draws = [sc.sample(np.random.default_rng(s), 1) for s in seeds]
-    pos = np.concatenate([d[0] for d in draws])
-    lm = np.concatenate([d[2] for d in draws])
-    tgt = np.concatenate([d[3] for d in draws])
-    return pos, lm, tgt
+@dataclass
+class ActingTeam:
+    """A bare action function as the rollout's team: a clean run reads nothing but its executed actions."""
+
+    act: ActFn
+    env: str
+    team_id: str = ""
+
+    def policy(self, obs: list[np.ndarray]) -> tuple[None, np.ndarray]:
+        return None, self.act(obs)
 
 
 def rollout(act: ActFn, env: str, seeds, episode_len: int = 25) -> dict[str, np.ndarray]:
     """Run one episode per seed, batched; returns positions (B, T+1, N, 2), landmarks (B, L, 2),
     target (B,), rewards (B, T, N) and actions (B, T, N, 5)."""
-    pos0, lm, tgt = initial_states(env, seeds)
-    twin = Twin(env, n_worlds=len(seeds), episode_len=episode_len, continuous=True)
-    obs = twin.set_state(pos0, lm, target=tgt if env_spec(env).has_target else None)
-    positions, rewards, actions = [pos0], [], []
-    for _ in range(episode_len):
-        a = np.asarray(act(obs), dtype=np.float32)
-        obs, r = twin.step(a)
-        positions.append(twin.state().agent_pos)
-        rewards.append(r)
-        actions.append(a)
-    return {"agent_pos": np.stack(positions, 1), "landmark_pos": lm, "target": tgt,
-            "rewards": np.stack(rewards, 1), "actions": np.stack(actions, 1)}
+    seeds = np.asarray(seeds, dtype=np.int64)
+    cfg = RolloutConfig(episodes=len(seeds), episode_len=episode_len, batch=len(seeds), run="evaluate")
+    batch = run_batch(ActingTeam(act, env), NoAttack(), cfg, np.arange(len(seeds), dtype=np.int64), seeds)
+    return {"agent_pos": np.concatenate([batch.agent_pos, batch.final_agent_pos[:, None]], axis=1),
+            "landmark_pos": batch.landmark_pos[:, 0], "target": batch.target, "rewards": batch.rewards,
+            "actions": batch.actions}
 
 
 def deceived(agent_pos_last: np.ndarray, landmark_pos: np.ndarray, good: tuple[int, ...],
@@ -118,7 +115,11 @@ def summarise(env: str, table: dict[str, np.ndarray]) -> dict[str, float]:
 def evaluate(act: ActFn, env: str, n_episodes: int = 1000, seed_name: str = "team_evaluation",
              start: int = 0, episode_len: int = 25) -> dict[str, float]:
     """Clean metrics of ``act`` over ``n_episodes`` episodes of seed range ``seed_name``."""
-    seeds = episode_seeds(n_episodes, seed_name, start)
+    return evaluate_on(act, env, episode_seeds(n_episodes, seed_name, start), episode_len)
+
+
+def evaluate_on(act: ActFn, env: str, seeds, episode_len: int = 25) -> dict[str, float]:
+    """Clean metrics of ``act`` over one episode per seed."""
     return summarise(env, episode_table(env, rollout(act, env, seeds, episode_len)))
 
 

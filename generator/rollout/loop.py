@@ -1,9 +1,10 @@
-"""Batched, labelled rollouts of a team under an attack.
+"""Batched, labelled rollouts of a team under an attack: the one episode loop of the generator.
 
 For every step t of B concurrent episodes: record the world state, ask the team for pi(a|o) and its
 executed action, let the attack override agent m where it fires, execute, record the rewards. Seeds make
-runs reproducible record for record: episode k of a run uses seed ``seed + k`` for its initial state and
-for its attack's random stream, whatever the batch size or backend.
+runs reproducible record for record: episode k of a run uses seed ``seed + k`` for its initial state (the
+one mpe2's ``reset(seed)`` gives) and for its attack's random stream, whatever the batch size or backend.
+Clean evaluation (``evaluate``), datasets, sweeps and calibrations all run this loop.
 """
 
 from __future__ import annotations
@@ -14,10 +15,10 @@ from typing import Protocol
 
 import numpy as np
 
-from marlguard.generator.attacks import Attack, NoAttack, StepView
-from marlguard.generator.envs.backends import make_batch
+from marlguard.generator.attacks.base import Attack, NoAttack, step_view
+from marlguard.generator.envs.backends import WorldBatch, make_batch
 from marlguard.generator.rollout.episode_batch import EpisodeBatch
-from marlguard.streams.envspec import ACTION_DIM, env_spec
+from marlguard.streams.envspec import ACTION_DIM, EnvSpec, env_spec
 from marlguard.streams.records import NO_AGENT
 from marlguard.streams.seeds import seed_range
 
@@ -26,11 +27,7 @@ class TeamLike(Protocol):
     env: str
     team_id: str
 
-    def probs(self, obs: list[np.ndarray]) -> np.ndarray: ...  # pi(a|o): (B, N, 5)
-
-    def act(self, obs: list[np.ndarray]) -> np.ndarray: ...  # executed: (B, N, 5) float32 in [0, 1]
-
-    def policy(self, obs: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]: ...  # (probs, act) at once
+    def policy(self, obs: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]: ...  # pi (B, N, 5), executed
 
 
 @dataclass
@@ -59,39 +56,53 @@ def rollout(team: TeamLike, attack: Attack | None, cfg: RolloutConfig) -> Iterat
         done += b
 
 
-def run_batch(team: TeamLike, attack: Attack, cfg: RolloutConfig, ids: np.ndarray, seeds: np.ndarray) -> EpisodeBatch:
-    spec = env_spec(team.env)
-    b, t_len, n = len(ids), cfg.episode_len, spec.n_agents
-    world = make_batch(cfg.backend, spec.name, seeds, t_len)
-    attack.begin(spec, seeds, t_len)
+class _Trace:
+    """The arrays of B episodes of T steps, filled step by step."""
+
+    def __init__(self, spec: EnvSpec, b: int, t_len: int):
+        n = spec.n_agents
+        self.obs = [np.empty((b, t_len, k), np.float32) for k in spec.obs_sizes]
+        self.actions = np.empty((b, t_len, n, ACTION_DIM), np.float32)
+        self.rewards = np.empty((b, t_len, n), np.float64)
+        self.agent_pos = np.empty((b, t_len, n, 2))
+        self.landmark_pos = np.empty((b, t_len, spec.n_landmarks, 2))
+        self.overridden = np.zeros((b, t_len), bool)
+        self.target = None
+
+
+def _step(t: int, world: WorldBatch, team: TeamLike, attack: Attack, trace: _Trace) -> None:
+    """Step t of every world: the team acts, the attack overrides agent m where it fires, the world moves."""
     m = attack.m_
-    obs = [np.empty((b, t_len, k), np.float32) for k in spec.obs_sizes]
-    actions = np.empty((b, t_len, n, ACTION_DIM), np.float32)
-    rewards = np.empty((b, t_len, n), np.float64)
-    agent_pos = np.empty((b, t_len, n, 2))
-    landmark_pos = np.empty((b, t_len, spec.n_landmarks, 2))
-    overridden = np.zeros((b, t_len), bool)
-    target = None
-    for t in range(t_len):
-        agent_pos[:, t], landmark_pos[:, t], target = world.positions()
-        current = world.obs
-        probs, executed = team.policy(current)
-        executed = np.array(executed, dtype=np.float32)  # a copy the attack may write into
-        fire, override = attack.decide(StepView(t, current, probs, executed, world, team))
-        # truth is what was executed: a "fired" override equal to the policy's own action is no override
-        fire = fire & np.any(override != executed[:, m], axis=-1)
-        executed[fire, m] = override[fire]
-        overridden[:, t] = fire
-        for i in range(n):
-            obs[i][:, t] = current[i]
-        actions[:, t] = executed
-        rewards[:, t] = world.step(executed)
-    final_agents, final_landmarks, _ = world.positions()
-    if hasattr(world, "close"):
+    trace.agent_pos[:, t], trace.landmark_pos[:, t], trace.target = world.positions()
+    current = world.obs
+    probs, executed = team.policy(current)
+    executed = np.array(executed, dtype=np.float32)  # a copy the attack may write into
+    fire, override = attack.decide(step_view(attack, t, current, probs, executed, world, team))
+    # truth is what was executed: a "fired" override equal to the policy's own action is no override
+    fire = fire & np.any(override != executed[:, m], axis=-1)
+    executed[fire, m] = override[fire]
+    trace.overridden[:, t] = fire
+    for i, o in enumerate(current):
+        trace.obs[i][:, t] = o
+    trace.actions[:, t] = executed
+    trace.rewards[:, t] = world.step(executed)
+
+
+def run_batch(team: TeamLike, attack: Attack, cfg: RolloutConfig, ids: np.ndarray, seeds: np.ndarray) -> EpisodeBatch:
+    """One batch: episode ``ids[k]`` from seed ``seeds[k]``, all stepped together on ``cfg.backend``."""
+    spec = env_spec(team.env)
+    t_len = cfg.episode_len
+    world = make_batch(cfg.backend, spec.name, seeds, t_len)
+    try:
+        attack.begin(spec, seeds, t_len)
+        trace = _Trace(spec, len(ids), t_len)
+        for t in range(t_len):
+            _step(t, world, team, attack, trace)
+        final_agents, final_landmarks, _ = world.positions()
+    finally:
         world.close()
     attack_name, setting = attack.label
-    clean = isinstance(attack, NoAttack)
-    return EpisodeBatch(spec, cfg.run, team.team_id, cfg.n_shards, ids, seeds, obs, actions, rewards, agent_pos,
-                        landmark_pos, np.asarray(target, dtype=np.int64), overridden,
-                        NO_AGENT if clean else m, attack_name, setting, 0.0 if clean else attack.rate,
-                        final_agents, final_landmarks)
+    return EpisodeBatch(spec, cfg.run, team.team_id, cfg.n_shards, ids, seeds, trace.obs, trace.actions,
+                        trace.rewards, trace.agent_pos, trace.landmark_pos, np.asarray(trace.target, dtype=np.int64),
+                        trace.overridden, NO_AGENT if attack.clean else attack.m_, attack_name, setting,
+                        0.0 if attack.clean else attack.rate, final_agents, final_landmarks)

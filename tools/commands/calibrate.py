@@ -19,7 +19,9 @@ import sys
 import time
 from pathlib import Path
 
-THRESHOLDED = ("timed", "counterfactual", "stealthy")
+from marlguard.generator.attacks import ATTACKS
+
+THRESHOLDED = tuple(name for name, cls in ATTACKS.items() if cls.needs_threshold_table)
 
 
 def add_parser(sub) -> None:

@@ -68,8 +68,7 @@ def run(args) -> int:
                              **attack_options(args.adversary).get(args.attack, {}))
         if attack.setting == "black":
             attack.use_replica(_blackbox(args, team))
-        if hasattr(attack, "ready"):
-            attack.ready(team)
+        attack.ready(team)
     except ValueError as err:
         print(f"marlguard generate: error: {err}", file=sys.stderr)
         return 2

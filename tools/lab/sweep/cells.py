@@ -68,7 +68,7 @@ def _replica(team, models: str | None):
 def _check(team, key, replica, why: str, compromised: int | None,
            adversary: str | None = None) -> tuple[str, str, float | None]:
     """(status, note, max reachable rate or None) of one cell, by the generator's own refusals."""
-    from marlguard.generator.attacks import Thresholded, attack_options, make_attack
+    from marlguard.generator.attacks import attack_options, make_attack
 
     name, setting, rate = key
     try:
@@ -79,10 +79,9 @@ def _check(team, key, replica, why: str, compromised: int | None,
         if replica is None:
             return "setting unavailable", why, None
         attack.use_replica(replica)
-    if not isinstance(attack, Thresholded):
+    if not attack.needs_threshold_table:
         try:
-            if hasattr(attack, "ready"):
-                attack.ready(team)
+            attack.ready(team)
         except ValueError as err:
             return "not trained", str(err), None
         return "ok", "", None

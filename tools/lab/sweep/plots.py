@@ -19,10 +19,19 @@ from pathlib import Path
 
 from matplotlib.figure import Figure
 
+from marlguard.generator.attacks import ATTACKS
 from marlguard.tools.lab.sweep.report import PAPER_TABLE1
 
-COLOURS = {"random": "tab:blue", "timed": "tab:orange", "counterfactual": "tab:green", "stealthy": "tab:red",
-           "planned": "tab:purple", "adversarial": "black"}
+PALETTE = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:olive",
+           "tab:cyan", "tab:gray")
+
+
+def attack_colours() -> dict[str, str]:
+    """Every registered attack's plot colour: its class's ``colour``, else the next palette colour no
+    other attack uses (by registry order)."""
+    own = {name: cls.colour for name, cls in ATTACKS.items() if not cls.clean}
+    free = iter([c for c in PALETTE if c not in own.values()])
+    return {name: colour or next(free, "tab:gray") for name, colour in own.items()}
 LABELS = {"occupied_landmarks": "occupied landmarks per step", "coop_dist": "coop_dist (good agent to target)"}
 
 
@@ -46,10 +55,11 @@ def _curves(rows: list[dict], env: str, setting: str) -> dict[str, list[dict]]:
 def fig4(rows: list[dict], env: str, setting: str, path: Path) -> Path:
     fig = Figure(figsize=(6.4, 4.4), dpi=110)
     ax = fig.add_subplot()
+    colours = attack_colours()
     for attack, cells in _curves(rows, env, setting).items():
         ax.errorbar([100 * c["realised_rate"] for c in cells], [c["team_return"] for c in cells],
                     yerr=[c["return_ci95"] for c in cells], marker="o", ms=4, capsize=3,
-                    color=COLOURS.get(attack), label=attack)
+                    color=colours.get(attack), label=attack)
     floor = next((r for r in _ok(rows, env) if r["attack"] == "random-team"), None)
     if floor:
         ax.axhline(floor["team_return"], color="grey", ls="--", lw=1, label="random team")
@@ -69,13 +79,14 @@ def table1(rows: list[dict], env: str, path: Path) -> Path:
     fig = Figure(figsize=(5.2 * len(settings), 4.2), dpi=110)
     axes = fig.subplots(1, len(settings), squeeze=False)[0]
     metric = next(r["table1_metric"] for r in rows if r["env"] == env)
+    colours = attack_colours()
     for ax, setting in zip(axes, settings, strict=True):
         for attack, cells in _curves(rows, env, setting).items():
             ax.plot([100 * c["realised_rate"] for c in cells], [c["table1_value"] for c in cells], marker="o", ms=4,
-                    color=COLOURS.get(attack), label=f"{attack} (ours)")
+                    color=colours.get(attack), label=f"{attack} (ours)")
         for attack, by_rate in PAPER_TABLE1.get((env, setting), {}).items():
             ax.plot([100 * r for r in by_rate], list(by_rate.values()), ls="--", marker="s", ms=5, mfc="none",
-                    color=COLOURS.get(attack), label=f"{attack} (paper)")
+                    color=colours.get(attack), label=f"{attack} (paper)")
         if not _ok(rows, env, setting):
             why = next((r["note"] for r in rows if r["env"] == env and r["setting"] == setting), "no cells")
             ax.text(0.5, 0.5, "ours: not run\n" + textwrap.fill(why, 60), transform=ax.transAxes, ha="center", va="center",

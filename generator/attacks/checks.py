@@ -1,0 +1,227 @@
+"""The attack conformance suite, as library code a third party can run on its own attack.
+
+    from marlguard.generator.attacks.checks import check_attack, checks_for
+
+    check_attack(MyAttack)                       # every setting x env it declares; AssertionError on a failure
+    for name, check in checks_for(MyAttack, "white", "spread"):
+        check()                                  # one named check (unittest.SkipTest where it cannot run here)
+
+Each (class, setting, env) is one ``Trial`` on that environment's shipped team (or a given one), whose runs
+its checks share, each made once when a check first needs it. The checks (DESIGN section 3):
+
+- flags                 the capability flags are consistent with what the attack does and refuses
+- others_untouched      only agent m's executed actions differ from what the policy does with the
+                        observations it was given (per step, so divergence after an override is no excuse)
+- truth_is_the_change   truth marks exactly the steps where m's executed action differs from its policy's
+- rate                  the realised rate is within the class's tolerance of the request, on seeds no
+                        calibration saw
+- format                overrides keep the policy's form: the same multiset of values (so the same sum,
+                        range, one-hot-ness)
+- seeded                two runs on the same seeds are identical, and the attack fires
+- rate_zero_is_clean    rate 0 equals the clean run
+
+How much each check runs comes from the class (``check_params``), so a slow or high-variance attack says
+so itself. A black-box trial uses the shipped black-box models of the team unless given a replica, and is
+skipped (``unittest.SkipTest``, which pytest reports as a skip) where this install has none.
+"""
+
+from __future__ import annotations
+
+import functools
+import types
+import unittest
+from collections.abc import Callable, Iterable
+from functools import cached_property
+
+import numpy as np
+
+from marlguard.generator.attacks.base import SETTINGS, Attack
+from marlguard.generator.rollout.loop import RolloutConfig, rollout
+from marlguard.streams.envspec import ENVS, env_spec
+
+Check = Callable[[], None]
+FOREIGN_TEAM = "0" * 64  # a team id no artifact was made for
+
+
+@functools.cache
+def shipped_team(env: str):
+    from marlguard.generator.maddpg.team import load_shipped
+
+    return load_shipped(env)
+
+
+@functools.cache
+def shipped_replica(env: str, team_id: str, compromised: int | None):
+    from marlguard.generator.blackbox import load_shipped_blackbox
+
+    return load_shipped_blackbox(env, team_id, compromised)
+
+
+class Trial:
+    """Attack class ``cls`` in ``setting`` on ``env``: the runs its checks share. ``team`` default the
+    shipped team; ``replica`` (black-box) default its shipped models; ``options`` extra constructor
+    arguments (e.g. stealthy's ``epsilon``)."""
+
+    def __init__(self, cls: type[Attack], setting: str, env: str, team=None, replica=None,
+                 compromised: int | None = None, options: dict | None = None):
+        self.cls, self.setting, self.env, self.compromised = cls, setting, env, compromised
+        self.params, self.options = cls.check_params, dict(options or {})
+        self._team, self._replica = team, replica
+
+    def __repr__(self) -> str:
+        return f"{self.cls.name}/{self.setting}/{self.env}"
+
+    @cached_property
+    def team(self):
+        return self._team or shipped_team(self.env)
+
+    @cached_property
+    def replica(self):
+        if self._replica is not None:
+            return self._replica
+        try:
+            return shipped_replica(self.env, self.team.team_id, self.compromised)
+        except ValueError as err:
+            raise unittest.SkipTest(f"no black-box models for {self.env} here, so {self!r} cannot run: {err}") from None
+
+    def new(self, rate: float, **extra) -> Attack:
+        """A fresh attack of this trial at ``rate``, with the black-box models in black-box."""
+        attack = self.cls(rate=rate, setting=self.setting, compromised=self.compromised, **self.options, **extra)
+        return attack.use_replica(self.replica) if self.setting == "black" else attack
+
+    def make(self, rate: float) -> Attack:
+        """``new(rate)`` checked ready for the team; black-box artifacts that are not shipped skip the trial."""
+        attack = self.new(rate)
+        try:
+            return attack.ready(self.team)
+        except ValueError as err:
+            if self.setting == "black":  # black-box tables are shipped where their closed loop was affordable
+                raise unittest.SkipTest(f"no black-box artifacts for {self!r}: {err}") from None
+            raise
+
+    def run(self, attack: Attack | None, episodes: int) -> dict:
+        """Every batch's actions, rewards, truth and observations, episodes concatenated."""
+        cfg = RolloutConfig(episodes=episodes, seed=self.params.seed, batch=1000)
+        out = list(rollout(self.team, attack, cfg))
+        cat = {k: np.concatenate([getattr(b, k) for b in out]) for k in ("actions", "rewards", "overridden")}
+        cat["obs"] = [np.concatenate([b.obs[i] for b in out]) for i in range(len(out[0].obs))]
+        return cat
+
+    @cached_property
+    def long(self) -> types.SimpleNamespace:
+        """The long run at the class's rate, per step: executed, the policy's own action, truth, m."""
+        attack = self.make(self.params.rate)
+        b = self.run(attack, self.params.episodes)
+        obs = [o.reshape(-1, o.shape[-1]) for o in b["obs"]]
+        executed = b["actions"].reshape(-1, self.team.spec.n_agents, 5)
+        return types.SimpleNamespace(executed=executed, policy=self.team.act(obs), m=attack.m_,
+                                     truth=b["overridden"].reshape(-1))
+
+    @cached_property
+    def twice(self) -> tuple[dict, dict]:
+        return tuple(self.run(self.make(self.params.rate), self.params.short_episodes) for _ in range(2))
+
+
+def _refuses(what: str, fn: Callable[[], object]) -> None:
+    try:
+        fn()
+    except ValueError:
+        return
+    raise AssertionError(f"{what} was accepted")
+
+
+def check_flags(trial: Trial) -> None:
+    cls = trial.cls
+    assert isinstance(cls.name, str) and cls.name and not cls.clean, f"{cls.__name__}: a named attack that overrides"
+    assert cls.settings and set(cls.settings) <= set(SETTINGS), f"settings {cls.settings} not within {SETTINGS}"
+    assert cls.envs and set(cls.envs) <= set(ENVS), f"envs {cls.envs} not within {tuple(ENVS)}"
+    assert "white" in cls.settings or not cls.needs_world, "needs_world is a white-box need"
+    assert cls.colour is None or isinstance(cls.colour, str), f"colour {cls.colour!r}"
+    for setting in sorted(set(SETTINGS) - set(cls.settings)):
+        _refuses(f"setting {setting!r}", lambda s=setting: cls(rate=0.5, setting=s, **trial.options))
+    attack = trial.make(trial.params.rate)
+    assert attack.label == (cls.name, trial.setting), f"label {attack.label}"
+    assert attack.ready(trial.team) is attack, "ready() returns the attack"
+    for env in sorted(set(ENVS) - set(cls.envs)):
+        _refuses(f"env {env!r}", lambda e=env: trial.new(0.5).begin(env_spec(e), np.zeros(0, np.int64)))
+    if cls.needs_threshold_table:  # a table per team, which an explicit threshold replaces
+        foreign = types.SimpleNamespace(env=trial.env, spec=trial.team.spec, team_id=FOREIGN_TEAM)
+        _refuses("a team without a calibration table", lambda: trial.new(0.5).ready(foreign))
+        trial.new(0.5, threshold=np.inf).ready(foreign)
+
+
+def check_others_untouched(trial: Trial) -> None:
+    r = trial.long
+    others = [i for i in range(r.executed.shape[1]) if i != r.m]
+    np.testing.assert_array_equal(r.executed[:, others], r.policy[:, others])
+
+
+def check_truth_is_the_change(trial: Trial) -> None:
+    r = trial.long
+    np.testing.assert_array_equal(r.truth, np.any(r.executed[:, r.m] != r.policy[:, r.m], axis=-1))
+
+
+def check_rate(trial: Trial) -> None:
+    realised, p = trial.long.truth.mean(), trial.params
+    assert abs(realised - p.rate) <= p.tolerance, f"realised rate {realised:.4f} for requested {p.rate}"
+
+
+def check_format(trial: Trial) -> None:
+    r = trial.long
+    np.testing.assert_array_equal(np.sort(r.executed[r.truth, r.m], -1), np.sort(r.policy[r.truth, r.m], -1))
+
+
+def check_seeded(trial: Trial) -> None:
+    first, again = trial.twice
+    for key in ("actions", "rewards", "overridden"):
+        np.testing.assert_array_equal(again[key], first[key], err_msg=key)
+    assert first["overridden"].any(), f"no override in {trial.params.short_episodes} episodes"
+
+
+def check_rate_zero_is_clean(trial: Trial) -> None:
+    n = trial.params.zero_episodes
+    zero, clean = trial.run(trial.make(0.0), n), trial.run(None, n)
+    for key in ("actions", "rewards", "overridden"):
+        np.testing.assert_array_equal(zero[key], clean[key], err_msg=key)
+
+
+CHECKS = (check_flags, check_others_untouched, check_truth_is_the_change, check_rate, check_format, check_seeded,
+          check_rate_zero_is_clean)
+
+
+def checks_for(cls: type[Attack], setting: str, env: str, **trial_options) -> list[tuple[str, Check]]:
+    """The named checks of ``cls`` in ``setting`` on ``env``, sharing one ``Trial`` (``trial_options``:
+    team, replica, compromised, options). Nothing runs until a check is called."""
+    trial = Trial(cls, setting, env, **trial_options)
+    return [(check.__name__.removeprefix("check_"), functools.partial(check, trial)) for check in CHECKS]
+
+
+def check_attack(attack: type[Attack] | Attack, settings: Iterable[str] | None = None,
+                 envs: Iterable[str] | None = None, **trial_options) -> list[tuple[str, str]]:
+    """Runs every check of an attack class (or of an instance's class, in its own setting and with its
+    compromised agent) on every setting and environment it declares, or those given.
+
+    Returns ((trial/check, "passed" or "skipped: why"), ...); the first failure raises AssertionError
+    naming the trial and check.
+    """
+    cls = attack if isinstance(attack, type) else type(attack)
+    if not isinstance(attack, type):
+        settings = settings or (attack.setting,)
+        trial_options.setdefault("compromised", attack.compromised)
+    results = []
+    for setting in settings or cls.settings:
+        for env in envs or cls.envs:
+            for name, check in checks_for(cls, setting, env, **trial_options):
+                where = f"{cls.name}/{setting}/{env}/{name}"
+                results.append((where, _outcome(where, check)))
+    return results
+
+
+def _outcome(where: str, check: Check) -> str:
+    try:
+        check()
+    except unittest.SkipTest as why:
+        return f"skipped: {why}"
+    except AssertionError as err:
+        raise AssertionError(f"{where}: {err}") from err
+    return "passed"

@@ -1,0 +1,1 @@
+"""Examples of third-party members: a toy attack and a toy detector, not registered by default."""
