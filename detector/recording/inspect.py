@@ -35,6 +35,7 @@ def _column(rb, name):
 
 
 def read_recording(path) -> RecordingSummary:
+    """What a marlguard recording holds; RecordingError (one line) for anything else."""
     path = Path(path)
     try:
         reader = RrdReader(path)
@@ -44,27 +45,39 @@ def read_recording(path) -> RecordingSummary:
         raise RecordingError(f"{path}: not a readable Rerun recording ({type(err).__name__}: {err})".replace("\n", " ")) from None
     if len(recordings) != 1:
         raise RecordingError(f"{path}: holds {len(recordings)} recordings, a marlguard recording holds one")
-    entities, summary, flags, series, steps = set(), "", [], {}, 0
+    found = _Contents()
     for ch in chunks:
-        ent = ch.entity_path
-        entities.add(ent)
-        rb = ch.to_record_batch()
+        found.add(ch.entity_path, ch.to_record_batch())
+    if not found.summary:
+        raise RecordingError(f"{path}: has no /episode document (not a marlguard recording)")
+    return RecordingSummary(path, recordings[0].recording_id, sorted(found.entities), found.summary,
+                            sorted(found.flags), found.scores(), found.steps)
+
+
+class _Contents:
+    """What the chunks of one recording hold, gathered entity by entity."""
+
+    def __init__(self):
+        self.entities, self.summary, self.flags, self.series, self.steps = set(), "", [], {}, 0
+
+    def add(self, ent: str, rb) -> None:
+        self.entities.add(ent)
         names = rb.schema.names
         if ent == "/episode" and "TextDocument:text" in names:
-            summary = _column(rb, "TextDocument:text")[0][0]
+            self.summary = _column(rb, "TextDocument:text")[0][0]
         elif ent == "/log" and "TextLog:text" in names:
-            flags += [(int(s), t[0]) for s, t in zip(_column(rb, "step"), _column(rb, "TextLog:text"), strict=True)]
+            self.flags += [(int(s), t[0]) for s, t in zip(_column(rb, "step"), _column(rb, "TextLog:text"),
+                                                           strict=True)]
         elif ent.startswith("/scores/") and "Scalars:scalars" in names:
-            series.setdefault(ent, []).extend(v[0] for v in _column(rb, "Scalars:scalars"))
+            self.series.setdefault(ent, []).extend(v[0] for v in _column(rb, "Scalars:scalars"))
         elif ent == "/map/agents" and "step" in names:
-            steps = max(steps, len(_column(rb, "step")))
-    scores = {}
-    for ent, values in series.items():
-        if ent.endswith("/threshold"):
-            continue
-        model = ent.removeprefix("/scores/")
-        threshold = series.get(ent + "/threshold", [float("nan")])[0]
-        scores[model] = (float(np.max(values)), float(threshold))
-    if not summary:
-        raise RecordingError(f"{path}: has no /episode document (not a marlguard recording)")
-    return RecordingSummary(path, recordings[0].recording_id, sorted(entities), summary, sorted(flags), scores, steps)
+            self.steps = max(self.steps, len(_column(rb, "step")))
+
+    def scores(self) -> dict[str, tuple[float, float]]:
+        """model -> (highest score, threshold) over the episode."""
+        out = {}
+        for ent, values in self.series.items():
+            if not ent.endswith("/threshold"):
+                threshold = self.series.get(ent + "/threshold", [float("nan")])[0]
+                out[ent.removeprefix("/scores/")] = (float(np.max(values)), float(threshold))
+        return out
