@@ -1,1 +1,1 @@
-"""Detector models: the protocol and registry, and one family a file."""
+"""Detector models: the protocol (base), the registry, one model a file, and the conformance checks."""

@@ -11,9 +11,10 @@ from __future__ import annotations
 import numpy as np
 from sklearn.ensemble import RandomForestClassifier
 
-from marlguard.detector.models.base import register
-from marlguard.detector.models.sklearn_models import FlatSklearn
+from marlguard.detector.models.params import Interval, positive_int
+from marlguard.detector.models.sklearn_base import FlatSklearn
 from marlguard.streams.envspec import ACTION_DIM, GOOD, env_spec
+from marlguard.streams.errors import UsageError
 
 
 def default_agent(env: str) -> int:
@@ -21,13 +22,19 @@ def default_agent(env: str) -> int:
     return next(i for i, r in enumerate(env_spec(env).roles) if r == GOOD)
 
 
-@register
 class ActionOnly(FlatSklearn):
     name = "action_only"
+    param_rules = {"agent": Interval(int, -1), "trees": positive_int()}  # agent -1: the default_agent
+    _xfail_checks = {"check_above_chance": "the leak check: near chance is what it should show"}
 
     def __init__(self, env: str = "spread", window: int = 4, seed: int = 0, agent: int = -1, trees: int = 40):
         super().__init__(env, window, seed)
         self.agent, self.trees = agent, trees
+
+    def _check_params(self) -> None:
+        n = env_spec(self.env).n_agents
+        if self.agent >= n:
+            raise UsageError(f"{self.name}: parameter agent={self.agent!r} must be -1 or an agent of {self.env} (0..{n - 1})")
 
     def _columns(self) -> slice:
         spec = env_spec(self.env)

@@ -4,7 +4,8 @@ Each component's score is turned into its percentile among clean validation scor
 score combines the two:  s = max(F_b(s_b), F_p(s_p))  ("max") or  s = (F_b(s_b) + F_p(s_p)) / 2  ("mean"),
 F the empirical CDF on clean validation windows (refitted by ``calibrate``; until then on the clean
 training windows). With ``rule="auto"`` the rule is chosen by :meth:`choose_rule` on held-out attacked
-training episodes (AUROC within them), never on test data; until then it is "max". Beyond the largest
+training episodes (AUROC within them), never on test data (training calls it as the model's
+:meth:`post_fit_choice`); until then it is "max". Beyond the largest
 reference score F keeps rising linearly, so very anomalous windows still rank above merely unusual ones.
 The binary LSTM learns from labelled clean + attacked windows, the predictive LSTM from clean ones only.
 """
@@ -15,9 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from marlguard.detector.models.base import Detector, ModelLoadError, load_model, register
-from marlguard.detector.models.nets import BinaryLSTM
-from marlguard.detector.models.predictive import PredictiveLSTM
+from marlguard.detector.models.base import Detector, ModelLoadError, load_model
+from marlguard.detector.models.binary_lstm import BinaryLSTM
+from marlguard.detector.models.params import OneOf, positive_int
+from marlguard.detector.models.predictive_lstm import PredictiveLSTM
 
 LEVELS = np.linspace(0.0, 1.0, 1001)
 RULES = {"max": np.maximum, "mean": lambda a, b: (a + b) / 2}
@@ -34,10 +36,14 @@ def percentile(scores: np.ndarray, ref: np.ndarray) -> np.ndarray:
     return np.where(scores > ref[-1], 1.0 + (scores - ref[-1]) / spread, p)
 
 
-@register
 class Ensemble(Detector):
     name = "ensemble"
-    needs_labels = True
+    supervised = True
+    attributes_agent = True
+    has_epochs = True
+    has_hidden = True
+    primary_rank = 1  # the paper's best model: a set's verdict when it holds one
+    param_rules = {"hidden": positive_int(), "epochs": positive_int(), "rule": OneOf(("auto", *RULES))}
 
     # hidden 32: both components together cost ~7 us per window on one core (64 cost ~23 us), which is
     # what lets one live detector keep up with tens of thousands of steps per second
@@ -45,6 +51,10 @@ class Ensemble(Detector):
                  rule: str = "auto"):
         super().__init__(env, window, seed)
         self.hidden, self.epochs, self.rule = hidden, epochs, rule
+
+    @classmethod
+    def _test_params(cls) -> dict:
+        return {"epochs": 12}  # more passes over the checks' small data
 
     def _parts(self):
         kw = dict(env=self.env, window=self.window, seed=self.seed, hidden=self.hidden, epochs=self.epochs)
@@ -55,8 +65,6 @@ class Ensemble(Detector):
         self.binary_ = binary.fit(x, mask, y)
         self.predictive_ = predictive.fit(x, mask, clean=clean)
         self._reference(x[clean], mask[clean])
-        if self.rule != "auto" and self.rule not in RULES:
-            raise ValueError(f"ensemble rule {self.rule!r} is not one of auto, {', '.join(RULES)}")
         self.rule_ = "max" if self.rule == "auto" else self.rule
         self.rule_auroc_ = np.full(len(RULES), np.nan)
 
@@ -72,6 +80,14 @@ class Ensemble(Detector):
         self.rule_auroc_ = np.array([roc_auc_score(y, combine(b, p)) for combine in RULES.values()])
         self.rule_ = list(RULES)[int(np.argmax(self.rule_auroc_))]
         return self
+
+    def post_fit_choice(self, x, mask, y) -> str | None:
+        """The combination rule, chosen on held-out attacked training windows (:meth:`choose_rule`)."""
+        self.choose_rule(x, mask, y)
+        if self.rule != "auto":
+            return None
+        return (f"combines its parts by {self.rule_!r} (AUROC on {len(y)} held-out attacked windows: "
+                f"{', '.join(f'{a:.4f}' for a in self.rule_auroc_)})")
 
     def _reference(self, x, mask) -> None:
         self.ref_binary_ = reference(self.binary_.score(x, mask))

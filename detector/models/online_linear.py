@@ -19,17 +19,26 @@ from pathlib import Path
 import numpy as np
 from river import linear_model, optim
 
-from marlguard.detector.models.base import Detector, register
+from marlguard.detector.models.base import Detector
+from marlguard.detector.models.params import positive_int, positive_real
 from marlguard.streams.envspec import ACTION_DIM
 
 
-@register
 class OnlineLinear(Detector):
     name = "online_linear"
+    attributes_agent = True
+    learns_online = True
+    # has_epochs stays False: ``epochs`` counts passes of online SGD over the clean data (default 1), not
+    # the networks' training budget that FitConfig.epochs (--epochs) sets.
+    param_rules = {"lr": positive_real(), "epochs": positive_int()}
 
     def __init__(self, env: str = "spread", window: int = 4, seed: int = 0, lr: float = 0.01, epochs: int = 1):
         super().__init__(env, window, seed)
         self.lr, self.epochs = lr, epochs
+
+    @classmethod
+    def _test_params(cls) -> dict:
+        return {"epochs": 12}  # more passes over the checks' small data
 
     def _cuts(self) -> list[tuple[int, int]]:
         edges = np.cumsum((0, *self.spec_.obs_sizes))
@@ -48,6 +57,7 @@ class OnlineLinear(Detector):
 
     def learn_normal(self, x: np.ndarray) -> None:
         """Learns windows judged normal (their last step), in the order given."""
+        self._check_fitted()
         rows = np.asarray(x, np.float32)[:, -1]
         n_obs = sum(self.spec_.obs_sizes)
         z = (rows[:, :n_obs] - self.mean_) / self.std_

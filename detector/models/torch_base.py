@@ -3,6 +3,9 @@
 Inputs are the normalised window (padding zero) with the mask as an extra channel: (R, W, D + 1).
 Training: Adam, minibatches drawn by a seeded generator, one torch thread; ``epochs`` passes.
 Weights are saved as a tensor state dict and read back with ``torch.load(weights_only=True)``.
+:class:`SupervisedNet` is the supervised form (dense, binary LSTM): p(overridden at t | window) learnt with
+binary cross-entropy on the override label from labelled clean and attacked windows; its score is that
+probability's logit.
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ from torch import nn
 
 from marlguard.detector.features import Normalizer, feature_size
 from marlguard.detector.models.base import Detector, ModelLoadError
+from marlguard.detector.models.params import positive_int, positive_real
 
 
 def as_sequence(norm: Normalizer, x: np.ndarray, mask: np.ndarray) -> torch.Tensor:
@@ -25,12 +29,19 @@ def as_sequence(norm: Normalizer, x: np.ndarray, mask: np.ndarray) -> torch.Tens
 class TorchDetector(Detector):
     """Subclasses build ``self.net_`` in ``_build`` and define ``_loss`` and ``_forward_score``."""
 
+    has_epochs = True
+    has_hidden = True
+    param_rules = {"hidden": positive_int(), "epochs": positive_int(), "batch": positive_int(), "lr": positive_real()}
     score_batch = 8192
 
     def __init__(self, env: str = "spread", window: int = 4, seed: int = 0, hidden: int = 64, epochs: int = 4,
                  batch: int = 256, lr: float = 2e-3):
         super().__init__(env, window, seed)
         self.hidden, self.epochs, self.batch, self.lr = hidden, epochs, batch, lr
+
+    @classmethod
+    def _test_params(cls) -> dict:
+        return {"epochs": 12}  # more passes over the checks' small data
 
     @property
     def input_size(self) -> int:
@@ -84,3 +95,20 @@ class TorchDetector(Detector):
                                  "differs): refit the model set with this version")
         self.net_.load_state_dict(state)
         self.net_.eval()
+
+
+class SupervisedNet(TorchDetector):
+    """A network of p(overridden at t | window); subclasses build it in ``_build``."""
+
+    supervised = True
+
+    def _fit(self, x, mask, y, clean) -> None:
+        self.norm_ = Normalizer().fit(x[mask > 0])
+        target = torch.from_numpy(np.asarray(y, np.float32))
+        self._train(as_sequence(self.norm_, x, mask), target)
+
+    def _loss(self, out, target):
+        return nn.functional.binary_cross_entropy_with_logits(out, target)
+
+    def _forward_score(self, seq):
+        return self.net_(seq)

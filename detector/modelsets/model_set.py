@@ -1,7 +1,7 @@
 """A model set: the models a detector runs together, their thresholds, and what they were made for.
 
-On disk: ``manifest.json`` (format, env, team id, window, false-positive rate, model names, the datasets
-they learnt from, and the set's id = sha256 over every file) and one folder per model. Loading verifies
+On disk: ``manifest.json`` (format, env, team id, window, false-positive rate, model names, the primary
+model, the datasets they learnt from, and the set's id = sha256 over every file) and one folder per model. Loading verifies
 the checksums and names what does not match; a set made for another team or environment is refused by the
 caller's check (:meth:`ModelSet.check_stream`), never silently used.
 """
@@ -19,7 +19,6 @@ from marlguard.detector.models.base import Detector, ModelLoadError, load_model,
 from marlguard.detector.models.sequential import Cusum
 
 FORMAT = "marlguard-model-set/1"
-DEFAULT_MODELS = ("ensemble",)
 
 
 def _digest(folder: Path) -> dict[str, str]:
@@ -29,6 +28,11 @@ def _digest(folder: Path) -> dict[str, str]:
 
 def set_id(files: dict[str, str]) -> str:
     return hashlib.sha256(json.dumps(files, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def highest_rank(models: dict[str, Detector], rank: str) -> str:
+    """The name of the model whose class has the highest ``rank`` attribute, the first among equals."""
+    return max(models, key=lambda name: getattr(models[name], rank))
 
 
 @dataclass
@@ -41,11 +45,11 @@ class ModelSet:
     info: dict = field(default_factory=dict)
     id: str = ""
     sequential: Cusum | None = None  # the episode-level detector over one model's scores
+    primary: str = ""  # the model whose flag is the verdict's flag; "" (or one not in the set): by rank
 
-    @property
-    def primary(self) -> str:
-        """The model whose flag is the verdict's flag: the ensemble if present, else the first."""
-        return "ensemble" if "ensemble" in self.models else next(iter(self.models))
+    def __post_init__(self):
+        if self.primary not in self.models:
+            self.primary = highest_rank(self.models, "primary_rank")
 
     def scores(self, x: np.ndarray, mask: np.ndarray) -> dict[str, np.ndarray]:
         return self.score_all(x, mask)[0]
@@ -55,7 +59,7 @@ class ModelSet:
         each model run once."""
         out, blamed = {}, None
         for name, model in self.models.items():
-            if name == self.primary:
+            if name == self.primary and model.attributes_agent:
                 out[name], blamed = model.score_and_attribute(x, mask)
             else:
                 out[name] = model.score(x, mask)
@@ -82,7 +86,7 @@ class ModelSet:
         files = _digest(folder)
         self.id = set_id(files)
         manifest = {"format": FORMAT, "id": self.id, "env": self.env, "team_id": self.team_id, "window": self.window,
-                    "fpr": self.fpr, "models": list(self.models), "files": files,
+                    "fpr": self.fpr, "models": list(self.models), "primary": self.primary, "files": files,
                     "sequential": self.sequential.state() if self.sequential else None, **self.info}
         (folder / "manifest.json").write_text(json.dumps(manifest, indent=1) + "\n")
         return folder
@@ -112,13 +116,14 @@ def load_model_set(folder, models: list[str] | None = None) -> ModelSet:
         raise ModelLoadError(f"{folder}: has no model {', '.join(missing)} (it has {', '.join(manifest['models'])})")
     loaded = {name: load_model(folder / name) for name in wanted}
     for name, model in loaded.items():
-        if not hasattr(model, "threshold_"):
+        if not model.calibrated:
             raise ModelLoadError(f"{folder / name}: model has no calibrated threshold")
         if model.env != manifest["env"]:
             raise ModelLoadError(f"{folder / name}: model is for {model.env}, the set for {manifest['env']}")
-    own = ("format", "id", "env", "team_id", "window", "fpr", "models", "files", "sequential")
+    own = ("format", "id", "env", "team_id", "window", "fpr", "models", "primary", "files", "sequential")
     info = {k: v for k, v in manifest.items() if k not in own}
     seq = manifest.get("sequential")
     sequential = Cusum(**seq) if seq and seq["base"] in loaded else None
+    # sets saved before the manifest named its primary: chosen by rank, as it was then
     return ModelSet(manifest["env"], manifest["team_id"], loaded, manifest["fpr"], manifest["window"], info,
-                    manifest["id"], sequential)
+                    manifest["id"], sequential, primary=primary if isinstance(primary := manifest.get("primary"), str) else "")

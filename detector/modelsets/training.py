@@ -3,32 +3,38 @@
 Rules: every dataset comes from one environment and one team; no dataset of the ``detector_test`` seed
 range is ever used here; models of normal behaviour learn from clean episodes only; thresholds are the
 (1 - fpr) quantile of scores on clean validation episodes (a dataset of its own, or clean episodes held
-out by episode when none is given).
+out by episode when none is given). What each model is given and asked is read from its class's capability
+flags (supervised, has_epochs, has_hidden) and its ``post_fit_choice``, never from lists of names.
 """
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from marlguard.detector.models.base import REGISTRY
+from marlguard.detector.models.registry import DEFAULT_MODELS
 from marlguard.detector.models.sequential import Cusum
-from marlguard.detector.modelsets.model_set import ModelSet
+from marlguard.detector.modelsets.model_set import ModelSet, highest_rank
 from marlguard.detector.windows import Windows, windows_of
 from marlguard.streams.datasets.dataset import Dataset
+from marlguard.streams.errors import UsageError
 
-TORCH_MODELS = ("dense", "binary_lstm", "predictive_lstm", "ensemble")
+logger = logging.getLogger(__name__)
 
 
 @dataclass
 class FitConfig:
-    models: tuple[str, ...] = ("ensemble",)
+    models: tuple[str, ...] = DEFAULT_MODELS
+    primary: str | None = None  # the model whose flag is the set's verdict; None = by the models' primary_rank
+    sequential_base: str | None = None  # the episode-level detector's model; None = by their sequential_rank
     fpr: float = 0.01  # false-positive rate on clean validation steps
     window: int = 4
     seed: int = 0
-    epochs: int = 4  # torch models
-    hidden: int | None = None  # torch models' hidden units; None = each model's default
+    epochs: int = 4  # models with has_epochs (the networks)
+    hidden: int | None = None  # hidden units of models with has_hidden; None = each model's default
     validation_fraction: float = 0.2  # clean episodes held out when no validation dataset is given
     rule_choice_fraction: float = 0.1  # attacked training episodes held out for post-fit choices (rule, drift)
     episode_alpha: float = 0.01  # sequential detector: fraction of clean validation episodes that may alarm
@@ -39,14 +45,14 @@ def _check(datasets: list[Dataset]) -> tuple[str, str]:
     envs = {d.meta["env"] for d in datasets}
     teams = {d.meta["team_id"] for d in datasets}
     if len(envs) > 1:
-        raise ValueError(f"datasets of several environments: {', '.join(sorted(envs))}")
+        raise UsageError(f"datasets of several environments: {', '.join(sorted(envs))}")
     if len(teams) > 1:
-        raise ValueError("datasets of several teams: " + ", ".join(f"{d.path} ({d.meta['team_id'][:12]})" for d in datasets))
+        raise UsageError("datasets of several teams: " + ", ".join(f"{d.path} ({d.meta['team_id'][:12]})" for d in datasets))
     for d in datasets:
         if d.meta.get("seed_range") == "detector_test":
-            raise ValueError(f"{d.path} comes from the detector_test seed range: test data never trains or calibrates")
+            raise UsageError(f"{d.path} comes from the detector_test seed range: test data never trains or calibrates")
         if not d.has_truth:
-            raise ValueError(f"{d.path} has no truth labels")
+            raise UsageError(f"{d.path} has no truth labels")
     return envs.pop(), teams.pop()
 
 
@@ -65,16 +71,25 @@ def _concat(parts: list[Windows]) -> Windows:
                    np.concatenate([w.y for w in parts]), np.concatenate([w.compromised for w in parts]))
 
 
-def fit_model_set(train: list[Dataset], validation: Dataset | None, cfg: FitConfig, progress=print) -> ModelSet:
-    env, team = _check(train + ([validation] if validation else []))
+def _check_models(cfg: FitConfig) -> None:
     unknown = [m for m in cfg.models if m not in REGISTRY]
     if unknown:
-        raise ValueError(f"unknown models {', '.join(unknown)}; known: {', '.join(sorted(REGISTRY))}")
+        raise UsageError(f"unknown models {', '.join(unknown)}; known: {', '.join(sorted(REGISTRY))}")
+    if not cfg.models:
+        raise UsageError("no model to fit")
+    for role, name in (("primary", cfg.primary), ("sequential base", cfg.sequential_base)):
+        if name is not None and name not in cfg.models:
+            raise UsageError(f"the {role} model {name} is not one of the models fitted ({', '.join(cfg.models)})")
+
+
+def fit_model_set(train: list[Dataset], validation: Dataset | None, cfg: FitConfig) -> ModelSet:
+    env, team = _check(train + ([validation] if validation else []))
+    _check_models(cfg)
     w = _concat([windows_of(d, cfg.window) for d in train])
     clean = np.concatenate([_clean_rows(d) for d in train])
     if validation is not None:
         if not _clean_rows(validation).all():
-            raise ValueError(f"{validation.path}: a validation dataset must hold clean episodes only")
+            raise UsageError(f"{validation.path}: a validation dataset must hold clean episodes only")
         val = windows_of(validation, cfg.window)
         fit_rows = np.ones(len(w), bool)
     else:
@@ -86,44 +101,47 @@ def fit_model_set(train: list[Dataset], validation: Dataset | None, cfg: FitConf
     fit = w.subset(np.flatnonzero(fit_rows))
     fit_clean = clean[fit_rows]
     if not fit_clean.any():
-        raise ValueError("no clean episodes to learn normal behaviour from")
+        raise UsageError("no clean episodes to learn normal behaviour from")
     held = w.subset(np.flatnonzero(choose_rows))
-    models = {name: _fit_one(name, env, fit, fit_clean, held, val, cfg, progress) for name in cfg.models}
+    models = {name: _fit_one(name, env, fit, fit_clean, held, val, cfg) for name in cfg.models}
     info = {"train": [str(d.path) for d in train], "validation": str(validation.path) if validation else "held out",
             "validation_steps": len(val), **cfg.extra}
-    sequential = _fit_sequential(models, val, held, cfg, progress)
-    return ModelSet(env, team, models, cfg.fpr, cfg.window, info, sequential=sequential)
+    sequential = _fit_sequential(models, val, held, cfg)
+    return ModelSet(env, team, models, cfg.fpr, cfg.window, info, sequential=sequential, primary=cfg.primary or "")
 
 
-def _fit_one(name: str, env: str, fit: Windows, fit_clean: np.ndarray, held: Windows, val: Windows, cfg: FitConfig,
-             progress):
+def model_params(cls, cfg: FitConfig) -> dict:
+    """The training budget ``cfg`` sets for a model of class ``cls``, by its capability flags."""
+    params = {"epochs": cfg.epochs} if cls.has_epochs else {}
+    if cfg.hidden is not None and cls.has_hidden:
+        params["hidden"] = cfg.hidden
+    return params
+
+
+def _fit_one(name: str, env: str, fit: Windows, fit_clean: np.ndarray, held: Windows, val: Windows, cfg: FitConfig):
     """One model fitted on ``fit``, its post-fit choices made on ``held``, its threshold set on ``val``."""
     cls = REGISTRY[name]
-    if cls.needs_labels and not fit.y.any():
-        raise ValueError(f"{name} is supervised and the training data holds no overridden step")
-    kwargs = {"epochs": cfg.epochs} if name in TORCH_MODELS else {}
-    if cfg.hidden is not None and name in TORCH_MODELS:
-        kwargs["hidden"] = cfg.hidden
-    progress(f"fit: {name} on {len(fit)} windows ({int(fit_clean.sum())} clean, {int(fit.y.sum())} overridden)")
-    model = cls(env=env, window=cfg.window, seed=cfg.seed, **kwargs).fit(fit.x, fit.mask, fit.y, fit_clean)
-    if hasattr(model, "choose_rule") and len(held):
-        model.choose_rule(held.x, held.mask, held.y)
-        progress(f"fit: {name} combines its parts by {model.rule_!r} (AUROC on {len(held)} held-out attacked "
-                 f"windows: {', '.join(f'{a:.4f}' for a in model.rule_auroc_)})")
+    if cls.supervised and not fit.y.any():
+        raise UsageError(f"{name} is supervised and the training data holds no overridden step")
+    logger.info("%s on %d windows (%d clean, %d overridden)", name, len(fit), int(fit_clean.sum()), int(fit.y.sum()))
+    model = cls(env=env, window=cfg.window, seed=cfg.seed, **model_params(cls, cfg)).fit(fit.x, fit.mask, fit.y, fit_clean)
+    if len(held) and (choice := model.post_fit_choice(held.x, held.mask, held.y)):
+        logger.info("%s %s", name, choice)
     return model.calibrate(val.x, val.mask, cfg.fpr)
 
 
-def _fit_sequential(models: dict, val: Windows, held: Windows, cfg: FitConfig, progress) -> Cusum:
-    """The episode-level detector over the predictive LSTM (else the first model): calibrated on clean
-    validation episodes, its drift chosen on the held-out attacked training episodes when there are any."""
-    base = "predictive_lstm" if "predictive_lstm" in models else next(iter(models))
+def _fit_sequential(models: dict, val: Windows, held: Windows, cfg: FitConfig) -> Cusum:
+    """The episode-level detector over ``cfg.sequential_base`` (default: the model of highest sequential_rank,
+    the predictive LSTM when there is one): calibrated on clean validation episodes, its drift chosen on the
+    held-out attacked training episodes when there are any."""
+    base = cfg.sequential_base or highest_rank(models, "sequential_rank")
     sequential = Cusum(base, alpha=cfg.episode_alpha)
     clean_rows = (models[base].score(val.x, val.mask), val.episode, val.t)
     if not len(held):
         return sequential.fit(*clean_rows)
     sequential.choose_drift(clean_rows, (models[base].score(held.x, held.mask), held.episode, held.t, held.y))
-    progress(f"fit: sequential detector over {base}: drift quantile {sequential.drift_quantile} chosen on "
-             f"{len(np.unique(held.episode))} held-out attacked episodes")
+    logger.info("sequential detector over %s: drift quantile %s chosen on %d held-out attacked episodes", base,
+                sequential.drift_quantile, len(np.unique(held.episode)))
     return sequential
 
 

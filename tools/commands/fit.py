@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import sys
 
-MODELS = "ensemble, binary_lstm, predictive_lstm, dense, random_forest, svm, knn, online_hst, online_linear, action_only"
+# The registry lists the models by name without importing one (no torch or scikit-learn for --help).
+from marlguard.detector.models.registry import DEFAULT_MODELS, model_names
+from marlguard.streams.errors import UsageError
 
 
 def add_parser(sub) -> None:
@@ -13,14 +15,19 @@ def add_parser(sub) -> None:
                        "supervised models attacked ones too), calibrates each model's threshold for --fpr on "
                        "clean validation episodes (--validation, or clean episodes held out by episode) and "
                        "saves the model set. Datasets of the detector_test seed range are refused.")
+    default = ",".join(DEFAULT_MODELS)
     p.add_argument("--env", default="spread", choices=["spread", "deception"])
     p.add_argument("--data", nargs="+", required=True, metavar="FILE", help="training datasets (Parquet)")
     p.add_argument("--validation", metavar="FILE", help="clean validation dataset for the thresholds")
-    p.add_argument("--models", default="ensemble", help=f"comma-separated, of: {MODELS} (default ensemble)")
+    p.add_argument("--models", default=default,
+                   help=f"comma-separated, of: {', '.join(model_names())} (default {default})")
+    p.add_argument("--primary", metavar="MODEL", default=None,
+                   help="the model whose flag is the set's verdict (default: the ensemble if fitted, else the "
+                   "first of --models)")
     p.add_argument("--fpr", type=float, default=0.01, help="false-positive rate on clean validation steps (default 0.01)")
-    p.add_argument("--epochs", type=int, default=4, help="training epochs of the torch models (default 4)")
+    p.add_argument("--epochs", type=int, default=4, help="training epochs of the networks (default 4)")
     p.add_argument("--hidden", type=int, default=None,
-                   help="hidden units of the torch models (default: each model's own, 32 for the ensemble)")
+                   help="hidden units of the networks (default: each model's own, 32 for the ensemble)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, metavar="DIR", help="folder of the model set")
     p.set_defaults(func=run)
@@ -37,15 +44,16 @@ def run(args) -> int:
     validation = read_dataset(args.validation) if args.validation else None
     for d in train + ([validation] if validation else []):
         if d.meta["env"] != args.env:
-            print(f"marlguard fit: error: {d.path} is a {d.meta['env']} dataset, not {args.env}", file=sys.stderr)
-            return 2
-    cfg = FitConfig(models=tuple(m.strip() for m in args.models.split(",") if m.strip()), fpr=args.fpr,
-                    seed=args.seed, epochs=args.epochs, hidden=args.hidden, extra={"created_by": " ".join(sys.argv)})
+            raise UsageError(f"{d.path} is a {d.meta['env']} dataset, not {args.env}")
+    cfg = FitConfig(models=tuple(m.strip() for m in args.models.split(",") if m.strip()), primary=args.primary,
+                    fpr=args.fpr, seed=args.seed, epochs=args.epochs, hidden=args.hidden,
+                    extra={"created_by": " ".join(sys.argv)})
     try:
-        ms = fit_model_set(train, validation, cfg, progress=lambda s: print(s, file=sys.stderr, flush=True))
-    except ValueError as err:
-        print(f"marlguard fit: error: {err}", file=sys.stderr)
-        return 2
+        ms = fit_model_set(train, validation, cfg)
+    except UsageError:
+        raise
+    except ValueError as err:  # data the models cannot learn from (e.g. an episode with missing steps)
+        raise UsageError(str(err)) from None
     folder = ms.save(args.out)
     thresholds = ", ".join(f"{n} {m.threshold_:.4g}" for n, m in ms.models.items())
     print(f"marlguard fit: model set {ms.id} for {ms.env} team {ms.team_id[:12]} -> {folder} (thresholds: {thresholds})")

@@ -22,8 +22,6 @@ from marlguard.streams.envspec import GOOD, env_spec
 from marlguard.streams.seeds import seed_range
 from marlguard.tools.lab.procs import marlguard_cmd
 
-SHIPPED_MODELS = "ensemble"
-
 
 def build(env: str, epochs: int, episodes: int, tmp: Path, out: Path | None = None) -> None:
     train, val = seed_range("detector_train").start, seed_range("detector_validation").start
@@ -38,8 +36,9 @@ def build(env: str, epochs: int, episodes: int, tmp: Path, out: Path | None = No
                 "--run", name, "--out", str(tmp / f"{env}-{name}.parquet")] + (["--compromised", str(m)] if m is not None else [])
         subprocess.run(marlguard_cmd(*args), check=True)
     data = [str(tmp / f"{env}-{name}.parquet") for name in runs if name != "validation"]
+    # no --models: the shipped sets hold fit's default models (registry.DEFAULT_MODELS)
     subprocess.run(marlguard_cmd("fit", "--env", env, "--data", *data, "--validation", str(tmp / f"{env}-validation.parquet"),
-                                 "--models", SHIPPED_MODELS, "--epochs", str(epochs), "--out", str(out or shipped_model_set_dir(env))),
+                                 "--epochs", str(epochs), "--out", str(out or shipped_model_set_dir(env))),
                    check=True)
     _describe(out or shipped_model_set_dir(env), env, episodes, epochs, good)
 

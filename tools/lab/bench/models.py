@@ -41,8 +41,7 @@ def _time(fn, n_rows: int, min_s: float = 0.3) -> float:
 
 
 def model_speeds(env: str, folder: Path, quick: bool) -> list[tuple[str, float, float]]:
-    from marlguard.detector.models.base import REGISTRY
-    from marlguard.detector.modelsets.training import TORCH_MODELS
+    from marlguard.detector.models.registry import REGISTRY
     from marlguard.detector.windows import windows_of
 
     n = 100 if quick else 300
@@ -53,8 +52,8 @@ def model_speeds(env: str, folder: Path, quick: bool) -> list[tuple[str, float, 
     is_clean = np.concatenate([np.ones(len(clean), bool), np.zeros(len(attacked), bool)])
     rows, big = [], min(4096, len(clean))
     for name in sorted(REGISTRY):
-        kwargs = {"epochs": 1} if name in TORCH_MODELS else {}
-        model = REGISTRY[name](env=env, **kwargs).fit(x, mask, y, is_clean)
+        cls = REGISTRY[name]
+        model = cls(env=env, **({"epochs": 1} if cls.has_epochs else {})).fit(x, mask, y, is_clean)
         live = _time(lambda m=model: m.score(clean.x[:128], clean.mask[:128]), 128)
         offline = _time(lambda m=model: m.score(clean.x[:big], clean.mask[:big]), big)
         rows.append((name, live, offline))

@@ -17,12 +17,16 @@ from pathlib import Path
 import numpy as np
 from river import anomaly
 
-from marlguard.detector.models.base import Detector, register
+from marlguard.detector.models.base import Detector
+from marlguard.detector.models.params import positive_int
 
 
-@register
 class OnlineHST(Detector):
     name = "online_hst"
+    learns_online = True
+    param_rules = {"trees": positive_int(), "height": positive_int(), "window_size": positive_int()}
+    _xfail_checks = {"check_above_chance": "models the density of single feature rows: AUROC 0.51-0.52 on the "
+                                           "conformance data, a known weakness (issue 5)"}
 
     def __init__(self, env: str = "spread", window: int = 4, seed: int = 0, trees: int = 10, height: int = 8,
                  window_size: int = 250):
@@ -46,6 +50,7 @@ class OnlineHST(Detector):
 
     def learn_normal(self, x: np.ndarray) -> None:
         """Learns windows judged normal (their last step's row), in the order given."""
+        self._check_fitted()
         rows = self._rows(np.asarray(x, np.float32))
         for row in rows:
             self.model_.learn_one(dict(enumerate(row.tolist())))

@@ -19,7 +19,6 @@ import torch
 from torch import nn
 
 from marlguard.detector.features import Normalizer
-from marlguard.detector.models.base import register
 from marlguard.detector.models.torch_base import TorchDetector, as_sequence
 from marlguard.streams.envspec import ACTION_DIM
 
@@ -42,9 +41,10 @@ class _PredictiveNet(nn.Module):
         return torch.stack([head(last) for head in self.heads], dim=1)  # (R, N, 5)
 
 
-@register
 class PredictiveLSTM(TorchDetector):
     name = "predictive_lstm"
+    attributes_agent = True
+    sequential_rank = 1  # per-step surprise under a model of normal behaviour: what CUSUM accumulates best
 
     @property
     def n_obs(self) -> int:
