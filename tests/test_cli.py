@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import subprocess
+import sys
 
 from tests.conftest import free_port, marlguard, start_router, stop
 
@@ -43,6 +44,14 @@ def test_tap_to_an_unwritable_place(router, tmp_path):
 
 def test_fit_help_names_every_registered_model():
     from marlguard.detector import REGISTRY
-    from marlguard.tools.commands.fit import MODELS
 
-    assert sorted(m.strip() for m in MODELS.split(",")) == sorted(REGISTRY)
+    res = subprocess.run(marlguard("fit", "--help"), capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0 and all(name in " ".join(res.stdout.split()) for name in REGISTRY), res.stdout
+
+
+def test_help_imports_neither_torch_nor_scikit_learn():
+    """Every subcommand's parser is built for `marlguard --help` (and each `<command> --help`)."""
+    code = ("import sys; from marlguard.tools.cli import build_parser; build_parser().format_help(); "
+            "print(sorted(m for m in ('torch', 'sklearn', 'river', 'skops') if m in sys.modules))")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0 and res.stdout.strip() == "[]", res.stdout + res.stderr

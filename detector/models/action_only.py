@@ -25,7 +25,8 @@ def default_agent(env: str) -> int:
 class ActionOnly(FlatSklearn):
     name = "action_only"
     param_rules = {"agent": Interval(int, -1), "trees": positive_int()}  # agent -1: the default_agent
-    _xfail_checks = {"check_above_chance": "the leak check: near chance is what it should show"}
+    _xfail_checks = {"check_above_chance": "the leak check: near chance unless its history carries a legitimate "
+                                           "signal (action frequencies, timing); no bound either way"}
 
     def __init__(self, env: str = "spread", window: int = 4, seed: int = 0, agent: int = -1, trees: int = 40):
         super().__init__(env, window, seed)

@@ -92,6 +92,8 @@ class Detector(BaseEstimator):
     def score(self, x: np.ndarray, mask: np.ndarray) -> np.ndarray:
         """(R,) float64 anomaly scores, higher = more anomalous."""
         self._check_fitted()
+        if len(x) == 0:  # an empty batch (e.g. a micro-batch with nothing to score): families need not handle it
+            return np.zeros(0)
         return np.asarray(self._score(np.asarray(x, np.float32), np.asarray(mask, np.float32)), np.float64)
 
     def score_and_attribute(self, x: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
