@@ -182,7 +182,8 @@ class Detector(BaseEstimator):
         folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
         meta = {"format": FORMAT, "name": self.name, "params": self._ordered_params(),
-                "threshold": getattr(self, "threshold_", None), "fpr": getattr(self, "fpr_", None)}
+                "threshold": self.threshold_ if self.calibrated else None,
+                "fpr": self.fpr_ if self.calibrated else None}
         (folder / "model.json").write_text(json.dumps(meta, indent=1) + "\n")
         np.savez(folder / "arrays.npz", **self._arrays())
         self._save_files(folder)
