@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import subprocess
+import sys
 
 from tests.conftest import free_port, marlguard, start_router, stop
 
@@ -45,9 +46,9 @@ def test_tap_to_an_unwritable_place(router, tmp_path):
 
 def test_fit_help_names_every_registered_model():
     from marlguard.detector import REGISTRY
-    from marlguard.tools.commands.fit import MODELS
 
-    assert sorted(m.strip() for m in MODELS.split(",")) == sorted(REGISTRY)
+    res = subprocess.run(marlguard("fit", "--help"), capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0 and all(name in " ".join(res.stdout.split()) for name in REGISTRY), res.stdout
 
 
 def test_version():
@@ -70,3 +71,11 @@ def test_zenoh_config_from_the_environment_is_the_base(tmp_path):
     missing = tmp_path / "nowhere.json5"
     msg = one_line_failure("synth", "--episodes", "1", env={"ZENOH_CONFIG": str(missing)})
     assert f"{missing}: Zenoh configuration file not found" in msg
+
+
+def test_help_imports_neither_torch_nor_scikit_learn():
+    """Every subcommand's parser is built for `marlguard --help` (and each `<command> --help`)."""
+    code = ("import sys; from marlguard.tools.cli import build_parser; build_parser().format_help(); "
+            "print(sorted(m for m in ('torch', 'sklearn', 'river', 'skops') if m in sys.modules))")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0 and res.stdout.strip() == "[]", res.stdout + res.stderr
