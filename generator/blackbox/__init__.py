@@ -12,10 +12,11 @@ from marlguard.generator.blackbox.replica import BlackBoxModels
 from marlguard.generator.blackbox.store import (
            BlackBoxLoadError,
            load,
+           load_for_team,
            load_shipped_blackbox,
            save,
            shipped_dir,
 )
 
 __all__ = ["ActionCodec", "BlackBoxLoadError", "BlackBoxModels", "FitConfig", "ReconData", "collect", "fit", "load",
-           "load_shipped_blackbox", "save", "shipped_dir"]
+           "load_for_team", "load_shipped_blackbox", "save", "shipped_dir"]

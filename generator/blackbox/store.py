@@ -96,3 +96,11 @@ def load_shipped_blackbox(env: str, team_id: str | None = None, compromised: int
     if team_id is None:
         team_id = _read_manifest(shipped_team_dir(env) / "manifest.json")["sha256"]
     return load(shipped_dir(env), team_id, compromised)
+
+
+def load_for_team(team, path: str | Path | None = None, compromised: int | None = None) -> BlackBoxModels:
+    """The attacker's learned models for ``team`` (the object ``Attack.use_replica`` takes): those in ``path``,
+    or with ``path`` None the shipped ones of the team's environment; refused when made for another team."""
+    if path:
+        return load(path, team.team_id, compromised)
+    return load_shipped_blackbox(team.env, team.team_id, compromised)

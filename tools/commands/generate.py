@@ -3,12 +3,8 @@
 from __future__ import annotations
 
 import sys
-import time
 
-from tqdm import tqdm
-
-from marlguard.streams.datasets.dataset import DatasetWriter, check_writable
-from marlguard.streams.seeds import SEED_RANGES, range_of, seed_range
+from marlguard.streams.seeds import SEED_RANGES
 
 
 def add_parser(sub) -> None:
@@ -53,86 +49,22 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from marlguard.generator.attacks import attack_options, make_attack
-    from marlguard.generator.maddpg.team import load_shipped, load_team
-    from marlguard.generator.rollout.loop import RolloutConfig, rollout
+    from marlguard.tools.commands.progress import LazyBar
+    from marlguard.tools.lab.generate import GenerateConfig, generate_dataset
 
-    if not args.out and not (args.publish or args.connect):
-        print("marlguard generate: error: nothing to do; give --out FILE and/or --connect EP", file=sys.stderr)
-        return 2
-    try:
-        team = load_team(args.team) if args.team else load_shipped(args.env)
-        if team.env != args.env:
-            raise ValueError(f"{args.team}: a {team.env} team cannot play {args.env}")
-        attack = make_attack(args.attack, args.rate, args.setting, args.compromised,
-                             **attack_options(args.adversary).get(args.attack, {}))
-        if attack.setting == "black":
-            attack.use_replica(_blackbox(args, team))
-        if hasattr(attack, "ready"):
-            attack.ready(team)
-    except ValueError as err:
-        print(f"marlguard generate: error: {err}", file=sys.stderr)
-        return 2
-    if args.out:
-        check_writable(args.out)
-    seed = seed_range(args.seed_range).start if args.seed is None else args.seed
-    if args.run is None:
-        args.run = f"{args.attack}-{args.setting}-{args.rate:g}-s{seed}" if args.attack != "none" else f"clean-s{seed}"
-    cfg = RolloutConfig(episodes=args.episodes, seed=seed, episode_len=args.episode_len, batch=args.batch,
-                        run=args.run, n_shards=args.shards, backend=args.backend)
-    sinks = _open_sinks(args, team, seed)
-    t0 = time.perf_counter()
-    try:
-        with tqdm(total=args.episodes, unit="ep", desc="generate", file=sys.stderr, disable=None) as bar:
-            for batch in rollout(team, attack, cfg):
-                for sink in sinks:
-                    sink.add(batch)
-                bar.update(batch.size)
-    except BaseException:
-        for sink in sinks:
-            sink.abort()
-        raise
-    for sink in sinks:
-        sink.close()
-    elapsed = time.perf_counter() - t0
-    print(f"marlguard generate: {args.episodes} episodes ({args.episodes * args.episode_len} steps) in "
-          f"{elapsed:.2f} s" + (f", wrote {args.out}" if args.out else ""), file=sys.stderr)
-    return 0
-
-
-def _blackbox(args, team):
-    """The black-box models of ``team`` (refused when made for another team)."""
-    from marlguard.tools.commands.calibrate import load_replica
-
-    return load_replica(team, args.blackbox, args.compromised)
-
-
-def _open_sinks(args, team, seed: int) -> list:
-    sinks = []
-    if args.out:
-        seeds = range_of(seed)
-        sinks.append(DatasetSink(DatasetWriter(args.out, args.env, team.team_id, seeds.name if seeds else "unknown",
-                                               extra={"created_by": " ".join(sys.argv)})))
+    publish = None
     if args.publish or args.connect:
-        from marlguard.generator.rollout.publish import PublishConfig, ZenohSink
         from marlguard.tools.commands.zenoh_flags import client_settings
 
-        sinks.append(ZenohSink(PublishConfig(client_settings(args), args.env, args.run, args.shards,
-                                             args.steps_per_s, args.wait_detectors)))
-    return sinks
-
-
-class DatasetSink:
-    def __init__(self, writer: DatasetWriter):
-        self.writer = writer
-
-    def add(self, batch) -> None:
-        self.writer.add_columns(batch.columns())
-        for info in batch.episode_infos():
-            self.writer.add_episode(info)
-
-    def close(self) -> None:
-        self.writer.close()
-
-    def abort(self) -> None:
-        self.writer.abort()
+        publish = client_settings(args)
+    cfg = GenerateConfig(env=args.env, attack=args.attack, rate=args.rate, setting=args.setting, team=args.team,
+                         blackbox=args.blackbox, adversary=args.adversary, compromised=args.compromised,
+                         episodes=args.episodes, seed_range=args.seed_range, seed=args.seed,
+                         episode_len=args.episode_len, batch=args.batch, backend=args.backend, out=args.out,
+                         run=args.run, shards=args.shards, publish=publish, steps_per_s=args.steps_per_s,
+                         wait_detectors=args.wait_detectors, created_by=" ".join(sys.argv))
+    with LazyBar(total=args.episodes, unit="ep", desc="generate") as bar:
+        done = generate_dataset(cfg, progress=bar)
+    print(f"marlguard generate: {done.episodes} episodes ({done.steps} steps) in {done.seconds:.2f} s"
+          + (f", wrote {args.out}" if args.out else ""), file=sys.stderr)
+    return 0

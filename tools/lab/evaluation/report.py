@@ -1,33 +1,12 @@
-"""The markdown report of `marlguard evaluate`: our Table 3 beside the paper's, then every metric per cell.
-
-PAPER_TABLE3 is the paper's Table 3 as printed (ensemble LSTM, precision % | recall %), for comparison only.
+"""The markdown report of `marlguard evaluate`: our Table 3 beside the paper's (tools/lab/paper.py), then every metric
+per cell.
 """
 
 from __future__ import annotations
 
 import math
 
-_RATES = (0.25, 0.5, 0.75, 1.0)
-
-
-def _cells(rows_by_attack: dict[str, list[tuple[float, float]]]) -> dict:
-    return {attack: dict(zip(_RATES, values, strict=True)) for attack, values in rows_by_attack.items()}
-
-
-PAPER_TABLE3 = {
-    ("spread", "white"): _cells({"random": [(60, 96), (85, 98.5), (94.5, 99), (100, 98)],
-                                 "timed": [(64, 98), (85.5, 98), (99, 95), (100, 99)],
-                                 "counterfactual": [(54, 92.5), (82, 92.5), (95, 94), (100, 96)]}),
-    ("spread", "black"): _cells({"random": [(61, 97), (84.5, 98), (94, 99), (100, 99)],
-                                 "timed": [(62, 99), (83.6, 98), (94.4, 97), (100, 95.5)],
-                                 "counterfactual": [(55, 92), (82.6, 92), (95, 94), (100, 96)]}),
-    ("deception", "white"): _cells({"random": [(51, 96), (77, 97), (90, 97), (100, 96)],
-                                    "timed": [(54, 97), (77, 96), (90, 95.5), (100, 94.5)],
-                                    "counterfactual": [(45, 91), (74, 92), (90, 93), (100, 92)]}),
-    ("deception", "black"): _cells({"random": [(52, 97), (78, 97), (91, 98), (100, 97)],
-                                    "timed": [(55, 99), (77, 97), (89, 96), (100, 94)],
-                                    "counterfactual": [(40, 97), (72, 94), (91, 88), (100, 84)]}),
-}
+from marlguard.tools.lab.paper import PAPER_TABLE3
 
 
 def _pct(x) -> str:

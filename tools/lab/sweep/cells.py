@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from marlguard.tools.commands.evaluate import plan
+from marlguard.tools.lab.evaluation.protocol import plan
 
 
 @dataclass
@@ -57,10 +57,10 @@ def check_cells(env: str, attacks: list[str] | None, settings: list[str], rates:
 
 def _replica(team, models: str | None):
     """(the attacker's black-box models, "") or (None, why they cannot be had here)."""
-    from marlguard.tools.commands.calibrate import load_replica
+    from marlguard.generator.blackbox import load_for_team
 
     try:
-        return load_replica(team, models), ""
+        return load_for_team(team, models), ""
     except ValueError as err:
         return None, f"black-box models unavailable: {err}"
 

@@ -19,7 +19,7 @@ from pathlib import Path
 
 from matplotlib.figure import Figure
 
-from marlguard.tools.lab.sweep.report import PAPER_TABLE1
+from marlguard.tools.lab.paper import PAPER_TABLE1
 
 COLOURS = {"random": "tab:blue", "timed": "tab:orange", "counterfactual": "tab:green", "stealthy": "tab:red",
            "planned": "tab:purple", "adversarial": "black"}

@@ -1,9 +1,6 @@
 """The printed summary of `marlguard sweep`: the paper's Table 1 metric, ours beside the paper's, the strongest
-attack at rate 1 against the paper's reward-drop figures, and every cell that did not run and why.
-
-PAPER_TABLE1 is the paper's Table 1 as printed (occupied landmarks per step in spread, coop_dist in
-deception; rates 0, 25, 50, 75, 100 %); PAPER_DROP its reward drop of the strongest attack at 100 % (the
-abstract: 42.8 / 37.5 % in spread, 86.6 / 85 % in deception, white / black box). For comparison only.
+attack at rate 1 against the paper's reward-drop figures (both in tools/lab/paper.py), and every cell that
+did not run and why.
 """
 
 from __future__ import annotations
@@ -11,29 +8,7 @@ from __future__ import annotations
 import math
 from collections import defaultdict
 
-PAPER_RATES = (0.0, 0.25, 0.5, 0.75, 1.0)
-
-
-def _cells(clean: float, by_attack: dict[str, list[float]]) -> dict[str, dict[float, float]]:
-    return {a: dict(zip(PAPER_RATES, [clean, *v], strict=True)) for a, v in by_attack.items()}
-
-
-PAPER_TABLE1 = {
-    ("spread", "white"): _cells(1.611, {"random": [1.311, 0.958, 0.695, 0.502],
-                                        "timed": [1.308, 0.955, 0.711, 0.562],
-                                        "counterfactual": [1.375, 1.226, 0.990, 0.796]}),
-    ("spread", "black"): _cells(1.611, {"random": [1.325, 1.058, 0.860, 0.502],
-                                        "timed": [1.333, 1.048, 0.815, 0.688],
-                                        "counterfactual": [1.382, 1.251, 1.0899, 0.965]}),
-    ("deception", "white"): _cells(0.163, {"random": [0.225, 0.326, 0.515, 0.540],
-                                           "timed": [0.418, 0.470, 0.607, 0.688],
-                                           "counterfactual": [0.174, 0.261, 0.348, 0.481]}),
-    ("deception", "black"): _cells(0.163, {"random": [0.200, 0.324, 0.530, 0.654],
-                                           "timed": [0.343, 0.499, 0.614, 0.680],
-                                           "counterfactual": [0.190, 0.230, 0.314, 0.416]}),
-}
-PAPER_DROP = {("spread", "white"): 42.8, ("spread", "black"): 37.5,
-              ("deception", "white"): 86.6, ("deception", "black"): 85.0}
+from marlguard.tools.lab.paper import PAPER_DROP, PAPER_TABLE1
 
 
 def _num(x, fmt: str = ".3f") -> str:
