@@ -8,7 +8,7 @@ import json
 import matplotlib.image
 
 from marlguard.tools.cli import main
-from marlguard.tools.commands.sweep import read_csv
+from marlguard.tools.lab.sweep.csvio import read_csv
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -30,7 +30,7 @@ def test_quick_sweep_rows_plots_and_rate_zero_is_clean(tmp_path, capsys):
     half = by_key[("random", "white", 0.5)]
     assert abs(half["realised_rate"] - 0.5) < 0.05 and half["drop_pct"] - half["drop_ci95"] > 0
     assert half["table1_metric"] == "occupied_landmarks" and half["table1_value"] < clean["table1_value"]
-    assert half["seconds"] > 0
+    assert "seconds" not in half  # wall times live in manifest.json, so sweep.csv is reproducible byte for byte
 
     # The shipped spread table reaches a stealthy rate of about 0.42: refused with the table's own reason.
     capped = by_key[("stealthy", "white", 0.5)]
@@ -48,6 +48,9 @@ def test_quick_sweep_rows_plots_and_rate_zero_is_clean(tmp_path, capsys):
     manifest = json.loads((tmp_path / "manifest.json").read_text())
     assert manifest["files"]["sweep.csv"] == hashlib.sha256((tmp_path / "sweep.csv").read_bytes()).hexdigest()
     assert manifest["episodes_per_cell"] == 40 and "--rates 0,0.5" in manifest["command"]
+    assert manifest["cell_seconds"]["spread/random/white/0.5"] > 0
+    assert set(manifest["cell_seconds"]) == {f"spread/{a}/{s}/{r:g}" for (a, s, r), c in by_key.items()
+                                             if c["status"] == "ok"}
     out = capsys.readouterr().out
     assert "ours [paper Table 1]" in out and "not run: spread white-box, rate unreachable" in out
 

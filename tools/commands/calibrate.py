@@ -1,5 +1,6 @@
-"""Rebuilds the shipped closed-loop calibration tables of the thresholded attacks (timed, counterfactual,
-stealthy), one JSON per env x attack x setting x compromised agent, and their manifest.
+"""Builds the closed-loop calibration tables of the thresholded attacks (timed, counterfactual, stealthy), one
+JSON per env x attack x setting x compromised agent, and their manifest, into --out (default
+out/calibrations; `make refresh-shipped` rebuilds the shipped ones in generator/attacks/calibrations).
 
     python -m marlguard.tools.commands.calibrate [--env spread deception] [--attack timed counterfactual stealthy]
                                                 [--setting white] [--episodes 5000]
@@ -12,12 +13,7 @@ shipped team of its environment, or --team; black-box tables use the attacker's 
 from __future__ import annotations
 
 import argparse
-import hashlib
-import json
-import shlex
 import sys
-import time
-from pathlib import Path
 
 THRESHOLDED = ("timed", "counterfactual", "stealthy")
 
@@ -39,68 +35,26 @@ def _arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--blackbox", metavar="DIR", default=None,
                    help="black-box models (marlguard recon) for --setting black (default: the shipped ones)")
     p.add_argument("--episodes", type=int, default=5000, help="episodes per closed-loop run (default 5000)")
-    p.add_argument("--out", metavar="DIR", default=None, help="table folder (default: the shipped one)")
+    p.add_argument("--out", metavar="DIR", default="out/calibrations",
+                   help="table folder (default out/calibrations under the working directory; the shipped tables, "
+                        "generator/attacks/calibrations, change only when named here: `make refresh-shipped`)")
     p.add_argument("--quiet", action="store_true")
 
 
-def load_replica(team, path: str | None, compromised: int | None = None):
-    """The attacker's learned models for ``team`` (black-box): the object ``Attack.use_replica`` takes;
-    ``path`` None = the shipped models of the team's environment (refused when made for another team)."""
-    from marlguard.generator.blackbox import load, load_shipped_blackbox
-
-    if path:
-        return load(path, team.team_id, compromised)
-    return load_shipped_blackbox(team.env, team.team_id, compromised)
-
-
 def run(args) -> int:
-    from marlguard.generator.attacks import make_attack
-    from marlguard.generator.attacks.calibrate_loop import CalibrationConfig, calibrate
-    from marlguard.generator.attacks.calibration import TABLE_DIR
-    from marlguard.generator.maddpg.team import load_shipped, load_team
+    from marlguard.tools.lab.calibration import CalibrationJob, calibrate_tables
 
-    out = Path(args.out) if args.out else TABLE_DIR
-    cfg = CalibrationConfig(episodes=args.episodes)
-    log = (lambda s: None) if args.quiet else (lambda s: print(s, file=sys.stderr, flush=True))
-    for env in args.env:
-        try:
-            team = load_team(args.team, env=env) if args.team else load_shipped(env)
-            replicas = {s: load_replica(team, args.blackbox) for s in args.setting if s == "black"}
-        except ValueError as err:
-            print(f"marlguard calibrate: error: {err}", file=sys.stderr)
-            return 2
-        for name in args.attack:
-            for setting in args.setting:
-                def make(name=name, setting=setting, replicas=replicas):
-                    a = make_attack(name, 0.5, setting, args.compromised)
-                    return a.use_replica(replicas[setting]) if setting == "black" else a
-                t0 = time.perf_counter()
-                table = calibrate(team, make, cfg, log)
-                table.manifest["command"] = "python -m marlguard.tools.commands.calibrate " + shlex.join(
-                    ["--env", env, "--attack", name, "--setting", setting, "--episodes", str(args.episodes)])
-                path = table.save(out)
-                _record(out, path, table)
-                log(f"wrote {path} ({time.perf_counter() - t0:.1f} s)")
+    job = CalibrationJob(attacks=tuple(args.attack), out=args.out, envs=tuple(args.env), settings=tuple(args.setting),
+                         compromised=args.compromised, team=args.team, blackbox=args.blackbox, episodes=args.episodes)
+    calibrate_tables(job, **({"log": lambda s: None} if args.quiet else {}))
     return 0
 
 
-def _record(folder: Path, path: Path, table) -> None:
-    """manifest.json beside the tables: per file its sha256, team id, seeds and command."""
-    man_path = folder / "manifest.json"
-    manifest = json.loads(man_path.read_text()) if man_path.is_file() else {
-        "what": "closed-loop rate -> threshold tables of the thresholded attacks", "tables": {}}
-    manifest["tables"][path.name] = {
-        "sha256": hashlib.sha256(path.read_bytes()).hexdigest(), "team_id": table.team_id, "env": table.env,
-        "attack": table.attack, "setting": table.setting, "compromised": table.compromised,
-        "seed_range": table.manifest["seed_range"], "first_seed": table.manifest["first_seed"],
-        "episodes": table.manifest["episodes"], "command": table.manifest["command"]}
-    man_path.write_text(json.dumps(manifest, indent=1, sort_keys=True) + "\n")
-
-
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m marlguard.tools.commands.calibrate", description=__doc__)
-    _arguments(p)
-    return run(p.parse_args(argv))
+    """``python -m marlguard.tools.commands.calibrate ...`` = ``marlguard calibrate ...``."""
+    from marlguard.tools.cli import main as cli_main
+
+    return cli_main(["calibrate", *(sys.argv[1:] if argv is None else argv)])
 
 
 if __name__ == "__main__":

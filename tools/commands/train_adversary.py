@@ -8,7 +8,6 @@ from __future__ import annotations
 import argparse
 import shlex
 import sys
-import time
 
 _HELP = """\
 Train the compromised agent's adversarial policy against a team by PPO, teammates frozen, and write
@@ -58,69 +57,27 @@ def add_parser(sub) -> argparse.ArgumentParser:
 
 def run(args) -> int:
     import torch
-    from tqdm import tqdm
 
-    from marlguard.generator.adversary import PPOConfig, save, train
-    from marlguard.generator.maddpg.team import TeamLoadError, load_shipped, load_team
-    from marlguard.tools.commands.calibrate import load_replica
+    from marlguard.generator.adversary import PPOConfig
+    from marlguard.tools.commands.progress import LazyBar
+    from marlguard.tools.lab.adversary import AdversaryJob, train_adversary
 
     torch.set_num_threads(1)
-    cfg = PPOConfig(iterations=args.iterations, worlds=args.worlds, lr=args.lr, seed=args.seed,
-                    objective=args.objective)
-    try:
-        if min(args.iterations, args.worlds) < 1:
-            raise ValueError("--iterations and --worlds must be at least 1")
-        team = load_team(args.team, env=args.env) if args.team else load_shipped(args.env)
-        models = load_replica(team, args.blackbox, args.compromised) if args.setting == "black" else None
-    except (TeamLoadError, ValueError) as err:
-        print(f"marlguard train-adversary: error: {err}", file=sys.stderr)
-        return 2
     command = "marlguard " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if "train-adversary" in sys.argv[1:] \
         else f"marlguard train-adversary --env {args.env} --setting {args.setting} --out {args.out}"
-    t0 = time.perf_counter()
+    job = AdversaryJob(env=args.env, setting=args.setting, out=args.out, team=args.team, compromised=args.compromised,
+                       blackbox=args.blackbox, eval_episodes=args.eval_episodes, command=command,
+                       ppo=PPOConfig(iterations=args.iterations, worlds=args.worlds, lr=args.lr, seed=args.seed,
+                                     objective=args.objective))
+    with LazyBar(total=job.ppo.iterations, unit="it", desc=f"adversary {args.env} {args.setting}") as bar:
+        def progress(i, figures):
+            bar.postfix(f"objective {figures['episode_reward']:.3f}")
+            bar(1)
 
-    def entry(history: list[dict]) -> dict:
-        ends = [h["episode_reward"] for h in history]
-        return {"command": command, "seed": cfg.seed, "config": cfg.as_dict(), "iterations_run": len(history),
-                "blackbox_sha256": models.manifest.get("sha256") if models is not None else None,
-                "wall_time_s": round(time.perf_counter() - t0, 1),
-                "objective": "true team reward" if args.setting == "white" else f"surrogate: {cfg.objective}",
-                "objective_first10": sum(ends[:10]) / len(ends[:10]), "objective_last10": sum(ends[-10:]) / len(ends[-10:])}
-
-    with tqdm(total=cfg.iterations, unit="it", desc=f"adversary {args.env} {args.setting}", file=sys.stderr,
-              disable=None) as bar:
-        def progress(i, f):
-            bar.set_postfix_str(f"objective {f['episode_reward']:.3f}")
-            bar.update(1)
-
-        def checkpoint(net, history):
-            save(net, args.out, team.env, args.setting, team.team_id, entry(history))
-
-        net, history = train(team, args.setting, args.compromised, cfg, models, progress, checkpoint)
-    man = entry(history)
-    if args.eval_episodes > 0:
-        man["damage"] = measured_damage(team, args, models)
-    save(net, args.out, team.env, args.setting, team.team_id, man)
-    print(f"adversarial policy ({args.setting}-box, agent {net.m}) for team {team.team_id[:16]} written to "
-          f"{args.out} in {man['wall_time_s']:.0f} s")
-    for row in man.get("damage", []):
+        done = train_adversary(job, progress)
+    print(f"adversarial policy ({args.setting}-box, agent {done.agent}) for team {done.team_id[:16]} written to "
+          f"{args.out} in {done.manifest['wall_time_s']:.0f} s")
+    for row in done.manifest.get("damage", []):
         print(f"  rate {row['rate']:.2f}: reward drop {row['adversarial_drop_pct']:.1f} % "
               f"(least-preferred random {row['random_drop_pct']:.1f} %)")
     return 0
-
-
-def measured_damage(team, args, models) -> list[dict]:
-    """The true damage of the trained policy on held-out seeds, beside the randomly-timed attack's."""
-    from marlguard.generator.attacks import attack_options
-    from marlguard.generator.rollout.effect import effects
-    from marlguard.streams.seeds import seed_range
-
-    rates = (0.25, 0.5, 1.0)
-    cells = [(a, args.setting, r) for a in ("random", "adversarial") for r in rates]
-    rows = effects(team, cells, args.eval_episodes, seed_range("adversary_training").start + 500_000,
-                   replica=models, compromised=args.compromised,
-                   options=attack_options(args.out))
-    by = {(c.attack, c.rate): c for c in rows}
-    return [{"rate": r, "adversarial_drop_pct": round(by["adversarial", r].drop_pct, 2),
-             "adversarial_ci": round(by["adversarial", r].drop_ci, 2),
-             "random_drop_pct": round(by["random", r].drop_pct, 2)} for r in rates]

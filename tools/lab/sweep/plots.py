@@ -7,13 +7,11 @@
                            (dashed, hollow markers at its nominal rates), one panel per setting
 
 Regenerate the plots of a finished sweep without rerunning it:
-    python -m marlguard.tools.lab.sweep.plots DIR/sweep.csv [--out DIR]
+    python -m marlguard.tools.commands.sweep_plots DIR/sweep.csv [--out DIR]
 """
 
 from __future__ import annotations
 
-import argparse
-import sys
 import textwrap
 from pathlib import Path
 
@@ -99,25 +97,3 @@ def plot_all(rows: list[dict], out: Path) -> list[Path]:
                 paths.append(fig4(rows, env, setting, out / f"fig4_{env}_{setting}.png"))
         paths.append(table1(rows, env, out / f"table1_{env}.png"))
     return paths
-
-
-def main(argv: list[str] | None = None) -> int:
-    from marlguard.tools.commands.sweep import read_csv
-
-    p = argparse.ArgumentParser(prog="python -m marlguard.tools.lab.sweep.plots", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("csv", help="a sweep.csv written by marlguard sweep")
-    p.add_argument("--out", metavar="DIR", help="where the PNGs go (default: beside the CSV)")
-    args = p.parse_args(argv)
-    try:
-        rows = read_csv(Path(args.csv))
-        for path in plot_all(rows, Path(args.out or Path(args.csv).parent)):
-            print(path)
-    except (OSError, ValueError) as err:
-        print(f"sweep_plots: error: {args.csv}: {getattr(err, 'strerror', None) or err}", file=sys.stderr)
-        return 2
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
