@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 MODELS = "ensemble, binary_lstm, predictive_lstm, dense, random_forest, svm, knn, online_hst, online_linear, action_only"
 
@@ -29,24 +30,14 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     import torch
 
-    from marlguard.detector.modelsets.training import FitConfig, fit_model_set
-    from marlguard.streams.datasets.dataset import read_dataset
+    from marlguard.detector.modelsets.training import FitConfig
+    from marlguard.tools.lab.fit import FitJob, fit_datasets
 
     torch.set_num_threads(1)
-    train = [read_dataset(p) for p in args.data]
-    validation = read_dataset(args.validation) if args.validation else None
-    for d in train + ([validation] if validation else []):
-        if d.meta["env"] != args.env:
-            print(f"marlguard fit: error: {d.path} is a {d.meta['env']} dataset, not {args.env}", file=sys.stderr)
-            return 2
     cfg = FitConfig(models=tuple(m.strip() for m in args.models.split(",") if m.strip()), fpr=args.fpr,
                     seed=args.seed, epochs=args.epochs, hidden=args.hidden, extra={"created_by": " ".join(sys.argv)})
-    try:
-        ms = fit_model_set(train, validation, cfg, progress=lambda s: print(s, file=sys.stderr, flush=True))
-    except ValueError as err:
-        print(f"marlguard fit: error: {err}", file=sys.stderr)
-        return 2
-    folder = ms.save(args.out)
+    ms = fit_datasets(FitJob(args.env, tuple(args.data), args.out, cfg, args.validation),
+                      progress=lambda s: print(s, file=sys.stderr, flush=True))
     thresholds = ", ".join(f"{n} {m.threshold_:.4g}" for n, m in ms.models.items())
-    print(f"marlguard fit: model set {ms.id} for {ms.env} team {ms.team_id[:12]} -> {folder} (thresholds: {thresholds})")
+    print(f"marlguard fit: model set {ms.id} for {ms.env} team {ms.team_id[:12]} -> {Path(args.out)} (thresholds: {thresholds})")
     return 0

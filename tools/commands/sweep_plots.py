@@ -12,23 +12,27 @@ import sys
 from pathlib import Path
 
 
-def main(argv: list[str] | None = None) -> int:
-    from marlguard.tools.lab.sweep.csvio import read_csv
-    from marlguard.tools.lab.sweep.plots import plot_all
-
+def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m marlguard.tools.commands.sweep_plots", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("csv", help="a sweep.csv written by marlguard sweep")
     p.add_argument("--out", metavar="DIR", help="where the PNGs go (default: beside the CSV)")
-    args = p.parse_args(argv)
-    try:
-        rows = read_csv(Path(args.csv))
-        for path in plot_all(rows, Path(args.out or Path(args.csv).parent)):
-            print(path)
-    except (OSError, ValueError) as err:  # a script of its own, not under cli.main: it says so itself
-        print(f"sweep_plots: error: {args.csv}: {getattr(err, 'strerror', None) or err}", file=sys.stderr)
-        return 2
+    return p
+
+
+def run(args) -> int:
+    from marlguard.tools.lab.sweep.csvio import read_csv
+    from marlguard.tools.lab.sweep.plots import plot_all
+
+    for path in plot_all(read_csv(Path(args.csv)), Path(args.out or Path(args.csv).parent)):
+        print(path)
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    from marlguard.tools.commands.script import script_main
+
+    return script_main("sweep_plots", build_parser(), run, argv)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,41 @@
+"""Rebuilds the detector model sets of the shipped teams (a maintainer's command; tools/lab/ship_model_sets.py):
+
+    python -m marlguard.tools.commands.ship_model_sets [--env spread deception] [--episodes 8800] [--epochs 2]
+                                                      [--out DIR]
+
+into DIR/<env> (default out/model_sets under the working directory). `make refresh-shipped` names
+detector/model_sets, the shipped folder, and so replaces the shipped sets.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m marlguard.tools.commands.ship_model_sets", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--env", nargs="+", default=["spread", "deception"], choices=["spread", "deception"])
+    p.add_argument("--epochs", type=int, default=2)
+    p.add_argument("--episodes", type=int, default=8800)
+    p.add_argument("--out", default="out/model_sets",
+                   help="the sets go to OUT/<env> (default out/model_sets; detector/model_sets: the shipped ones)")
+    return p
+
+
+def run(args) -> int:
+    import torch
+
+    from marlguard.tools.lab.ship_model_sets import ShipConfig, ship_model_sets
+
+    torch.set_num_threads(1)
+    for folder in ship_model_sets(ShipConfig(tuple(args.env), args.epochs, args.episodes, args.out)):
+        print(folder)
+    return 0
+
+
+if __name__ == "__main__":
+    from marlguard.tools.commands.script import script_main
+
+    sys.exit(script_main("ship_model_sets", build_parser(), run))
