@@ -45,6 +45,7 @@ def run(args) -> int:
     from marlguard.detector.live.service import DetectorService, ServiceConfig
     from marlguard.detector.modelsets.model_set import load_model_set
     from marlguard.detector.modelsets.shipped import shipped_model_set_dir
+    from marlguard.streams.errors import MarlguardError, UsageError
     from marlguard.streams.transport.session import session
     from marlguard.tools.commands.zenoh_flags import client_settings
 
@@ -57,9 +58,10 @@ def run(args) -> int:
         models = load_model_set(folder, args.only.split(",") if args.only else None)
         if models.env != args.env:  # refused before connecting, not after
             raise ValueError(f"{folder}: model set {models.id} is for {models.env}, not --env {args.env}")
+    except MarlguardError:
+        raise
     except ValueError as err:
-        print(f"marlguard detect: error: {err}", file=sys.stderr)
-        return 2
+        raise UsageError(str(err)) from None
     cfg = ServiceConfig(env=args.env, worker=worker, n_workers=n_workers, n_shards=args.shards,
                         instance=args.instance or f"w{worker}of{n_workers}", status_every_s=args.status_every,
                         episode_timeout_s=args.episode_timeout,

@@ -19,12 +19,12 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     from marlguard.detector.recording.inspect import RecordingError, read_recording
+    from marlguard.streams.errors import UsageError
 
     path = Path(args.path)
     files = sorted(path.glob("*.rrd")) if path.is_dir() else [path]
     if not path.exists() or not files:
-        print(f"marlguard inspect: error: {path}: no recording there", file=sys.stderr)
-        return 2
+        raise UsageError(f"{path}: no recording there")
     failed = 0
     for f in files:
         try:

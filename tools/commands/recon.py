@@ -45,15 +45,17 @@ def run(args) -> int:
     from marlguard.generator.blackbox import FitConfig, collect, fit, save
     from marlguard.generator.blackbox.evaluate import heldout_figures
     from marlguard.generator.maddpg.team import TeamLoadError, load_shipped, load_team
+    from marlguard.streams.errors import UsageError
 
     torch.set_num_threads(1)
     try:
         team = load_team(args.team, env=args.env) if args.team else load_shipped(args.env)
         if args.episodes < 1 or args.held_out < 1:
             raise ValueError("--episodes and --held-out must be at least 1")
-    except (TeamLoadError, ValueError) as err:
-        print(f"marlguard recon: error: {err}", file=sys.stderr)
-        return 2
+    except TeamLoadError:
+        raise
+    except ValueError as err:
+        raise UsageError(str(err)) from None
     cfg = FitConfig(seed=args.seed)
     cfg.bc_epochs = args.bc_epochs if args.bc_epochs is not None else cfg.bc_epochs
     cfg.transition_epochs = args.transition_epochs if args.transition_epochs is not None else cfg.transition_epochs

@@ -30,27 +30,26 @@ def run(args) -> int:
     from marlguard.detector.modelsets.model_set import load_model_set
     from marlguard.detector.offline.scoring import score_dataset, truth_report, write_scores
     from marlguard.streams.datasets.dataset import concat_datasets, read_dataset
+    from marlguard.streams.errors import MarlguardError, UsageError
 
     torch.set_num_threads(1)
     ds = concat_datasets([read_dataset(p) for p in args.dataset])
     try:
         ms = load_model_set(args.models, args.only.split(",") if args.only else None)
+    except MarlguardError:
+        raise
     except ValueError as err:
-        print(f"marlguard score: error: {err}", file=sys.stderr)
-        return 2
+        raise UsageError(str(err)) from None
     problems = ms.check_stream(ds.meta["env"], ds.meta["team_id"])
     if problems and (not args.force or ds.meta["env"] != ms.env):
-        print(f"marlguard score: error: {problems[0]}" + ("" if ds.meta["env"] != ms.env else " (--force to score anyway)"),
-              file=sys.stderr)
-        return 2
+        raise UsageError(problems[0] + ("" if ds.meta["env"] != ms.env else " (--force to score anyway)"))
     for p in problems:
         print(f"marlguard score: warning: {p}", file=sys.stderr)
     with tqdm(total=len(ds), unit="step", desc="score", file=sys.stderr, disable=None) as bar:
         try:
             scores, flags, attributed, w = score_dataset(ds, ms, bar)
         except ValueError as err:  # e.g. an episode with missing or repeated steps
-            print(f"marlguard score: error: {ds.path}: {err}", file=sys.stderr)
-            return 2
+            raise UsageError(f"{ds.path}: {err}") from None
     if args.out:
         write_scores(args.out, ds, ms, scores, flags, attributed)
         print(f"marlguard score: wrote {args.out} ({len(ds)} rows)", file=sys.stderr)

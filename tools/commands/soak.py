@@ -10,13 +10,13 @@ and at the end. Bounded in time (``--duration``) and by the rate; exit 1 when an
 from __future__ import annotations
 
 import json
-import sys
 import threading
 import time
 from pathlib import Path
 
 import numpy as np
 
+from marlguard.streams.errors import RuntimeFailure, UsageError
 from marlguard.streams.records import Diagnostic, Verdict
 from marlguard.streams.transport import keys
 from marlguard.streams.transport.publish import RecordPublisher
@@ -72,8 +72,7 @@ class Pacer(threading.Thread):
 
 def run(args) -> int:
     if not args.listen.startswith("tcp/127.") and not args.listen.startswith("tcp/localhost"):
-        print("marlguard soak: error: --listen must be a loopback endpoint", file=sys.stderr)
-        return 2
+        raise UsageError("--listen must be a loopback endpoint")
     sent: dict[tuple[int, int], int] = {}
     lat_ms: list[float] = []
     tally = {"verdicts": 0, "duplicates": 0, "rejects": 0}
@@ -84,8 +83,7 @@ def run(args) -> int:
             RecordSubscriber(sess, [keys.env_keyexpr("spread", "verdict"), keys.diag_key("detector", "soak")],
                              "soak", "soak") as sub:
         if not pub.wait_for_subscribers(120.0):
-            print("marlguard soak: error: the detector did not subscribe within 120 s", file=sys.stderr)
-            return 2
+            raise RuntimeFailure("the detector did not subscribe within 120 s")
         pacer = Pacer(pub, args.rate, sent)
         t0 = time.monotonic()
         pacer.start()
