@@ -30,6 +30,7 @@ from marlguard.tools.commands import (
     generate,
     inspect,
     recon,
+    reproduce,
     router,
     score,
     soak,
@@ -41,7 +42,7 @@ from marlguard.tools.commands import (
 )
 
 SUBCOMMANDS = (router, train, recon, train_adversary, generate, calibrate, sweep, tap, fit, score, evaluate, detect,
-               inspect, synth, demo, bench, bench_publish, soak)
+               inspect, synth, demo, bench, bench_publish, soak, reproduce)
 
 
 def build_parser() -> argparse.ArgumentParser:
