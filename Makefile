@@ -6,7 +6,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 TORCH  ?= torch==2.13.0
 
-.PHONY: setup demo test test-slow lint bench clean
+.PHONY: setup demo test test-slow lint bench reproduce refresh-shipped clean
 
 setup: $(VENV)/.installed
 
@@ -32,6 +32,19 @@ lint: setup
 
 bench: setup
 	$(BIN)/marlguard bench
+
+# Every table and figure of generator/RESULTS.md and detector/RESULTS.md, into out/reproduce (minutes).
+reproduce: setup
+	$(BIN)/marlguard reproduce
+
+# Maintainers only: rebuild the shipped calibration tables and detector model sets IN PLACE, with the
+# settings their manifests record (hours). Nothing else writes into the shipped folders.
+CALIBRATIONS := generator/attacks/calibrations
+refresh-shipped: setup
+	$(BIN)/marlguard calibrate --setting white --episodes 5000 --out $(CALIBRATIONS)
+	$(BIN)/marlguard calibrate --setting black --attack timed --episodes 3000 --out $(CALIBRATIONS)
+	$(BIN)/marlguard calibrate --setting black --attack counterfactual stealthy --episodes 400 --out $(CALIBRATIONS)
+	$(BIN)/python -m marlguard.tools.commands.ship_model_sets --episodes 8800 --epochs 3 --out detector/model_sets
 
 clean:
 	rm -rf $(VENV) build dist *.egg-info

@@ -26,7 +26,8 @@ def table_path(env: str, attack: str, setting: str, compromised: int, root: Path
 
 
 def regenerate_hint(env: str, attack: str, setting: str) -> str:
-    return (f"python -m marlguard.tools.commands.calibrate --env {env} --attack {attack} --setting {setting}")
+    # --out names the folder tables are loaded from: the command writes elsewhere unless told.
+    return (f"marlguard calibrate --env {env} --attack {attack} --setting {setting} --out {TABLE_DIR}")
 
 
 @dataclass

@@ -1,6 +1,7 @@
 """Every table and figure of the results documents, regenerated in-process through the lab:
 
-    teams/                          the shipped teams' clean metrics (README's table; tools/lab/teams.py)
+    teams/                          the shipped teams' clean metrics (README's table; tools/lab/teams.py),
+                                    compared with those their manifests recorded
     generator/results/              the sweep of generator/RESULTS.md: sweep.csv, Fig. 4 and Table 1 plots
     generator/planned50/            its Table 2 at T = 50 (the planned attack, rates 0 and 1)
     detector/results/ENV/           detector/RESULTS.md's evaluation of the shipped model set of ENV
@@ -54,6 +55,7 @@ class Part:
     cells: list[tuple[str, str, float, int, int, bool]]
     make: Callable[[Callable[..., None] | None], object]  # called with the progress callback
     shipped: Path | None = None
+    compare: Callable[[], dict[str, bool]] | None = None  # another check against what was shipped
 
     def episodes(self) -> int:
         return sum(c[3] for c in self.cells)
@@ -87,7 +89,9 @@ def parts(cfg: ReproduceConfig) -> list[Part]:
     out, quick = Path(cfg.out), cfg.quick
     n_team = 50 if quick else 1000
     found = [Part("teams' clean metrics", out / "teams", [("none", "white", 0.0, 2 * n_team, 25, False)],
-                  lambda progress: write_team_metrics(("spread", "deception"), n_team, out / "teams"))]
+                  lambda progress: write_team_metrics(("spread", "deception"), n_team, out / "teams"),
+                  compare=lambda: {f"{env} metrics": t["equal"] for env, t in
+                                   json.loads((out / "teams" / "teams.json").read_text()).items()})]
     found += _sweep_parts(out, quick)
     for env in ("spread", "deception"):
         found += _evaluation_parts(out, env, quick)
@@ -170,8 +174,8 @@ def reproduce(cfg: ReproduceConfig, progress: Callable[..., None] | None = None)
         entry = {"name": part.name, "folder": str(part.folder), "episodes": part.episodes(),
                  "seconds": round(time.perf_counter() - t_part, 1), "expected_s": round(part.expected_s(), 1),
                  "files": sorted(str(p.relative_to(part.folder)) for p in part.folder.iterdir() if p.is_file())}
-        if part.shipped is not None and not cfg.quick:
-            entry["same_as_shipped"] = _compare(part.folder, part.shipped)
+        if not cfg.quick and (part.shipped is not None or part.compare is not None):
+            entry["same_as_shipped"] = part.compare() if part.compare else _compare(part.folder, part.shipped)
         done.parts.append(entry)
     done.seconds = round(time.perf_counter() - t0, 1)
     out = Path(cfg.out)
