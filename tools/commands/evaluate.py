@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import sys
 
-DEFAULT_RATES = (0.25, 0.5, 0.75, 1.0)  # as tools/lab/evaluation/protocol.py (not imported: --help stays light)
+from marlguard.tools.lab.evaluation.protocol import DEFAULT_RATES  # a light module: --help imports no torch
 
 
 def add_parser(sub) -> None:
