@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 # The registry lists the models by name without importing one (no torch or scikit-learn for --help).
 from marlguard.detector.models.registry import DEFAULT_MODELS, model_names
-from marlguard.streams.errors import UsageError
 
 
 def add_parser(sub) -> None:
@@ -36,25 +36,14 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     import torch
 
-    from marlguard.detector.modelsets.training import FitConfig, fit_model_set
-    from marlguard.streams.datasets.dataset import read_dataset
+    from marlguard.detector.modelsets.training import FitConfig
+    from marlguard.tools.lab.fit import FitJob, fit_datasets
 
     torch.set_num_threads(1)
-    train = [read_dataset(p) for p in args.data]
-    validation = read_dataset(args.validation) if args.validation else None
-    for d in train + ([validation] if validation else []):
-        if d.meta["env"] != args.env:
-            raise UsageError(f"{d.path} is a {d.meta['env']} dataset, not {args.env}")
     cfg = FitConfig(models=tuple(m.strip() for m in args.models.split(",") if m.strip()), primary=args.primary,
                     fpr=args.fpr, seed=args.seed, epochs=args.epochs, hidden=args.hidden,
                     extra={"created_by": " ".join(sys.argv)})
-    try:
-        ms = fit_model_set(train, validation, cfg)
-    except UsageError:
-        raise
-    except ValueError as err:  # data the models cannot learn from (e.g. an episode with missing steps)
-        raise UsageError(str(err)) from None
-    folder = ms.save(args.out)
+    ms = fit_datasets(FitJob(args.env, tuple(args.data), args.out, cfg, args.validation))
     thresholds = ", ".join(f"{n} {m.threshold_:.4g}" for n, m in ms.models.items())
-    print(f"marlguard fit: model set {ms.id} for {ms.env} team {ms.team_id[:12]} -> {folder} (thresholds: {thresholds})")
+    print(f"marlguard fit: model set {ms.id} for {ms.env} team {ms.team_id[:12]} -> {Path(args.out)} (thresholds: {thresholds})")
     return 0
