@@ -19,6 +19,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from marlguard.streams.artifacts import atomic_path, write_json
 from marlguard.streams.envspec import env_spec
 from marlguard.streams.errors import ArtifactError
 
@@ -109,8 +110,9 @@ class Detector:
         folder.mkdir(parents=True, exist_ok=True)
         meta = {"format": FORMAT, "name": self.name, "params": self.get_params(),
                 "threshold": getattr(self, "threshold_", None), "fpr": getattr(self, "fpr_", None)}
-        (folder / "model.json").write_text(json.dumps(meta, indent=1) + "\n")
-        np.savez(folder / "arrays.npz", **self._arrays())
+        write_json(folder / "model.json", meta, indent=1)  # each file whole or not at all
+        with atomic_path(folder / "arrays.npz") as tmp:
+            np.savez(tmp, **self._arrays())
         self._save_files(folder)
         return folder
 

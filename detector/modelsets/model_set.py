@@ -8,7 +8,6 @@ caller's check (:meth:`ModelSet.check_stream`), never silently used.
 
 from __future__ import annotations
 
-import hashlib
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -17,18 +16,27 @@ import numpy as np
 
 from marlguard.detector.models.base import Detector, ModelLoadError, load_model, read_json
 from marlguard.detector.models.sequential import Cusum
+from marlguard.streams.artifacts import (
+    PROVENANCE_KEYS,
+    is_pending,
+    sha256_bytes,
+    sha256_file,
+    with_provenance,
+    write_json,
+)
 
 FORMAT = "marlguard-model-set/1"
 DEFAULT_MODELS = ("ensemble",)
 
 
 def _digest(folder: Path) -> dict[str, str]:
-    files = sorted(p for p in folder.rglob("*") if p.is_file() and p.name != "manifest.json")
-    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest() for p in files}
+    files = sorted(p for p in folder.rglob("*") if p.is_file() and p.name != "manifest.json"
+                   and not is_pending(p.relative_to(folder)))  # a write a crash left unfinished
+    return {str(p.relative_to(folder)): sha256_file(p) for p in files}
 
 
 def set_id(files: dict[str, str]) -> str:
-    return hashlib.sha256(json.dumps(files, sort_keys=True).encode()).hexdigest()[:16]
+    return sha256_bytes(json.dumps(files, sort_keys=True).encode())[:16]
 
 
 @dataclass
@@ -75,16 +83,18 @@ class ModelSet:
         return problems
 
     def save(self, folder) -> Path:
+        """Every model's folder, then manifest.json (checksums, the set's id, provenance) written whole."""
         folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
         for name, model in self.models.items():
             model.save(folder / name)
         files = _digest(folder)
         self.id = set_id(files)
+        info = {k: v for k, v in self.info.items() if k not in PROVENANCE_KEYS}  # a loaded set's are stale
         manifest = {"format": FORMAT, "id": self.id, "env": self.env, "team_id": self.team_id, "window": self.window,
                     "fpr": self.fpr, "models": list(self.models), "files": files,
-                    "sequential": self.sequential.state() if self.sequential else None, **self.info}
-        (folder / "manifest.json").write_text(json.dumps(manifest, indent=1) + "\n")
+                    "sequential": self.sequential.state() if self.sequential else None, **info}
+        write_json(folder / "manifest.json", with_provenance(manifest), indent=1)
         return folder
 
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
@@ -13,6 +12,7 @@ from marlguard.detector.models.sequential import sequential_metrics
 from marlguard.detector.modelsets.model_set import ModelSet
 from marlguard.detector.offline.evaluation import detection_metrics
 from marlguard.detector.windows import windows_of
+from marlguard.streams.artifacts import atomic_path
 from marlguard.streams.datasets.dataset import Dataset
 
 CHUNK = 16384
@@ -46,10 +46,8 @@ def write_scores(path, ds: Dataset, ms: ModelSet, scores, flags, attributed) -> 
     if attributed is not None:
         cols["attributed"] = pa.array(attributed.astype(np.int8))
     table = pa.table(cols).replace_schema_metadata({"marlguard.model_set": ms.id, "marlguard.dataset": str(ds.path)})
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    pq.write_table(table, tmp)
-    tmp.replace(path)
+    with atomic_path(path) as tmp:
+        pq.write_table(table, tmp)
 
 
 def cells(ds: Dataset) -> list[tuple[str, str, float]]:

@@ -18,7 +18,6 @@ on recordings per minute keeps disks safe (skipped ones are counted, never silen
 from __future__ import annotations
 
 import multiprocessing
-import os
 import queue
 import time
 from collections import deque
@@ -29,6 +28,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from marlguard.streams.artifacts import atomic_path
 from marlguard.streams.envspec import ACTION_NAMES, env_spec
 
 RED, BLUE, GREY, GOLD = [230, 60, 60], [70, 130, 230], [150, 150, 150], [240, 190, 40]
@@ -57,7 +57,13 @@ class RecordingInfo:
 def write_recording(path: Path, ep, end, models, compromised: int = -1) -> Path:
     """Writes the recording of one finished episode (``ep``: a LiveEpisode with steps and scores; ``models``
     the model set or its RecordingInfo)."""
-    models = RecordingInfo.of(models)
+    with atomic_path(path) as tmp:  # whole or not at all
+        _save_episode(tmp, ep, end, RecordingInfo.of(models), compromised)
+    return path
+
+
+def _save_episode(tmp: Path, ep, end, models: RecordingInfo, compromised: int) -> None:
+    """Logs the episode (see the module's docstring for what) into a recording saved at ``tmp``."""
     steps = ep.steps
     t = np.array([s.t for s in steps])
     spec = env_spec(models.env)
@@ -65,7 +71,6 @@ def write_recording(path: Path, ep, end, models, compromised: int = -1) -> Path:
     rec = rr.RecordingStream("marlguard", recording_id=f"{end.run}-{end.episode}", send_properties=False)
     rec.set_log_time_enabled(False)
     rec.set_log_tick_enabled(False)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     rec.save(str(tmp))
     idx = [rr.TimeColumn("step", sequence=t)]
     pos = np.stack([s.agent_pos for s in steps])  # (T, N, 2)
@@ -103,8 +108,6 @@ def write_recording(path: Path, ep, end, models, compromised: int = -1) -> Path:
         column_shares=[1, 1])))
     rec.flush()
     rec.disconnect()
-    os.replace(tmp, path)
-    return path
 
 
 def _most_blamed(ep) -> int:

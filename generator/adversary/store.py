@@ -8,13 +8,19 @@ trained against and the file's sha256. Loading checks all of them and says in on
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import torch
 
 from marlguard.generator.adversary.policy import AdversaryNet
-from marlguard.generator.maddpg.team import check_sha256, sha256_file
+from marlguard.streams.artifacts import (
+    atomic_path,
+    read_json,
+    sha256_file,
+    verify_sha256,
+    with_provenance,
+    write_json,
+)
 from marlguard.streams.errors import ArtifactError
 
 FORMAT = "marlguard-adversary/1"
@@ -35,30 +41,29 @@ def shipped_dir(env: str) -> Path:
 
 def read_manifest(d: Path) -> dict:
     path = d / "manifest.json"
-    if not path.is_file():
+    man = read_json(path, "adversary manifest", AdversaryLoadError, missing_ok=True)
+    if man is None:
         return {}
-    try:
-        man = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        raise AdversaryLoadError(f"unreadable adversary manifest {path}: {e}".replace("\n", " ")) from None
     if not isinstance(man, dict):
         raise AdversaryLoadError(f"adversary manifest {path} is not a JSON object")
     return man
 
 
 def save(net: AdversaryNet, out_dir: str | Path, env: str, setting: str, team_id: str, entry: dict) -> dict:
-    """Write the weights and this policy's manifest entry (other entries kept); returns the entry."""
+    """Write the weights and this policy's manifest entry (with provenance; other entries kept), each
+    whole or not at all; returns the entry."""
     d = Path(out_dir)
-    d.mkdir(parents=True, exist_ok=True)
     name = file_name(setting, net.m)
     pt = d / name
-    torch.save({"format": FORMAT, "env": env, "setting": setting, "team_id": team_id, "m": net.m,
-                "obs_sizes": list(net.obs_sizes), "hidden": net.actor[0].out_features,
-                "critic_hidden": net.critic[0].out_features, "state": net.state_dict()}, pt)
+    payload = {"format": FORMAT, "env": env, "setting": setting, "team_id": team_id, "m": net.m,
+               "obs_sizes": list(net.obs_sizes), "hidden": net.actor[0].out_features,
+               "critic_hidden": net.critic[0].out_features, "state": net.state_dict()}
+    with atomic_path(pt) as tmp:
+        torch.save(payload, tmp)
     man = read_manifest(d)
-    man[name] = {**entry, "format": FORMAT, "env": env, "setting": setting, "compromised": net.m,
-                 "team_id": team_id, "sha256": sha256_file(pt)}
-    (d / "manifest.json").write_text(json.dumps(man, indent=2) + "\n")
+    man[name] = with_provenance({**entry, "format": FORMAT, "env": env, "setting": setting, "compromised": net.m,
+                                 "team_id": team_id, "sha256": sha256_file(pt)})
+    write_json(d / "manifest.json", man, indent=2)
     return man[name]
 
 
@@ -75,7 +80,7 @@ def load(path: str | Path, env: str, setting: str, m: int, team_id: str) -> Adve
     if entry.get("team_id") != team_id:
         raise AdversaryLoadError(f"adversarial policy {pt} was trained against team "
                                  f"{str(entry.get('team_id'))[:16]}..., not team {team_id[:16]}...")
-    check_sha256(pt, entry.get("sha256"), AdversaryLoadError)
+    verify_sha256(pt, entry.get("sha256"), AdversaryLoadError)
     try:
         p = torch.load(pt, map_location="cpu", weights_only=True)
         if (p.get("env"), p.get("setting"), p.get("team_id"), int(p.get("m", -1))) != (env, setting, team_id, m):

@@ -4,19 +4,26 @@ A table maps requested rates to the threshold b whose *closed-loop* realised rat
 the ``attack_calibration`` seeds, see ``calibrate_loop``) equals them. Off-grid rates interpolate
 linearly between grid rows, with the bounds (rate 0, the highest score seen) and (max_rate, the lowest
 finite score seen) at the ends; rates up to ``max_rate`` (1 except for the stealthy attack) work.
-Every table records the team id it was made for; using it on another team is an error.
+Every table records the team id it was made for; using it on another team is an error. ``manifest.json``
+beside the tables records each file's sha256 (and team, seeds, command); a table is loaded only when its
+bytes match it.
 """
 
 from __future__ import annotations
 
-import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from marlguard.streams.artifacts import read_json, sha256_file, with_provenance, write_json
+from marlguard.streams.errors import ArtifactError
+
 FORMAT = "marlguard-attack-calibration/1"
 TABLE_DIR = Path(__file__).resolve().parent / "calibrations"
+MANIFEST = "manifest.json"
+ABOUT = "closed-loop rate -> threshold tables of the thresholded attacks"
+RECORDED = ("seed_range", "first_seed", "episodes", "command")  # from a table's own manifest into its entry
 RATE_GRID = tuple(round(0.05 * k, 2) for k in range(1, 20))  # 0.05 .. 0.95
 REACH_SLACK = 0.02  # a rate this close above max_rate still counts as reachable (fires everywhere it can)
 
@@ -27,6 +34,10 @@ def table_path(env: str, attack: str, setting: str, compromised: int, root: Path
 
 def regenerate_hint(env: str, attack: str, setting: str) -> str:
     return (f"python -m marlguard.tools.commands.calibrate --env {env} --attack {attack} --setting {setting}")
+
+
+class CalibrationLoadError(ArtifactError):
+    """A calibration table that cannot be used: missing, not matching its checksum, or for another team."""
 
 
 @dataclass
@@ -63,32 +74,60 @@ class CalibrationTable:
         return {"format": FORMAT, **asdict(self)}
 
     def save(self, root: Path = TABLE_DIR) -> Path:
+        """Writes the table and its entry in ``root/manifest.json`` (sha256, team, seeds, command,
+        provenance), each whole or not at all."""
         path = table_path(self.env, self.attack, self.setting, self.compromised, root)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(self.to_json(), indent=1) + "\n")
+        write_json(path, self.to_json(), indent=1)
+        record(path, self)
         return path
 
 
-def read_table(path: Path) -> CalibrationTable:
-    """A table from its JSON file; a one-line error for anything else."""
+def read_manifest(root: Path = TABLE_DIR) -> dict:
+    """``root/manifest.json`` ({"what", "tables": {file name: entry}}), empty when there is none yet."""
+    man = read_json(Path(root) / MANIFEST, "attack calibration manifest", CalibrationLoadError, missing_ok=True)
+    if man is None:
+        return {"what": ABOUT, "tables": {}}
+    if not isinstance(man, dict) or not isinstance(man.get("tables"), dict):
+        raise CalibrationLoadError(f"{Path(root) / MANIFEST} is not an attack calibration manifest (no tables)")
+    return man
+
+
+def record(path: Path, table: CalibrationTable) -> dict:
+    """Records ``path``'s sha256 and what it was made from in the manifest beside it; returns the entry."""
+    man = read_manifest(path.parent)
+    entry = {"sha256": sha256_file(path), "team_id": table.team_id, "env": table.env, "attack": table.attack,
+             "setting": table.setting, "compromised": table.compromised,
+             **{k: table.manifest[k] for k in RECORDED if k in table.manifest}}
+    man["tables"][path.name] = with_provenance(entry)
+    write_json(path.parent / MANIFEST, man, indent=1, sort_keys=True)
+    return man["tables"][path.name]
+
+
+def read_table(path: Path, sha256: str | None = None) -> CalibrationTable:
+    """A table from its JSON file (refused unless its sha256 is ``sha256``, when given); a one-line
+    CalibrationLoadError naming the file for anything else."""
+    d = read_json(path, "attack calibration", CalibrationLoadError, sha256=sha256)
+    if not isinstance(d, dict) or d.pop("format", None) != FORMAT:
+        raise CalibrationLoadError(f"{path} is not an attack calibration table ({FORMAT})")
     try:
-        d = json.loads(Path(path).read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        raise ValueError(f"unreadable attack calibration {path}: {e}".replace("\n", " ")) from None
-    if d.pop("format", None) != FORMAT:
-        raise ValueError(f"{path} is not an attack calibration table ({FORMAT})")
-    return CalibrationTable(**d)
+        return CalibrationTable(**d)
+    except TypeError as e:
+        raise CalibrationLoadError(f"{path}: malformed attack calibration table ({e})") from None
 
 
 def load_table(env: str, attack: str, setting: str, compromised: int, team_id: str,
                root: Path = TABLE_DIR) -> CalibrationTable:
-    """The shipped table for this attack, checked against the team it is used on."""
+    """The shipped table for this attack, checked against its manifest's sha256 and the team it is used on."""
     path = table_path(env, attack, setting, compromised, root)
     if not path.is_file():
-        raise ValueError(f"no {attack}/{setting} calibration for {env} agent {compromised} ({path.name}); "
-                         f"make it with: {regenerate_hint(env, attack, setting)}")
-    table = read_table(path)
+        raise CalibrationLoadError(f"no {attack}/{setting} calibration for {env} agent {compromised} ({path.name}); "
+                                   f"make it with: {regenerate_hint(env, attack, setting)}")
+    entry = read_manifest(root)["tables"].get(path.name)
+    if not isinstance(entry, dict) or "sha256" not in entry:
+        raise CalibrationLoadError(f"{path}: no sha256 recorded for it in {Path(root) / MANIFEST}; "
+                                   f"make it with: {regenerate_hint(env, attack, setting)}")
+    table = read_table(path, entry["sha256"])
     if team_id and table.team_id != team_id:
-        raise ValueError(f"{path.name} was calibrated for team {table.team_id[:12]}, not {team_id[:12]}; "
-                         f"recalibrate with: {regenerate_hint(env, attack, setting)} --team PATH")
+        raise CalibrationLoadError(f"{path.name} was calibrated for team {table.team_id[:12]}, not {team_id[:12]}; "
+                                   f"recalibrate with: {regenerate_hint(env, attack, setting)} --team PATH")
     return table

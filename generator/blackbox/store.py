@@ -5,7 +5,6 @@ for). Loading checks the checksum and refuses models made for another team with 
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import torch
@@ -14,7 +13,15 @@ from marlguard.generator.blackbox.actions import ActionCodec
 from marlguard.generator.blackbox.bc_model import BCNet
 from marlguard.generator.blackbox.replica import BlackBoxModels
 from marlguard.generator.blackbox.transition import TransitionNet
-from marlguard.generator.maddpg.team import check_sha256, sha256_file, shipped_team_dir
+from marlguard.generator.maddpg.team import shipped_team_dir
+from marlguard.streams.artifacts import (
+    atomic_path,
+    read_json,
+    sha256_file,
+    verify_sha256,
+    with_provenance,
+    write_json,
+)
 from marlguard.streams.errors import ArtifactError
 
 FORMAT = "marlguard-blackbox/1"
@@ -26,9 +33,9 @@ class BlackBoxLoadError(ArtifactError):
 
 
 def save(models: BlackBoxModels, out_dir: str | Path, manifest: dict | None = None) -> dict:
-    """Write models.pt and manifest.json into ``out_dir``; returns the manifest."""
+    """Write models.pt and manifest.json (with provenance) into ``out_dir``, each whole or not at all;
+    returns the manifest."""
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     cfg = models.manifest.get("config", {})
     payload = {"format": FORMAT, "env": models.env, "team_id": models.team_id, "window": models.window,
                "gain": models.codec.gain, "obs_sizes": list(models.spec.obs_sizes),
@@ -36,22 +43,21 @@ def save(models: BlackBoxModels, out_dir: str | Path, manifest: dict | None = No
                "transition_hidden": models.transition.net[0].out_features,
                "bc": models.bc.state_dict(), "transition": models.transition.state_dict()}
     pt = out / "models.pt"
-    torch.save(payload, pt)
-    man = {**(manifest or {}), "format": FORMAT, "env": models.env, "team_id": models.team_id,
-           "window": models.window, "gain": models.codec.gain, "config": cfg, "file": "models.pt",
-           "sha256": sha256_file(pt)}
-    (out / "manifest.json").write_text(json.dumps(man, indent=2) + "\n")
+    with atomic_path(pt) as tmp:
+        torch.save(payload, tmp)
+    man = with_provenance({**(manifest or {}), "format": FORMAT, "env": models.env, "team_id": models.team_id,
+                           "window": models.window, "gain": models.codec.gain, "config": cfg, "file": "models.pt",
+                           "sha256": sha256_file(pt)})
+    write_json(out / "manifest.json", man, indent=2)
     models.manifest = man
     return man
 
 
 def _read_manifest(path: Path) -> dict:
-    try:
-        return json.loads(path.read_text())
-    except FileNotFoundError:
-        raise BlackBoxLoadError(f"black-box manifest not found: {path}") from None
-    except (OSError, json.JSONDecodeError) as e:
-        raise BlackBoxLoadError(f"unreadable black-box manifest {path}: {e}".replace("\n", " ")) from None
+    man = read_json(path, "black-box manifest", BlackBoxLoadError)
+    if not isinstance(man, dict):
+        raise BlackBoxLoadError(f"black-box manifest {path} is not a JSON object")
+    return man
 
 
 def load(path: str | Path, team_id: str | None = None, compromised: int | None = None) -> BlackBoxModels:
@@ -66,7 +72,7 @@ def load(path: str | Path, team_id: str | None = None, compromised: int | None =
     if team_id is not None and man.get("team_id") != team_id:
         raise BlackBoxLoadError(f"black-box models at {d} were made for team {str(man.get('team_id'))[:16]}..., "
                                 f"not team {team_id[:16]}...")
-    check_sha256(pt, man.get("sha256"), BlackBoxLoadError)
+    verify_sha256(pt, man.get("sha256"), BlackBoxLoadError)
     try:
         p = torch.load(pt, map_location="cpu", weights_only=True)
         if p.get("team_id") != man.get("team_id") or p.get("env") != man.get("env"):

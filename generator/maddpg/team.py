@@ -15,14 +15,20 @@ sha256 of team.pt, which is the team id).
 
 from __future__ import annotations
 
-import hashlib
-import json
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from marlguard.generator.maddpg.nets import Actor
+from marlguard.streams.artifacts import (
+    atomic_path,
+    read_json,
+    sha256_file,
+    verify_sha256,
+    with_provenance,
+    write_json,
+)
 from marlguard.streams.envspec import env_spec
 from marlguard.streams.errors import ArtifactError
 
@@ -32,22 +38,6 @@ EXECUTIONS = ("soft", "gain")
 
 class TeamLoadError(ArtifactError):
     """A team checkpoint that cannot be used; the message says what does not match."""
-
-
-def sha256_file(path: str | Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
-def check_sha256(path: Path, expected, error: type[ValueError]) -> str:
-    """The file's sha256, or ``error`` in one line when it is not the ``expected`` one of its manifest."""
-    digest = sha256_file(path)
-    if digest != expected:
-        raise error(f"checksum mismatch for {path}: sha256 {digest[:16]}... but the manifest says {str(expected)[:16]}...")
-    return digest
 
 
 class Team:
@@ -149,16 +139,18 @@ class Team:
         }
 
     def save(self, out_dir: str | Path, manifest: dict | None = None) -> Path:
-        """Write team.pt and manifest.json (with its sha256 = the team id) into ``out_dir``."""
+        """Write team.pt and manifest.json (with its sha256 = the team id, and provenance) into ``out_dir``,
+        each whole or not at all."""
         out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
         pt = out / "team.pt"
-        torch.save(self.payload(), pt)
+        with atomic_path(pt) as tmp:
+            torch.save(self.payload(), tmp)
         self.team_id = sha256_file(pt)
         man = dict(manifest or {})
         man.update(env=self.env, execution=self.execution, temperature=self.temperature, action_gain=self.action_gain,
                    obs_sizes=list(self.obs_sizes), sha256=self.team_id, team_id=self.team_id, file="team.pt")
-        (out / "manifest.json").write_text(json.dumps(man, indent=2, sort_keys=False) + "\n")
+        man = with_provenance(man)
+        write_json(out / "manifest.json", man, indent=2)
         self.manifest = man
         return pt
 
@@ -195,13 +187,10 @@ def load_team(path: str | Path, env: str | None = None) -> Team:
     man_path = pt.parent / "manifest.json"
     if not pt.is_file():
         raise TeamLoadError(f"team checkpoint not found: {pt}")
-    if not man_path.is_file():
-        raise TeamLoadError(f"team manifest not found: {man_path}")
-    try:
-        manifest = json.loads(man_path.read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        raise TeamLoadError(f"unreadable team manifest {man_path}: {e}".replace("\n", " ")) from None
-    digest = check_sha256(pt, manifest.get("sha256"), TeamLoadError)
+    manifest = read_json(man_path, "team manifest", TeamLoadError)
+    if not isinstance(manifest, dict):
+        raise TeamLoadError(f"team manifest {man_path} is not a JSON object")
+    digest = verify_sha256(pt, manifest.get("sha256"), TeamLoadError)
     if env is not None and manifest.get("env") != env:
         raise TeamLoadError(f"team at {pt.parent} is for env {manifest.get('env')!r}, not {env!r}")
     try:

@@ -17,6 +17,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from marlguard.streams.artifacts import PendingFile
 from marlguard.streams.datasets.schema import (
     DATASET_VERSION,
     META_PREFIX,
@@ -57,13 +58,18 @@ class DatasetWriter:
         self._rows: list[tuple[Step, Truth | None]] = []
         self._group = row_group_steps
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
         self._schema = step_schema(self.spec, has_truth)
+        self._pending = PendingFile(self.path)  # a temporary name of its own in the same folder
+        self._tmp = self._pending.path
         # Dictionary-encode only the string columns: trying it on float columns tripled the write time.
         # Page checksums (CRC32 per data page, verified on read): a corrupted page fails loudly instead of
         # decoding into plausible numbers.
-        self._writer = pq.ParquetWriter(self._tmp, self._schema, compression="zstd",
-                                        use_dictionary=["run", "attack", "setting"], write_page_checksum=True)
+        try:
+            self._writer = pq.ParquetWriter(self._tmp, self._schema, compression="zstd",
+                                            use_dictionary=["run", "attack", "setting"], write_page_checksum=True)
+        except BaseException:
+            self._pending.abort()
+            raise
 
     def add(self, step: Step, truth: Truth | None = None) -> None:
         if step.env != self.spec.name:
@@ -96,13 +102,12 @@ class DatasetWriter:
         meta = {**self.meta, "episodes": [e.to_json() for e in self.episodes], "rows": self.rows}
         self._writer.add_key_value_metadata({META_PREFIX + k: json.dumps(v) for k, v in meta.items()})
         self._writer.close()
-        os.replace(self._tmp, self.path)
-        return self.path
+        return self._pending.commit()
 
     def abort(self) -> None:
         with contextlib.suppress(Exception):
             self._writer.close()
-        self._tmp.unlink(missing_ok=True)
+        self._pending.abort()
 
     def __enter__(self):
         return self
