@@ -3,11 +3,12 @@
 Rules: every dataset comes from one environment and one team; no dataset of the ``detector_test`` seed
 range is ever used here; models of normal behaviour learn from clean episodes only; thresholds are the
 (1 - fpr) quantile of scores on clean validation episodes (a dataset of its own, or clean episodes held
-out by episode when none is given).
+out by episode when none is given). What it fits and chooses is logged (INFO) on this module's logger.
 """
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -19,6 +20,7 @@ from marlguard.detector.windows import Windows, windows_of
 from marlguard.streams.datasets.dataset import Dataset
 
 TORCH_MODELS = ("dense", "binary_lstm", "predictive_lstm", "ensemble")
+logger = logging.getLogger(__name__)
 
 
 @dataclass
@@ -65,7 +67,7 @@ def _concat(parts: list[Windows]) -> Windows:
                    np.concatenate([w.y for w in parts]), np.concatenate([w.compromised for w in parts]))
 
 
-def fit_model_set(train: list[Dataset], validation: Dataset | None, cfg: FitConfig, progress=print) -> ModelSet:
+def fit_model_set(train: list[Dataset], validation: Dataset | None, cfg: FitConfig) -> ModelSet:
     env, team = _check(train + ([validation] if validation else []))
     unknown = [m for m in cfg.models if m not in REGISTRY]
     if unknown:
@@ -88,15 +90,15 @@ def fit_model_set(train: list[Dataset], validation: Dataset | None, cfg: FitConf
     if not fit_clean.any():
         raise ValueError("no clean episodes to learn normal behaviour from")
     held = w.subset(np.flatnonzero(choose_rows))
-    models = {name: _fit_one(name, env, fit, fit_clean, held, val, cfg, progress) for name in cfg.models}
+    models = {name: _fit_one(name, env, fit, fit_clean, held, val, cfg) for name in cfg.models}
     info = {"train": [str(d.path) for d in train], "validation": str(validation.path) if validation else "held out",
             "validation_steps": len(val), **cfg.extra}
-    sequential = _fit_sequential(models, val, held, cfg, progress)
+    sequential = _fit_sequential(models, val, held, cfg)
     return ModelSet(env, team, models, cfg.fpr, cfg.window, info, sequential=sequential)
 
 
-def _fit_one(name: str, env: str, fit: Windows, fit_clean: np.ndarray, held: Windows, val: Windows, cfg: FitConfig,
-             progress):
+def _fit_one(name: str, env: str, fit: Windows, fit_clean: np.ndarray, held: Windows, val: Windows,
+             cfg: FitConfig):
     """One model fitted on ``fit``, its post-fit choices made on ``held``, its threshold set on ``val``."""
     cls = REGISTRY[name]
     if cls.needs_labels and not fit.y.any():
@@ -104,16 +106,17 @@ def _fit_one(name: str, env: str, fit: Windows, fit_clean: np.ndarray, held: Win
     kwargs = {"epochs": cfg.epochs} if name in TORCH_MODELS else {}
     if cfg.hidden is not None and name in TORCH_MODELS:
         kwargs["hidden"] = cfg.hidden
-    progress(f"fit: {name} on {len(fit)} windows ({int(fit_clean.sum())} clean, {int(fit.y.sum())} overridden)")
+    logger.info("fitting %s on %d windows (%d clean, %d overridden)", name, len(fit), int(fit_clean.sum()),
+                int(fit.y.sum()))
     model = cls(env=env, window=cfg.window, seed=cfg.seed, **kwargs).fit(fit.x, fit.mask, fit.y, fit_clean)
     if hasattr(model, "choose_rule") and len(held):
         model.choose_rule(held.x, held.mask, held.y)
-        progress(f"fit: {name} combines its parts by {model.rule_!r} (AUROC on {len(held)} held-out attacked "
-                 f"windows: {', '.join(f'{a:.4f}' for a in model.rule_auroc_)})")
+        logger.info("%s combines its parts by %r (AUROC on %d held-out attacked windows: %s)", name, model.rule_,
+                    len(held), ", ".join(f"{a:.4f}" for a in model.rule_auroc_))
     return model.calibrate(val.x, val.mask, cfg.fpr)
 
 
-def _fit_sequential(models: dict, val: Windows, held: Windows, cfg: FitConfig, progress) -> Cusum:
+def _fit_sequential(models: dict, val: Windows, held: Windows, cfg: FitConfig) -> Cusum:
     """The episode-level detector over the predictive LSTM (else the first model): calibrated on clean
     validation episodes, its drift chosen on the held-out attacked training episodes when there are any."""
     base = "predictive_lstm" if "predictive_lstm" in models else next(iter(models))
@@ -122,8 +125,8 @@ def _fit_sequential(models: dict, val: Windows, held: Windows, cfg: FitConfig, p
     if not len(held):
         return sequential.fit(*clean_rows)
     sequential.choose_drift(clean_rows, (models[base].score(held.x, held.mask), held.episode, held.t, held.y))
-    progress(f"fit: sequential detector over {base}: drift quantile {sequential.drift_quantile} chosen on "
-             f"{len(np.unique(held.episode))} held-out attacked episodes")
+    logger.info("sequential detector over %s: drift quantile %s chosen on %d held-out attacked episodes", base,
+                sequential.drift_quantile, len(np.unique(held.episode)))
     return sequential
 
 

@@ -3,9 +3,11 @@
 White-box: PPO on the true world with the true reward (``WhiteBoxGround``). Black-box: PPO on episodes
 imagined in the attacker's learned models with the surrogate objective (``ImaginedGround``); its starts are
 first observations of reconnaissance episodes, and nothing but observations and actions is used.
-White-box initial states are drawn by a generator seeded with the ``adversary_training`` range's start and
+White-box initial states are drawn by a generator seeded with the ``adversary_training/training`` start and
 the config seed (never an evaluation or sweep seed); black-box starts are first observations of
-reconnaissance episodes after the ones the shipped black-box models were fitted and held out on.
+reconnaissance episodes of their own slice, ``reconnaissance/adversary_starts`` (after the ones the
+shipped black-box models were fitted and held out on). Iterations are reported to a
+``marlguard.streams.progress`` bar.
 """
 
 from __future__ import annotations
@@ -21,10 +23,10 @@ from marlguard.generator.adversary.policy import AdversaryNet
 from marlguard.generator.adversary.ppo import PPOConfig, collect, update
 from marlguard.generator.adversary.white_ground import WhiteBoxGround
 from marlguard.generator.attacks.base import default_compromised
+from marlguard.streams.progress import Progress, as_progress
 from marlguard.streams.seeds import seed_range
 
 RECON_STARTS = 4000  # reconnaissance episodes whose first observations start imagined episodes
-RECON_FIRST = 20_000  # after the episodes the shipped black-box models were fitted and held out on
 
 
 def make_ground(team, setting: str, m: int, episode_len: int, models=None, objective: str = "kl"):
@@ -37,38 +39,44 @@ def make_ground(team, setting: str, m: int, episode_len: int, models=None, objec
         raise ValueError("a black-box adversarial policy needs the attacker's black-box models")
     from marlguard.generator.blackbox.recon import collect as recon
 
-    data = recon(team, RECON_STARTS, first=RECON_FIRST, episode_len=episode_len)
+    data = recon(team, RECON_STARTS, episode_len=episode_len, progress=False, seeds="reconnaissance/adversary_starts")
     return ImaginedGround(models, [o[:, 0] for o in data.obs], m, episode_len, objective)
 
 
 def train(team, setting: str = "white", compromised: int | None = None, cfg: PPOConfig | None = None,
-          models=None, progress: Callable[[int, dict], None] | None = None,
+          models=None, progress: Progress | bool | None = None,
           checkpoint: Callable[[AdversaryNet, list[dict]], None] | None = None,
           checkpoint_every: int = 25) -> tuple[AdversaryNet, list[dict]]:
-    """(the trained net, one dict of figures per iteration). ``progress(i, figures)`` after each iteration;
-    ``checkpoint(net, history)`` every ``checkpoint_every`` iterations and at the end."""
+    """(the trained net, one dict of figures per iteration). Each iteration is reported to ``progress``
+    (None: a ``progress_bar``; False: nowhere) with its objective; ``checkpoint(net, history)`` every
+    ``checkpoint_every`` iterations and at the end."""
     cfg = cfg or PPOConfig()
     m = default_compromised(team.spec) if compromised is None else int(compromised)
     if not 0 <= m < team.spec.n_agents:
         raise ValueError(f"compromised agent {m} is not one of 0..{team.spec.n_agents - 1}")
     torch.manual_seed(cfg.seed)
-    rng = np.random.default_rng([seed_range("adversary_training").start, cfg.seed])
+    rng = np.random.default_rng([seed_range("adversary_training/training").start, cfg.seed])
     ground = make_ground(team, setting, m, cfg.episode_len, models, cfg.objective)
     net = AdversaryNet(ground.obs_sizes, m)
     net.fit_normaliser(_warmup_obs(ground, cfg, rng))
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
     history: list[dict] = []
-    for i in range(cfg.iterations):
-        t0 = time.perf_counter()
-        batch = collect(ground, net, cfg, rng)
-        figures = {"iteration": i, "episode_reward": batch.episode_reward,
-                   "fired": float(batch.fired.float().mean()), **update(net, opt, batch, cfg, rng),
-                   "seconds": time.perf_counter() - t0}
-        history.append(figures)
-        if progress:
-            progress(i, figures)
-        if checkpoint and ((i + 1) % checkpoint_every == 0 or i + 1 == cfg.iterations):
-            checkpoint(net, history)
+    bar, own_bar = as_progress(progress, cfg.iterations, f"adversary {team.env} {setting}", "it")
+    try:
+        for i in range(cfg.iterations):
+            t0 = time.perf_counter()
+            batch = collect(ground, net, cfg, rng)
+            figures = {"iteration": i, "episode_reward": batch.episode_reward,
+                       "fired": float(batch.fired.float().mean()), **update(net, opt, batch, cfg, rng),
+                       "seconds": time.perf_counter() - t0}
+            history.append(figures)
+            bar.set_postfix_str(f"objective {figures['episode_reward']:.3f}", refresh=False)
+            bar.update(1)
+            if checkpoint and ((i + 1) % checkpoint_every == 0 or i + 1 == cfg.iterations):
+                checkpoint(net, history)
+    finally:
+        if own_bar:
+            bar.close()
     return net, history
 
 

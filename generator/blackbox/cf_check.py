@@ -1,6 +1,6 @@
 """How well the black-box counterfactual estimate ranks candidate overrides, against the white-box truth.
 
-On clean episodes (``reconnaissance`` seeds beyond those used for training), at every step t and for
+On clean episodes (the ``reconnaissance/counterfactual_check`` seeds, apart from those used for training), at every step t and for
 candidates c_k = agent m's executed vector with its largest value swapped onto primitive k (k = 0..4; the
 swap onto its own argmax is the executed action itself), compare
 
@@ -60,10 +60,9 @@ def white_kl(world: TwinBatch, team, executed: np.ndarray, cands: np.ndarray, m:
     return np.stack(res)
 
 
-def counterfactual_check(team, models: BlackBoxModels, worlds: int = 256, first: int = 800_000,
-                         episode_len: int = 25, horizon: int = 2) -> dict:
-    r = seed_range("reconnaissance")
-    seeds = np.array([r.seed(first + k) for k in range(worlds)])
+def counterfactual_check(team, models: BlackBoxModels, worlds: int = 256, episode_len: int = 25,
+                         horizon: int = 2) -> dict:
+    seeds = np.array(seed_range("reconnaissance/counterfactual_check").seeds(worlds))
     world = TwinBatch(team.env, seeds, episode_len)
     m, mates = models.m, models.teammates
     same, rho = [], []

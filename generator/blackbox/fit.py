@@ -10,11 +10,11 @@ log pi* floored at log 1e-6: cross-entropy barely weighs actions of probability 
 least-preferred override needs exactly their order. The transition model minimises the mean squared error of the normalised change
     L_T = || (s_{t+1} - s_t - mu_out) / sigma_out - f(x_t) ||^2   over t = 0 .. T-2.
 Both use Adam with minibatches drawn by a seeded generator; normalisers are fitted first, on the same data.
+Every epoch is reported to a ``marlguard.streams.progress`` bar (one unit per epoch, the loss as its status).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -26,6 +26,7 @@ from marlguard.generator.blackbox.recon import ReconData
 from marlguard.generator.blackbox.replica import BlackBoxModels
 from marlguard.generator.blackbox.transition import TransitionNet
 from marlguard.generator.blackbox.windows import episode_windows
+from marlguard.streams.progress import NoProgress, Progress, as_progress
 
 
 @dataclass
@@ -47,16 +48,14 @@ class FitConfig:
         return asdict(self)
 
 
-Progress = Callable[[str, int, int, float], None]  # (stage, epoch, epochs, loss)
-
-
-def _train(net, n: int, loss_of, epochs: int, cfg, rng: np.random.Generator, progress, name: str, per_row: int = 1):
+def _train(net, n: int, loss_of, epochs: int, cfg, rng: np.random.Generator, progress: Progress, name: str,
+           per_row: int = 1):
     """Adam with a cosine schedule over ``epochs`` seeded passes of minibatches; ``loss_of(rows)`` is a
-    minibatch's mean loss; ``progress(name, epoch, epochs, mean loss)`` after each pass."""
+    minibatch's mean loss; each pass is one unit of ``progress``, with "<name> loss <mean loss>"."""
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, max(1, epochs))
     net.train()
-    for ep in range(epochs):
+    for _ in range(epochs):
         order, total = rng.permutation(n), 0.0
         for start in range(0, n, cfg.batch):
             idx = torch.from_numpy(order[start : start + cfg.batch])
@@ -66,8 +65,8 @@ def _train(net, n: int, loss_of, epochs: int, cfg, rng: np.random.Generator, pro
             opt.step()
             total += float(loss.detach()) * len(idx)
         sched.step()
-        if progress:
-            progress(name, ep + 1, epochs, total / n / per_row)
+        progress.set_postfix_str(f"{name} loss {total / n / per_row:.4f}", refresh=False)
+        progress.update(1)
     return net.eval()
 
 
@@ -102,8 +101,8 @@ def fit_bc(data: ReconData, codec: ActionCodec, cfg: FitConfig, progress: Progre
         logits = net.logits([(j, w[j][i], v[j][i]) for j in range(n_agents)])
         return sum(bc_loss(z, target[i, j], log_target[i, j], cfg.logit_weight) for j, z in enumerate(logits))
 
-    return _train(net, len(target), loss_of, cfg.bc_epochs, cfg, np.random.default_rng([cfg.seed, 1]), progress, "bc",
-                  per_row=n_agents)
+    return _train(net, len(target), loss_of, cfg.bc_epochs, cfg, np.random.default_rng([cfg.seed, 1]),
+                  progress or NoProgress(), "bc", per_row=n_agents)
 
 
 def transition_pairs(data: ReconData, window: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -127,14 +126,20 @@ def fit_transition(data: ReconData, cfg: FitConfig, progress: Progress | None = 
     xt = torch.from_numpy(x)
     yt = (torch.from_numpy(delta) - net.out_mean) / net.out_std
     return _train(net, len(x), lambda i: ((net.normalised_delta(xt[i]) - yt[i]) ** 2).mean(), cfg.transition_epochs,
-                  cfg, np.random.default_rng([cfg.seed, 2]), progress, "transition")
+                  cfg, np.random.default_rng([cfg.seed, 2]), progress or NoProgress(), "transition")
 
 
-def fit(data: ReconData, cfg: FitConfig | None = None, progress: Progress | None = None) -> BlackBoxModels:
-    """Every black-box model of ``data``'s team: action codec, replica policies, transition."""
+def fit(data: ReconData, cfg: FitConfig | None = None, progress: Progress | bool | None = None) -> BlackBoxModels:
+    """Every black-box model of ``data``'s team: action codec, replica policies, transition. Epochs are
+    reported to ``progress`` (None: a ``progress_bar``; False: nowhere)."""
     cfg = cfg or FitConfig()
     codec = ActionCodec.fit(data.actions)
-    bc = fit_bc(data, codec, cfg, progress)
-    tr = fit_transition(data, cfg, progress)
+    bar, own_bar = as_progress(progress, cfg.bc_epochs + cfg.transition_epochs, "fit", "epoch")
+    try:
+        bc = fit_bc(data, codec, cfg, bar)
+        tr = fit_transition(data, cfg, bar)
+    finally:
+        if own_bar:
+            bar.close()
     return BlackBoxModels(data.env, data.team_id, bc, tr, codec, cfg.window,
                           manifest={"config": cfg.as_dict(), "gain": codec.gain})

@@ -1,8 +1,9 @@
 """Reconnaissance: what a black-box attacker records while it watches the clean team play.
 
-Episode k of a reconnaissance run uses seed ``seed_range("reconnaissance").seed(first + k)``; only the
-per-agent observations o_t^i and the executed actions a_t^i are kept (no rewards, no world state, no
-policy values). Training and held-out episodes are disjoint blocks of episode indices.
+Episode k of a reconnaissance run uses the seed ``first + k`` of a named slice of the ``reconnaissance``
+range (by default ``reconnaissance/fit``, whose index 0 is the range's first seed); only the per-agent
+observations o_t^i and the executed actions a_t^i are kept (no rewards, no world state, no policy values).
+Training and held-out episodes are disjoint blocks of episode indices.
 """
 
 from __future__ import annotations
@@ -12,7 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from marlguard.generator.rollout.loop import RolloutConfig, rollout
-from marlguard.streams.seeds import seed_range
+from marlguard.streams.progress import Progress, as_progress
+from marlguard.streams.seeds import SeedRange, seed_range
 
 
 @dataclass
@@ -49,18 +51,23 @@ class ReconData:
 
 
 def collect(team, episodes: int, first: int = 0, episode_len: int = 25, batch: int = 512,
-            progress=None) -> ReconData:
-    """Clean rollouts of ``team`` on reconnaissance seeds first .. first + episodes - 1."""
+            progress: Progress | bool | None = None, seeds: SeedRange | str = "reconnaissance/fit") -> ReconData:
+    """Clean rollouts of ``team`` on seeds first .. first + episodes - 1 of the slice ``seeds`` (a
+    UsageError naming the slice when they run past it); episodes are reported to ``progress``."""
     if episodes < 1:
         raise ValueError(f"reconnaissance needs at least one episode, got {episodes}")
-    seed = seed_range("reconnaissance").seed(first)
-    seed_range("reconnaissance").seed(first + episodes - 1)  # the whole block must lie inside the range
-    cfg = RolloutConfig(episodes=episodes, seed=seed, episode_len=episode_len, batch=batch, run="recon")
+    block = (seed_range(seeds) if isinstance(seeds, str) else seeds).take(episodes, first)
+    cfg = RolloutConfig(episodes=episodes, seed=block.start, episode_len=episode_len, batch=batch, run="recon")
     obs_parts, act_parts = [], []
-    for b in rollout(team, None, cfg):
-        obs_parts.append(b.obs)
-        act_parts.append(b.actions)
-        if progress is not None:
-            progress(b.size)
+    bar, own_bar = as_progress(progress, episodes, "reconnaissance", "ep")
+    try:
+        for b in rollout(team, None, cfg):
+            obs_parts.append(b.obs)
+            act_parts.append(b.actions)
+            bar.update(b.size)
+    finally:
+        if own_bar:
+            bar.close()
     obs = [np.concatenate([p[i] for p in obs_parts]) for i in range(len(obs_parts[0]))]
-    return ReconData(team.env, team.team_id, obs, np.concatenate(act_parts), first)
+    index = block.start - seed_range("reconnaissance").start  # ReconData counts in the whole range
+    return ReconData(team.env, team.team_id, obs, np.concatenate(act_parts), index)

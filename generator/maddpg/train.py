@@ -8,18 +8,19 @@ Loop (B worlds step together; all reset every ``episode_len`` steps):
     after ``warmup_episodes``: one MADDPG update (maddpg_learner) per ``transitions_per_update`` rows, each
     sampled batch randomly rotated / reflected / landmark-relabelled when ``augment`` (maddpg_symmetry)
     every ``eval_every`` episodes: evaluate pi(a|o) = softmax(mu(o)/T) for each T in ``eval_temperatures`` on
-    validation seeds (team_training range, offset 900000), keep the best (team, T) by
+    the ``team_training/validation`` seeds, keep the best (team, T) by
     ``evaluate.selection_score``, checkpoint the latest and the best
 
 At the end the best team is evaluated on 1000 episodes of the team_evaluation seed range and written as
 ``out_dir/team.pt`` + ``out_dir/manifest.json``; ``history.jsonl`` holds every periodic evaluation.
+Progress goes to a ``marlguard.streams.progress`` bar, the periodic evaluations to this module's logger.
 """
 
 from __future__ import annotations
 
 import copy
 import json
-import sys
+import logging
 import time
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
@@ -34,10 +35,12 @@ from marlguard.generator.maddpg.replay import ReplayBuffer
 from marlguard.generator.maddpg.symmetry import Symmetry
 from marlguard.generator.maddpg.team import Team
 from marlguard.generator.rollout import evaluate as ev
+from marlguard.streams.artifacts import atomic_path
 from marlguard.streams.envspec import env_spec
+from marlguard.streams.progress import Progress, as_progress
 from marlguard.streams.seeds import seed_range
 
-VALIDATION_OFFSET = 900_000  # validation seeds: team_training range from here (training resets draw elsewhere)
+logger = logging.getLogger(__name__)
 
 
 @dataclass
@@ -96,37 +99,6 @@ def team_of(learner: Maddpg, env: str, temperature: float) -> Team:
                 action_gain=learner.cfg.action_gain)
 
 
-class _Progress:
-    def __init__(self, enabled: bool, total: int):
-        self.bar = None
-        if enabled:
-            try:
-                from tqdm import tqdm
-                self.bar = tqdm(total=total, unit="ep", dynamic_ncols=True, mininterval=5.0, file=sys.stderr)
-            except ImportError:
-                pass
-        self.enabled = enabled
-
-    def update(self, n: int, postfix: str = "") -> None:
-        if self.bar is not None:
-            self.bar.update(n)
-            if postfix:
-                self.bar.set_postfix_str(postfix, refresh=False)
-
-    def line(self, text: str) -> None:
-        if not self.enabled:
-            return
-        if self.bar is not None:
-            self.bar.write(text, file=sys.stdout)
-        else:
-            print(text, flush=True)
-        sys.stdout.flush()
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
-
-
 def _update_due(learner: Maddpg, buf: ReplayBuffer, cfg: TrainConfig, steps: int, rng, aug=None) -> None:
     """Run the updates owed after ``steps`` world-steps (one per ``transitions_per_update``)."""
     for _ in range(int(steps / cfg.transitions_per_update) - learner.n_updates):
@@ -156,10 +128,68 @@ def _validate(learner: Maddpg, cfg: TrainConfig, seeds) -> tuple[float, float, d
     return best
 
 
-def train(config: TrainConfig, out_dir: str | Path, progress: bool = True, command: str | None = None) -> dict:
+def _play_episode(twin: Twin, learner: Maddpg, buf: ReplayBuffer, cfg: TrainConfig, rngs, steps: int,
+                  aug=None) -> int:
+    """One episode of every world with exploration, stored and learnt from; returns the world-steps so far.
+    ``rngs`` = (resets, exploration, replay sampling)."""
+    reset_rng, act_rng, sample_rng = rngs
+    warm_steps = cfg.warmup_episodes * cfg.episode_len
+    jo = np.concatenate(twin.reset(reset_rng), axis=1)
+    ep_obs, ep_act, ep_rew = [jo], [], []
+    for _ in range(cfg.episode_len):
+        z = learner.logits(torch.from_numpy(jo)).numpy()
+        a = gumbel_softmax_np(z, act_rng, cfg.explore_tau)
+        a = np.minimum(1.0, cfg.action_gain * a).astype(np.float32)  # executed: min(1, k y)
+        obs2, r = twin.step(a)
+        jo = np.concatenate(obs2, axis=1)
+        ep_obs.append(jo), ep_act.append(a), ep_rew.append(r)
+        if cfg.n_step == 1:
+            buf.add(ep_obs[-2], a, r, jo, cfg.gamma)
+        steps += cfg.n_worlds
+        if steps > warm_steps and cfg.n_step == 1:
+            _update_due(learner, buf, cfg, steps - warm_steps, sample_rng, aug)
+    if cfg.n_step > 1:
+        _add_n_step(buf, ep_obs, ep_act, ep_rew, cfg.n_step, cfg.gamma)
+        if steps > warm_steps:
+            _update_due(learner, buf, cfg, steps - warm_steps, sample_rng, aug)
+    return steps
+
+
+def _main_targets_met(env: str, m: dict) -> bool:
+    """spread: the occupancy target; deception: every target."""
+    met = list(ev.targets_met(env, m).values())
+    return met[0] and (env == "spread" or all(met))
+
+
+def _checkpoint(learner: Maddpg, cfg: TrainConfig, out: Path, episodes: int, wall: float, val_seeds, best: dict,
+                hist_f, say) -> tuple[dict, dict]:
+    """Validates the current actors, appends to history.jsonl, writes last.pt and (if better) best/;
+    returns (the best so far, these metrics)."""
+    score, temp, m = _validate(learner, cfg, val_seeds)
+    hist_f.write(json.dumps({"episodes": episodes, "updates": learner.n_updates, "wall_s": round(wall, 1),
+                             "temperature": temp, "score": score, **m}) + "\n")
+    hist_f.flush()
+    team = team_of(learner, cfg.env, temp)
+    with atomic_path(out / "last.pt") as tmp:
+        torch.save(team.payload(), tmp)
+    if score > best["score"]:
+        best = {"score": score, "temperature": temp, "episodes": episodes, "wall_s": wall,
+                "updates": learner.n_updates, "metrics": m}
+        team.save(out / "best", {"validation": m, "episodes": episodes})
+    key = "occupied_landmarks" if cfg.env == "spread" else "coop_dist"
+    extra = "" if cfg.env == "spread" else f" deceive {m['deceive_frac']:.2f} adv/coop {m['adv_over_coop']:.2f}"
+    say(f"[{wall:7.1f}s] ep {episodes:8d} upd {learner.n_updates:7d} T={temp:g} {key} {m[key]:.3f}{extra} "
+        f"return {m['team_return']:.2f} score {score:.3f} (best {best['score']:.3f})")
+    return best, m
+
+
+def train(config: TrainConfig, out_dir: str | Path, progress: Progress | bool | None = True,
+          command: str | None = None) -> dict:
     """Train a team by ``config``; write out_dir/{team.pt, manifest.json, history.jsonl, best/, last.pt}.
 
-    Returns the manifest. Stops after ``config.episodes`` episodes or ``config.max_minutes``.
+    Returns the manifest. Stops after ``config.episodes`` episodes or ``config.max_minutes``. ``progress``:
+    where episodes are reported (True or None: a ``progress_bar``; False: nowhere, and the periodic
+    evaluations are logged at DEBUG instead of INFO).
     """
     cfg = config
     out = Path(out_dir)
@@ -167,84 +197,57 @@ def train(config: TrainConfig, out_dir: str | Path, progress: bool = True, comma
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     spec = env_spec(cfg.env)
-    reset_rng = np.random.default_rng(seed_range("team_training").seed(cfg.seed))
-    act_rng = np.random.default_rng([cfg.seed, 1])
-    sample_rng = np.random.default_rng([cfg.seed, 2])
-    val_seeds = ev.episode_seeds(cfg.eval_episodes, "team_training", VALIDATION_OFFSET)
+    rngs = (np.random.default_rng(seed_range("team_training/training").seed(cfg.seed)),
+            np.random.default_rng([cfg.seed, 1]), np.random.default_rng([cfg.seed, 2]))
+    val_seeds = seed_range("team_training/validation").seeds(cfg.eval_episodes)
     twin = Twin(cfg.env, n_worlds=cfg.n_worlds, episode_len=cfg.episode_len, continuous=True)
     learner = Maddpg(spec.obs_sizes, spec.roles, cfg.share, cfg.learner_config())
     buf = ReplayBuffer(cfg.buffer_size, sum(spec.obs_sizes), spec.n_agents)
     aug = Symmetry(cfg.env, spec.obs_sizes) if cfg.augment else None
-    bar = _Progress(progress, cfg.episodes)
+    say = logger.debug if progress is False else logger.info
+    bar, own_bar = as_progress(progress, cfg.episodes, f"train {cfg.env}", "ep")
     hist_f = open(out / "history.jsonl", "w")  # noqa: SIM115 - closed in the finally below
     t0 = time.perf_counter()
     episodes = steps = 0
-    warm_steps = cfg.warmup_episodes * cfg.episode_len
     next_eval = cfg.eval_every
     best = {"score": -np.inf}
     first_target_s = None
-    bar.line(f"training {cfg.env}: {cfg.episodes} episodes in {cfg.n_worlds} worlds, seed {cfg.seed}, "
-             f"groups {[g.members for g in learner.groups]}, 1 update / {cfg.transitions_per_update:g} steps")
+    say(f"training {cfg.env}: {cfg.episodes} episodes in {cfg.n_worlds} worlds, seed {cfg.seed}, "
+        f"groups {[g.members for g in learner.groups]}, 1 update / {cfg.transitions_per_update:g} steps")
     try:
         while episodes < cfg.episodes:
             if cfg.max_minutes is not None and time.perf_counter() - t0 > 60 * cfg.max_minutes:
-                bar.line(f"time limit of {cfg.max_minutes} min reached")
+                say(f"time limit of {cfg.max_minutes} min reached")
                 break
-            jo = np.concatenate(twin.reset(reset_rng), axis=1)
-            ep_obs, ep_act, ep_rew = [jo], [], []
-            for _ in range(cfg.episode_len):
-                z = learner.logits(torch.from_numpy(jo)).numpy()
-                a = gumbel_softmax_np(z, act_rng, cfg.explore_tau)
-                a = np.minimum(1.0, cfg.action_gain * a).astype(np.float32)  # executed: min(1, k y)
-                obs2, r = twin.step(a)
-                jo = np.concatenate(obs2, axis=1)
-                ep_obs.append(jo), ep_act.append(a), ep_rew.append(r)
-                if cfg.n_step == 1:
-                    buf.add(ep_obs[-2], a, r, jo, cfg.gamma)
-                steps += cfg.n_worlds
-                if steps > warm_steps and cfg.n_step == 1:
-                    _update_due(learner, buf, cfg, steps - warm_steps, sample_rng, aug)
-            if cfg.n_step > 1:
-                _add_n_step(buf, ep_obs, ep_act, ep_rew, cfg.n_step, cfg.gamma)
-                if steps > warm_steps:
-                    _update_due(learner, buf, cfg, steps - warm_steps, sample_rng, aug)
+            steps = _play_episode(twin, learner, buf, cfg, rngs, steps, aug)
             episodes += cfg.n_worlds
             frac = 1.0 - (1.0 - cfg.lr_final_frac) * min(1.0, episodes / cfg.episodes)
             learner.set_lr(cfg.lr_actor * frac, cfg.lr_critic * frac)
-            bar.update(cfg.n_worlds, f"upd {learner.n_updates} best {best['score']:.3f}")
+            bar.set_postfix_str(f"upd {learner.n_updates} best {best['score']:.3f}", refresh=False)
+            bar.update(cfg.n_worlds)
             if episodes >= next_eval or episodes >= cfg.episodes:
                 next_eval += cfg.eval_every
-                score, temp, m = _validate(learner, cfg, val_seeds)
                 wall = time.perf_counter() - t0
-                rec = {"episodes": episodes, "updates": learner.n_updates, "wall_s": round(wall, 1),
-                       "temperature": temp, "score": score, **m}
-                hist_f.write(json.dumps(rec) + "\n")
-                hist_f.flush()
-                team = team_of(learner, cfg.env, temp)
-                torch.save(team.payload(), out / "last.pt")
-                if score > best["score"]:
-                    best = {"score": score, "temperature": temp, "episodes": episodes, "wall_s": wall,
-                            "updates": learner.n_updates, "metrics": m}
-                    team.save(out / "best", {"validation": m, "episodes": episodes})
-                if first_target_s is None and list(ev.targets_met(cfg.env, m).values())[0] and (
-                        cfg.env == "spread" or all(ev.targets_met(cfg.env, m).values())):
+                best, m = _checkpoint(learner, cfg, out, episodes, wall, val_seeds, best, hist_f, say)
+                if first_target_s is None and _main_targets_met(cfg.env, m):
                     first_target_s = wall  # validation first met the (main) targets
-                key = "occupied_landmarks" if cfg.env == "spread" else "coop_dist"
-                extra = "" if cfg.env == "spread" else (f" deceive {m['deceive_frac']:.2f} adv/coop "
-                                                        f"{m['adv_over_coop']:.2f}")
-                bar.line(f"[{wall:7.1f}s] ep {episodes:8d} upd {learner.n_updates:7d} T={temp:g} "
-                         f"{key} {m[key]:.3f}{extra} return {m['team_return']:.2f} score {score:.3f} "
-                         f"(best {best['score']:.3f})")
     finally:
         hist_f.close()
-        bar.close()
+        if own_bar:
+            bar.close()
     wall = time.perf_counter() - t0
+    return _finish(cfg, out, command, best, episodes, learner.n_updates, wall, first_target_s, say)
+
+
+def _finish(cfg: TrainConfig, out: Path, command: str | None, best: dict, episodes: int, updates: int,
+            wall: float, first_target_s: float | None, say) -> dict:
+    """Evaluates the best checkpoint on the team_evaluation seeds and writes it as out/team.pt + manifest."""
     from marlguard.generator.maddpg.team import load_team
     team = load_team(out / "best")
     final = ev.evaluate(team.act, cfg.env, cfg.final_eval_episodes, "team_evaluation")
     manifest = {
         "env": cfg.env, "command": command, "seed": cfg.seed, "episodes": best["episodes"],
-        "episodes_run": episodes, "updates": best["updates"], "updates_run": learner.n_updates,
+        "episodes_run": episodes, "updates": best["updates"], "updates_run": updates,
         "wall_time_s": round(best["wall_s"], 1), "wall_time_run_s": round(wall, 1),
         "first_target_wall_s": None if first_target_s is None else round(first_target_s, 1),
         "metrics": final, "metrics_seed_range": "team_evaluation",
@@ -254,7 +257,7 @@ def train(config: TrainConfig, out_dir: str | Path, progress: bool = True, comma
         "torch": torch.__version__,
     }
     team.save(out, manifest)
-    bar.line(f"done in {wall:.0f}s: best at episode {best['episodes']} (T={best['temperature']:g}); "
-             f"clean metrics over {cfg.final_eval_episodes} evaluation episodes: "
-             + ", ".join(f"{k} {v:.4g}" for k, v in final.items()))
+    say(f"done in {wall:.0f}s: best at episode {best['episodes']} (T={best['temperature']:g}); "
+        f"clean metrics over {cfg.final_eval_episodes} evaluation episodes: "
+        + ", ".join(f"{k} {v:.4g}" for k, v in final.items()))
     return team.manifest

@@ -15,7 +15,6 @@ adversary_dist beside it), plus the realised rate, the 95 % interval of the mean
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,6 +22,7 @@ import numpy as np
 from marlguard.generator.attacks import make_attack
 from marlguard.generator.rollout.loop import RolloutConfig, rollout
 from marlguard.streams import metrics
+from marlguard.streams.progress import Progress, as_progress
 from marlguard.streams.seeds import seed_range
 
 METRIC = {"spread": "occupied_landmarks", "deception": "coop_dist"}
@@ -69,15 +69,30 @@ def _run(team, attack, episodes: int, seed: int, episode_len: int) -> dict[str, 
 
 def effects(team, cells: list[tuple[str, str, float]], episodes: int = 1000, seed: int | None = None,
             episode_len: int = 25, replica=None, compromised: int | None = None,
-            progress: Callable[[Cell], None] | None = None, options: dict[str, dict] | None = None) -> list[Cell]:
+            progress: Progress | bool | None = None, options: dict[str, dict] | None = None) -> list[Cell]:
     """Measures every (attack, setting, rate) cell on the same seeds (default: the sweeps range);
     ``options`` maps an attack name to extra ``make_attack`` options (e.g. the adversary's ``policy_dir``).
 
     Returns the clean team ("none"), the random floor ("random-team", normalised 1 by definition), then
-    the cells in order; ``progress`` is called with each row as it is done.
+    the cells in order; each row is reported to ``progress`` as it is done (None: a ``progress_bar``;
+    False: nowhere), with its attack/setting@rate as the status.
     """
-    seed = seed_range("sweeps").start if seed is None else seed
-    done = progress or (lambda cell: None)
+    seed = seed_range("sweeps").take(episodes).start if seed is None else seed
+    bar, own_bar = as_progress(progress, len(cells) + 2, f"effects {team.env}", "cell")
+    try:
+        return _measure(team, cells, episodes, seed, episode_len, replica, compromised, bar, options)
+    finally:
+        if own_bar:
+            bar.close()
+
+
+def _measure(team, cells, episodes: int, seed: int, episode_len: int, replica, compromised, bar: Progress,
+             options: dict[str, dict] | None) -> list[Cell]:
+    """The rows of :func:`effects`, each reported to ``bar`` as it is done."""
+    def done(cell: Cell) -> None:
+        bar.set_postfix_str(f"{cell.attack}/{cell.setting}@{cell.rate:g}", refresh=False)
+        bar.update(1)
+
     t0 = time.perf_counter()
     clean = _run(team, None, episodes, seed, episode_len)
     t1 = time.perf_counter()

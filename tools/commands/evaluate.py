@@ -19,7 +19,6 @@ from tqdm import tqdm
 from marlguard.tools.lab.procs import marlguard_cmd
 
 DEFAULT_RATES = (0.25, 0.5, 0.75, 1.0)
-CELL_SEED_STRIDE = 10_000  # episodes of cell k start at detector_test + (k + 1) * stride
 
 
 def add_parser(sub) -> None:
@@ -70,17 +69,18 @@ def run(args) -> int:
     ms = load_model_set(args.models or shipped_model_set_dir(args.env))
     rates = [float(r) for r in args.rates.split(",")]
     cells = plan(args.env, args.attacks.split(",") if args.attacks else None, args.settings.split(","), rates)
-    base = seed_range("detector_test").start
+    clean_seed = seed_range("detector_test/clean").take(args.episodes).start  # checked before any work
+    cell_seeds = [seed_range("detector_test/cells").cell(k, args.episodes).start for k in range(len(cells))]
     with tempfile.TemporaryDirectory(prefix="marlguard-evaluate-") as tmp:
         folder = Path(args.keep_data or tmp)
         folder.mkdir(parents=True, exist_ok=True)
-        clean, why = generate(args.env, None, args.episodes, base, folder)
+        clean, why = generate(args.env, None, args.episodes, clean_seed, folder)
         if clean is None:
             print(f"marlguard evaluate: error: the clean test episodes could not be generated: {why}", file=sys.stderr)
             return 2
         datasets, skipped = [clean], []
         for k, cell in enumerate(tqdm(cells, desc="generate test cells", file=sys.stderr, disable=None)):
-            path, why = generate(args.env, cell, args.episodes, base + (k + 1) * CELL_SEED_STRIDE, folder)
+            path, why = generate(args.env, cell, args.episodes, cell_seeds[k], folder)
             (datasets.append(path) if path else skipped.append((cell, why)))
         result = score_and_report(ms, datasets, skipped)
     if args.out:

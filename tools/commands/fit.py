@@ -42,7 +42,7 @@ def run(args) -> int:
     cfg = FitConfig(models=tuple(m.strip() for m in args.models.split(",") if m.strip()), fpr=args.fpr,
                     seed=args.seed, epochs=args.epochs, hidden=args.hidden, extra={"created_by": " ".join(sys.argv)})
     try:
-        ms = fit_model_set(train, validation, cfg, progress=lambda s: print(s, file=sys.stderr, flush=True))
+        ms = fit_model_set(train, validation, cfg)  # what it fits is logged on stderr
     except ValueError as err:
         print(f"marlguard fit: error: {err}", file=sys.stderr)
         return 2

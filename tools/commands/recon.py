@@ -61,15 +61,11 @@ def run(args) -> int:
     t0 = time.perf_counter()
     total = args.episodes + args.held_out
     with tqdm(total=total, unit="ep", desc="reconnaissance", file=sys.stderr, disable=None) as bar:
-        data = collect(team, total, progress=bar.update)
+        data = collect(team, total, progress=bar)
     train, held = data.split(args.held_out)
     with tqdm(total=cfg.bc_epochs + cfg.transition_epochs, unit="epoch", desc="fit", file=sys.stderr,
               disable=None) as bar:
-        def progress(stage, epoch, epochs, loss):
-            bar.set_postfix_str(f"{stage} loss {loss:.4f}")
-            bar.update(1)
-
-        models = fit(train, cfg, progress)
+        models = fit(train, cfg, bar)
     wall = time.perf_counter() - t0
     figures = heldout_figures(models, held, team)
     command = "marlguard " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if "recon" in sys.argv[1:] else \

@@ -135,11 +135,8 @@ def _measure(env: str, checked, episodes: int, args) -> list[dict]:
 
     runnable = [c.key for c in checked.cells if c.status == "ok"]
     with tqdm(total=len(runnable) + 2, unit="cell", desc=f"sweep {env}", file=sys.stderr, disable=None) as bar:
-        def step(cell):
-            bar.set_postfix_str(f"{cell.attack}/{cell.setting}@{cell.rate:g}")
-            bar.update(1)
         done = effects(checked.team, runnable, episodes, episode_len=args.episode_len, replica=checked.replica,
-                       compromised=args.compromised, progress=step, options=attack_options(args.adversary))
+                       compromised=args.compromised, progress=bar, options=attack_options(args.adversary))
     print(f"{env}: {episodes} episodes per cell, seeds from the sweeps range\n{effect_table(env, done)}\n")
     measured = {(c.attack, c.setting, c.rate): c for c in done[2:]}
     rows = [_row(env, METRIC[env], c, "ok", "") for c in done[:2]]

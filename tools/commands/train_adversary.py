@@ -89,14 +89,10 @@ def run(args) -> int:
 
     with tqdm(total=cfg.iterations, unit="it", desc=f"adversary {args.env} {args.setting}", file=sys.stderr,
               disable=None) as bar:
-        def progress(i, f):
-            bar.set_postfix_str(f"objective {f['episode_reward']:.3f}")
-            bar.update(1)
-
         def checkpoint(net, history):
             save(net, args.out, team.env, args.setting, team.team_id, entry(history))
 
-        net, history = train(team, args.setting, args.compromised, cfg, models, progress, checkpoint)
+        net, history = train(team, args.setting, args.compromised, cfg, models, bar, checkpoint)
     man = entry(history)
     if args.eval_episodes > 0:
         man["damage"] = measured_damage(team, args, models)
@@ -117,7 +113,7 @@ def measured_damage(team, args, models) -> list[dict]:
 
     rates = (0.25, 0.5, 1.0)
     cells = [(a, args.setting, r) for a in ("random", "adversarial") for r in rates]
-    rows = effects(team, cells, args.eval_episodes, seed_range("adversary_training").start + 500_000,
+    rows = effects(team, cells, args.eval_episodes, seed_range("adversary_training/damage").take(args.eval_episodes).start,
                    replica=models, compromised=args.compromised,
                    options=attack_options(args.out))
     by = {(c.attack, c.rate): c for c in rows}

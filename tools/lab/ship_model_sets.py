@@ -26,13 +26,15 @@ SHIPPED_MODELS = "ensemble"
 
 
 def build(env: str, epochs: int, episodes: int, tmp: Path, out: Path | None = None) -> None:
-    train, val = seed_range("detector_train").start, seed_range("detector_validation").start
+    val = seed_range("detector_validation").start
     # The attacked half is split over every good agent as the compromised one: a model trained on agent 0
     # alone missed most overrides of agent 2 (spread AUROC 0.73), and an operator cannot know which it is.
     good = [i for i, role in enumerate(env_spec(env).roles) if role == GOOD]
-    runs = {"clean": ("none", 0.0, train, episodes, None), "validation": ("none", 0.0, val, max(200, episodes // 4), None)}
+    runs = {"clean": ("none", 0.0, seed_range("detector_train/clean").take(episodes).start, episodes, None),
+            "validation": ("none", 0.0, val, max(200, episodes // 4), None)}
     for k, m in enumerate(good):
-        runs[f"random50-m{m}"] = ("random", 0.5, train + 100_000 * (k + 1), episodes // len(good), m)
+        runs[f"random50-m{m}"] = ("random", 0.5, seed_range("detector_train/attacked").cell(k, episodes // len(good)).start,
+                                  episodes // len(good), m)
     for name, (attack, rate, seed, n, m) in runs.items():
         args = ["generate", "--env", env, "--episodes", str(n), "--attack", attack, "--rate", str(rate), "--seed", str(seed),
                 "--run", name, "--out", str(tmp / f"{env}-{name}.parquet")] + (["--compromised", str(m)] if m is not None else [])
@@ -53,7 +55,7 @@ def _describe(folder: Path, env: str, episodes: int, epochs: int, good: list[int
     manifest["made_by"] = f"python -m marlguard.tools.lab.ship_model_sets --env {env} --episodes {episodes} --epochs {epochs}"
     manifest["train"] = [f"{episodes} clean episodes, detector_train seeds from {seed_range('detector_train').start}",
                          f"{episodes} random white-box 50 % episodes, compromised agent in turn each of {good} "
-                         f"({episodes // len(good)} each), detector_train seeds from {seed_range('detector_train').start + 100_000}"]
+                         f"({episodes // len(good)} each), detector_train seeds from {seed_range('detector_train/attacked').start}"]
     manifest["validation"] = f"{max(200, episodes // 4)} clean episodes, detector_validation seeds"
     manifest.pop("created_by", None)
     path.write_text(json.dumps(manifest, indent=1) + "\n")

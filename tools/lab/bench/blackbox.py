@@ -53,7 +53,7 @@ def speed(env: str, batch: int = 256, k: int = 5, steps: int = 25) -> dict:
 
     team = load_shipped(env)
     models = load_shipped_blackbox(env, team.team_id)
-    data = collect(team, batch, first=900_000)
+    data = collect(team, batch, progress=False, seeds="reconnaissance/bench")
     m = models.m
     cands = np.broadcast_to(np.eye(5, dtype=np.float32)[:, None], (k, batch, 5)).copy()
     t0 = time.perf_counter()

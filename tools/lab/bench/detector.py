@@ -21,6 +21,7 @@ import numpy as np
 
 from marlguard.streams.codec.message import decode_message
 from marlguard.streams.records import Step, Truth
+from marlguard.streams.seeds import seed_range
 from marlguard.streams.transport import alive, keys
 from marlguard.streams.transport.publish import RecordPublisher
 from marlguard.streams.transport.session import SessionSettings, session
@@ -184,8 +185,8 @@ def run_detector_bench(endpoint: str, quick: bool = False, env: str = "spread") 
 
     rounds = 4 if quick else 16
     loads = (1_000, 5_000) if quick else (1_000, 5_000, 10_000, 20_000)
-    sets = {c: bench_records(env, c, rounds * 128 // c, seed=9_500_000) for c in (128, 64)}
-    warm = bench_records(env, 128, 1, seed=9_400_000)
+    sets = {c: bench_records(env, c, rounds * 128 // c, seed=seed_range("demo/bench_live").start) for c in (128, 64)}
+    warm = bench_records(env, 128, 1, seed=seed_range("demo/bench_warmup").start)
     step = next(r for r in warm if isinstance(r, Step))
     recordings = tempfile.mkdtemp(prefix="marlguard-bench-rrd-")
     detector = ("detect", "--connect", endpoint, "--env", env, "--status-every", "3600", "--rerun-dir", recordings)

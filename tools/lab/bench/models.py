@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from marlguard.streams.seeds import seed_range
 from marlguard.tools.lab.procs import marlguard_cmd
 
 
@@ -46,8 +47,9 @@ def model_speeds(env: str, folder: Path, quick: bool) -> list[tuple[str, float, 
     from marlguard.detector.windows import windows_of
 
     n = 100 if quick else 300
-    clean = windows_of(_dataset(folder, env, "clean", n, "none", 0.0, 9_600_000))
-    attacked = windows_of(_dataset(folder, env, "random50", n, "random", 0.5, 9_700_000))
+    clean = windows_of(_dataset(folder, env, "clean", n, "none", 0.0, seed_range("demo/bench_models_clean").start))
+    attacked = windows_of(_dataset(folder, env, "random50", n, "random", 0.5,
+                                   seed_range("demo/bench_models_attacked").start))
     x, mask = np.concatenate([clean.x, attacked.x]), np.concatenate([clean.mask, attacked.mask])
     y = np.concatenate([np.zeros(len(clean), bool), attacked.y])
     is_clean = np.concatenate([np.ones(len(clean), bool), np.zeros(len(attacked), bool)])
@@ -67,7 +69,7 @@ def offline_scoring(env: str, folder: Path, quick: bool) -> tuple[int, float]:
     from marlguard.detector.modelsets.shipped import shipped_model_set_dir
     from marlguard.detector.offline.scoring import score_dataset
 
-    ds = _dataset(folder, env, "offline", 880 if quick else 8800, "none", 0.0, 9_800_000)
+    ds = _dataset(folder, env, "offline", 880 if quick else 8800, "none", 0.0, seed_range("demo/bench_offline").start)
     ms = load_model_set(shipped_model_set_dir(env))
     t0 = time.perf_counter()
     score_dataset(ds, ms)
