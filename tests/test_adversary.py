@@ -66,6 +66,8 @@ def test_training_runs_and_round_trips(spread, setting, objective, tmp_path):
         load(tmp_path, "spread", setting, 0, "0" * 64)
     with pytest.raises(AdversaryLoadError, match="train-adversary"):
         load(tmp_path, "spread", setting, 1, spread.team_id)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["manifest.json", f"{setting}-agent0.pt"])  # whole
+    assert {"note", "versions", "created_at"} <= set(again.manifest)
     pt = tmp_path / f"{setting}-agent0.pt"
     pt.write_bytes(pt.read_bytes()[:-10] + b"0123456789")
     with pytest.raises(AdversaryLoadError, match="checksum mismatch"):

@@ -71,6 +71,20 @@ def test_attack_time_replica_equals_the_training_path_on_raw_observations(tiny):
     assert not np.allclose(models.bc.probs([(m, wins[m][:, -1], valid[m][:, -1])])[0], live, atol=1e-4)
 
 
+def test_saved_models_are_two_whole_files_with_provenance(tiny, tmp_path):
+    team, _, _, out = tiny
+    assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "models.pt"]  # no temporary left
+    man = json.loads((out / "manifest.json").read_text())
+    assert {"versions", "created_at"} <= set(man) and load(out, team.team_id).manifest["sha256"] == man["sha256"]
+    listed = tmp_path / "listed"
+    listed.mkdir()
+    (listed / "models.pt").write_bytes((out / "models.pt").read_bytes())
+    (listed / "manifest.json").write_text("[]")
+    with pytest.raises(BlackBoxLoadError, match="not a JSON object") as err:
+        load(listed, team.team_id)
+    assert str(listed / "manifest.json") in str(err.value) and "\n" not in str(err.value)
+
+
 def test_models_made_for_another_team_are_refused_in_one_line(tiny, tmp_path):
     team, _, _, out = tiny
     with pytest.raises(BlackBoxLoadError, match="made for team") as err:

@@ -206,3 +206,20 @@ def test_generate_refuses_a_bad_team(tmp_path, how):
     out = tmp_path / "gen.parquet"
     run_fails(["generate", "--env", env, "--team", folder, "--episodes", "2", "--out", out], str(folder), out=out,
               marker=tmp_path / "ran")
+
+
+# -- writes that a crash interrupted ------------------------------------------------------------------------
+def test_a_write_left_unfinished_in_a_model_set_is_not_part_of_it(tmp_path):
+    from marlguard.detector.modelsets.model_set import _digest, load_model_set
+
+    folder = _copy_set(tmp_path)
+    pending = folder / "ensemble" / ".model.json.k3j2.tmp"  # what an interrupted atomic write leaves
+    pending.mkdir()
+    (pending / "model.json").write_text("{half")
+    manifest = json.loads((folder / "manifest.json").read_text())
+    assert _digest(folder) == manifest["files"]
+    again = load_model_set(folder).save(tmp_path / "resaved")
+    assert not [p for p in again.rglob("*") if p.name.endswith(".tmp")]  # the save itself leaves nothing behind
+    resaved = json.loads((again / "manifest.json").read_text())
+    assert set(resaved["files"]) == set(manifest["files"]) and {"versions", "created_at"} <= set(resaved)
+    assert load_model_set(again).id == resaved["id"]

@@ -118,6 +118,27 @@ def test_missing_files(tmp_path):
     assert "manifest not found" in _one_line(err)
 
 
+def test_saving_writes_what_torch_writes_with_provenance_and_nothing_else(tmp_path):
+    """The team id is the sha256 of team.pt, so the atomic write must not change a byte of it."""
+    team = load_shipped("deception")
+    direct = tmp_path / "direct"
+    direct.mkdir()
+    torch.save(team.payload(), direct / "team.pt")
+    pt = team.save(tmp_path / "saved", {"command": "test"})
+    assert pt.read_bytes() == (direct / "team.pt").read_bytes() and team.team_id == sha256_file(pt)
+    assert sorted(p.name for p in pt.parent.iterdir()) == ["manifest.json", "team.pt"]
+    man = load_team(pt.parent, env="deception").manifest
+    assert man["command"] == "test" and man["sha256"] == team.team_id and {"versions", "created_at"} <= set(man)
+
+
+def test_a_manifest_that_is_not_an_object(tmp_path):
+    d = _copy("spread", tmp_path)
+    (d / "manifest.json").write_text("[1, 2]")
+    with pytest.raises(TeamLoadError) as err:
+        load_team(d)
+    assert "not a JSON object" in _one_line(err)
+
+
 @pytest.mark.slow  # 30 s of MADDPG training
 def test_short_training_beats_random(tmp_path):
     """A ~20 s seeded spread run already plays far better than uniform random actions."""
