@@ -8,7 +8,8 @@ checksums, JSON manifests, provenance, and writes that are whole or absent.
   file is fsynced and moved into place with ``os.replace``, on failure removed. The temporary file keeps
   ``path``'s name inside a directory of a unique name in the target folder, because writers look at the
   name: torch embeds the file's stem in its archive (so a checkpoint's bytes, and a team id, would depend
-  on a temporary name) and numpy appends ``.npz`` to a name without it.
+  on a temporary name) and numpy appends ``.npz`` to a name without it. ``PendingFile`` is the same for a
+  writer that stays open; ``is_pending`` tells a leftover of an interrupted write when listing a folder.
 - ``write_json`` / ``write_text`` / ``write_bytes``: written atomically; ``read_json`` / ``read_bytes``: read
   (and checked against a sha256 when one is given) with a one-line error naming the file.
 - ``provenance(command, wall_time_s)``: command, wall time, package versions and the creation time;
@@ -54,8 +55,12 @@ def verify_sha256(path: str | Path, expected, error: type[ArtifactError] = Artif
     """The file's sha256, or ``error`` in one line when it is not the ``expected`` one of its manifest."""
     digest = sha256_file(path)
     if digest != expected:
-        raise error(f"checksum mismatch for {path}: sha256 {digest[:16]}... but the manifest says {str(expected)[:16]}...")
+        raise _mismatch(path, digest, expected, error)
     return digest
+
+
+def _mismatch(path, digest: str, expected, error: type[ArtifactError]) -> ArtifactError:
+    return error(f"checksum mismatch for {path}: sha256 {digest[:16]}... but the manifest says {str(expected)[:16]}...")
 
 
 def _fsync(path: Path) -> None:
@@ -74,8 +79,9 @@ def _fsync_dir(folder: Path) -> None:
 
 
 class PendingFile:
-    """A file written under a temporary name (``path``) in the target's folder until :meth:`commit` moves
-    it into place; :meth:`abort` (or a commit after which nothing is left) removes what is left."""
+    """A file written at a temporary ``path`` (the target's name, in a folder of a unique name beside the
+    target) until :meth:`commit` fsyncs it and moves it into place; :meth:`abort` removes it (after a
+    commit, just the emptied temporary folder). For writers that stay open, such as a Parquet stream."""
 
     def __init__(self, target: str | Path):
         self.target = Path(target)
@@ -137,7 +143,7 @@ def read_bytes(path: str | Path, what: str, error: type[ArtifactError] = Artifac
     except OSError as e:
         raise error(f"unreadable {what} {path}: {e.strerror or e}") from None
     if sha256 is not None and (digest := sha256_bytes(raw)) != sha256:
-        raise error(f"checksum mismatch for {path}: sha256 {digest[:16]}... but the manifest says {str(sha256)[:16]}...")
+        raise _mismatch(path, digest, sha256, error)
     return raw
 
 

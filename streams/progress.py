@@ -81,6 +81,30 @@ class LogProgress(NoProgress):
         self.last, self.lines = now, self.lines + 1
 
 
+class TerminalProgress(NoProgress):
+    """A tqdm bar on stderr; while it is open, log records are written above it rather than through it."""
+
+    def __init__(self, total: int | None, desc: str, unit: str = "it"):
+        from tqdm import tqdm
+        from tqdm.contrib.logging import logging_redirect_tqdm
+
+        self.bar = tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, dynamic_ncols=True, mininterval=0.5)
+        self._redirect = logging_redirect_tqdm()
+        self._redirect.__enter__()
+
+    def update(self, n: int = 1) -> None:
+        self.bar.update(n)
+
+    def set_postfix_str(self, s: str = "", refresh: bool = True) -> None:
+        self.bar.set_postfix_str(s, refresh=refresh)
+
+    def close(self) -> None:
+        if self._redirect is not None:
+            self._redirect.__exit__(None, None, None)
+            self._redirect = None
+        self.bar.close()
+
+
 def progress_bar(total: int | None, desc: str, unit: str = "it", enabled: bool = True,
                  log: logging.Logger | None = None) -> Progress:
     """A tqdm bar when stderr is a terminal, else a :class:`LogProgress` on ``log``; ``enabled=False``:
@@ -88,9 +112,7 @@ def progress_bar(total: int | None, desc: str, unit: str = "it", enabled: bool =
     if not enabled:
         return NoProgress()
     if sys.stderr.isatty():
-        from tqdm import tqdm
-
-        return tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, dynamic_ncols=True, mininterval=0.5)
+        return TerminalProgress(total, desc, unit)
     return LogProgress(total, desc, unit, log=log)
 
 

@@ -117,7 +117,7 @@ _LAYOUT: dict[str, tuple[tuple[str, int, int, int], ...]] = {
     "detector_test": (
         ("clean", 0, 10_000, 0),  # `marlguard evaluate`: the clean test set every cell reports against
         ("cells", 10_000, 490_000, 10_000),  # `marlguard evaluate`: cell k of its attack x setting x rate grid
-        ("tests", 500_000, 500_000, 0),  # the test suite's own attacked episodes
+        ("tests", 500_000, 500_000, 0),  # the test suite's and detector/RESULTS.md's own test episodes
     ),
     "demo": (
         ("runs", 0, 400_000, 10_000),  # `marlguard generate`'s default and the demo's generator k in cell k

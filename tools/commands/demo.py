@@ -59,9 +59,10 @@ def _generator(args, attack: str, rate: float, k: int) -> subprocess.Popen:
     from marlguard.streams.seeds import seed_range
     from marlguard.tools.lab.procs import marlguard_cmd
 
+    seed = seed_range("demo/runs").cell(k, args.episodes).start
     cmd = marlguard_cmd("generate", "--connect", args.listen, "--env", args.env, "--episodes", str(args.episodes),
                         "--attack", attack, "--rate", str(rate), "--seed-range", "demo", "--seed",
-                        str(seed_range("demo/runs").cell(k, args.episodes).start), "--shards", "2", "--batch", "8", "--steps-per-s", "500",
+                        str(seed), "--shards", "2", "--batch", "8", "--steps-per-s", "500",
                         "--wait-detectors", "60")
     return subprocess.Popen(cmd, stderr=subprocess.DEVNULL)
 
