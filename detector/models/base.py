@@ -29,6 +29,7 @@ from sklearn.exceptions import NotFittedError as SklearnNotFittedError
 
 from marlguard.detector.models.params import Interval, OneOf, Rule
 from marlguard.detector.models.registry import REGISTRY, register
+from marlguard.streams.artifacts import atomic_path, write_json
 from marlguard.streams.envspec import ENVS, env_spec
 from marlguard.streams.errors import ArtifactError, UsageError
 
@@ -184,8 +185,9 @@ class Detector(BaseEstimator):
         meta = {"format": FORMAT, "name": self.name, "params": self._ordered_params(),
                 "threshold": self.threshold_ if self.calibrated else None,
                 "fpr": self.fpr_ if self.calibrated else None}
-        (folder / "model.json").write_text(json.dumps(meta, indent=1) + "\n")
-        np.savez(folder / "arrays.npz", **self._arrays())
+        write_json(folder / "model.json", meta, indent=1)  # each file whole or not at all
+        with atomic_path(folder / "arrays.npz") as tmp:
+            np.savez(tmp, **self._arrays())
         self._save_files(folder)
         return folder
 

@@ -41,7 +41,6 @@ def rates_of(text: str, flag: str = "--rates") -> tuple[float, ...]:
 def run(args) -> int:
     import torch
 
-    from marlguard.tools.commands.progress import StageBars
     from marlguard.tools.lab.evaluation.protocol import EvaluationConfig, evaluate
 
     torch.set_num_threads(1)
@@ -49,8 +48,7 @@ def run(args) -> int:
                            attacks=tuple(args.attacks.split(",")) if args.attacks else None,
                            settings=tuple(args.settings.split(",")), rates=rates_of(args.rates),
                            keep_data=args.keep_data, out=args.out)
-    with StageBars({"generate test cells": "cell", "score": "step"}) as bars:
-        done = evaluate(cfg, bars)
+    done = evaluate(cfg)
     print(done.text)
     if done.written:
         print(f"marlguard evaluate: wrote {' and '.join(str(p) for p in done.written)}", file=sys.stderr)

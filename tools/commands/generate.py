@@ -49,7 +49,6 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from marlguard.tools.commands.progress import LazyBar
     from marlguard.tools.lab.generate import GenerateConfig, generate_dataset
 
     publish = None
@@ -63,8 +62,7 @@ def run(args) -> int:
                          episode_len=args.episode_len, batch=args.batch, backend=args.backend, out=args.out,
                          run=args.run, shards=args.shards, publish=publish, steps_per_s=args.steps_per_s,
                          wait_detectors=args.wait_detectors, created_by=" ".join(sys.argv))
-    with LazyBar(total=args.episodes, unit="ep", desc="generate") as bar:
-        done = generate_dataset(cfg, progress=bar)
+    done = generate_dataset(cfg, progress=True)
     print(f"marlguard generate: {done.episodes} episodes ({done.steps} steps) in {done.seconds:.2f} s"
           + (f", wrote {args.out}" if args.out else ""), file=sys.stderr)
     return 0

@@ -40,7 +40,6 @@ def add_parser(sub) -> argparse.ArgumentParser:
 
 def run(args) -> int:
     import torch
-    from tqdm import tqdm
 
     from marlguard.generator.blackbox import FitConfig, collect, fit, save
     from marlguard.generator.blackbox.evaluate import heldout_figures
@@ -62,16 +61,9 @@ def run(args) -> int:
     cfg.logit_weight = args.logit_weight if args.logit_weight is not None else cfg.logit_weight
     t0 = time.perf_counter()
     total = args.episodes + args.held_out
-    with tqdm(total=total, unit="ep", desc="reconnaissance", file=sys.stderr, disable=None) as bar:
-        data = collect(team, total, progress=bar.update)
+    data = collect(team, total)  # each reports to a progress_bar of its own
     train, held = data.split(args.held_out)
-    with tqdm(total=cfg.bc_epochs + cfg.transition_epochs, unit="epoch", desc="fit", file=sys.stderr,
-              disable=None) as bar:
-        def progress(stage, epoch, epochs, loss):
-            bar.set_postfix_str(f"{stage} loss {loss:.4f}")
-            bar.update(1)
-
-        models = fit(train, cfg, progress)
+    models = fit(train, cfg)
     wall = time.perf_counter() - t0
     figures = heldout_figures(models, held, team)
     command = "marlguard " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if "recon" in sys.argv[1:] else \

@@ -26,15 +26,12 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     import torch
 
-    from marlguard.tools.commands.progress import StageBars
     from marlguard.tools.lab.reproduce import ReproduceConfig, expected, reproduce
 
     torch.set_num_threads(1)
     cfg = ReproduceConfig(out=args.out, quick=args.quick)
     print(expected(cfg), flush=True)
-    with StageBars({"generate test cells": "cell", "score": "step", "sweep spread": "cell",
-                    "sweep deception": "cell"}) as bars:
-        done = reproduce(cfg, bars)
+    done = reproduce(cfg)
     for part in done.parts:
         same = part.get("same_as_shipped")
         check = "" if same is None else "; " + ", ".join(f"{name} {'identical to' if ok else 'differs from'} the "

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import sys
 
-from tqdm import tqdm
+from marlguard.streams.progress import progress_bar
 
 
 def add_parser(sub) -> None:
@@ -45,7 +45,7 @@ def run(args) -> int:
         raise UsageError(problems[0] + ("" if ds.meta["env"] != ms.env else " (--force to score anyway)"))
     for p in problems:
         print(f"marlguard score: warning: {p}", file=sys.stderr)
-    with tqdm(total=len(ds), unit="step", desc="score", file=sys.stderr, disable=None) as bar:
+    with progress_bar(len(ds), "score", "step") as bar:
         try:
             scores, flags, attributed, w = score_dataset(ds, ms, bar)
         except ValueError as err:  # e.g. an episode with missing or repeated steps

@@ -52,7 +52,6 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     from marlguard.tools.commands.evaluate import rates_of
-    from marlguard.tools.commands.progress import StageBars
     from marlguard.tools.lab.sweep.run import SweepConfig, run_sweep
 
     cfg = SweepConfig(out=args.out, env=args.env, episodes=args.episodes, quick=args.quick,
@@ -60,8 +59,7 @@ def run(args) -> int:
                       settings=tuple(s for s in args.settings.split(",") if s),
                       rates=rates_of(args.rates) if args.rates else None, blackbox=args.blackbox, team=args.team,
                       adversary=args.adversary, compromised=args.compromised, episode_len=args.episode_len)
-    with StageBars(units={f"sweep {env}": "cell" for env in cfg.envs()}) as bars:
-        done = run_sweep(cfg, bars)
+    done = run_sweep(cfg)
     for table in done.tables:
         print(table)
     print(done.summary, flush=True)

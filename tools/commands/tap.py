@@ -5,10 +5,9 @@ from __future__ import annotations
 import sys
 import time
 
-from tqdm import tqdm
-
 from marlguard.streams.datasets.dataset import check_writable
 from marlguard.streams.datasets.tap import Tap
+from marlguard.streams.progress import progress_bar
 from marlguard.streams.transport import keys
 from marlguard.streams.transport.session import session
 from marlguard.streams.transport.subscribe import RecordSubscriber
@@ -40,7 +39,7 @@ def run(args) -> int:
     keyexpr = args.key or keys.env_keyexpr(args.env)
     check_writable(args.out)
     tap = Tap(args.out, args.env, with_truth=not args.no_truth)
-    bar = tqdm(total=args.episodes or None, unit="ep", desc="tap", file=sys.stderr, disable=None)
+    bar = progress_bar(args.episodes or None, "tap", "ep")
     rejects, reached_limit = {}, False
     try:
         with session(client_settings(args)) as sess, RecordSubscriber(sess, [keyexpr], "tap", "tap") as sub:

@@ -59,7 +59,6 @@ def run(args) -> int:
     import torch
 
     from marlguard.generator.adversary import PPOConfig
-    from marlguard.tools.commands.progress import LazyBar
     from marlguard.tools.lab.adversary import AdversaryJob, train_adversary
 
     torch.set_num_threads(1)
@@ -69,12 +68,7 @@ def run(args) -> int:
                        blackbox=args.blackbox, eval_episodes=args.eval_episodes, command=command,
                        ppo=PPOConfig(iterations=args.iterations, worlds=args.worlds, lr=args.lr, seed=args.seed,
                                      objective=args.objective))
-    with LazyBar(total=job.ppo.iterations, unit="it", desc=f"adversary {args.env} {args.setting}") as bar:
-        def progress(i, figures):
-            bar.postfix(f"objective {figures['episode_reward']:.3f}")
-            bar(1)
-
-        done = train_adversary(job, progress)
+    done = train_adversary(job)
     print(f"adversarial policy ({args.setting}-box, agent {done.agent}) for team {done.team_id[:16]} written to "
           f"{args.out} in {done.manifest['wall_time_s']:.0f} s")
     for row in done.manifest.get("damage", []):

@@ -15,7 +15,6 @@ ends, team id, sha256) and the damage are written to the output folder; other en
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -23,7 +22,6 @@ from marlguard.generator.adversary.config import PPOConfig
 from marlguard.streams.errors import MarlguardError, UsageError
 
 DAMAGE_RATES = (0.25, 0.5, 1.0)
-DAMAGE_SEED_OFFSET = 500_000  # held-out episodes: past every seed training draws
 
 
 @dataclass
@@ -53,9 +51,9 @@ class TrainedAdversary:
     manifest: dict
 
 
-def train_adversary(job: AdversaryJob, progress: Callable[[int, dict], None] | None = None) -> TrainedAdversary:
-    """Trains, checkpoints every 25 iterations, measures the damage, saves. ``progress(i, figures)`` after
-    each PPO iteration. UsageError: a budget below 1, no such team, black-box models that do not fit."""
+def train_adversary(job: AdversaryJob, progress: bool = True) -> TrainedAdversary:
+    """Trains, checkpoints every 25 iterations, measures the damage, saves. Iterations report to a
+    ``progress_bar`` (``progress`` False: nowhere). UsageError: a budget below 1, no such team, black-box models that do not fit."""
     from marlguard.generator.adversary import save, train
 
     team, models = _ground(job)
@@ -112,7 +110,7 @@ def measured_damage(team, setting: str, episodes: int, compromised: int | None, 
     from marlguard.streams.seeds import seed_range
 
     cells = [(a, setting, r) for a in ("random", "adversarial") for r in DAMAGE_RATES]
-    rows = effects(team, cells, episodes, seed_range("adversary_training").start + DAMAGE_SEED_OFFSET,
+    rows = effects(team, cells, episodes, seed_range("adversary_training/damage").take(episodes).start,
                    replica=models, compromised=compromised, options=attack_options(str(policy_dir)))
     by = {(c.attack, c.rate): c for c in rows}
     return [{"rate": r, "adversarial_drop_pct": round(by["adversarial", r].drop_pct, 2),

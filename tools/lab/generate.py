@@ -12,12 +12,12 @@ from __future__ import annotations
 import logging
 import shlex
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from marlguard.streams.errors import MarlguardError, UsageError
+from marlguard.streams.progress import Progress, as_progress
 from marlguard.streams.seeds import range_of, seed_range
 
 if TYPE_CHECKING:
@@ -86,8 +86,9 @@ class Generated:
     seconds: float
 
 
-def generate_dataset(cfg: GenerateConfig, progress: Callable[[int], None] | None = None) -> Generated:
-    """Runs ``cfg``; ``progress(n)`` after every batch of n finished episodes. UsageError: refused as given."""
+def generate_dataset(cfg: GenerateConfig, progress: Progress | bool | None = False) -> Generated:
+    """Runs ``cfg``; finished episodes are reported to ``progress`` (a Progress, True: a ``progress_bar``;
+    False, the default for the many small runs of evaluations: nowhere). UsageError: refused as given."""
     from marlguard.generator.rollout.loop import RolloutConfig, rollout
 
     if cfg.out is None and cfg.publish is None:
@@ -100,17 +101,20 @@ def generate_dataset(cfg: GenerateConfig, progress: Callable[[int], None] | None
     rc = RolloutConfig(episodes=cfg.episodes, seed=cfg.first_seed(), episode_len=cfg.episode_len, batch=cfg.batch,
                        run=cfg.run_id(), n_shards=cfg.shards, backend=cfg.backend)
     sinks = _open_sinks(cfg, team)
+    bar, own_bar = as_progress(progress, cfg.episodes, "generate", "ep")
     t0 = time.perf_counter()
     try:
         for batch in rollout(team, attack, rc):
             for sink in sinks:
                 sink.add(batch)
-            if progress is not None:
-                progress(batch.size)
+            bar.update(batch.size)
     except BaseException:
         for sink in sinks:
             sink.abort()
         raise
+    finally:
+        if own_bar:
+            bar.close()
     for sink in sinks:
         sink.close()
     return Generated(Path(cfg.out) if cfg.out is not None else None, rc.run, cfg.episodes,

@@ -53,7 +53,7 @@ class Part:
     name: str
     folder: Path
     cells: list[tuple[str, str, float, int, int, bool]]
-    make: Callable[[Callable[..., None] | None], object]  # called with the progress callback
+    make: Callable[[bool], object]  # called with whether to report progress
     shipped: Path | None = None
     compare: Callable[[], dict[str, bool]] | None = None  # another check against what was shipped
 
@@ -163,7 +163,7 @@ def _duration(seconds: float) -> str:
     return f"{seconds:.0f} s" if seconds < 120 else f"{seconds / 60:.0f} min"
 
 
-def reproduce(cfg: ReproduceConfig, progress: Callable[..., None] | None = None) -> Reproduction:
+def reproduce(cfg: ReproduceConfig, progress: bool = True) -> Reproduction:
     """Runs every part; writes OUT/reproduce.json (per part: files, seconds, expected seconds, and in a full
     run which files equal the shipped copy)."""
     done, t0 = Reproduction(), time.perf_counter()

@@ -22,7 +22,6 @@ from marlguard.streams.seeds import seed_range
 logger = logging.getLogger(__name__)
 
 DEFAULT_OUT = Path("out") / "model_sets"
-ATTACKED_SEED_STRIDE = 100_000  # attacked runs of good agent k start at detector_train + (k + 1) * stride
 
 
 @dataclass
@@ -46,14 +45,15 @@ def ship_model_sets(cfg: ShipConfig) -> list[Path]:
 
 def training_runs(env: str, episodes: int) -> dict[str, tuple[str, float, int, int, int | None]]:
     """name -> (attack, rate, first seed, episodes, compromised agent) of every dataset a set is fitted on."""
-    train, val = seed_range("detector_train").start, seed_range("detector_validation").start
+    val = seed_range("detector_validation").start
     # The attacked half is split over every good agent as the compromised one: a model trained on agent 0
     # alone missed most overrides of agent 2 (spread AUROC 0.73), and an operator cannot know which it is.
     good = [i for i, role in enumerate(env_spec(env).roles) if role == GOOD]
-    runs = {"clean": ("none", 0.0, train, episodes, None),
+    runs = {"clean": ("none", 0.0, seed_range("detector_train/clean").take(episodes).start, episodes, None),
             "validation": ("none", 0.0, val, max(200, episodes // 4), None)}
     for k, m in enumerate(good):
-        runs[f"random50-m{m}"] = ("random", 0.5, train + ATTACKED_SEED_STRIDE * (k + 1), episodes // len(good), m)
+        first = seed_range("detector_train/attacked").cell(k, episodes // len(good)).start
+        runs[f"random50-m{m}"] = ("random", 0.5, first, episodes // len(good), m)
     return runs
 
 
@@ -85,8 +85,7 @@ def _describe(folder: Path, env: str, episodes: int, epochs: int) -> None:
                            f"--epochs {epochs}")
     manifest["train"] = [f"{episodes} clean episodes, detector_train seeds from {seed_range('detector_train').start}",
                          f"{episodes} random white-box 50 % episodes, compromised agent in turn each of {good} "
-                         f"({episodes // len(good)} each), detector_train seeds from "
-                         f"{seed_range('detector_train').start + ATTACKED_SEED_STRIDE}"]
+                         f"({episodes // len(good)} each), detector_train seeds from {seed_range('detector_train/attacked').start}"]
     manifest["validation"] = f"{max(200, episodes // 4)} clean episodes, detector_validation seeds"
     manifest.pop("created_by", None)
     path.write_text(json.dumps(manifest, indent=1) + "\n")

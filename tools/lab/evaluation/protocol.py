@@ -6,8 +6,8 @@ other cell measures generalisation. Each cell gets its own test episodes from th
 (disjoint from training and validation), plus one clean test set whose false-positive rate every cell
 reports; thresholds are the model set's (calibrated on clean validation data). Seed allocation:
 
-    clean test episodes    detector_test start + k                        k = 0 .. episodes - 1
-    cell c (plan order)    detector_test start + (c + 1) * CELL_SEED_STRIDE + k
+    clean test episodes    the ``detector_test/clean`` slice, from its start
+    cell c (plan order)    cell c of the ``detector_test/cells`` slice (streams/seeds.py), from its start
 
 so a cell's episodes depend only on its position in the plan. A cell the generator refuses (an attack
 without that setting, a rate its calibration table cannot reach) is reported as not run, with the reason.
@@ -18,19 +18,17 @@ from __future__ import annotations
 import json
 import logging
 import tempfile
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from marlguard.streams.errors import MarlguardError, UsageError
+from marlguard.streams.progress import progress_bar
 
 logger = logging.getLogger(__name__)
 
 DEFAULT_RATES = (0.25, 0.5, 0.75, 1.0)
-CELL_SEED_STRIDE = 10_000  # episodes of cell k start at detector_test + (k + 1) * stride
 
 Cell = tuple[str, str, float]  # (attack, setting, rate)
-Progress = Callable[..., None]  # (stage, units done since the last call, total units of the stage, note="")
 
 
 @dataclass
@@ -72,28 +70,31 @@ def plan(env: str, attacks: list[str] | None, settings: list[str], rates: list[f
     return cells
 
 
-def evaluate(cfg: EvaluationConfig, progress: Progress | None = None) -> Evaluation:
+def evaluate(cfg: EvaluationConfig, progress: bool = True) -> Evaluation:
     """Generates the clean test set and every cell's test episodes, scores them as one with the model set,
-    reports; writes evaluation.json / .md into ``cfg.out`` when given. UsageError: no clean test set."""
+    reports; writes evaluation.json / .md into ``cfg.out`` when given. Each stage reports to a
+    ``progress_bar`` (``progress`` False: nowhere). UsageError: no clean test set, or more episodes than a
+    seed slice holds."""
     from marlguard.detector.modelsets.model_set import load_model_set
     from marlguard.detector.modelsets.shipped import shipped_model_set_dir
     from marlguard.streams.seeds import seed_range
 
     ms = load_model_set(cfg.models or shipped_model_set_dir(cfg.env))
     cells = plan(cfg.env, list(cfg.attacks) if cfg.attacks else None, list(cfg.settings), list(cfg.rates))
-    base = seed_range("detector_test").start
-    tell = progress or (lambda stage, n, total: None)
+    clean_seed = seed_range("detector_test/clean").take(cfg.episodes).start  # checked before any work
+    cell_seeds = [seed_range("detector_test/cells").cell(k, cfg.episodes).start for k in range(len(cells))]
     with tempfile.TemporaryDirectory(prefix="marlguard-evaluate-") as tmp:
         folder = Path(cfg.keep_data or tmp)
         folder.mkdir(parents=True, exist_ok=True)
-        clean, why = cell_dataset(cfg.env, None, cfg.episodes, base, folder)
+        clean, why = cell_dataset(cfg.env, None, cfg.episodes, clean_seed, folder)
         if clean is None:
             raise UsageError(f"the clean test episodes could not be generated: {why}")
         datasets, skipped = [clean], []
-        for k, cell in enumerate(cells):
-            path, why = cell_dataset(cfg.env, cell, cfg.episodes, base + (k + 1) * CELL_SEED_STRIDE, folder)
-            (datasets.append(path) if path else skipped.append((cell, why)))
-            tell("generate test cells", 1, len(cells))
+        with progress_bar(len(cells), "generate test cells", "cell", enabled=progress) as bar:
+            for k, cell in enumerate(cells):
+                path, why = cell_dataset(cfg.env, cell, cfg.episodes, cell_seeds[k], folder)
+                (datasets.append(path) if path else skipped.append((cell, why)))
+                bar.update(1)
         result, text = score_and_report(ms, datasets, skipped, progress)
     written = write(Path(cfg.out), cfg.env, result) if cfg.out is not None else []
     return Evaluation(result, text, written)
@@ -116,24 +117,14 @@ def cell_dataset(env: str, cell: Cell | None, episodes: int, seed: int, folder: 
     return path, ""
 
 
-class _Bar:
-    """The ``bar`` score_dataset advances, as calls of ``progress``."""
-
-    def __init__(self, progress: Progress | None, total: int):
-        self.progress, self.total = progress, total
-
-    def update(self, n: int) -> None:
-        if self.progress is not None:
-            self.progress("score", n, self.total)
-
-
-def score_and_report(ms, paths: list[Path], skipped: list, progress: Progress | None = None) -> tuple[dict, str]:
+def score_and_report(ms, paths: list[Path], skipped: list, progress: bool = True) -> tuple[dict, str]:
     """(the evaluation's result, its printed report) of the test datasets ``paths`` scored as one."""
     from marlguard.detector.offline.scoring import score_dataset, truth_report
     from marlguard.streams.datasets.dataset import concat_datasets, read_dataset
 
     ds = concat_datasets([read_dataset(p) for p in paths])
-    scores, flags, attributed, w = score_dataset(ds, ms, _Bar(progress, len(ds)))
+    with progress_bar(len(ds), "score", "step", enabled=progress) as bar:
+        scores, flags, attributed, w = score_dataset(ds, ms, bar)
     rows, seq, text = truth_report(ds, w, scores, flags, attributed, ms)
     lines = [text] + [f"not run: {attack}/{setting} at {rate:.0%}: {why}" for (attack, setting, rate), why in skipped]
     result = {"model_set": ms.id, "team_id": ms.team_id, "steps": rows, "sequential": seq,

@@ -18,11 +18,11 @@ import json
 import logging
 import shlex
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from marlguard.streams.errors import MarlguardError, UsageError
+from marlguard.streams.progress import progress_bar
 
 logger = logging.getLogger(__name__)
 
@@ -30,7 +30,6 @@ DEFAULT_RATES = (0.0, 0.25, 0.5, 0.75, 1.0)
 QUICK_RATES = (0.0, 0.5, 1.0)
 DEFAULT_EPISODES = 1000
 QUICK_EPISODES = 100
-Progress = Callable[..., None]  # (stage, units done, total units of the stage, note="")
 
 
 @dataclass
@@ -108,8 +107,9 @@ def check_config(cfg: SweepConfig) -> None:
         raise UsageError(f"--episodes: need at least 2 episodes per cell for an interval, got {cfg.cell_episodes()}")
 
 
-def run_sweep(cfg: SweepConfig, progress: Progress | None = None) -> SweepResult:
-    """Checks every cell, measures the runnable ones env by env, writes sweep.csv, the plots and manifest.json."""
+def run_sweep(cfg: SweepConfig, progress: bool = True) -> SweepResult:
+    """Checks every cell, measures the runnable ones env by env (each env a ``progress_bar``; ``progress``
+    False: none), writes sweep.csv, the plots and manifest.json."""
     from marlguard.tools.lab.sweep.cells import check_cells
     from marlguard.tools.lab.sweep.csvio import write_csv
     from marlguard.tools.lab.sweep.plots import plot_all
@@ -141,7 +141,7 @@ def run_sweep(cfg: SweepConfig, progress: Progress | None = None) -> SweepResult
     return SweepResult(rows, tables, summary(rows), files, seconds, total)
 
 
-def measure(env: str, checked, cfg: SweepConfig, progress: Progress | None = None) -> tuple[list[dict], str, dict]:
+def measure(env: str, checked, cfg: SweepConfig, progress: bool = True) -> tuple[list[dict], str, dict]:
     """(every row of ``checked``, the printed effect table, each measured cell's seconds): runs the runnable
     cells, the clean and random team first."""
     from marlguard.generator.attacks import attack_options
@@ -150,13 +150,9 @@ def measure(env: str, checked, cfg: SweepConfig, progress: Progress | None = Non
 
     episodes = cfg.cell_episodes()
     runnable = [c.key for c in checked.cells if c.status == "ok"]
-
-    def step(cell):
-        if progress is not None:
-            progress(f"sweep {env}", 1, len(runnable) + 2, f"{cell.attack}/{cell.setting}@{cell.rate:g}")
-
-    done = effects(checked.team, runnable, episodes, episode_len=cfg.episode_len, replica=checked.replica,
-                   compromised=cfg.compromised, progress=step, options=attack_options(cfg.adversary))
+    with progress_bar(len(runnable) + 2, f"sweep {env}", "cell", enabled=progress) as bar:
+        done = effects(checked.team, runnable, episodes, episode_len=cfg.episode_len, replica=checked.replica,
+                       compromised=cfg.compromised, progress=bar, options=attack_options(cfg.adversary))
     table = f"{env}: {episodes} episodes per cell, seeds from the sweeps range\n{effect_table(env, done)}\n"
     measured = {(c.attack, c.setting, c.rate): c for c in done[2:]}
     rows = [measured_row(env, METRIC[env], c, "") for c in done[:2]]
