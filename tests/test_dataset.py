@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from marlguard.streams.datasets.dataset import DatasetWriter, read_dataset
 from marlguard.streams.datasets.schema import EpisodeInfo
 from marlguard.streams.errors import DatasetError
-from marlguard.tools.commands.synth import synthetic_episode
+from marlguard.tools.lab.synthetic import synthetic_episode
 from tests.strategies import step_records, truth_records
 
 

@@ -13,7 +13,7 @@ from marlguard.streams.codec.message import MAX_MESSAGE_SIZE, decode_message, en
 from marlguard.streams.codec.verdicts import encode_verdict_frames
 from marlguard.streams.errors import CodecError
 from marlguard.streams.records import Verdict
-from marlguard.tools.commands.synth import synthetic_episode
+from marlguard.tools.lab.synthetic import synthetic_episode
 
 
 def _steps(env: str, episodes: int = 12) -> list:

@@ -13,7 +13,7 @@ from marlguard.streams.datasets.dataset import read_dataset
 from marlguard.streams.records import Diagnostic
 from marlguard.streams.transport import keys
 from marlguard.streams.transport.session import SessionSettings, session
-from marlguard.tools.commands.synth import synthetic_episode
+from marlguard.tools.lab.synthetic import synthetic_episode
 from tests.conftest import marlguard, stop
 
 

@@ -40,7 +40,7 @@ def test_publisher_waits_for_a_subscriber_then_loses_nothing_at_close(router):
     from marlguard.streams.transport.publish import RecordPublisher
     from marlguard.streams.transport.session import SessionSettings, session
     from marlguard.streams.transport.subscribe import RecordSubscriber
-    from marlguard.tools.commands.synth import publish_episodes
+    from marlguard.tools.lab.synthetic import publish_episodes
 
     settings = SessionSettings(connect=[router])
     with session(settings) as s_sub, RecordSubscriber(s_sub, [keys.env_keyexpr("deception")], "t", "t") as sub:
@@ -81,7 +81,7 @@ def test_send_time_travels_in_the_attachment_not_the_payload(router):
     from marlguard.streams.transport.publish import RecordPublisher
     from marlguard.streams.transport.session import SessionSettings, session
     from marlguard.streams.transport.subscribe import RecordSubscriber
-    from marlguard.tools.commands.synth import synthetic_episode
+    from marlguard.tools.lab.synthetic import synthetic_episode
 
     begin, _, _ = synthetic_episode("spread", "lat", 0, 0)
     settings = SessionSettings(connect=[router])
@@ -108,7 +108,7 @@ def test_a_slow_consumer_holds_the_publisher_back_without_losing_anything(router
     from marlguard.streams.transport.publish import RecordPublisher
     from marlguard.streams.transport.session import SessionSettings, session
     from marlguard.streams.transport.subscribe import RecordSubscriber
-    from marlguard.tools.commands.synth import publish_episodes
+    from marlguard.tools.lab.synthetic import publish_episodes
 
     settings = SessionSettings(connect=[router])
     with (session(settings) as s_sub, RecordSubscriber(s_sub, [keys.env_keyexpr()], "t", "t", max_pending=50) as sub,

@@ -13,7 +13,7 @@ from marlguard.streams.transport import alive, keys
 from marlguard.streams.transport.publish import RecordPublisher
 from marlguard.streams.transport.session import SessionSettings, session
 from marlguard.streams.transport.subscribe import RecordSubscriber
-from marlguard.tools.commands.synth import synthetic_episode
+from marlguard.tools.lab.synthetic import synthetic_episode
 from tests.conftest import stop
 from tests.hostile import crafted, garbled
 from tests.test_live import start_detector

@@ -41,6 +41,7 @@ from marlguard.tools.commands import (
     train_adversary,
 )
 
+SERVICES = ("router", "detect", "tap", "soak")  # their status lines carry timestamps
 SUBCOMMANDS = (router, train, recon, train_adversary, generate, calibrate, sweep, tap, fit, score, evaluate, detect,
                inspect, synth, demo, bench, bench_publish, soak, reproduce)
 
@@ -78,7 +79,9 @@ def _terminate(signum, frame):
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    logging.basicConfig(level=args.log_level, format=f"marlguard {args.command}: %(message)s", force=True)
+    stamp = "%(asctime)s " if args.command in SERVICES else ""  # long-running services: when it was said
+    logging.basicConfig(level=args.log_level, format=f"{stamp}marlguard {args.command}: %(message)s",
+                        datefmt="%Y-%m-%dT%H:%M:%S", force=True)
     signal.signal(signal.SIGTERM, _terminate)
     try:
         return int(args.func(args) or 0)

@@ -8,6 +8,7 @@ reported on the diagnostics key; a step after missing ones carries the gap in it
 
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import dataclass
 
@@ -25,6 +26,7 @@ from marlguard.streams.transport import alive, keys
 from marlguard.streams.transport.publish import RecordPublisher
 from marlguard.streams.transport.subscribe import RecordSubscriber
 
+logger = logging.getLogger(__name__)
 
 @dataclass
 class ServiceConfig:
@@ -42,8 +44,10 @@ class ServiceConfig:
 
 
 class DetectorService:
-    def __init__(self, session: zenoh.Session, models: ModelSet, cfg: ServiceConfig, recorder=None, out=print):
-        self.session, self.models, self.cfg, self.recorder, self.out = session, models, cfg, recorder, out
+    def __init__(self, session: zenoh.Session, models: ModelSet, cfg: ServiceConfig, recorder=None, out=None):
+        # ``out``: where status lines go (default: this module's logger, at INFO)
+        self.session, self.models, self.cfg, self.recorder = session, models, cfg, recorder
+        self.out = out or logger.info
         self.spec = env_spec(cfg.env)
         if models.env != cfg.env:
             raise ValueError(f"model set {models.id} is for {models.env}, not {cfg.env}")
@@ -87,8 +91,8 @@ class DetectorService:
     def _begin(self, rec: Begin) -> None:
         if rec.team_id != self.models.team_id and rec.team_id not in self.warned_teams:
             self.warned_teams.add(rec.team_id)
-            self.out(f"detect: warning: episodes of team {rec.team_id[:12]} but model set {self.models.id} was made "
-                     f"for team {self.models.team_id[:12]}; verdicts may be unreliable")
+            logger.warning("episodes of team %s but model set %s was made for team %s; verdicts may be unreliable",
+                           rec.team_id[:12], self.models.id, self.models.team_id[:12])
         self.tracker.begin(rec)
         if rec.run not in self._pubs:
             self._pubs[rec.run] = RecordPublisher(self.session, self.cfg.env, rec.run, rec.n_shards, kinds=("verdict",))

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import sys
+import logging
 
 
 def add_parser(sub) -> None:
@@ -49,8 +49,7 @@ def run(args) -> int:
     from marlguard.streams.transport.session import session
     from marlguard.tools.commands.zenoh_flags import client_settings
 
-    def say(line: str) -> None:
-        print(line, file=sys.stderr, flush=True)
+    say = logging.getLogger("marlguard.detect").info  # status lines, timestamped by cli's log format
 
     try:
         worker, n_workers = parse_worker(args.worker)
@@ -73,12 +72,12 @@ def run(args) -> int:
         recorder = Recorder(args.rerun_dir, per_minute=args.max_recordings, background=True)
     with session(client_settings(args)) as sess:
         service = DetectorService(sess, models, cfg, recorder, out=say)
-        say(f"detect: worker {worker}/{n_workers} of {args.env} with model set {models.id} "
+        say(f"worker {worker}/{n_workers} of {args.env} with model set {models.id} "
             f"({', '.join(models.models)}), ready")
         try:
             service.run(idle_exit_s=args.idle_exit)
         except KeyboardInterrupt:
-            say("detect: stopping")
+            say("stopping")
         finally:
             service.close()
             say(service.status_line())

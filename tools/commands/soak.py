@@ -22,8 +22,8 @@ from marlguard.streams.transport import keys
 from marlguard.streams.transport.publish import RecordPublisher
 from marlguard.streams.transport.session import SessionSettings, router_settings, session
 from marlguard.streams.transport.subscribe import RecordSubscriber
-from marlguard.tools.commands.synth import synthetic_episode
 from marlguard.tools.lab.procs import child
+from marlguard.tools.lab.synthetic import synthetic_episode
 
 
 def add_parser(sub) -> None:

@@ -10,6 +10,8 @@ import shlex
 import sys
 from dataclasses import fields
 
+from marlguard.streams.errors import UsageError
+
 # Per-environment defaults that differ from TrainConfig's (chosen by measurement; see the shipped manifests).
 ENV_DEFAULTS: dict[str, dict] = {
     "spread": {},
@@ -87,12 +89,15 @@ def build_config(args):
     for item in args.set:
         key, sep, val = item.partition("=")
         if not sep or key not in known:
-            raise SystemExit(f"marlguard train: --set {item!r}: unknown TrainConfig field (known: {', '.join(sorted(known))})")
+            raise UsageError(f"--set {item!r}: unknown TrainConfig field (known: {', '.join(sorted(known))})")
         try:
             kw[key] = _parse_value(val, getattr(base, key))
         except ValueError as e:
-            raise SystemExit(f"marlguard train: --set {item!r}: {e}") from None
-    return TrainConfig(**kw)
+            raise UsageError(f"--set {item!r}: {e}") from None
+    try:
+        return TrainConfig(**kw)
+    except ValueError as e:  # the config's own checks (an unknown env, a non-positive budget)
+        raise UsageError(str(e)) from None
 
 
 def run(args) -> int:

@@ -1,5 +1,5 @@
 """Black-box vs white-box randomly-timed attack damage, and the black-box models' speed (a report, not a
-subcommand): ``python -m marlguard.tools.lab.bench.blackbox --episodes 1000``.
+subcommand): ``python -m marlguard.tools.commands.bench_blackbox --episodes 1000``.
 
 Damage: reward drop % = (R_clean - R_attack) / |R_clean| x 100 on the same seeds (``sweeps`` range), with
 the white-box attack ranking overrides by the true policy and the black-box one by the shipped replica.
@@ -9,8 +9,6 @@ B worlds. Counterfactual ranking against the white-box truth: ``generator.blackb
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
 import time
 
@@ -67,25 +65,14 @@ def speed(env: str, batch: int = 256, k: int = 5, steps: int = 25) -> dict:
             "counterfactual_kl_ms": (t2 - t1) / steps * 1e3}
 
 
-def main(argv=None) -> None:
-    import torch
-
-    torch.set_num_threads(1)
-    p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("--episodes", type=int, default=1000)
-    p.add_argument("--rates", default="0.25,0.5,1.0")
-    args = p.parse_args(argv)
-    rates = [float(r) for r in args.rates.split(",")]
+def blackbox_report(episodes: int = 1000, rates: tuple[float, ...] = (0.25, 0.5, 1.0)) -> dict:
+    """Per env: the black-box models' speed, their counterfactual ranking against the white-box truth, and
+    (``episodes`` > 0) the damage of black- vs white-box randomly-timed attacks at ``rates``."""
     from marlguard.generator.blackbox import load_shipped_blackbox
     from marlguard.generator.blackbox.cf_check import counterfactual_check
     from marlguard.generator.maddpg.team import load_shipped
 
-    report = {env: {"speed": speed(env),
-                    "counterfactual": counterfactual_check(load_shipped(env), load_shipped_blackbox(env)),
-                    "damage": damage(env, rates, args.episodes) if args.episodes else None}
-              for env in ("spread", "deception")}
-    print(json.dumps(report, indent=1))
-
-
-if __name__ == "__main__":
-    main()
+    return {env: {"speed": speed(env),
+                  "counterfactual": counterfactual_check(load_shipped(env), load_shipped_blackbox(env)),
+                  "damage": damage(env, list(rates), episodes) if episodes else None}
+            for env in ("spread", "deception")}

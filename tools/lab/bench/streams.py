@@ -17,8 +17,8 @@ from marlguard.streams.transport import keys
 from marlguard.streams.transport.publish import RecordPublisher, stamp
 from marlguard.streams.transport.session import SessionSettings, session
 from marlguard.streams.transport.subscribe import RecordSubscriber
-from marlguard.tools.commands.synth import synthetic_episode
 from marlguard.tools.lab.procs import child
+from marlguard.tools.lab.synthetic import synthetic_episode
 
 
 def codec_costs(env: str, reps: int) -> tuple[float, float, int]:
