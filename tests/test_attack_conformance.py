@@ -31,7 +31,7 @@ def test_a_third_party_attack_registers_in_one_line_passes_the_suite_and_runs(mo
     from marlguard.generator.attacks import make_attack
     from marlguard.generator.attacks.checks import check_attack, shipped_team
     from marlguard.generator.rollout.loop import RolloutConfig, rollout
-    from marlguard.tools.commands.evaluate import plan
+    from marlguard.tools.lab.evaluation.protocol import plan
     from marlguard.tools.lab.sweep.plots import attack_colours
     from tests.examples.toy_attack import Mirror
 

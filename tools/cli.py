@@ -18,7 +18,6 @@ import sys
 # another busy process. Set before torch is first imported (every torch import in the command is lazy).
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-from marlguard.streams.errors import MarlguardError
 from marlguard.tools.commands import (
     bench,
     bench_publish,
@@ -40,6 +39,7 @@ from marlguard.tools.commands import (
     train,
     train_adversary,
 )
+from marlguard.tools.commands.script import reporting_errors
 
 SERVICES = ("router", "detect", "tap", "soak")  # their status lines carry timestamps
 SUBCOMMANDS = (router, train, recon, train_adversary, generate, calibrate, sweep, tap, fit, score, evaluate, detect,
@@ -83,18 +83,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=args.log_level, format=f"{stamp}marlguard {args.command}: %(message)s",
                         datefmt="%Y-%m-%dT%H:%M:%S", force=True)
     signal.signal(signal.SIGTERM, _terminate)
-    try:
-        return int(args.func(args) or 0)
-    except MarlguardError as err:  # the one place errors are printed: one line, the error's own exit code
-        print(f"marlguard {args.command}: error: {err}", file=sys.stderr)
-        return err.exit_code
-    except OSError as err:  # a file that cannot be read or written: say which, no traceback
-        where = f"{err.filename}: " if err.filename else ""
-        print(f"marlguard {args.command}: error: {where}{err.strerror or err}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"marlguard {args.command}: interrupted", file=sys.stderr)
-        return 130
+    return reporting_errors(f"marlguard {args.command}", lambda: args.func(args))
 
 
 if __name__ == "__main__":

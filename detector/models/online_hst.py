@@ -26,7 +26,7 @@ class OnlineHST(Detector):
     learns_online = True
     param_rules = {"trees": positive_int(), "height": positive_int(), "window_size": positive_int()}
     _xfail_checks = {"check_above_chance": "models the density of single feature rows: AUROC 0.51-0.52 on the "
-                                           "conformance data, a known weakness (issue 5)"}
+                                           "conformance data, a known weakness (detector/RESULTS.md)"}
 
     def __init__(self, env: str = "spread", window: int = 4, seed: int = 0, trees: int = 10, height: int = 8,
                  window_size: int = 250):

@@ -131,7 +131,7 @@ def random_policy(env: str, seed: int = 0) -> ActFn:
 
 
 def targets_met(env: str, m: dict[str, float]) -> dict[str, bool]:
-    """Which of issue 3's targets the metrics ``m`` meet."""
+    """Which of the team targets (the paper's clean figures; generator/RESULTS.md) the metrics ``m`` meet."""
     if env == "spread":
         return {"occupied>=1.611": m["occupied_landmarks"] >= 1.611, "stretch>=1.8": m["occupied_landmarks"] >= 1.8}
     return {"coop_dist<=0.163": m["coop_dist"] <= 0.163, "deceive_frac>=0.5": m["deceive_frac"] >= 0.5,

@@ -1,6 +1,6 @@
 """`marlguard evaluate`: a model set tested on every attack x setting x rate, beside the paper's Table 3.
 
-The protocol of the detectors issue (tools/lab/evaluation/protocol.py): the supervised models saw clean +
+The evaluation protocol (tools/lab/evaluation/protocol.py): the supervised models saw clean +
 randomly-timed white-box 50 % episodes only, so every other cell measures generalisation. Each cell gets
 its own test episodes from the detector_test seed range (disjoint from training and validation), plus one
 clean test set whose false-positive rate every cell reports; thresholds are the model set's (calibrated on

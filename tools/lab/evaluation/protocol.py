@@ -64,7 +64,7 @@ def plan(env: str, attacks: list[str] | None, settings: list[str], rates: list[f
 
     cells = []
     for name, cls in ATTACKS.items():
-        if name == "none" or (attacks and name not in attacks) or env not in cls.envs:
+        if cls.clean or (attacks and name not in attacks) or env not in cls.envs:
             continue
         cells += [(name, s, r) for s in settings if s in cls.settings for r in rates]
     return cells

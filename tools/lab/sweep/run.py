@@ -96,8 +96,9 @@ def check_config(cfg: SweepConfig) -> None:
     if cfg.team and len(cfg.envs()) != 1:
         raise UsageError("--team: give the one --env the team plays")
     for a in cfg.attacks or ():
-        if a not in ATTACKS or a == "none":
-            raise UsageError(f"--attacks: unknown attack {a!r}; known: {', '.join(n for n in ATTACKS if n != 'none')}")
+        if a not in ATTACKS or ATTACKS[a].clean:
+            known = ", ".join(n for n, cls in ATTACKS.items() if not cls.clean)
+            raise UsageError(f"--attacks: unknown attack {a!r}; known: {known}")
     for s in cfg.settings:
         if s not in ("white", "black"):
             raise UsageError(f"--settings: unknown setting {s!r}; known: white, black")
