@@ -1,4 +1,4 @@
-"""The shared definitions (ARCHITECTURE.md, "Packages": streams) that every report of both sides uses.
+"""The shared definitions (ARCHITECTURE.md, "Definitions") that every report of both sides uses.
 
 Positions are arrays of shape (..., n, 2); a leading "steps" axis is averaged over where a metric is a
 per-step average.

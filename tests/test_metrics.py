@@ -1,4 +1,4 @@
-"""The shared definitions of DESIGN.md section 2, checked on hand-computed cases."""
+"""The shared definitions (ARCHITECTURE.md, "Definitions"), checked on hand-computed cases."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Detection metrics (DESIGN.md section 4), computed per step and per episode.
+"""Detection metrics (ARCHITECTURE.md, "Definitions"), computed per step and per episode.
 
 Within attacked episodes a step is positive when the compromised agent's action was overridden at t;
 the non-overridden steps of those episodes are negatives (the paper's Table 3 counts them so). Clean

@@ -90,7 +90,7 @@ def sequential_report(ds: Dataset, w, scores, ms) -> list[dict]:
 
 
 def report(ds: Dataset, w, scores, flags, attributed=None) -> list[dict]:
-    """One row per model x cell: the metrics of DESIGN.md section 4."""
+    """One row per model x cell: the metrics of ARCHITECTURE.md, "Definitions"."""
     attack = np.asarray(ds.column("attack"), dtype=object)
     setting = np.asarray(ds.column("setting"), dtype=object)
     rate = ds.column("rate")

@@ -1,6 +1,6 @@
 """The adversarial policy of the compromised agent: a ranking of the five primitives, and its value.
 
-The override must keep the policy's own action format (DESIGN section 3), so the adversary does not emit
+The override must keep the policy's own action format (ARCHITECTURE.md, "Definitions"), so the adversary does not emit
 a free action: it ranks the primitives, and the override gives the executed vector's largest value to
 its first choice, the second largest to its second, ... (``override.by_order``). The ranking is a
 Plackett-Luce distribution over the 5! orders with scores s(x) (below):

@@ -7,7 +7,7 @@
         check()                                  # one named check (unittest.SkipTest where it cannot run here)
 
 Each (class, setting, env) is one ``Trial`` on that environment's shipped team (or a given one), whose runs
-its checks share, each made once when a check first needs it. The checks (DESIGN section 3):
+its checks share, each made once when a check first needs it. The checks (ARCHITECTURE.md, "Contracts" and "Definitions"):
 
 - flags                 the capability flags are consistent with what the attack does and refuses
 - others_untouched      only agent m's executed actions differ from what the policy does with the
