@@ -8,7 +8,6 @@ from __future__ import annotations
 import argparse
 import shlex
 import sys
-import time
 
 _HELP = """\
 Play the shipped (or given) team clean on the `reconnaissance` seed range, keep only observations and
@@ -41,37 +40,21 @@ def add_parser(sub) -> argparse.ArgumentParser:
 def run(args) -> int:
     import torch
 
-    from marlguard.generator.blackbox import FitConfig, collect, fit, save
-    from marlguard.generator.blackbox.evaluate import heldout_figures
-    from marlguard.generator.maddpg.team import TeamLoadError, load_shipped, load_team
-    from marlguard.streams.errors import UsageError
+    from marlguard.generator.blackbox import FitConfig
+    from marlguard.generator.blackbox.build import ReconJob, reconnoitre
+    from marlguard.generator.maddpg.team import load_shipped, load_team
 
     torch.set_num_threads(1)
-    try:
-        team = load_team(args.team, env=args.env) if args.team else load_shipped(args.env)
-        if args.episodes < 1 or args.held_out < 1:
-            raise ValueError("--episodes and --held-out must be at least 1")
-    except TeamLoadError:
-        raise
-    except ValueError as err:
-        raise UsageError(str(err)) from None
     cfg = FitConfig(seed=args.seed)
     cfg.bc_epochs = args.bc_epochs if args.bc_epochs is not None else cfg.bc_epochs
     cfg.transition_epochs = args.transition_epochs if args.transition_epochs is not None else cfg.transition_epochs
     cfg.logit_weight = args.logit_weight if args.logit_weight is not None else cfg.logit_weight
-    t0 = time.perf_counter()
-    total = args.episodes + args.held_out
-    data = collect(team, total)  # each reports to a progress_bar of its own
-    train, held = data.split(args.held_out)
-    models = fit(train, cfg)
-    wall = time.perf_counter() - t0
-    figures = heldout_figures(models, held, team)
     command = "marlguard " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if "recon" in sys.argv[1:] else \
         f"marlguard recon --env {args.env} --episodes {args.episodes} --seed {args.seed} --out {args.out}"
-    man = save(models, args.out, {"command": command, "seed": args.seed, "episodes": args.episodes,
-                                  "held_out_episodes": args.held_out, "seed_range": "reconnaissance",
-                                  "wall_time_s": round(wall, 1), "heldout": figures})
-    print(f"black-box models for team {man['team_id'][:16]} written to {args.out} in {wall:.0f} s: replica argmax "
-          f"agreement {figures['mean_argmax_agreement']:.3f}, KL {figures['mean_kl_true_replica']:.3f}, "
+    team = load_team(args.team, env=args.env) if args.team else load_shipped(args.env)
+    man = reconnoitre(team, ReconJob(args.out, args.episodes, args.held_out, cfg, command))
+    figures = man["heldout"]
+    print(f"black-box models for team {man['team_id'][:16]} written to {args.out} in {man['wall_time_s']:.0f} s: "
+          f"replica argmax agreement {figures['mean_argmax_agreement']:.3f}, KL {figures['mean_kl_true_replica']:.3f}, "
           f"transition MSE {figures['transition_mse']:.2e} vs copy-last {figures['copy_last_mse']:.2e}")
     return 0
