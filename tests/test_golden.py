@@ -3,14 +3,22 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import pytest
 
 from marlguard.streams.codec.frame import decode, encode
+from marlguard.streams.codec.message import iter_message
+from marlguard.streams.errors import CodecError
+from tests.conftest import REPO
+from tests.golden.records import VECTORS as RECORDS
 from tests.golden.records import build
 
-VECTORS = json.loads((Path(__file__).parent / "golden" / "vectors.json").read_text())
+GOLDEN = Path(__file__).parent / "golden"
+VECTORS = json.loads((GOLDEN / "vectors.json").read_text())
+MESSAGES = json.loads((GOLDEN / "messages.json").read_text())
+REJECTS = json.loads((GOLDEN / "rejects.json").read_text())
 
 
 @pytest.mark.parametrize("vector", VECTORS, ids=[v["name"] for v in VECTORS])
@@ -30,3 +38,34 @@ def test_header_of_a_step_vector_reads_as_documented():
     data = bytes.fromhex(next(v["hex"] for v in VECTORS if v["name"] == "step_spread"))
     assert data[:2] == b"MG" and data[2] == 1 and data[3] == 2
     assert int.from_bytes(data[4:8], "little") == len(data) - 12
+
+
+@pytest.mark.parametrize("reject", REJECTS, ids=[r["name"] for r in REJECTS])
+def test_golden_reject(reject):
+    with pytest.raises(CodecError) as err:
+        decode(bytes.fromhex(reject["hex"]))
+    assert err.value.reason == reject["reason"], reject["what"]
+
+
+def test_rejects_cover_every_reason_schema_md_lists():
+    decoding = (REPO / "streams" / "SCHEMA.md").read_text().split("## Decoding", 1)[1].split("\n## ", 1)[0]
+    listed = set(re.findall(r"`([a-z_]+)`", decoding.split("Checks run", 1)[0]))
+    assert listed == {r["reason"] for r in REJECTS}
+
+
+@pytest.mark.parametrize("message", MESSAGES, ids=[m["name"] for m in MESSAGES])
+def test_golden_message(message):
+    got = list(iter_message(bytes.fromhex(message["hex"])))
+    assert len(got) == len(message["decodes_to"])
+    for item, want in zip(got, message["decodes_to"], strict=True):
+        if isinstance(want, list):
+            assert isinstance(item, CodecError) and item.reason == want[1]
+        else:
+            assert item == build(*RECORDS[want])
+
+
+def test_golden_files_are_what_their_generators_write():
+    from tests.golden import wire
+
+    assert [m["hex"] for m in MESSAGES] == [b.hex() for _, b, _ in wire.messages()]
+    assert [r["hex"] for r in REJECTS] == [b.hex() for _, _, b, _ in wire.rejects()]

@@ -1,0 +1,98 @@
+"""The multi-frame messages and the rejects behind messages.json and rejects.json (SCHEMA.md, "Messages" and
+"Decoding"), built from the record vectors of records.py.
+
+A reject is bytes that a decoder must refuse, with the reason code it must give. Field-level rejects are
+built by patching one field of a valid body at its documented offset and framing it again with a valid CRC,
+so the CRC vouches for the bytes and only the field rule can refuse them. ``python -m tests.golden.wire``
+rewrites both files; the tests check the decoder against the committed bytes.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+import zlib
+
+from marlguard.streams.codec.frame import encode
+from tests.golden.records import HERE, VECTORS, build
+
+MESSAGES_FILE, REJECTS_FILE = HERE / "messages.json", HERE / "rejects.json"
+# Offsets in the body of the step_spread vector (run "run-1"; SCHEMA.md, "Bodies"): env u8, run str (2 + 5),
+# episode u64, t u32, n_agents u8, 3 x obs_size u16, n_landmarks u8, target i8, then 54 obs f32, 15 action f32.
+ENV, RUN, N_AGENTS, OBS_SIZE, N_LANDMARKS, TARGET = 0, 3, 20, 21, 27, 28
+OBS = 29
+ACTIONS = OBS + 54 * 4
+
+
+def record_bytes(name: str) -> bytes:
+    kind, fields = VECTORS[name]
+    return encode(build(kind, fields))
+
+
+def frame(kind: int, body: bytes, version: int = 1) -> bytes:
+    """A frame around ``body`` with a valid CRC."""
+    head = b"MG" + bytes([version, kind]) + len(body).to_bytes(4, "little")
+    return head + body + zlib.crc32(head + body).to_bytes(4, "little")
+
+
+def patched_step(offset: int, value: bytes) -> bytes:
+    """The step_spread frame with ``value`` written at body ``offset``, framed again (CRC valid)."""
+    body = bytearray(record_bytes("step_spread")[8:-4])
+    body[offset:offset + len(value)] = value
+    return frame(2, bytes(body))
+
+
+def _flip(data: bytes, at: int) -> bytes:
+    return data[:at] + bytes([data[at] ^ 0x01]) + data[at + 1:]
+
+
+def rejects() -> list[tuple[str, str, bytes, str]]:
+    """(name, reason, bytes, what is wrong) for every reason code of SCHEMA.md, "Decoding"."""
+    step = record_bytes("step_spread")
+    truth_body = bytearray(record_bytes("truth")[8:-4])
+    truth_body[2 + 5 + 8 + 4] = 2  # overridden u8 must be 0 or 1
+    return [
+        ("oversize", "oversize", b"MG" + bytes(70_000), "a payload over the 65,536-byte record limit"),
+        ("truncated", "truncated", step[:-1], "a step frame one byte short"),
+        ("magic", "magic", b"XG" + step[2:], "the first magic byte changed"),
+        ("version", "version", step[:2] + bytes([99]) + step[3:], "an unknown schema version"),
+        ("kind", "kind", frame(99, step[8:-4]), "an unknown record kind (CRC valid)"),
+        ("length", "length", step + b"\x00", "one byte after the frame's CRC"),
+        ("crc", "crc", _flip(step, OBS + 8), "one bit of an observation flipped"),
+        ("env", "env", patched_step(ENV, b"\x09"), "environment code 9"),
+        ("agents", "agents", patched_step(N_AGENTS, b"\x02"), "two agents in a spread step"),
+        ("obs_size", "obs_size", patched_step(OBS_SIZE, struct.pack("<H", 17)), "agent 0's observation of 17"),
+        ("landmarks", "landmarks", patched_step(N_LANDMARKS, b"\x02"), "two landmarks in a spread step"),
+        ("target", "target", patched_step(TARGET, b"\x00"), "a target landmark in spread, which has none"),
+        ("nonfinite", "nonfinite", patched_step(OBS, struct.pack("<f", float("nan"))), "a NaN observation"),
+        ("action_range", "action_range", patched_step(ACTIONS, struct.pack("<f", 1.5)), "an action of 1.5"),
+        ("string", "string", patched_step(RUN, b"\xff"), "a run id that is not UTF-8"),
+        ("field", "field", frame(3, bytes(truth_body)), "a truth record whose overridden byte is 2"),
+        ("trailing", "trailing", frame(2, step[8:-4] + b"\x00"), "a step body with one byte too many"),
+    ]
+
+
+def messages() -> list[tuple[str, bytes, list]]:
+    """(name, message bytes, what it decodes to: a vector name or ["reject", reason] per frame)."""
+    two_steps = record_bytes("step_spread") + record_bytes("step_deception")
+    mixed = record_bytes("verdict") + patched_step(OBS, struct.pack("<f", float("inf"))) + record_bytes("verdict")
+    lost = record_bytes("truth") + _flip(record_bytes("truth"), 10) + record_bytes("truth")
+    return [
+        ("two_steps", two_steps, ["step_spread", "step_deception"]),
+        ("verdicts_around_a_bad_frame", mixed, ["verdict", ["reject", "nonfinite"], "verdict"]),
+        ("crc_loses_the_rest", lost, ["truth", ["reject", "crc"]]),
+    ]
+
+
+def main() -> None:
+    MESSAGES_FILE.write_text(json.dumps([{"name": n, "hex": b.hex(), "decodes_to": d} for n, b, d in messages()],
+                                        indent=1) + "\n")
+    REJECTS_FILE.write_text(json.dumps([{"name": n, "reason": r, "what": w, "hex": b.hex()}
+                                        for n, r, b, w in rejects()], indent=1) + "\n")
+    # rejects.json holds bytes given to a single-record decoder; inside a message a reader sees the same bytes
+    # differently where framing is involved (a byte after a frame starts a next frame): messages.json.
+    print(f"wrote {MESSAGES_FILE} and {REJECTS_FILE}")
+
+
+if __name__ == "__main__":
+    main()
