@@ -223,3 +223,14 @@ def test_a_write_left_unfinished_in_a_model_set_is_not_part_of_it(tmp_path):
     resaved = json.loads((again / "manifest.json").read_text())
     assert set(resaved["files"]) == set(manifest["files"]) and {"versions", "created_at"} <= set(resaved)
     assert load_model_set(again).id == resaved["id"]
+
+
+def test_score_defaults_to_the_shipped_set_of_the_datasets_env(dataset, tmp_path):
+    outs = [tmp_path / "default.parquet", tmp_path / "named.parquet"]
+    for out, extra in zip(outs, ([], ["--models", str(shipped_model_set_dir("spread"))]), strict=True):
+        res = subprocess.run(marlguard("score", str(dataset), "--out", str(out), *extra), capture_output=True,
+                             text=True, timeout=120)
+        assert res.returncode == 0, res.stderr
+    import pyarrow.parquet as pq
+
+    assert pq.read_table(outs[0]).equals(pq.read_table(outs[1]))

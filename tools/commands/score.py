@@ -16,7 +16,8 @@ def add_parser(sub) -> None:
                        "rates, episode detection and delay per model.")
     p.add_argument("dataset", metavar="DATASET", nargs="+",
                    help="Parquet dataset(s); several (e.g. clean and attacked test sets) are scored as one")
-    p.add_argument("--models", required=True, metavar="DIR", help="model set folder (from `marlguard fit`)")
+    p.add_argument("--models", metavar="DIR", default=None,
+                   help="model set folder (from `marlguard fit`; default: the shipped set of the dataset's env)")
     p.add_argument("--only", default=None, help="comma-separated subset of the set's models")
     p.add_argument("--out", metavar="FILE.parquet", help="write per-step scores and flags here")
     p.add_argument("--json", metavar="FILE", help="write the metrics rows as JSON here")
@@ -28,6 +29,7 @@ def run(args) -> int:
     import torch
 
     from marlguard.detector.modelsets.model_set import load_model_set
+    from marlguard.detector.modelsets.shipped import shipped_model_set_dir
     from marlguard.detector.offline.scoring import score_dataset, truth_report, write_scores
     from marlguard.streams.datasets.dataset import concat_datasets, read_dataset
     from marlguard.streams.errors import MarlguardError, UsageError
@@ -35,7 +37,8 @@ def run(args) -> int:
     torch.set_num_threads(1)
     ds = concat_datasets([read_dataset(p) for p in args.dataset])
     try:
-        ms = load_model_set(args.models, args.only.split(",") if args.only else None)
+        folder = args.models or shipped_model_set_dir(ds.meta["env"])
+        ms = load_model_set(folder, args.only.split(",") if args.only else None)
     except MarlguardError:
         raise
     except ValueError as err:
