@@ -22,7 +22,8 @@ def test_sdist_ships_the_golden_vectors_and_the_tests(tmp_path):
     shutil.copytree(REPO, src, ignore=shutil.ignore_patterns(".venv", ".git", "build", "*.egg-info", "__pycache__", "out"))
     subprocess.run([sys.executable, "-m", "build", "--sdist", "--no-isolation", "--outdir", str(tmp_path), str(src)],
                    check=True, timeout=300, capture_output=True)
-    names = {n.split("/", 1)[1] for n in tarfile.open(next(tmp_path.glob("marlguard-*.tar.gz"))).getnames() if "/" in n}
+    with tarfile.open(next(tmp_path.glob("marlguard-*.tar.gz"))) as sdist:
+        names = {n.split("/", 1)[1] for n in sdist.getnames() if "/" in n}
     for needed in ("tests/golden/vectors.json", "tests/golden/messages.json", "tests/golden/rejects.json",
                    "tests/golden/records.py", "tests/golden/wire.py", "tests/test_golden.py", "tests/conftest.py",
                    "tests/hostile.py", "streams/SCHEMA.md", "LICENSE", "ARCHITECTURE.md"):
