@@ -25,6 +25,7 @@ from marlguard.tools.commands import (
     demo,
     detect,
     evaluate,
+    export_policy,
     fit,
     generate,
     inspect,
@@ -42,8 +43,8 @@ from marlguard.tools.commands import (
 from marlguard.tools.commands.script import reporting_errors
 
 SERVICES = ("router", "detect", "tap", "soak")  # their status lines carry timestamps
-SUBCOMMANDS = (router, train, recon, train_adversary, generate, calibrate, sweep, tap, fit, score, evaluate, detect,
-               inspect, synth, demo, bench, bench_publish, soak, reproduce)
+SUBCOMMANDS = (router, train, recon, train_adversary, export_policy, generate, calibrate, sweep, tap, fit, score,
+               evaluate, detect, inspect, synth, demo, bench, bench_publish, soak, reproduce)
 
 
 def build_parser() -> argparse.ArgumentParser:
