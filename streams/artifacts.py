@@ -181,3 +181,8 @@ def provenance(command: str | None = None, wall_time_s: float | None = None) -> 
 def with_provenance(manifest: dict) -> dict:
     """``manifest`` with ``versions`` and ``created_at`` added where it has none (its own keys win)."""
     return {**manifest, **{k: v for k, v in provenance().items() if k not in manifest}}
+
+
+POLICY_FILE_FORMAT = "marlguard-policy/1"
+"""The format of an exported team policy (ONNX graph of log pi + JSON sidecar): written by the generator's
+``marlguard export-policy``, read by the detector's ``policy_file``; here because neither imports the other."""
