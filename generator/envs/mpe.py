@@ -51,8 +51,17 @@ def mpe2_initial_state(env: str, seed: int) -> WorldState:
     """
     from gymnasium.utils import seeding
 
-    spec = env_spec(env)
     rng, _ = seeding.np_random(seed)
+    return mpe2_reset_world(env, rng)
+
+
+def mpe2_reset_world(env: str, rng: np.random.Generator) -> WorldState:
+    """The state mpe2's ``reset_world`` draws from ``rng``, advancing ``rng`` exactly as it does.
+
+    mpe2 seeds its generator only when ``reset`` is given a seed and otherwise keeps drawing from it, so a
+    caller that holds ``rng`` across resets (``pettingzoo_env``) follows mpe2's unseeded resets too.
+    """
+    spec = env_spec(env)
     target = int(rng.integers(spec.n_landmarks)) if spec.has_target else NO_TARGET
     pos = np.array([rng.uniform(-1, +1, 2) for _ in range(spec.n_agents)])
     lm = np.array([rng.uniform(-1, +1, 2) for _ in range(spec.n_landmarks)])
