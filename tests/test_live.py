@@ -81,6 +81,9 @@ def test_streaming_verdicts_equal_offline_scores_and_recordings_read_back(router
                    "/actions/agent_0", "/episode", "/map/trails/agent_0"):
         assert entity in summary.entities
     assert summary.first_flag is not None and "compromised (truth) agent: 0" in summary.summary
+    props = summary.properties  # the structured twin of the summary document
+    assert props.compromised == 0 and props.flagged_steps[0] == summary.first_flag and props.steps == summary.steps
+    assert len({read_recording(f).recording_id for f in files}) == len(files)  # never merged in the viewer
     res = subprocess.run(marlguard("inspect", str(rrd)), capture_output=True, text=True, timeout=120)
     assert res.returncode == 0 and res.stdout.count(".rrd:") == len(files)
 

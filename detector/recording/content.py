@@ -68,19 +68,25 @@ def save_episode(tmp: Path, ep, end, models: RecordingInfo, compromised: int) ->
     rec.set_log_time_enabled(False)
     rec.set_log_tick_enabled(False)
     rec.save(str(tmp), default_blueprint=default_blueprint())
-    t = np.array([s.t for s in ep.steps])
-    idx = [rr.TimeColumn("step", sequence=t)]
-    _log_map(rec, ep, spec, blamed, idx)
-    _log_scores(rec, ep, models, idx)
-    _log_actions(rec, ep, spec, idx)
-    _log_flags(rec, ep, models, t)
-    props = properties(ep, end, models, blamed, compromised)
+    try:  # a failure halfway still closes the file, which the caller then discards
+        t = np.array([s.t for s in ep.steps])
+        idx = [rr.TimeColumn("step", sequence=t)]
+        _log_map(rec, ep, spec, blamed, idx)
+        _log_scores(rec, ep, models, idx)
+        _log_actions(rec, ep, spec, idx)
+        _log_flags(rec, ep, models, t)
+        _log_summary(rec, ep, end, models, blamed, compromised)
+        rec.flush()
+    finally:
+        rec.disconnect()
+
+
+def _log_summary(rec, ep, end, models: RecordingInfo, blamed: int, compromised: int) -> None:
+    """The recording's name and properties (for programs) and the markdown document (for humans)."""
     rec.send_recording_name(f"episode {end.run}/{end.episode}")
-    rec.send_property(PROPERTY, rr.AnyValues(**props.as_values()))
+    rec.send_property(PROPERTY, rr.AnyValues(**properties(ep, end, models, blamed, compromised).as_values()))
     rec.log("episode", rr.TextDocument(summary_markdown(ep, end, models, blamed), media_type="text/markdown"),
             static=True)
-    rec.flush()
-    rec.disconnect()
 
 
 def _log_map(rec, ep, spec, blamed: int, idx) -> None:

@@ -1,4 +1,4 @@
-"""`marlguard inspect`: what a recording of a flagged episode holds, read back with rerun's reader."""
+"""`marlguard inspect`: what a recording of a flagged episode holds, read back with rerun's reader and query API."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ from pathlib import Path
 def add_parser(sub) -> None:
     p = sub.add_parser("inspect", help="summarise Rerun recordings of flagged episodes (--view opens the viewer)",
                        description="Reads each recording (a .rrd file, or every .rrd in a folder) back with rerun's "
-                       "own reader and prints the episode, why and when it was flagged, and each model's highest "
-                       "score against its threshold. --view opens the Rerun viewer on them.")
+                       "own reader and query API and prints the episode, why and when it was flagged, and each "
+                       "model's highest score against its threshold. --view opens the Rerun viewer on them.")
     p.add_argument("path", metavar="FILE.rrd|DIR")
     p.add_argument("--view", action="store_true", help="open the Rerun viewer (needs a display)")
     p.set_defaults(func=run)
