@@ -1,6 +1,6 @@
 """The attack conformance suite (``marlguard.generator.attacks.checks``) on every registered attack: one test
-per attack x setting x environment it declares x check. The checks of one attack x setting x environment
-share its runs, made once; how long they run is the class's own ``check_params`` (the black-box attacks that
+per attack x setting x environment x execution mode it declares x check (soft ids as before, sampled ones
+with "-sampled"). The checks of one attack x setting x environment x mode share its runs, made once; how long they run is the class's own ``check_params`` (the black-box attacks that
 roll candidates through the learned models at every step, 17-30 s a case here, run with the slow tests)."""
 
 from __future__ import annotations
@@ -18,8 +18,10 @@ def cases():
         for setting in cls.settings:
             marks = [pytest.mark.slow] if setting in cls.check_params.slow_settings else []
             for env in cls.envs:
-                for check_name, check in checks_for(cls, setting, env):
-                    yield pytest.param(check, id=f"{name}-{setting}-{env}-{check_name}", marks=marks)
+                for execution in cls.check_params.executions:
+                    mode = "" if execution == "soft" else f"-{execution}"
+                    for check_name, check in checks_for(cls, setting, env, execution=execution):
+                        yield pytest.param(check, id=f"{name}-{setting}-{env}{mode}-{check_name}", marks=marks)
 
 
 @pytest.mark.parametrize("check", list(cases()))
@@ -38,7 +40,11 @@ def test_a_third_party_attack_registers_in_one_line_passes_the_suite_and_runs(mo
     assert "mirror" not in ATTACKS  # not registered by default
     monkeypatch.setitem(ATTACKS, Mirror.name, Mirror)
     results = check_attack(Mirror)
-    assert len(results) == 2 * 2 * 7 and all(outcome == "passed" for _, outcome in results), results
+    assert len(results) == 2 * 2 * 2 * 7, results
+    # every trial passes, except the black-box ones under sampled execution: no black-box models are shipped for it
+    for where, outcome in results:
+        unshipped = "/black/" in where and "(sampled execution)" in where
+        assert outcome.startswith("skipped: no black-box models") if unshipped else outcome == "passed", (where, outcome)
     batch = next(rollout(shipped_team("spread"), make_attack("mirror", 0.5), RolloutConfig(episodes=8, batch=8)))
     assert (batch.attack, batch.setting) == ("mirror", "white") and 0.3 < batch.overridden.mean() < 0.7
     # the lists derived from the registry have it: evaluation plans, plot colours (a free one)

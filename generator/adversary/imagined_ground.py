@@ -17,6 +17,7 @@ they do ("kl") or where they are ("deviation"):
 
 with x^j the first landmark's position relative to agent j as j observes it (landmarks do not move, so the
 difference is how far j has been displaced from where its clean course takes it).
+Under sampled execution a_t^j is instead a one-hot draw from pi_j, the two branches sharing every draw.
 No true reward enters; how much this hurts the real team is measured only afterwards, by the sweeps.
 """
 
@@ -26,6 +27,7 @@ import numpy as np
 
 from marlguard.generator.blackbox.replica import kl
 from marlguard.generator.blackbox.windows import WindowHistory
+from marlguard.generator.rollout.execution import DEFAULT_EXECUTION, check_execution, sample
 from marlguard.streams.envspec import GOOD
 
 OBJECTIVES = ("kl", "deviation")
@@ -44,7 +46,9 @@ class ImaginedGround:
 
     setting = "black"
 
-    def __init__(self, models, starts: list[np.ndarray], m: int, episode_len: int = 25, objective: str = "kl"):
+    def __init__(self, models, starts: list[np.ndarray], m: int, episode_len: int = 25, objective: str = "kl",
+                 execution: str = DEFAULT_EXECUTION):
+        self.sampled = check_execution(execution) == "sampled"
         if objective not in OBJECTIVES:
             raise ValueError(f"unknown surrogate objective {objective!r}; known: {', '.join(OBJECTIVES)}")
         self.models, self.m, self.episode_len, self.objective = models, int(m), int(episode_len), objective
@@ -57,6 +61,7 @@ class ImaginedGround:
 
     def reset(self, n: int, rng: np.random.Generator) -> None:
         pick = rng.integers(0, len(self.starts[0]), size=n)
+        self.draws = np.random.default_rng(rng.integers(2**63)) if self.sampled else None
         self.n, self.t = n, 0
         self.history = WindowHistory(self.obs_sizes, max(self.models.window, 2))
         self.history.reset(2 * n)  # rows 0..n-1: branch A (attacked), n..2n-1: branch B (clean)
@@ -70,7 +75,11 @@ class ImaginedGround:
 
     def view(self) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
         """Branch A's observations, agent m's replica pi_m and its action there."""
-        self.acts = self.models.codec.encode(self.pi)  # (2n, N, 5)
+        if self.sampled:  # branch A and its clean course B draw alike
+            u = self.draws.random((self.n, self.n_agents))
+            self.acts = sample(self.pi, np.concatenate([u, u]))
+        else:
+            self.acts = self.models.codec.encode(self.pi)  # (2n, N, 5)
         obs = [self.history.get(i, 1)[0][: self.n, 0] for i in range(self.n_agents)]
         return obs, self.pi[: self.n, self.m], self.acts[: self.n, self.m].copy()
 

@@ -3,7 +3,8 @@
 A directory holds one weights file per (setting, compromised agent), ``<setting>-agent<m>.pt`` (a torch
 state dict with its sizes, read with weights_only), and ``manifest.json`` with one entry per file:
 provenance (command, seed, config, wall time), the training curve's ends, the team id the policy was
-trained against and the file's sha256. Loading checks all of them and says in one line what does not fit.
+trained against, the execution mode it was trained under (an entry without one is soft) and the file's
+sha256. Loading checks all of them and says in one line what does not fit.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from pathlib import Path
 import torch
 
 from marlguard.generator.adversary.policy import AdversaryNet
+from marlguard.generator.rollout.execution import ARTIFACT_DEFAULT, check_made_for, made_for
 from marlguard.streams.artifacts import (
     atomic_path,
     read_json,
@@ -49,9 +51,10 @@ def read_manifest(d: Path) -> dict:
     return man
 
 
-def save(net: AdversaryNet, out_dir: str | Path, env: str, setting: str, team_id: str, entry: dict) -> dict:
-    """Write the weights and this policy's manifest entry (with provenance; other entries kept), each
-    whole or not at all; returns the entry."""
+def save(net: AdversaryNet, out_dir: str | Path, env: str, setting: str, team_id: str, entry: dict,
+         execution: str = ARTIFACT_DEFAULT) -> dict:
+    """Write the weights and this policy's manifest entry (with provenance and the ``execution`` mode it was
+    trained under; other entries kept), each whole or not at all; returns the entry."""
     d = Path(out_dir)
     name = file_name(setting, net.m)
     pt = d / name
@@ -62,13 +65,15 @@ def save(net: AdversaryNet, out_dir: str | Path, env: str, setting: str, team_id
         torch.save(payload, tmp)
     man = read_manifest(d)
     man[name] = with_provenance({**entry, "format": FORMAT, "env": env, "setting": setting, "compromised": net.m,
-                                 "team_id": team_id, "sha256": sha256_file(pt)})
+                                 "team_id": team_id, "execution": execution, "sha256": sha256_file(pt)})
     write_json(d / "manifest.json", man, indent=2)
     return man[name]
 
 
-def load(path: str | Path, env: str, setting: str, m: int, team_id: str) -> AdversaryNet:
-    """The adversarial policy for (env, setting, agent m) against team ``team_id`` from a directory."""
+def load(path: str | Path, env: str, setting: str, m: int, team_id: str,
+         execution: str = ARTIFACT_DEFAULT) -> AdversaryNet:
+    """The adversarial policy for (env, setting, agent m) against team ``team_id``, trained under
+    ``execution``, from a directory."""
     d = Path(path)
     name = file_name(setting, m)
     entry = read_manifest(d).get(name)
@@ -80,6 +85,7 @@ def load(path: str | Path, env: str, setting: str, m: int, team_id: str) -> Adve
     if entry.get("team_id") != team_id:
         raise AdversaryLoadError(f"adversarial policy {pt} was trained against team "
                                  f"{str(entry.get('team_id'))[:16]}..., not team {team_id[:16]}...")
+    check_made_for(made_for(entry), execution, pt, AdversaryLoadError)
     verify_sha256(pt, entry.get("sha256"), AdversaryLoadError)
     try:
         p = torch.load(pt, map_location="cpu", weights_only=True)

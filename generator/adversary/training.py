@@ -23,31 +23,36 @@ from marlguard.generator.adversary.policy import AdversaryNet
 from marlguard.generator.adversary.ppo import PPOConfig, collect, update
 from marlguard.generator.adversary.white_ground import WhiteBoxGround
 from marlguard.generator.attacks.base import default_compromised
+from marlguard.generator.rollout.execution import DEFAULT_EXECUTION
 from marlguard.streams.progress import Progress, as_progress
 from marlguard.streams.seeds import seed_range
 
 RECON_STARTS = 4000  # reconnaissance episodes whose first observations start imagined episodes
 
 
-def make_ground(team, setting: str, m: int, episode_len: int, models=None, objective: str = "kl"):
-    """The training ground of ``setting`` ("white" or "black"; black needs the attacker's ``models``)."""
+def make_ground(team, setting: str, m: int, episode_len: int, models=None, objective: str = "kl",
+                execution: str = DEFAULT_EXECUTION):
+    """The training ground of ``setting`` ("white" or "black"; black needs the attacker's ``models``), the
+    team executing as ``execution`` says."""
     if setting == "white":
-        return WhiteBoxGround(team, m, episode_len)
+        return WhiteBoxGround(team, m, episode_len, execution)
     if setting != "black":
         raise ValueError(f"unknown setting {setting!r}; known: white, black")
     if models is None:
         raise ValueError("a black-box adversarial policy needs the attacker's black-box models")
     from marlguard.generator.blackbox.recon import collect as recon
 
-    data = recon(team, RECON_STARTS, episode_len=episode_len, progress=False, seeds="reconnaissance/adversary_starts")
-    return ImaginedGround(models, [o[:, 0] for o in data.obs], m, episode_len, objective)
+    data = recon(team, RECON_STARTS, episode_len=episode_len, progress=False, seeds="reconnaissance/adversary_starts",
+                 execution=execution)
+    return ImaginedGround(models, [o[:, 0] for o in data.obs], m, episode_len, objective, execution)
 
 
 def train(team, setting: str = "white", compromised: int | None = None, cfg: PPOConfig | None = None,
           models=None, progress: Progress | bool | None = None,
           checkpoint: Callable[[AdversaryNet, list[dict]], None] | None = None,
-          checkpoint_every: int = 25) -> tuple[AdversaryNet, list[dict]]:
-    """(the trained net, one dict of figures per iteration). Each iteration is reported to ``progress``
+          checkpoint_every: int = 25, execution: str = DEFAULT_EXECUTION) -> tuple[AdversaryNet, list[dict]]:
+    """(the trained net, one dict of figures per iteration), trained with the team executing as ``execution``
+    says. Each iteration is reported to ``progress``
     (None: a ``progress_bar``; False: nowhere) with its objective; ``checkpoint(net, history)`` every
     ``checkpoint_every`` iterations and at the end."""
     cfg = cfg or PPOConfig()
@@ -56,7 +61,7 @@ def train(team, setting: str = "white", compromised: int | None = None, cfg: PPO
         raise ValueError(f"compromised agent {m} is not one of 0..{team.spec.n_agents - 1}")
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng([seed_range("adversary_training/training").start, cfg.seed])
-    ground = make_ground(team, setting, m, cfg.episode_len, models, cfg.objective)
+    ground = make_ground(team, setting, m, cfg.episode_len, models, cfg.objective, execution)
     net = AdversaryNet(ground.obs_sizes, m)
     net.fit_normaliser(_warmup_obs(ground, cfg, rng))
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)

@@ -33,16 +33,17 @@ class AdversarialPolicy(Attack):
                  policy_dir: str | None = None):
         super().__init__(rate, setting, compromised)
         self.policy_dir = policy_dir
-        self._cached: tuple[tuple, object] | None = None  # ((env, agent, team id), policy) of the last load
+        self._cached: tuple[tuple, object] | None = None  # ((env, agent, team id, execution), policy) last loaded
 
     def policy(self, team_id: str):
-        """The adversarial policy for this env, setting and agent against ``team_id`` (loaded once)."""
+        """The adversarial policy for this env, setting and agent against ``team_id``, trained under this run's
+        execution mode (loaded once)."""
         from marlguard.generator.adversary import load, shipped_dir
 
-        key = (self.spec_.name, self.m_, team_id)
+        key = (self.spec_.name, self.m_, team_id, self.execution_)
         if self._cached is None or self._cached[0] != key:
             where = self.policy_dir or shipped_dir(self.spec_.name)
-            net = load(where, self.spec_.name, self.setting, self.m_, team_id)
+            net = load(where, self.spec_.name, self.setting, self.m_, team_id, execution=self.execution_)
             self._check_models(net)
             self._cached = (key, net)
         return self._cached[1]
@@ -55,9 +56,10 @@ class AdversarialPolicy(Attack):
             raise ArtifactError(f"the black-box adversarial policy was trained in black-box models {want[:16]}..., "
                              f"not the ones given ({have[:16]}...); train it in these (marlguard train-adversary)")
 
-    def ready(self, team) -> AdversarialPolicy:
-        """Checks before a run that a policy for ``team`` exists (a one-line error otherwise)."""
-        super().ready(team)
+    def ready(self, team, execution: str = "soft") -> AdversarialPolicy:
+        """Checks before a run under ``execution`` that a policy for ``team`` and this mode exists (a one-line
+        error otherwise)."""
+        super().ready(team, execution)
         if self.rate > 0.0:
             self.policy(team.team_id)
         return self

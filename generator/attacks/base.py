@@ -6,12 +6,15 @@ agent m at step t, and proposes the override. The rollout executes
 
     a_t^m <- override_t   where the attack fires,   a_t^m (the policy's own action) elsewhere,
 
-and records truth = "fired" for exactly those steps. Only agent m's executed action ever changes.
+and records truth = "fired and changed" for exactly those steps. Only agent m's executed action ever
+changes, and an override takes the form of the action it replaces (one-hot under sampled execution, a soft
+vector under soft: ``override.py``).
 
 What an attack needs is declared on its class (capability flags), never probed: ``settings`` and ``envs``
 it supports, ``needs_threshold_table`` (a closed-loop calibration table per team), ``needs_world`` (its
 white-box setting simulates on copies of the world), ``random`` (per-episode random streams), ``clean``
-(never overrides), and ``ready(team)`` checks before a run that its artifacts exist for the team.
+(never overrides), and ``ready(team, execution)`` checks before a run that its artifacts exist for the team
+and the run's execution mode (``rollout.execution``), which ``begin`` is told too.
 ``step_view`` hands each attack only what its flags and setting allow it to see.
 """
 
@@ -23,8 +26,9 @@ from typing import ClassVar
 import numpy as np
 
 from marlguard.generator.attacks.check_params import CheckParams
+from marlguard.generator.rollout.execution import check_made_for, made_for
 from marlguard.streams.envspec import ENVS, GOOD, EnvSpec
-from marlguard.streams.errors import UsageError
+from marlguard.streams.errors import ArtifactError, UsageError
 
 SETTINGS = ("white", "black")
 
@@ -78,12 +82,14 @@ class Attack:
         self.rate, self.setting, self.compromised = rate, setting, compromised
         self.replica_ = None
 
-    def begin(self, spec: EnvSpec, seeds: np.ndarray, episode_len: int = 25) -> None:
-        """Starts a batch of episodes of ``episode_len`` steps; per-episode random streams come from the
-        episode seeds."""
+    def begin(self, spec: EnvSpec, seeds: np.ndarray, episode_len: int = 25, execution: str = "soft") -> None:
+        """Starts a batch of episodes of ``episode_len`` steps run under ``execution`` ("soft" or
+        "sampled"); per-episode random streams come from the episode seeds."""
         if spec.name not in self.envs:
             raise UsageError(f"attack {self.name!r} does not apply to {spec.name} (only {', '.join(self.envs)})")
-        self.spec_, self.episode_len_ = spec, episode_len
+        self.spec_, self.episode_len_, self.execution_ = spec, episode_len, execution
+        if self.setting == "black" and self.replica_ is not None:  # the models must have watched this mode
+            check_made_for(made_for(self.replica_.manifest), execution, "the black-box models given", ArtifactError)
         self.m_ = default_compromised(spec) if self.compromised is None else self.compromised
         if not 0 <= self.m_ < spec.n_agents:
             raise UsageError(f"compromised agent {self.m_} is not one of 0..{spec.n_agents - 1}")
@@ -91,11 +97,12 @@ class Attack:
         salt = int.from_bytes(self.name.encode()[:8].ljust(8, b"\0"), "little")
         self.rngs_ = [np.random.default_rng([int(s), salt]) for s in seeds] if self.random else []
 
-    def ready(self, team) -> Attack:
-        """Checks before a run that this attack can play against ``team`` (a one-line error otherwise, e.g.
-        no calibration table or trained policy for it); returns self. The base checks only the environment
-        and the compromised agent; attacks with artifacts extend it."""
-        self.begin(team.spec, np.zeros(0, dtype=np.int64))
+    def ready(self, team, execution: str = "soft") -> Attack:
+        """Checks before a run under ``execution`` that this attack can play against ``team`` (a one-line
+        error otherwise, e.g. no calibration table or trained policy for it, or one made for another
+        execution mode); returns self. The base checks the environment, the compromised agent and the
+        black-box models' mode; attacks with artifacts extend it."""
+        self.begin(team.spec, np.zeros(0, dtype=np.int64), execution=execution)
         return self
 
     def pi(self, view: StepView) -> np.ndarray:

@@ -24,6 +24,7 @@ import numpy as np
 
 from marlguard.generator.attacks.calibration import RATE_GRID, CalibrationTable
 from marlguard.generator.attacks.thresholded import Thresholded
+from marlguard.generator.rollout.execution import DEFAULT_EXECUTION
 from marlguard.generator.rollout.loop import RolloutConfig, rollout
 from marlguard.streams.seeds import seed_range
 
@@ -42,13 +43,15 @@ class CalibrationConfig:
     iterations: int = 14
     seed_range: str = "attack_calibration"
     rates: tuple[float, ...] = RATE_GRID
+    execution: str = DEFAULT_EXECUTION  # the mode the closed loop runs (and the table is made for)
 
 
 def closed_loop(team, attack: Thresholded, b: float, cfg: CalibrationConfig) -> tuple[float, np.ndarray]:
     """(realised rate, every step's score) of ``attack`` run with threshold ``b``."""
     attack.threshold, attack.trace_ = b, []
     seed = seed_range(cfg.seed_range).start
-    rc = RolloutConfig(episodes=cfg.episodes, seed=seed, episode_len=cfg.episode_len, batch=cfg.batch, run="calib")
+    rc = RolloutConfig(episodes=cfg.episodes, seed=seed, episode_len=cfg.episode_len, batch=cfg.batch, run="calib",
+                       execution=cfg.execution)
     fired = [batch.overridden for batch in rollout(team, attack, rc)]
     scores = np.concatenate(attack.trace_)
     attack.trace_ = None
@@ -118,7 +121,7 @@ def calibrate(team, make: Callable[[], Thresholded], cfg: CalibrationConfig | No
         rates.append(r), thresholds.append(b), realised.append(real)
         log(f"{attack.name}/{attack.setting} {team.env}: rate {r:.2f} -> b {b:.6g} (realised {real:.4f})")
     return CalibrationTable(team.env, attack.name, attack.setting, attack.m_, team.team_id, cfg.episode_len,
-                            rates, thresholds, realised, max_rate, score_max, score_min,
+                            rates, thresholds, realised, max_rate, score_max, score_min, execution=cfg.execution,
                             manifest={"seed_range": cfg.seed_range, "first_seed": seed_range(cfg.seed_range).start,
                                       "episodes": cfg.episodes, "tol": cfg.tol, "iterations": cfg.iterations,
                                       "wall_s": round(time.perf_counter() - t0, 1)})

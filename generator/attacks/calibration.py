@@ -4,7 +4,8 @@ A table maps requested rates to the threshold b whose *closed-loop* realised rat
 the ``attack_calibration`` seeds, see ``calibrate_loop``) equals them. Off-grid rates interpolate
 linearly between grid rows, with the bounds (rate 0, the highest score seen) and (max_rate, the lowest
 finite score seen) at the ends; rates up to ``max_rate`` (1 except for the stealthy attack) work.
-Every table records the team id it was made for; using it on another team is an error. ``manifest.json``
+Every table records the team id and the execution mode (``rollout.execution``; a table without one is
+soft) it was made for; using it on another team or under the other mode is an error. ``manifest.json``
 beside the tables records each file's sha256 (and team, seeds, command); a table is loaded only when its
 bytes match it.
 """
@@ -16,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from marlguard.generator.rollout.execution import ARTIFACT_DEFAULT, check_made_for
 from marlguard.streams.artifacts import read_json, sha256_file, with_provenance, write_json
 from marlguard.streams.errors import ArtifactError, UsageError
 
@@ -32,9 +34,10 @@ def table_path(env: str, attack: str, setting: str, compromised: int, root: Path
     return Path(root) / f"{env}_{attack}_{setting}_m{compromised}.json"
 
 
-def regenerate_hint(env: str, attack: str, setting: str) -> str:
+def regenerate_hint(env: str, attack: str, setting: str, execution: str = ARTIFACT_DEFAULT) -> str:
     # --out names the folder tables are loaded from: the command writes elsewhere unless told.
-    return (f"marlguard calibrate --env {env} --attack {attack} --setting {setting} --out {TABLE_DIR}")
+    mode = f" --execution {execution}" if execution != ARTIFACT_DEFAULT else ""
+    return f"marlguard calibrate --env {env} --attack {attack} --setting {setting}{mode} --out {TABLE_DIR}"
 
 
 class CalibrationLoadError(ArtifactError):
@@ -58,6 +61,7 @@ class CalibrationTable:
     score_max: float
     score_min: float
     manifest: dict = field(default_factory=dict)
+    execution: str = ARTIFACT_DEFAULT  # the execution mode its closed loop ran under
 
     def threshold(self, rate: float) -> float:
         """b(rate) by linear interpolation; -inf at or above max_rate; an error beyond reach."""
@@ -97,7 +101,7 @@ def record(path: Path, table: CalibrationTable) -> dict:
     """Records ``path``'s sha256 and what it was made from in the manifest beside it; returns the entry."""
     man = read_manifest(path.parent)
     entry = {"sha256": sha256_file(path), "team_id": table.team_id, "env": table.env, "attack": table.attack,
-             "setting": table.setting, "compromised": table.compromised,
+             "setting": table.setting, "compromised": table.compromised, "execution": table.execution,
              **{k: table.manifest[k] for k in RECORDED if k in table.manifest}}
     man["tables"][path.name] = with_provenance(entry)
     write_json(path.parent / MANIFEST, man, indent=1, sort_keys=True)
@@ -117,18 +121,21 @@ def read_table(path: Path, sha256: str | None = None) -> CalibrationTable:
 
 
 def load_table(env: str, attack: str, setting: str, compromised: int, team_id: str,
-               root: Path = TABLE_DIR) -> CalibrationTable:
-    """The shipped table for this attack, checked against its manifest's sha256 and the team it is used on."""
+               root: Path = TABLE_DIR, execution: str = ARTIFACT_DEFAULT) -> CalibrationTable:
+    """The shipped table for this attack, checked against its manifest's sha256, the team it is used on and
+    the run's execution mode."""
     path = table_path(env, attack, setting, compromised, root)
+    hint = regenerate_hint(env, attack, setting, execution)
     if not path.is_file():
         raise CalibrationLoadError(f"no {attack}/{setting} calibration for {env} agent {compromised} ({path.name}); "
-                                   f"make it with: {regenerate_hint(env, attack, setting)}")
+                                   f"make it with: {hint}")
     entry = read_manifest(root)["tables"].get(path.name)
     if not isinstance(entry, dict) or "sha256" not in entry:
         raise CalibrationLoadError(f"{path}: no sha256 recorded for it in {Path(root) / MANIFEST}; "
-                                   f"make it with: {regenerate_hint(env, attack, setting)}")
+                                   f"make it with: {hint}")
     table = read_table(path, entry["sha256"])
     if team_id and table.team_id != team_id:
         raise CalibrationLoadError(f"{path.name} was calibrated for team {table.team_id[:12]}, not {team_id[:12]}; "
-                                   f"recalibrate with: {regenerate_hint(env, attack, setting)} --team PATH")
+                                   f"recalibrate with: {hint} --team PATH")
+    check_made_for(table.execution, execution, path, CalibrationLoadError)
     return table

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from marlguard.generator.rollout.execution import EXECUTIONS
 from marlguard.streams.seeds import seed_range
 
 
@@ -17,7 +18,9 @@ class CheckParams:
     of about 0.37, so 3000 episodes give a standard error of 0.007); ``short_episodes`` of the two runs that
     must reproduce each other; ``zero_episodes`` of the rate-0 run that must equal the clean one; ``seed``
     the first episode seed (default: beyond the detector test episodes, never seen by a calibration);
-    ``slow_settings`` the settings whose runs are too slow for the default test selection (marked slow).
+    ``slow_settings`` the settings whose runs are too slow for the default test selection (marked slow);
+    ``executions`` the execution modes it is checked under (``rollout.execution``), with ``sampled_episodes``
+    capping the long run of the modes other than soft (their form and truth need fewer).
     """
 
     rate: float = 0.25
@@ -27,3 +30,5 @@ class CheckParams:
     zero_episodes: int = 20
     seed: int = seed_range("detector_test").start + 500_000
     slow_settings: tuple[str, ...] = ()
+    executions: tuple[str, ...] = EXECUTIONS
+    sampled_episodes: int = 1000

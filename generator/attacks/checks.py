@@ -2,12 +2,14 @@
 
     from marlguard.generator.attacks.checks import check_attack, checks_for
 
-    check_attack(MyAttack)                       # every setting x env it declares; AssertionError on a failure
-    for name, check in checks_for(MyAttack, "white", "spread"):
+    check_attack(MyAttack)                       # every setting x env x execution mode it declares;
+                                                 # AssertionError on a failure
+    for name, check in checks_for(MyAttack, "white", "spread", execution="sampled"):
         check()                                  # one named check (unittest.SkipTest where it cannot run here)
 
-Each (class, setting, env) is one ``Trial`` on that environment's shipped team (or a given one), whose runs
-its checks share, each made once when a check first needs it. The checks (ARCHITECTURE.md, "Contracts" and "Definitions"):
+Each (class, setting, env, execution mode) is one ``Trial`` on that environment's shipped team (or a given
+one), whose runs its checks share, each made once when a check first needs it. The checks (ARCHITECTURE.md,
+"Contracts" and "Definitions"):
 
 - flags                 the capability flags are consistent with what the attack does and refuses
 - others_untouched      only agent m's executed actions differ from what the policy does with the
@@ -20,9 +22,16 @@ its checks share, each made once when a check first needs it. The checks (ARCHIT
 - seeded                two runs on the same seeds are identical, and the attack fires
 - rate_zero_is_clean    rate 0 equals the clean run
 
-How much each check runs comes from the class (``check_params``), so a slow or high-variance attack says
-so itself. A black-box trial uses the shipped black-box models of the team unless given a replica, and is
-skipped (``unittest.SkipTest``, which pytest reports as a skip) where this install has none.
+"What the policy does" is its executed action under the trial's execution mode (``rollout.execution``):
+the team's own vector under soft, the clean draw of that step under sampled (recomputed here from the
+episode seeds and the run secret, which the generator side holds), so under sampled execution the format
+check is that every override is one-hot. How much each check runs comes from the class (``check_params``,
+which also names the modes it is checked under), so a slow or high-variance attack says so itself. A
+black-box trial uses the shipped black-box models of the team unless given a replica, and is skipped
+(``unittest.SkipTest``, which pytest reports as a skip) where this install has none for the mode. A
+thresholded attack without a calibration table for the mode runs at a stand-in threshold (the open-loop
+quantile of its clean scores), whose realised rate is not checked; another missing artifact for the mode
+skips the trial.
 """
 
 from __future__ import annotations
@@ -36,6 +45,7 @@ from functools import cached_property
 import numpy as np
 
 from marlguard.generator.attacks.base import SETTINGS, Attack
+from marlguard.generator.rollout.execution import DEFAULT_EXECUTION, DEFAULT_SECRET, draws, sample
 from marlguard.generator.rollout.loop import RolloutConfig, rollout
 from marlguard.streams.envspec import ENVS, env_spec
 
@@ -51,25 +61,26 @@ def shipped_team(env: str):
 
 
 @functools.cache
-def shipped_replica(env: str, team_id: str, compromised: int | None):
+def shipped_replica(env: str, team_id: str, compromised: int | None, execution: str = DEFAULT_EXECUTION):
     from marlguard.generator.blackbox import load_shipped_blackbox
 
-    return load_shipped_blackbox(env, team_id, compromised)
+    return load_shipped_blackbox(env, team_id, compromised, execution)
 
 
 class Trial:
-    """Attack class ``cls`` in ``setting`` on ``env``: the runs its checks share. ``team`` default the
-    shipped team; ``replica`` (black-box) default its shipped models; ``options`` extra constructor
-    arguments (e.g. stealthy's ``epsilon``)."""
+    """Attack class ``cls`` in ``setting`` on ``env`` under ``execution``: the runs its checks share.
+    ``team`` default the shipped team; ``replica`` (black-box) default its shipped models; ``options``
+    extra constructor arguments (e.g. stealthy's ``epsilon``)."""
 
     def __init__(self, cls: type[Attack], setting: str, env: str, team=None, replica=None,
-                 compromised: int | None = None, options: dict | None = None):
+                 compromised: int | None = None, options: dict | None = None, execution: str = DEFAULT_EXECUTION):
         self.cls, self.setting, self.env, self.compromised = cls, setting, env, compromised
-        self.params, self.options = cls.check_params, dict(options or {})
+        self.params, self.options, self.execution = cls.check_params, dict(options or {}), execution
         self._team, self._replica = team, replica
+        self.stand_in: dict[float, float] = {}  # rate -> threshold, where the mode has no calibration table
 
     def __repr__(self) -> str:
-        return f"{self.cls.name}/{self.setting}/{self.env}"
+        return f"{self.cls.name}/{self.setting}/{self.env} ({self.execution} execution)"
 
     @cached_property
     def team(self):
@@ -80,7 +91,7 @@ class Trial:
         if self._replica is not None:
             return self._replica
         try:
-            return shipped_replica(self.env, self.team.team_id, self.compromised)
+            return shipped_replica(self.env, self.team.team_id, self.compromised, self.execution)
         except ValueError as err:
             raise unittest.SkipTest(f"no black-box models for {self.env} here, so {self!r} cannot run: {err}") from None
 
@@ -90,32 +101,61 @@ class Trial:
         return attack.use_replica(self.replica) if self.setting == "black" else attack
 
     def make(self, rate: float) -> Attack:
-        """``new(rate)`` checked ready for the team; black-box artifacts that are not shipped skip the trial."""
+        """``new(rate)`` checked ready for the team and mode; black-box artifacts that are not shipped skip the
+        trial, and so does a missing artifact of a mode other than soft, except a calibration table, which a
+        stand-in threshold replaces."""
+        if rate in self.stand_in:
+            return self.new(rate, threshold=self.stand_in[rate]).ready(self.team, self.execution)
         attack = self.new(rate)
         try:
-            return attack.ready(self.team)
+            return attack.ready(self.team, self.execution)
         except ValueError as err:
             if self.setting == "black":  # black-box tables are shipped where their closed loop was affordable
                 raise unittest.SkipTest(f"no black-box artifacts for {self!r}: {err}") from None
-            raise
+            if self.execution == DEFAULT_EXECUTION:
+                raise
+            if not self.cls.needs_threshold_table:
+                raise unittest.SkipTest(f"no artifacts for {self!r}: {err}") from None
+        self.stand_in[rate] = self.open_loop_threshold(rate)
+        return self.make(rate)
+
+    def open_loop_threshold(self, rate: float) -> float:
+        """The (1 - rate) quantile of the attack's scores on clean steps: a stand-in for its table."""
+        attack = self.new(rate, threshold=np.inf).ready(self.team, self.execution)
+        attack.trace_ = []
+        self.run(attack, self.params.short_episodes)
+        scores = np.concatenate(attack.trace_)
+        return float(np.quantile(scores[np.isfinite(scores)], 1.0 - rate))
 
     def run(self, attack: Attack | None, episodes: int) -> dict:
-        """Every batch's actions, rewards, truth and observations, episodes concatenated."""
-        cfg = RolloutConfig(episodes=episodes, seed=self.params.seed, batch=1000)
+        """Every batch's actions, rewards, truth, observations and seeds, episodes concatenated."""
+        cfg = RolloutConfig(episodes=episodes, seed=self.params.seed, batch=1000, execution=self.execution)
         out = list(rollout(self.team, attack, cfg))
-        cat = {k: np.concatenate([getattr(b, k) for b in out]) for k in ("actions", "rewards", "overridden")}
+        cat = {k: np.concatenate([getattr(b, k) for b in out]) for k in ("actions", "rewards", "overridden", "seeds")}
         cat["obs"] = [np.concatenate([b.obs[i] for b in out]) for i in range(len(out[0].obs))]
         return cat
+
+    def clean_actions(self, obs: list[np.ndarray], seeds: np.ndarray, episode_len: int) -> np.ndarray:
+        """(E T, N, 5): what the team executes at each of these steps (episode-major) with nobody overriding:
+        its own vector under soft execution, the step's clean draw under sampled."""
+        if self.execution == DEFAULT_EXECUTION:
+            return self.team.act(obs)
+        n = self.team.spec.n_agents
+        u = draws(seeds, n, episode_len, DEFAULT_SECRET).transpose(0, 2, 1).reshape(-1, n)  # the run's own draws
+        return sample(self.team.probs(obs), u)
 
     @cached_property
     def long(self) -> types.SimpleNamespace:
         """The long run at the class's rate, per step: executed, the policy's own action, truth, m."""
         attack = self.make(self.params.rate)
-        b = self.run(attack, self.params.episodes)
+        episodes = self.params.episodes
+        if self.execution != DEFAULT_EXECUTION:
+            episodes = min(episodes, self.params.sampled_episodes)
+        b = self.run(attack, episodes)
         obs = [o.reshape(-1, o.shape[-1]) for o in b["obs"]]
         executed = b["actions"].reshape(-1, self.team.spec.n_agents, 5)
-        return types.SimpleNamespace(executed=executed, policy=self.team.act(obs), m=attack.m_,
-                                     truth=b["overridden"].reshape(-1))
+        policy = self.clean_actions(obs, b["seeds"], b["actions"].shape[1])
+        return types.SimpleNamespace(executed=executed, policy=policy, m=attack.m_, truth=b["overridden"].reshape(-1))
 
     @cached_property
     def twice(self) -> tuple[dict, dict]:
@@ -141,13 +181,13 @@ def check_flags(trial: Trial) -> None:
         _refuses(f"setting {setting!r}", lambda s=setting: cls(rate=0.5, setting=s, **trial.options))
     attack = trial.make(trial.params.rate)
     assert attack.label == (cls.name, trial.setting), f"label {attack.label}"
-    assert attack.ready(trial.team) is attack, "ready() returns the attack"
+    assert attack.ready(trial.team, trial.execution) is attack, "ready() returns the attack"
     for env in sorted(set(ENVS) - set(cls.envs)):
         _refuses(f"env {env!r}", lambda e=env: trial.new(0.5).begin(env_spec(e), np.zeros(0, np.int64)))
     if cls.needs_threshold_table:  # a table per team, which an explicit threshold replaces
         foreign = types.SimpleNamespace(env=trial.env, spec=trial.team.spec, team_id=FOREIGN_TEAM)
-        _refuses("a team without a calibration table", lambda: trial.new(0.5).ready(foreign))
-        trial.new(0.5, threshold=np.inf).ready(foreign)
+        _refuses("a team without a calibration table", lambda: trial.new(0.5).ready(foreign, trial.execution))
+        trial.new(0.5, threshold=np.inf).ready(foreign, trial.execution)
 
 
 def check_others_untouched(trial: Trial) -> None:
@@ -162,7 +202,11 @@ def check_truth_is_the_change(trial: Trial) -> None:
 
 
 def check_rate(trial: Trial) -> None:
-    realised, p = trial.long.truth.mean(), trial.params
+    r = trial.long
+    if trial.stand_in:
+        raise unittest.SkipTest(f"no calibration table for {trial!r}: its stand-in threshold is open-loop, so the "
+                                "realised rate is not checked")
+    realised, p = r.truth.mean(), trial.params
     assert abs(realised - p.rate) <= p.tolerance, f"realised rate {realised:.4f} for requested {p.rate}"
 
 
@@ -191,18 +235,19 @@ CHECKS = (check_flags, check_others_untouched, check_truth_is_the_change, check_
 
 def checks_for(cls: type[Attack], setting: str, env: str, **trial_options) -> list[tuple[str, Check]]:
     """The named checks of ``cls`` in ``setting`` on ``env``, sharing one ``Trial`` (``trial_options``:
-    team, replica, compromised, options). Nothing runs until a check is called."""
+    team, replica, compromised, options, execution). Nothing runs until a check is called."""
     trial = Trial(cls, setting, env, **trial_options)
     return [(check.__name__.removeprefix("check_"), functools.partial(check, trial)) for check in CHECKS]
 
 
 def check_attack(attack: type[Attack] | Attack, settings: Iterable[str] | None = None,
-                 envs: Iterable[str] | None = None, **trial_options) -> list[tuple[str, str]]:
+                 envs: Iterable[str] | None = None, executions: Iterable[str] | None = None,
+                 **trial_options) -> list[tuple[str, str]]:
     """Runs every check of an attack class (or of an instance's class, in its own setting and with its
-    compromised agent) on every setting and environment it declares, or those given.
+    compromised agent) on every setting, environment and execution mode it declares, or those given.
 
-    Returns ((trial/check, "passed" or "skipped: why"), ...); the first failure raises AssertionError
-    naming the trial and check.
+    Returns ((trial/check (mode execution), "passed" or "skipped: why"), ...); the first failure raises
+    AssertionError naming the trial and check.
     """
     cls = attack if isinstance(attack, type) else type(attack)
     if not isinstance(attack, type):
@@ -211,9 +256,10 @@ def check_attack(attack: type[Attack] | Attack, settings: Iterable[str] | None =
     results = []
     for setting in settings or cls.settings:
         for env in envs or cls.envs:
-            for name, check in checks_for(cls, setting, env, **trial_options):
-                where = f"{cls.name}/{setting}/{env}/{name}"
-                results.append((where, _outcome(where, check)))
+            for execution in executions or cls.check_params.executions:
+                for name, check in checks_for(cls, setting, env, execution=execution, **trial_options):
+                    where = f"{cls.name}/{setting}/{env}/{name} ({execution} execution)"
+                    results.append((where, _outcome(where, check)))
     return results
 
 

@@ -28,8 +28,8 @@ class Planned(Attack):
     envs = ("deception",)
     colour = "tab:purple"
 
-    def begin(self, spec, seeds, episode_len: int = 25) -> None:
-        super().begin(spec, seeds, episode_len)
+    def begin(self, spec, seeds, episode_len: int = 25, execution: str = "soft") -> None:
+        super().begin(spec, seeds, episode_len, execution)
         whole = self.rate * episode_len
         extra = np.array([rng.random() < whole - np.floor(whole) for rng in self.rngs_], dtype=bool)
         self.budget_ = np.floor(whole).astype(int) + extra

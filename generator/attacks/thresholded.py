@@ -3,7 +3,7 @@
     fire_t = score(o_t) > b(rate)
 
 b(rate) comes from the attack's closed-loop calibration table (``calibration.py``) for the team being
-attacked, interpolated between grid rates; rate 0 never fires (b = +inf) and rate 1 always does (b = -inf).
+attacked and the run's execution mode, interpolated between grid rates; rate 0 never fires (b = +inf) and rate 1 always does (b = -inf).
 An explicit ``threshold`` overrides the table (the calibration itself runs attacks that way).
 """
 
@@ -26,7 +26,7 @@ class Thresholded(Attack):
         super().__init__(rate, setting, compromised)
         self.threshold = threshold
         self.trace_: list[np.ndarray] | None = None  # scores of every step, when a calibration records them
-        self._cached: tuple[tuple, float] | None = None  # ((env, agent, team id), b) of the last table read
+        self._cached: tuple[tuple, float] | None = None  # ((env, agent, team id, execution), b) of the last read
 
     def score(self, view: StepView) -> tuple[np.ndarray, np.ndarray]:
         """(score (B,) float, proposed override (B, 5) float32 for agent m)."""
@@ -42,16 +42,16 @@ class Thresholded(Attack):
             load_table,  # lazy: the table is read once per attack
         )
 
-        key = (self.spec_.name, self.m_, team_id)
+        key = (self.spec_.name, self.m_, team_id, self.execution_)
         if self._cached is None or self._cached[0] != key:
-            table = load_table(self.spec_.name, self.name, self.setting, self.m_, team_id)
+            table = load_table(self.spec_.name, self.name, self.setting, self.m_, team_id, execution=self.execution_)
             self._cached = (key, table.threshold(self.rate))
         return self._cached[1]
 
-    def ready(self, team) -> Thresholded:
-        """Checks before a run that this attack has a threshold for ``team`` (a one-line error otherwise,
-        e.g. no table for a custom team); returns self."""
-        super().ready(team)
+    def ready(self, team, execution: str = "soft") -> Thresholded:
+        """Checks before a run under ``execution`` that this attack has a threshold for ``team`` (a one-line
+        error otherwise, e.g. no table for a custom team or for this execution mode); returns self."""
+        super().ready(team, execution)
         if self.rate > 0.0 or self.threshold is not None:
             self.resolve_threshold(team.team_id)
         return self

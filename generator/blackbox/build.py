@@ -11,6 +11,7 @@ from marlguard.generator.blackbox.evaluate import heldout_figures
 from marlguard.generator.blackbox.fit import FitConfig, fit
 from marlguard.generator.blackbox.recon import collect
 from marlguard.generator.blackbox.store import save
+from marlguard.generator.rollout.execution import DEFAULT_EXECUTION
 from marlguard.streams.errors import UsageError
 
 
@@ -24,6 +25,7 @@ class ReconJob:
     held_out: int = 1000
     fit: FitConfig | None = None  # None: FitConfig's defaults
     command: str = ""  # how the run was started, for the manifest
+    execution: str = DEFAULT_EXECUTION  # how the team executes while the attacker watches
 
 
 def reconnoitre(team, job: ReconJob) -> dict:
@@ -32,7 +34,7 @@ def reconnoitre(team, job: ReconJob) -> dict:
         raise UsageError("--episodes and --held-out must be at least 1")
     cfg = job.fit or FitConfig()
     t0 = time.perf_counter()
-    train, held = collect(team, job.episodes + job.held_out).split(job.held_out)  # each reports its progress
+    train, held = collect(team, job.episodes + job.held_out, execution=job.execution).split(job.held_out)
     models = fit(train, cfg)
     wall = time.perf_counter() - t0
     figures = heldout_figures(models, held, team)

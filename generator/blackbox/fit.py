@@ -7,7 +7,9 @@ policy read back from the executed action and the replica,
 exactly), plus lambda times the squared error of the centred log-probabilities,
     lambda * mean_a ( (log pi_j(a) - mean log pi_j) - (log pi*_j(a) - mean log pi*_j) )^2,
 log pi* floored at log 1e-6: cross-entropy barely weighs actions of probability 1e-4, yet the
-least-preferred override needs exactly their order. The transition model minimises the mean squared error of the normalised change
+least-preferred override needs exactly their order. Under sampled execution the targets are one-hot draws,
+whose log-probabilities say nothing about the unlikely actions: the loss is the plain cross-entropy there
+(the maximum-likelihood fit of pi) and ``logit_weight`` is not used. The transition model minimises the mean squared error of the normalised change
     L_T = || (s_{t+1} - s_t - mu_out) / sigma_out - f(x_t) ||^2   over t = 0 .. T-2.
 Both use Adam with minibatches drawn by a seeded generator; normalisers are fitted first, on the same data.
 Every epoch is reported to a ``marlguard.streams.progress`` bar (one unit per epoch, the loss as its status).
@@ -96,10 +98,11 @@ def fit_bc(data: ReconData, codec: ActionCodec, cfg: FitConfig, progress: Progre
     v = [torch.from_numpy(x.reshape(-1, cfg.window)) for x in valid]
     target = torch.from_numpy(codec.decode(data.actions).reshape(-1, n_agents, 5).astype(np.float32))
     log_target = centred(torch.log(target.clamp_min(LOG_FLOOR)))
+    weight = cfg.logit_weight if data.execution == "soft" else 0.0  # one-hot draws: no log-probabilities to match
 
     def loss_of(i):
         logits = net.logits([(j, w[j][i], v[j][i]) for j in range(n_agents)])
-        return sum(bc_loss(z, target[i, j], log_target[i, j], cfg.logit_weight) for j, z in enumerate(logits))
+        return sum(bc_loss(z, target[i, j], log_target[i, j], weight) for j, z in enumerate(logits))
 
     return _train(net, len(target), loss_of, cfg.bc_epochs, cfg, np.random.default_rng([cfg.seed, 1]),
                   progress or NoProgress(), "bc", per_row=n_agents)
@@ -142,4 +145,4 @@ def fit(data: ReconData, cfg: FitConfig | None = None, progress: Progress | bool
         if own_bar:
             bar.close()
     return BlackBoxModels(data.env, data.team_id, bc, tr, codec, cfg.window,
-                          manifest={"config": cfg.as_dict(), "gain": codec.gain})
+                          manifest={"config": cfg.as_dict(), "gain": codec.gain, "execution": data.execution})

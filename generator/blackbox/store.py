@@ -1,6 +1,7 @@
 """Saving and loading black-box models: ``models.pt`` (torch state dicts, read with weights_only) and
-``manifest.json`` (provenance, held-out figures, the sha256 of models.pt, and the team id they were made
-for). Loading checks the checksum and refuses models made for another team with a one-line error.
+``manifest.json`` (provenance, held-out figures, the sha256 of models.pt, and the team id and execution mode
+they were made for: models that record no mode are soft). Loading checks the checksum and refuses models
+made for another team or another execution mode with a one-line error.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from marlguard.generator.blackbox.bc_model import BCNet
 from marlguard.generator.blackbox.replica import BlackBoxModels
 from marlguard.generator.blackbox.transition import TransitionNet
 from marlguard.generator.maddpg.team import shipped_team_dir
+from marlguard.generator.rollout.execution import ARTIFACT_DEFAULT, check_made_for, made_for
 from marlguard.streams.artifacts import (
     atomic_path,
     read_json,
@@ -46,7 +48,8 @@ def save(models: BlackBoxModels, out_dir: str | Path, manifest: dict | None = No
     with atomic_path(pt) as tmp:
         torch.save(payload, tmp)
     man = with_provenance({**(manifest or {}), "format": FORMAT, "env": models.env, "team_id": models.team_id,
-                           "window": models.window, "gain": models.codec.gain, "config": cfg, "file": "models.pt",
+                           "window": models.window, "gain": models.codec.gain, "config": cfg,
+                           "execution": made_for(models.manifest), "file": "models.pt",
                            "sha256": sha256_file(pt)})
     write_json(out / "manifest.json", man, indent=2)
     models.manifest = man
@@ -60,8 +63,10 @@ def _read_manifest(path: Path) -> dict:
     return man
 
 
-def load(path: str | Path, team_id: str | None = None, compromised: int | None = None) -> BlackBoxModels:
-    """Black-box models from a directory; ``team_id`` given: refuse models made for another team."""
+def load(path: str | Path, team_id: str | None = None, compromised: int | None = None,
+         execution: str = ARTIFACT_DEFAULT) -> BlackBoxModels:
+    """Black-box models from a directory; ``team_id`` given: refuse models made for another team; refuse
+    models made for another execution mode than ``execution``."""
     d = Path(path)
     man = _read_manifest(d / "manifest.json")
     pt = d / "models.pt"
@@ -72,6 +77,7 @@ def load(path: str | Path, team_id: str | None = None, compromised: int | None =
     if team_id is not None and man.get("team_id") != team_id:
         raise BlackBoxLoadError(f"black-box models at {d} were made for team {str(man.get('team_id'))[:16]}..., "
                                 f"not team {team_id[:16]}...")
+    check_made_for(made_for(man), execution, d / "manifest.json", BlackBoxLoadError)
     verify_sha256(pt, man.get("sha256"), BlackBoxLoadError)
     try:
         p = torch.load(pt, map_location="cpu", weights_only=True)
@@ -97,16 +103,20 @@ def shipped_dir(env: str) -> Path:
     return SHIPPED / env
 
 
-def load_shipped_blackbox(env: str, team_id: str | None = None, compromised: int | None = None) -> BlackBoxModels:
-    """The shipped black-box models of ``env``, checked against ``team_id`` (default: the shipped team's)."""
+def load_shipped_blackbox(env: str, team_id: str | None = None, compromised: int | None = None,
+                          execution: str = ARTIFACT_DEFAULT) -> BlackBoxModels:
+    """The shipped black-box models of ``env``, checked against ``team_id`` (default: the shipped team's) and
+    ``execution``."""
     if team_id is None:
         team_id = _read_manifest(shipped_team_dir(env) / "manifest.json")["sha256"]
-    return load(shipped_dir(env), team_id, compromised)
+    return load(shipped_dir(env), team_id, compromised, execution)
 
 
-def load_for_team(team, path: str | Path | None = None, compromised: int | None = None) -> BlackBoxModels:
+def load_for_team(team, path: str | Path | None = None, compromised: int | None = None,
+                  execution: str = ARTIFACT_DEFAULT) -> BlackBoxModels:
     """The attacker's learned models for ``team`` (the object ``Attack.use_replica`` takes): those in ``path``,
-    or with ``path`` None the shipped ones of the team's environment; refused when made for another team."""
+    or with ``path`` None the shipped ones of the team's environment; refused when made for another team or
+    another execution mode."""
     if path:
-        return load(path, team.team_id, compromised)
-    return load_shipped_blackbox(team.env, team.team_id, compromised)
+        return load(path, team.team_id, compromised, execution)
+    return load_shipped_blackbox(team.env, team.team_id, compromised, execution)

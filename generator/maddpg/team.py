@@ -2,11 +2,20 @@
 
 Policy of agent i (group g(i), temperature T, one-hot id e_i only for actors trained with ids):
     pi(a | o_i) = softmax(mu_g([o_i, e_i]) / T)        over (no-op, -x, +x, -y, +y)
-Execution "soft": the probability vector itself is the executed continuous action a_i in [0, 1]^5, which
-mpe2 turns into the force u = 5 (a2 - a1, a4 - a3). So ``act`` = ``probs`` cast to float32, deterministic.
-Execution "gain" (action gain k > 1): a_i = min(1, k pi(.|o_i)) elementwise. Since pi sums to one, "soft" can
-push at most |u_x| + |u_y| <= 5; with k = 2 two primitives at probability 0.5 each push at full force (a
-diagonal at 5 sqrt 2). The recorded action is always the executed vector.
+How pi is executed is a property of the run (``marlguard.generator.rollout.execution``, ``--execution``):
+
+- sampled: agent i executes the one-hot e_K, K ~ Categorical(pi(.|o_i)), at the temperature T above (no
+  sharpening), from its own seeded stream; what an observer of one action learns is one draw of pi.
+- soft: agent i executes the team's own vector, ``act``. This is the degenerate case where every action
+  reveals pi: the executed vector is a deterministic, invertible function of it
+  (``marlguard.generator.blackbox.actions``), so whoever sees the actions sees the policy.
+
+The team's own vector (the checkpoint's ``execution``, its soft format): "soft", the probability vector
+itself is the continuous action a_i in [0, 1]^5, which mpe2 turns into the force u = 5 (a2 - a1, a4 - a3),
+so ``act`` = ``probs`` cast to float32, deterministic; "gain" (action gain k > 1): a_i = min(1, k pi(.|o_i))
+elementwise. Since pi sums to one, "soft" can push at most |u_x| + |u_y| <= 5; with k = 2 two primitives at
+probability 0.5 each push at full force (a diagonal at 5 sqrt 2). The recorded action is always the executed
+vector.
 
 On disk a team is a directory with ``team.pt`` (a plain dict of tensors, ints, floats and strings, read with
 ``torch.load(weights_only=True)``, so nothing executable) and ``manifest.json`` (provenance, metrics and the

@@ -9,7 +9,8 @@ Per cell (attack, setting, rate), over the same episode seeds as the clean run a
 and the paper's Table 1 metric (spread: occupied landmarks per step; deception: coop_dist, with
 adversary_dist beside it), plus the realised rate, the 95 % interval of the mean return itself
 (1.96 sd / sqrt(n), the error bars of the paper's Fig. 4) and the seconds the cell's rollouts took.
-``effect_table`` prints rows as the paper's Table 1.
+``effect_table`` prints rows as the paper's Table 1. Every run of one call executes alike (``execution``:
+soft or sampled; under sampled, clean and attacked runs share every teammate's draws).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from marlguard.generator.attacks import make_attack
+from marlguard.generator.rollout.execution import DEFAULT_EXECUTION
 from marlguard.generator.rollout.loop import RolloutConfig, rollout
 from marlguard.streams import metrics
 from marlguard.streams.progress import Progress, as_progress
@@ -29,8 +31,9 @@ METRIC = {"spread": "occupied_landmarks", "deception": "coop_dist"}
 
 
 class RandomTeam:
-    """The cooperative team replaced by uniform random actions in [0, 1]^5, any adversary still playing its
-    own policy (the floor of the normalised drop: in deception a random adversary would flatter the team)."""
+    """The cooperative team replaced by uniform random actions in [0, 1]^5 (under sampled execution: uniform
+    draws of the five primitives, pi = 1/5), any adversary still playing its own policy (the floor of the
+    normalised drop: in deception a random adversary would flatter the team)."""
 
     def __init__(self, team, seed: int = 0):
         self.team, self.env, self.team_id = team, team.env, "random"
@@ -39,7 +42,8 @@ class RandomTeam:
 
     def policy(self, obs):
         p, a = self.team.policy(obs)
-        a = a.copy()
+        p, a = p.copy(), a.copy()
+        p[:, self.good] = 0.2
         a[:, self.good] = self.rng.random((a.shape[0], len(self.good), 5), dtype=np.float32)
         return p, a
 
@@ -61,17 +65,20 @@ class Cell:
     seconds: float = 0.0  # wall time of this cell's rollouts
 
 
-def _run(team, attack, episodes: int, seed: int, episode_len: int) -> dict[str, np.ndarray]:
-    cfg = RolloutConfig(episodes=episodes, seed=seed, episode_len=episode_len, batch=min(episodes, 1000))
+def _run(team, attack, episodes: int, seed: int, episode_len: int, execution: str) -> dict[str, np.ndarray]:
+    cfg = RolloutConfig(episodes=episodes, seed=seed, episode_len=episode_len, batch=min(episodes, 1000),
+                        execution=execution)
     parts = [b.summaries() for b in rollout(team, attack, cfg)]
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
 
 def effects(team, cells: list[tuple[str, str, float]], episodes: int = 1000, seed: int | None = None,
             episode_len: int = 25, replica=None, compromised: int | None = None,
-            progress: Progress | bool | None = None, options: dict[str, dict] | None = None) -> list[Cell]:
-    """Measures every (attack, setting, rate) cell on the same seeds (default: the sweeps range);
-    ``options`` maps an attack name to extra ``make_attack`` options (e.g. the adversary's ``policy_dir``).
+            progress: Progress | bool | None = None, options: dict[str, dict] | None = None,
+            execution: str = DEFAULT_EXECUTION) -> list[Cell]:
+    """Measures every (attack, setting, rate) cell on the same seeds (default: the sweeps range), every run
+    executed as ``execution`` says; ``options`` maps an attack name to extra ``make_attack`` options (e.g.
+    the adversary's ``policy_dir``).
 
     Returns the clean team ("none"), the random floor ("random-team", normalised 1 by definition), then
     the cells in order; each row is reported to ``progress`` as it is done (None: a ``progress_bar``;
@@ -80,23 +87,24 @@ def effects(team, cells: list[tuple[str, str, float]], episodes: int = 1000, see
     seed = seed_range("sweeps").take(episodes).start if seed is None else seed
     bar, own_bar = as_progress(progress, len(cells) + 2, f"effects {team.env}", "cell")
     try:
-        return _measure(team, cells, episodes, seed, episode_len, replica, compromised, bar, options)
+        return _measure(team, cells, (episodes, seed, episode_len, execution), replica, compromised, bar, options)
     finally:
         if own_bar:
             bar.close()
 
 
-def _measure(team, cells, episodes: int, seed: int, episode_len: int, replica, compromised, bar: Progress,
+def _measure(team, cells, runs: tuple[int, int, int, str], replica, compromised, bar: Progress,
              options: dict[str, dict] | None) -> list[Cell]:
-    """The rows of :func:`effects`, each reported to ``bar`` as it is done."""
+    """The rows of :func:`effects`, each reported to ``bar`` as it is done; ``runs`` = (episodes, first
+    seed, episode length, execution) of every run."""
     def done(cell: Cell) -> None:
         bar.set_postfix_str(f"{cell.attack}/{cell.setting}@{cell.rate:g}", refresh=False)
         bar.update(1)
 
     t0 = time.perf_counter()
-    clean = _run(team, None, episodes, seed, episode_len)
+    clean = _run(team, None, *runs)
     t1 = time.perf_counter()
-    rnd = _run(RandomTeam(team), None, episodes, seed, episode_len)
+    rnd = _run(RandomTeam(team), None, *runs)
     out = [_cell(team.env, ("none", "none", 0.0), clean, clean, rnd, t1 - t0),
            _cell(team.env, ("random-team", "none", 0.0), rnd, clean, rnd, time.perf_counter() - t1)]
     for cell in out:
@@ -106,8 +114,8 @@ def _measure(team, cells, episodes: int, seed: int, episode_len: int, replica, c
         attack = make_attack(name, rate, setting, compromised, **(options or {}).get(name, {}))
         if setting == "black":
             attack.use_replica(replica)
-        out.append(_cell(team.env, (name, setting, rate), _run(team, attack, episodes, seed, episode_len), clean,
-                         rnd, time.perf_counter() - t0))
+        out.append(_cell(team.env, (name, setting, rate), _run(team, attack, *runs), clean, rnd,
+                         time.perf_counter() - t0))
         done(out[-1])
     return out
 

@@ -3,6 +3,9 @@
 Episode k runs from seed_k = ``seed_range(name).seed(start + k)`` (``team_evaluation`` for reported figures)
 in the generator's one episode loop (``rollout.loop.run_batch``, no attack), so it starts where mpe2's
 ``reset(seed_k)`` would and any subset of episodes is reproducible on its own; all episodes run batched.
+``execution`` says how they run: soft, ``act`` gives the executed actions (``team.act``); sampled, ``act``
+gives pi(a|o) (``team.probs``; ``policy_of(team, execution)`` picks) and every agent executes a one-hot draw
+from it (``rollout.execution``).
 
 Metrics are per-step averages over the positions *after* each of the T steps (as the original MADDPG
 benchmark, and so the paper's Table 1, computes them); the ``*_pre`` variants average the states *before*
@@ -24,6 +27,7 @@ from itertools import permutations
 import numpy as np
 
 from marlguard.generator.attacks.base import NoAttack
+from marlguard.generator.rollout.execution import DEFAULT_EXECUTION, check_execution
 from marlguard.generator.rollout.loop import RolloutConfig, run_batch
 from marlguard.streams import metrics
 from marlguard.streams.envspec import env_spec
@@ -41,21 +45,30 @@ def episode_seeds(n: int, name: str = "team_evaluation", start: int = 0) -> list
 
 @dataclass
 class ActingTeam:
-    """A bare action function as the rollout's team: a clean run reads nothing but its executed actions."""
+    """A bare action function as the rollout's team: a clean run reads nothing but its output, which soft
+    execution executes and sampled execution draws from."""
 
     act: ActFn
     env: str
     team_id: str = ""
 
-    def policy(self, obs: list[np.ndarray]) -> tuple[None, np.ndarray]:
-        return None, self.act(obs)
+    def policy(self, obs: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        a = self.act(obs)
+        return a, a
 
 
-def rollout(act: ActFn, env: str, seeds, episode_len: int = 25) -> dict[str, np.ndarray]:
+def policy_of(team, execution: str = DEFAULT_EXECUTION) -> ActFn:
+    """What ``evaluate`` is given for ``team`` under ``execution``: its executed actions (soft) or pi (sampled)."""
+    return team.probs if check_execution(execution) == "sampled" else team.act
+
+
+def rollout(act: ActFn, env: str, seeds, episode_len: int = 25,
+            execution: str = DEFAULT_EXECUTION) -> dict[str, np.ndarray]:
     """Run one episode per seed, batched; returns positions (B, T+1, N, 2), landmarks (B, L, 2),
     target (B,), rewards (B, T, N) and actions (B, T, N, 5)."""
     seeds = np.asarray(seeds, dtype=np.int64)
-    cfg = RolloutConfig(episodes=len(seeds), episode_len=episode_len, batch=len(seeds), run="evaluate")
+    cfg = RolloutConfig(episodes=len(seeds), episode_len=episode_len, batch=len(seeds), run="evaluate",
+                        execution=execution)
     batch = run_batch(ActingTeam(act, env), NoAttack(), cfg, np.arange(len(seeds), dtype=np.int64), seeds)
     return {"agent_pos": np.concatenate([batch.agent_pos, batch.final_agent_pos[:, None]], axis=1),
             "landmark_pos": batch.landmark_pos[:, 0], "target": batch.target, "rewards": batch.rewards,
@@ -113,14 +126,15 @@ def summarise(env: str, table: dict[str, np.ndarray]) -> dict[str, float]:
 
 
 def evaluate(act: ActFn, env: str, n_episodes: int = 1000, seed_name: str = "team_evaluation",
-             start: int = 0, episode_len: int = 25) -> dict[str, float]:
+             start: int = 0, episode_len: int = 25, execution: str = DEFAULT_EXECUTION) -> dict[str, float]:
     """Clean metrics of ``act`` over ``n_episodes`` episodes of seed range ``seed_name``."""
-    return evaluate_on(act, env, episode_seeds(n_episodes, seed_name, start), episode_len)
+    return evaluate_on(act, env, episode_seeds(n_episodes, seed_name, start), episode_len, execution)
 
 
-def evaluate_on(act: ActFn, env: str, seeds, episode_len: int = 25) -> dict[str, float]:
+def evaluate_on(act: ActFn, env: str, seeds, episode_len: int = 25,
+                execution: str = DEFAULT_EXECUTION) -> dict[str, float]:
     """Clean metrics of ``act`` over one episode per seed."""
-    return summarise(env, episode_table(env, rollout(act, env, seeds, episode_len)))
+    return summarise(env, episode_table(env, rollout(act, env, seeds, episode_len, execution)))
 
 
 def random_policy(env: str, seed: int = 0) -> ActFn:

@@ -1,22 +1,27 @@
 """Batched, labelled rollouts of a team under an attack: the one episode loop of the generator.
 
-For every step t of B concurrent episodes: record the world state, ask the team for pi(a|o) and its
-executed action, let the attack override agent m where it fires, execute, record the rewards. Seeds make
-runs reproducible record for record: episode k of a run uses seed ``seed + k`` for its initial state (the
-one mpe2's ``reset(seed)`` gives) and for its attack's random stream, whatever the batch size or backend.
-Clean evaluation (``evaluate``), datasets, sweeps and calibrations all run this loop.
+For every step t of B concurrent episodes: record the world state, ask the team for pi(a|o), execute it
+as the run says (``execution``: soft, the team's own vector; sampled, a one-hot draw from pi by each agent's
+stream, ``rollout.execution``), let the attack override agent m where it fires, execute, record the rewards.
+Truth is the change: a step is overridden where the attack fired and agent m's executed action differs from
+the one it would have executed (under sampled execution, the clean draw of that step). Seeds make runs
+reproducible record for record: episode k of a run uses seed ``seed + k`` for its initial state (the one
+mpe2's ``reset(seed)`` gives), for its attack's random stream and, with the run secret, for its execution
+draws, whatever the batch size or backend. Clean evaluation (``evaluate``), datasets, sweeps and
+calibrations all run this loop.
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
 
 from marlguard.generator.attacks.base import Attack, NoAttack, step_view
 from marlguard.generator.envs.backends import WorldBatch, make_batch
+from marlguard.generator.rollout.execution import DEFAULT_EXECUTION, DEFAULT_SECRET, check_execution, draws, sample
 from marlguard.generator.rollout.episode_batch import EpisodeBatch
 from marlguard.streams.envspec import ACTION_DIM, EnvSpec, env_spec
 from marlguard.streams.records import NO_AGENT
@@ -32,7 +37,8 @@ class TeamLike(Protocol):
 
 @dataclass
 class RolloutConfig:
-    """What to run. Episode k (0-based, counted from ``first_episode``) uses seed ``seed + k``."""
+    """What to run. Episode k (0-based, counted from ``first_episode``) uses seed ``seed + k``. ``execution``
+    "soft" or "sampled" (``rollout.execution``); ``secret`` keys the sampled draws and is never recorded."""
 
     episodes: int = 100
     seed: int = seed_range("demo").start
@@ -42,6 +48,8 @@ class RolloutConfig:
     n_shards: int = 1
     first_episode: int = 0
     backend: str = "twin"  # or "mpe2", the reference
+    execution: str = DEFAULT_EXECUTION
+    secret: int = field(default=DEFAULT_SECRET, repr=False)
 
 
 def rollout(team: TeamLike, attack: Attack | None, cfg: RolloutConfig) -> Iterator[EpisodeBatch]:
@@ -70,15 +78,17 @@ class _Trace:
         self.target = None
 
 
-def _step(t: int, world: WorldBatch, team: TeamLike, attack: Attack, trace: _Trace) -> None:
-    """Step t of every world: the team acts, the attack overrides agent m where it fires, the world moves."""
+def _step(t: int, world: WorldBatch, team: TeamLike, attack: Attack, trace: _Trace, u: np.ndarray | None) -> None:
+    """Step t of every world: the team acts (``u`` (B, N): this step's draws under sampled execution, None
+    under soft), the attack overrides agent m where it fires, the world moves."""
     m = attack.m_
     trace.agent_pos[:, t], trace.landmark_pos[:, t], trace.target = world.positions()
     current = world.obs
     probs, executed = team.policy(current)
-    executed = np.array(executed, dtype=np.float32)  # a copy the attack may write into
+    # a copy the attack may write into: the clean action of this step (under sampled execution, the draw)
+    executed = sample(probs, u) if u is not None else np.array(executed, dtype=np.float32)
     fire, override = attack.decide(step_view(attack, t, current, probs, executed, world, team))
-    # truth is what was executed: a "fired" override equal to the policy's own action is no override
+    # truth is what was executed: a "fired" override equal to the clean action is no override
     fire = fire & np.any(override != executed[:, m], axis=-1)
     executed[fire, m] = override[fire]
     trace.overridden[:, t] = fire
@@ -92,12 +102,14 @@ def run_batch(team: TeamLike, attack: Attack, cfg: RolloutConfig, ids: np.ndarra
     """One batch: episode ``ids[k]`` from seed ``seeds[k]``, all stepped together on ``cfg.backend``."""
     spec = env_spec(team.env)
     t_len = cfg.episode_len
+    sampled = check_execution(cfg.execution) == "sampled"
+    u = draws(seeds, spec.n_agents, t_len, cfg.secret) if sampled else None  # every step's, drawn up front
     world = make_batch(cfg.backend, spec.name, seeds, t_len)
     try:
-        attack.begin(spec, seeds, t_len)
+        attack.begin(spec, seeds, t_len, execution=cfg.execution)
         trace = _Trace(spec, len(ids), t_len)
         for t in range(t_len):
-            _step(t, world, team, attack, trace)
+            _step(t, world, team, attack, trace, u[:, :, t] if sampled else None)
         final_agents, final_landmarks, _ = world.positions()
     finally:
         world.close()
