@@ -21,8 +21,14 @@ import numpy as np
 
 from marlguard.generator.attacks.base import Attack, NoAttack, step_view
 from marlguard.generator.envs.backends import WorldBatch, make_batch
-from marlguard.generator.rollout.execution import DEFAULT_EXECUTION, DEFAULT_SECRET, check_execution, draws, sample
 from marlguard.generator.rollout.episode_batch import EpisodeBatch
+from marlguard.generator.rollout.execution import (
+    DEFAULT_EXECUTION,
+    DEFAULT_SECRET,
+    check_execution,
+    draws,
+    sample,
+)
 from marlguard.streams.envspec import ACTION_DIM, EnvSpec, env_spec
 from marlguard.streams.records import NO_AGENT
 from marlguard.streams.seeds import seed_range

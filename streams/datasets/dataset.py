@@ -29,6 +29,7 @@ from marlguard.streams.envspec import ENVS, EnvSpec, env_spec
 from marlguard.streams.errors import DatasetError
 from marlguard.streams.records import Step, Truth
 
+EXECUTION_KEY = "execution"  # metadata: how the generator executed the team's policy ("soft" or "sampled")
 
 def check_writable(path) -> Path:
     """Fails early, with the file named, when a dataset could not be written at ``path``."""
@@ -173,6 +174,11 @@ class Dataset:
     @property
     def has_truth(self) -> bool:
         return bool(self.meta["has_truth"])
+
+    @property
+    def execution(self) -> str:
+        """How the team's actions were executed, "soft" or "sampled" (datasets that record none are soft)."""
+        return self.meta.get(EXECUTION_KEY) or "soft"
 
     def __len__(self) -> int:
         return self.table.num_rows

@@ -28,6 +28,8 @@ def add_parser(sub) -> None:
 
 
 def _arguments(p: argparse.ArgumentParser) -> None:
+    from marlguard.tools.commands.execution_flag import add_execution_flag
+
     p.add_argument("--env", nargs="+", default=["spread", "deception"], choices=["spread", "deception"])
     p.add_argument("--attack", nargs="+", default=list(THRESHOLDED), choices=THRESHOLDED)
     p.add_argument("--setting", nargs="+", default=["white"], choices=["white", "black"])
@@ -40,6 +42,7 @@ def _arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", metavar="DIR", default="out/calibrations",
                    help="table folder (default out/calibrations under the working directory; the shipped tables, "
                         "generator/attacks/calibrations, change only when named here: `make refresh-shipped`)")
+    add_execution_flag(p)
     p.add_argument("--quiet", action="store_true")
 
 
@@ -47,7 +50,8 @@ def run(args) -> int:
     from marlguard.tools.lab.calibration import CalibrationJob, calibrate_tables
 
     job = CalibrationJob(attacks=tuple(args.attack), out=args.out, envs=tuple(args.env), settings=tuple(args.setting),
-                         compromised=args.compromised, team=args.team, blackbox=args.blackbox, episodes=args.episodes)
+                         compromised=args.compromised, team=args.team, blackbox=args.blackbox, episodes=args.episodes,
+                         execution=args.execution)
     calibrate_tables(job, **({"log": lambda s: None} if args.quiet else {}))
     return 0
 

@@ -15,6 +15,8 @@ from marlguard.tools.lab.evaluation.protocol import DEFAULT_RATES  # a light mod
 
 
 def add_parser(sub) -> None:
+    from marlguard.tools.commands.execution_flag import add_execution_flag
+
     p = sub.add_parser("evaluate", help="test a model set on every attack x setting x rate (the paper's Table 3)",
                        description=__doc__.split("\n\n")[1].replace("\n", " "))
     p.add_argument("--env", default="spread", choices=["spread", "deception"])
@@ -25,6 +27,7 @@ def add_parser(sub) -> None:
     p.add_argument("--rates", default=",".join(str(r) for r in DEFAULT_RATES), help="comma-separated rates")
     p.add_argument("--out", metavar="DIR", help="write evaluation.json and evaluation.md here")
     p.add_argument("--keep-data", metavar="DIR", help="keep the generated test datasets here")
+    add_execution_flag(p)
     p.set_defaults(func=run)
 
 
@@ -47,7 +50,7 @@ def run(args) -> int:
     cfg = EvaluationConfig(env=args.env, models=args.models, episodes=args.episodes,
                            attacks=tuple(args.attacks.split(",")) if args.attacks else None,
                            settings=tuple(args.settings.split(",")), rates=rates_of(args.rates),
-                           keep_data=args.keep_data, out=args.out)
+                           keep_data=args.keep_data, out=args.out, execution=args.execution)
     done = evaluate(cfg)
     print(done.text)
     if done.written:

@@ -9,6 +9,7 @@ from marlguard.streams.seeds import SEED_RANGES
 
 def add_parser(sub) -> None:
     from marlguard.generator.attacks import ATTACKS
+    from marlguard.tools.commands.execution_flag import add_execution_flag
     from marlguard.tools.commands.zenoh_flags import add_zenoh_flags
 
     p = sub.add_parser("generate", help="run episodes of a shipped team, clean or attacked, to Parquet / Zenoh",
@@ -37,6 +38,7 @@ def add_parser(sub) -> None:
     p.add_argument("--episode-len", type=int, default=25)
     p.add_argument("--batch", type=int, default=512, help="worlds stepped together (default 512)")
     p.add_argument("--backend", default="twin", choices=["twin", "mpe2"])
+    add_execution_flag(p)
     p.add_argument("--out", metavar="FILE.parquet", help="write a dataset here")
     p.add_argument("--publish", action="store_true", help="publish live over Zenoh (implied by --connect)")
     p.add_argument("--run", default=None,
@@ -61,7 +63,7 @@ def run(args) -> int:
                          episodes=args.episodes, seed_range=args.seed_range, seed=args.seed,
                          episode_len=args.episode_len, batch=args.batch, backend=args.backend, out=args.out,
                          run=args.run, shards=args.shards, publish=publish, steps_per_s=args.steps_per_s,
-                         wait_detectors=args.wait_detectors, created_by=" ".join(sys.argv))
+                         wait_detectors=args.wait_detectors, created_by=" ".join(sys.argv), execution=args.execution)
     done = generate_dataset(cfg, progress=True)
     print(f"marlguard generate: {done.episodes} episodes ({done.steps} steps) in {done.seconds:.2f} s"
           + (f", wrote {args.out}" if args.out else ""), file=sys.stderr)

@@ -21,6 +21,8 @@ sha256). Uses one torch thread.
 
 
 def add_parser(sub) -> argparse.ArgumentParser:
+    from marlguard.tools.commands.execution_flag import add_execution_flag
+
     p = sub.add_parser("recon", help="train the black-box attacker's models from reconnaissance episodes",
                        description=_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--env", choices=("spread", "deception"), required=True)
@@ -33,6 +35,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
                    help="weight of the log-probability match in the cloning loss (ranks unlikely actions)")
     p.add_argument("--seed", type=int, default=0, help="initialisation and minibatch seed (default 0)")
     p.add_argument("--out", required=True, help="output directory")
+    add_execution_flag(p)
     p.set_defaults(func=run)
     return p
 
@@ -50,9 +53,10 @@ def run(args) -> int:
     cfg.transition_epochs = args.transition_epochs if args.transition_epochs is not None else cfg.transition_epochs
     cfg.logit_weight = args.logit_weight if args.logit_weight is not None else cfg.logit_weight
     command = "marlguard " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if "recon" in sys.argv[1:] else \
-        f"marlguard recon --env {args.env} --episodes {args.episodes} --seed {args.seed} --out {args.out}"
+        f"marlguard recon --env {args.env} --episodes {args.episodes} --seed {args.seed} --out {args.out} " \
+        f"--execution {args.execution}"
     team = load_team(args.team, env=args.env) if args.team else load_shipped(args.env)
-    man = reconnoitre(team, ReconJob(args.out, args.episodes, args.held_out, cfg, command))
+    man = reconnoitre(team, ReconJob(args.out, args.episodes, args.held_out, cfg, command, args.execution))
     figures = man["heldout"]
     print(f"black-box models for team {man['team_id'][:16]} written to {args.out} in {man['wall_time_s']:.0f} s: "
           f"replica argmax agreement {figures['mean_argmax_agreement']:.3f}, KL {figures['mean_kl_true_replica']:.3f}, "

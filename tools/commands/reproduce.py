@@ -15,11 +15,14 @@ import sys
 
 
 def add_parser(sub) -> None:
+    from marlguard.tools.commands.execution_flag import add_execution_flag
+
     p = sub.add_parser("reproduce", help="regenerate every table and figure of the results documents",
                        description=__doc__.split("\n\n", 1)[1], formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", metavar="DIR", default="out/reproduce",
                    help="where the results go (default out/reproduce under the working directory)")
     p.add_argument("--quick", action="store_true", help="every part on a few episodes (a smoke test, under a minute)")
+    add_execution_flag(p)
     p.set_defaults(func=run)
 
 
@@ -29,7 +32,7 @@ def run(args) -> int:
     from marlguard.tools.lab.reproduce import ReproduceConfig, expected, reproduce
 
     torch.set_num_threads(1)
-    cfg = ReproduceConfig(out=args.out, quick=args.quick)
+    cfg = ReproduceConfig(out=args.out, quick=args.quick, execution=args.execution)
     print(expected(cfg), flush=True)
     done = reproduce(cfg)
     for part in done.parts:

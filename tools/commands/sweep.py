@@ -23,6 +23,8 @@ import sys
 def add_parser(sub) -> None:
     import argparse
 
+    from marlguard.tools.commands.execution_flag import add_execution_flag
+
     p = sub.add_parser("sweep", help="every attack x setting x rate: team return, drops and Table 1 metric, "
                        "to CSV + PNG plots", description=__doc__.split("\n\n", 1)[1],
                        formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -47,6 +49,7 @@ def add_parser(sub) -> None:
     p.add_argument("--compromised", type=int, default=None, metavar="AGENT",
                    help="compromised agent (default: 0 in spread, the first good agent in deception)")
     p.add_argument("--episode-len", type=int, default=25, help="steps per episode (default 25)")
+    add_execution_flag(p)
     p.set_defaults(func=run)
 
 
@@ -58,7 +61,8 @@ def run(args) -> int:
                       attacks=tuple(a for a in args.attacks.split(",") if a) if args.attacks else None,
                       settings=tuple(s for s in args.settings.split(",") if s),
                       rates=rates_of(args.rates) if args.rates else None, blackbox=args.blackbox, team=args.team,
-                      adversary=args.adversary, compromised=args.compromised, episode_len=args.episode_len)
+                      adversary=args.adversary, compromised=args.compromised, episode_len=args.episode_len,
+                      execution=args.execution)
     done = run_sweep(cfg)
     for table in done.tables:
         print(table)

@@ -30,6 +30,7 @@ the objective per iteration; checkpoints are written every 25 iterations.
 
 def add_parser(sub) -> argparse.ArgumentParser:
     from marlguard.generator.adversary import PPOConfig
+    from marlguard.tools.commands.execution_flag import add_execution_flag
 
     d = PPOConfig()
     p = sub.add_parser("train-adversary", help="train the adversarial policy of the compromised agent (PPO)",
@@ -51,6 +52,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--eval-episodes", type=int, default=1000,
                    help="held-out episodes per rate for the damage measured afterwards (default 1000; 0: skip)")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory (entries of others are kept)")
+    add_execution_flag(p)
     p.set_defaults(func=run)
     return p
 
@@ -63,9 +65,10 @@ def run(args) -> int:
 
     torch.set_num_threads(1)
     command = "marlguard " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if "train-adversary" in sys.argv[1:] \
-        else f"marlguard train-adversary --env {args.env} --setting {args.setting} --out {args.out}"
+        else f"marlguard train-adversary --env {args.env} --setting {args.setting} --out {args.out} " \
+             f"--execution {args.execution}"
     job = AdversaryJob(env=args.env, setting=args.setting, out=args.out, team=args.team, compromised=args.compromised,
-                       blackbox=args.blackbox, eval_episodes=args.eval_episodes, command=command,
+                       blackbox=args.blackbox, eval_episodes=args.eval_episodes, command=command, execution=args.execution,
                        ppo=PPOConfig(iterations=args.iterations, worlds=args.worlds, lr=args.lr, seed=args.seed,
                                      objective=args.objective))
     done = train_adversary(job)

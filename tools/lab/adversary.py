@@ -28,7 +28,8 @@ DAMAGE_RATES = (0.25, 0.5, 1.0)
 class AdversaryJob:
     """One policy to train. ``team`` None: the shipped team of ``env``; ``compromised`` None: the default agent;
     ``blackbox`` None: the shipped black-box models (setting black); ``eval_episodes`` held-out episodes per
-    rate for the damage measured afterwards (0: skip); ``command`` what the manifest records as its maker."""
+    rate for the damage measured afterwards (0: skip); ``command`` what the manifest records as its maker;
+    ``execution`` how the team executes in training and in the damage runs (recorded with the policy)."""
 
     env: str
     setting: str
@@ -39,6 +40,7 @@ class AdversaryJob:
     ppo: PPOConfig = field(default_factory=PPOConfig)
     eval_episodes: int = 1000
     command: str = ""
+    execution: str = "soft"
 
 
 @dataclass
@@ -63,13 +65,15 @@ def train_adversary(job: AdversaryJob, progress: bool = True) -> TrainedAdversar
         return manifest_entry(job, models, history, time.perf_counter() - t0)
 
     def checkpoint(net, history):
-        save(net, job.out, team.env, job.setting, team.team_id, entry(history))
+        save(net, job.out, team.env, job.setting, team.team_id, entry(history), job.execution)
 
-    net, history = train(team, job.setting, job.compromised, job.ppo, models, progress, checkpoint)
+    net, history = train(team, job.setting, job.compromised, job.ppo, models, progress, checkpoint,
+                         execution=job.execution)
     man = entry(history)
     if job.eval_episodes > 0:
-        man["damage"] = measured_damage(team, job.setting, job.eval_episodes, job.compromised, models, job.out)
-    save(net, job.out, team.env, job.setting, team.team_id, man)
+        man["damage"] = measured_damage(team, job.setting, job.eval_episodes, job.compromised, models, job.out,
+                                        job.execution)
+    save(net, job.out, team.env, job.setting, team.team_id, man, job.execution)
     return TrainedAdversary(net.m, team.team_id, man)
 
 
@@ -77,12 +81,14 @@ def _ground(job: AdversaryJob):
     """(the team, the attacker's black-box models or None for white-box)."""
     from marlguard.generator.blackbox import load_for_team
     from marlguard.generator.maddpg.team import load_shipped, load_team
+    from marlguard.generator.rollout.execution import check_execution
 
     try:
         if min(job.ppo.iterations, job.ppo.worlds) < 1:
             raise UsageError("--iterations and --worlds must be at least 1")
+        check_execution(job.execution)
         team = load_team(job.team, env=job.env) if job.team else load_shipped(job.env)
-        models = load_for_team(team, job.blackbox, job.compromised) if job.setting == "black" else None
+        models = load_for_team(team, job.blackbox, job.compromised, job.execution) if job.setting == "black" else None
     except MarlguardError:
         raise
     except ValueError as err:
@@ -102,7 +108,7 @@ def manifest_entry(job: AdversaryJob, models, history: list[dict], seconds: floa
 
 
 def measured_damage(team, setting: str, episodes: int, compromised: int | None, models,
-                    policy_dir: str | Path) -> list[dict]:
+                    policy_dir: str | Path, execution: str = "soft") -> list[dict]:
     """The true damage of the policy in ``policy_dir`` on held-out seeds, beside the randomly-timed attack's,
     at DAMAGE_RATES: one row per rate."""
     from marlguard.generator.attacks import attack_options
@@ -111,7 +117,8 @@ def measured_damage(team, setting: str, episodes: int, compromised: int | None, 
 
     cells = [(a, setting, r) for a in ("random", "adversarial") for r in DAMAGE_RATES]
     rows = effects(team, cells, episodes, seed_range("adversary_training/damage").take(episodes).start,
-                   replica=models, compromised=compromised, options=attack_options(str(policy_dir)))
+                   replica=models, compromised=compromised, options=attack_options(str(policy_dir)),
+                   execution=execution)
     by = {(c.attack, c.rate): c for c in rows}
     return [{"rate": r, "adversarial_drop_pct": round(by["adversarial", r].drop_pct, 2),
              "adversarial_ci": round(by["adversarial", r].drop_ci, 2),

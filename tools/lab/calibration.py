@@ -29,7 +29,8 @@ DEFAULT_OUT = Path("out") / "calibrations"  # under the working directory
 class CalibrationJob:
     """The tables to build: every env x attack x setting. ``team`` None: the shipped team of each env;
     ``blackbox`` None: the shipped black-box models; ``compromised`` None: each attack's default agent;
-    ``episodes`` per closed-loop run."""
+    ``episodes`` per closed-loop run; ``execution`` the mode the closed loops run under (and the tables
+    are made for)."""
 
     attacks: tuple[str, ...]
     out: str | Path = DEFAULT_OUT
@@ -39,6 +40,7 @@ class CalibrationJob:
     team: str | None = None
     blackbox: str | None = None
     episodes: int = 5000
+    execution: str = "soft"
 
 
 def calibrate_tables(job: CalibrationJob, log: Callable[[str], None] = logger.info) -> list[Path]:
@@ -46,7 +48,7 @@ def calibrate_tables(job: CalibrationJob, log: Callable[[str], None] = logger.in
     UsageError: no such team, black-box models that do not fit it."""
     from marlguard.generator.attacks.calibrate_loop import CalibrationConfig, calibrate
 
-    out, cfg, paths = Path(job.out), CalibrationConfig(episodes=job.episodes), []
+    out, cfg, paths = Path(job.out), CalibrationConfig(episodes=job.episodes, execution=job.execution), []
     for env in job.envs:
         team, replica = _ground(job, env)
         for name in job.attacks:
@@ -54,7 +56,8 @@ def calibrate_tables(job: CalibrationJob, log: Callable[[str], None] = logger.in
                 t0 = time.perf_counter()
                 table = calibrate(team, _maker(name, setting, job.compromised, replica), cfg, log)
                 table.manifest["command"] = "python -m marlguard.tools.commands.calibrate " + shlex.join(
-                    ["--env", env, "--attack", name, "--setting", setting, "--episodes", str(job.episodes)])
+                    ["--env", env, "--attack", name, "--setting", setting, "--episodes", str(job.episodes),
+                     "--execution", job.execution])
                 path = table.save(out)
                 record(out, path, table)
                 log(f"wrote {path} ({time.perf_counter() - t0:.1f} s)")
@@ -66,10 +69,12 @@ def _ground(job: CalibrationJob, env: str):
     """(the team of ``env``, the black-box models when a black-box table is asked for, else None)."""
     from marlguard.generator.blackbox import load_for_team
     from marlguard.generator.maddpg.team import load_shipped, load_team
+    from marlguard.generator.rollout.execution import check_execution
 
     try:
+        check_execution(job.execution)
         team = load_team(job.team, env=env) if job.team else load_shipped(env)
-        replica = load_for_team(team, job.blackbox) if "black" in job.settings else None
+        replica = load_for_team(team, job.blackbox, execution=job.execution) if "black" in job.settings else None
     except MarlguardError:
         raise
     except ValueError as err:
@@ -95,6 +100,6 @@ def record(folder: Path, path: Path, table) -> None:
     manifest["tables"][path.name] = {
         "sha256": hashlib.sha256(path.read_bytes()).hexdigest(), "team_id": table.team_id, "env": table.env,
         "attack": table.attack, "setting": table.setting, "compromised": table.compromised,
-        "seed_range": table.manifest["seed_range"], "first_seed": table.manifest["first_seed"],
+        "execution": table.execution, "seed_range": table.manifest["seed_range"], "first_seed": table.manifest["first_seed"],
         "episodes": table.manifest["episodes"], "command": table.manifest["command"]}
     man_path.write_text(json.dumps(manifest, indent=1, sort_keys=True) + "\n")

@@ -12,7 +12,7 @@ from __future__ import annotations
 import logging
 import shlex
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -32,7 +32,9 @@ class GenerateConfig:
     shipped black-box models / adversarial policies; ``compromised`` None: the attack's default agent;
     ``seed`` None: the start of ``seed_range``; ``run`` None: ATTACK-SETTING-RATE-sSEED (clean-sSEED);
     ``publish`` the Zenoh session to publish on live (None: no publishing); ``created_by`` what the
-    dataset's metadata names as its maker (None: the equivalent `marlguard generate` command)."""
+    dataset's metadata names as its maker (None: the equivalent `marlguard generate` command);
+    ``execution`` soft or sampled (generator/rollout/execution.py; recorded in the dataset's metadata);
+    ``secret`` the run secret keying the sampled draws (held here only: never written or published)."""
 
     env: str = "spread"
     attack: str = "none"
@@ -55,6 +57,8 @@ class GenerateConfig:
     steps_per_s: float = 0.0  # pace live publishing; 0 = as fast as possible
     wait_detectors: float = 0.0  # seconds to wait for detectors covering every shard
     created_by: str | None = None
+    execution: str = "soft"
+    secret: int | None = field(default=None, repr=False)  # None: the documented default secret
 
     def first_seed(self) -> int:
         return seed_range(self.seed_range).start if self.seed is None else self.seed
@@ -68,7 +72,8 @@ class GenerateConfig:
     def command(self) -> str:
         """The `marlguard generate` command that makes the same dataset."""
         flags = ["--env", self.env, "--attack", self.attack, "--setting", self.setting, "--rate", f"{self.rate:g}",
-                 "--episodes", str(self.episodes), "--seed", str(self.first_seed()), "--run", self.run_id()]
+                 "--episodes", str(self.episodes), "--seed", str(self.first_seed()), "--run", self.run_id(),
+                 "--execution", self.execution]
         for name in ("team", "blackbox", "adversary", "compromised", "out"):
             if getattr(self, name) is not None:
                 flags += [f"--{name}", str(getattr(self, name))]
@@ -89,6 +94,7 @@ class Generated:
 def generate_dataset(cfg: GenerateConfig, progress: Progress | bool | None = False) -> Generated:
     """Runs ``cfg``; finished episodes are reported to ``progress`` (a Progress, True: a ``progress_bar``;
     False, the default for the many small runs of evaluations: nowhere). UsageError: refused as given."""
+    from marlguard.generator.rollout.execution import DEFAULT_SECRET
     from marlguard.generator.rollout.loop import RolloutConfig, rollout
 
     if cfg.out is None and cfg.publish is None:
@@ -99,7 +105,8 @@ def generate_dataset(cfg: GenerateConfig, progress: Progress | bool | None = Fal
 
         check_writable(cfg.out)
     rc = RolloutConfig(episodes=cfg.episodes, seed=cfg.first_seed(), episode_len=cfg.episode_len, batch=cfg.batch,
-                       run=cfg.run_id(), n_shards=cfg.shards, backend=cfg.backend)
+                       run=cfg.run_id(), n_shards=cfg.shards, backend=cfg.backend, execution=cfg.execution,
+                       secret=DEFAULT_SECRET if cfg.secret is None else cfg.secret)
     sinks = _open_sinks(cfg, team)
     bar, own_bar = as_progress(progress, cfg.episodes, "generate", "ep")
     t0 = time.perf_counter()
@@ -126,16 +133,18 @@ def prepare(cfg: GenerateConfig):
     from marlguard.generator.attacks import attack_options, make_attack
     from marlguard.generator.blackbox import load_for_team
     from marlguard.generator.maddpg.team import load_shipped, load_team
+    from marlguard.generator.rollout.execution import check_execution
 
     try:
+        check_execution(cfg.execution)
         team = load_team(cfg.team) if cfg.team else load_shipped(cfg.env)
         if team.env != cfg.env:
             raise ValueError(f"{cfg.team}: a {team.env} team cannot play {cfg.env}")
         attack = make_attack(cfg.attack, cfg.rate, cfg.setting, cfg.compromised,
                              **attack_options(cfg.adversary).get(cfg.attack, {}))
         if attack.setting == "black":
-            attack.use_replica(load_for_team(team, cfg.blackbox, cfg.compromised))
-        attack.ready(team)
+            attack.use_replica(load_for_team(team, cfg.blackbox, cfg.compromised, cfg.execution))
+        attack.ready(team, cfg.execution)
     except MarlguardError:
         raise
     except ValueError as err:  # the generator's refusals: one line, a user error
@@ -144,13 +153,14 @@ def prepare(cfg: GenerateConfig):
 
 
 def _open_sinks(cfg: GenerateConfig, team) -> list:
-    from marlguard.streams.datasets.dataset import DatasetWriter
+    from marlguard.streams.datasets.dataset import EXECUTION_KEY, DatasetWriter
 
     sinks = []
     if cfg.out is not None:
         seeds = range_of(cfg.first_seed())
         sinks.append(DatasetSink(DatasetWriter(cfg.out, cfg.env, team.team_id, seeds.name if seeds else "unknown",
-                                               extra={"created_by": cfg.created_by or cfg.command()})))
+                                               extra={"created_by": cfg.created_by or cfg.command(),
+                                                      EXECUTION_KEY: cfg.execution})))
     if cfg.publish is not None:
         from marlguard.generator.rollout.publish import PublishConfig, ZenohSink
 

@@ -12,7 +12,9 @@ writes the shipped sweep.csv and evaluation.json byte for byte (each is compared
 ``quick`` runs every part on a few episodes and rates, as a smoke test. The expected time is estimated from
 the episode counts, at per-episode costs measured on the shared 2-core machine (SECONDS_PER_EPISODE): it is
 an estimate, not a promise. Trained artifacts (teams, black-box models, adversarial policies, model sets,
-calibration tables) are used as shipped, never retrained.
+calibration tables) are used as shipped, never retrained. ``execution`` sampled runs every part under
+sampled execution: the shipped results are soft, so nothing is compared, and cells whose artifacts were
+made for soft execution are reported as not run.
 """
 
 from __future__ import annotations
@@ -39,10 +41,11 @@ PART_OVERHEAD_S = 3.0  # imports, loading the team, models, plots
 @dataclass
 class ReproduceConfig:
     """``out``: the folder everything goes to (default out/reproduce under the working directory);
-    ``quick``: every part on a few episodes (for a test)."""
+    ``quick``: every part on a few episodes (for a test); ``execution``: how every part executes the teams."""
 
     out: str | Path = DEFAULT_OUT
     quick: bool = False
+    execution: str = "soft"
 
 
 @dataclass
@@ -86,25 +89,25 @@ def parts(cfg: ReproduceConfig) -> list[Part]:
     """Every part of the reproduction, in the order it runs."""
     from marlguard.tools.lab.teams import write_team_metrics
 
-    out, quick = Path(cfg.out), cfg.quick
+    out, quick, execution = Path(cfg.out), cfg.quick, cfg.execution
     n_team = 50 if quick else 1000
     found = [Part("teams' clean metrics", out / "teams", [("none", "white", 0.0, 2 * n_team, 25, False)],
-                  lambda progress: write_team_metrics(("spread", "deception"), n_team, out / "teams"),
+                  lambda progress: write_team_metrics(("spread", "deception"), n_team, out / "teams", execution),
                   compare=lambda: {f"{env} metrics": t["equal"] for env, t in
                                    json.loads((out / "teams" / "teams.json").read_text()).items()})]
-    found += _sweep_parts(out, quick)
+    found += _sweep_parts(out, quick, execution)
     for env in ("spread", "deception"):
-        found += _evaluation_parts(out, env, quick)
+        found += _evaluation_parts(out, env, quick, execution)
     return found
 
 
-def _sweep_parts(out: Path, quick: bool) -> list[Part]:
+def _sweep_parts(out: Path, quick: bool, execution: str = "soft") -> list[Part]:
     from marlguard.tools.lab.sweep.run import SweepConfig, run_sweep
 
     n = 20 if quick else 1000
-    sweep = SweepConfig(out=out / "generator" / "results", env="all", episodes=n, quick=quick)
+    sweep = SweepConfig(out=out / "generator" / "results", env="all", episodes=n, quick=quick, execution=execution)
     planned = SweepConfig(out=out / "generator" / "planned50", env="deception", attacks=("planned",),
-                          settings=("white",), rates=(0.0, 1.0), episode_len=50, episodes=n)
+                          settings=("white",), rates=(0.0, 1.0), episode_len=50, episodes=n, execution=execution)
     return [Part("the sweep (generator/RESULTS.md)", Path(sweep.out), _sweep_cells(sweep), lambda progress: run_sweep(sweep, progress),
                  _shipped("generator", "results")),
             Part("Table 2 at T = 50", Path(planned.out), _sweep_cells(planned),
@@ -122,7 +125,7 @@ def _sweep_cells(cfg) -> list[tuple]:
     return cells
 
 
-def _evaluation_parts(out: Path, env: str, quick: bool) -> list[Part]:
+def _evaluation_parts(out: Path, env: str, quick: bool, execution: str = "soft") -> list[Part]:
     from marlguard.generator.attacks import ATTACKS
     from marlguard.tools.lab.evaluation.protocol import DEFAULT_RATES, EvaluationConfig, evaluate, plan
 
@@ -134,7 +137,7 @@ def _evaluation_parts(out: Path, env: str, quick: bool) -> list[Part]:
     for attacks, where, shipped in ((first, folder, _shipped("detector", "results", env)),
                                     (("adversarial",), folder / "adversarial",
                                      _shipped("detector", "results", env, "adversarial"))):
-        ev = EvaluationConfig(env=env, episodes=n, attacks=attacks, rates=rates, out=where)
+        ev = EvaluationConfig(env=env, episodes=n, attacks=attacks, rates=rates, out=where, execution=execution)
         cells = [(a, s, r, n, 25, True) for a, s, r in [("none", "white", 0.0), *plan(env, list(attacks),
                                                                                        list(ev.settings), list(rates))]]
         name = f"detector evaluation, {env}" + (" (adversarial)" if attacks == ("adversarial",) else "")
@@ -174,13 +177,13 @@ def reproduce(cfg: ReproduceConfig, progress: bool = True) -> Reproduction:
         entry = {"name": part.name, "folder": str(part.folder), "episodes": part.episodes(),
                  "seconds": round(time.perf_counter() - t_part, 1), "expected_s": round(part.expected_s(), 1),
                  "files": sorted(str(p.relative_to(part.folder)) for p in part.folder.iterdir() if p.is_file())}
-        if not cfg.quick and (part.shipped is not None or part.compare is not None):
+        if not cfg.quick and cfg.execution == "soft" and (part.shipped is not None or part.compare is not None):
             entry["same_as_shipped"] = part.compare() if part.compare else _compare(part.folder, part.shipped)
         done.parts.append(entry)
     done.seconds = round(time.perf_counter() - t0, 1)
     out = Path(cfg.out)
-    (out / "reproduce.json").write_text(json.dumps({"quick": cfg.quick, "seconds": done.seconds,
-                                                    "parts": done.parts}, indent=1) + "\n")
+    (out / "reproduce.json").write_text(json.dumps({"quick": cfg.quick, "execution": cfg.execution,
+                                                    "seconds": done.seconds, "parts": done.parts}, indent=1) + "\n")
     return done
 
 

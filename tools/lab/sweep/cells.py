@@ -7,6 +7,8 @@ status with the generator's own one-line reason instead of a crash.
     not calibrated        any other refusal of the threshold (no table, a table of another team)
     not trained           no adversarial policy for this env, setting, agent and team
 
+Every check is made for the sweep's execution mode: an artifact made for the other one is a refusal.
+
 An attack whose table caps its reach (``capped``) and that could not reach a requested rate also gets a
 cell at its highest reachable rate, so its curve ends where the attack really ends.
 """
@@ -35,18 +37,18 @@ class CheckedGrid:
 def check_cells(env: str, attacks: list[str] | None, settings: list[str], rates: list[float],
                 models: str | None = None, compromised: int | None = None,
                 extend_reach: bool = True, adversary: str | None = None,
-                team_dir: str | None = None) -> CheckedGrid:
+                team_dir: str | None = None, execution: str = "soft") -> CheckedGrid:
     """The shipped team of ``env`` (or the one in ``team_dir``) and every cell of the grid with its status
-    (ValueError: no such team)."""
+    under ``execution`` (ValueError: no such team)."""
     from marlguard.generator.maddpg.team import load_shipped, load_team
 
     team = load_team(team_dir, env=env) if team_dir else load_shipped(env)
     if compromised is not None and not 0 <= compromised < team.spec.n_agents:
         raise ValueError(f"--compromised: agent {compromised} is not one of 0..{team.spec.n_agents - 1} in {env}")
-    replica, why = _replica(team, models) if "black" in settings else (None, "")
+    replica, why = _replica(team, models, execution) if "black" in settings else (None, "")
     grid = CheckedGrid(team, replica)
     for key in plan(env, attacks, settings, rates):
-        status, note, reach = _check(team, key, replica, why, compromised, adversary)
+        status, note, reach = _check(team, key, replica, why, compromised, adversary, execution)
         grid.cells.append(SweepCell(key, status, note))
         extra = (key[0], key[1], reach)
         if (extend_reach and status == "rate unreachable" and reach is not None and reach > 0
@@ -55,18 +57,18 @@ def check_cells(env: str, attacks: list[str] | None, settings: list[str], rates:
     return grid
 
 
-def _replica(team, models: str | None):
+def _replica(team, models: str | None, execution: str):
     """(the attacker's black-box models, "") or (None, why they cannot be had here)."""
     from marlguard.generator.blackbox import load_for_team
 
     try:
-        return load_for_team(team, models), ""
+        return load_for_team(team, models, execution=execution), ""
     except ValueError as err:
         return None, f"black-box models unavailable: {err}"
 
 
 def _check(team, key, replica, why: str, compromised: int | None,
-           adversary: str | None = None) -> tuple[str, str, float | None]:
+           adversary: str | None = None, execution: str = "soft") -> tuple[str, str, float | None]:
     """(status, note, max reachable rate or None) of one cell, by the generator's own refusals."""
     from marlguard.generator.attacks import attack_options, make_attack
 
@@ -81,23 +83,24 @@ def _check(team, key, replica, why: str, compromised: int | None,
         attack.use_replica(replica)
     if not attack.needs_threshold_table:
         try:
-            attack.ready(team)
+            attack.ready(team, execution)
         except ValueError as err:
             return "not trained", str(err), None
         return "ok", "", None
     try:
-        attack.ready(team)
+        attack.ready(team, execution)
     except ValueError as err:
-        reach = _max_rate(team, attack)
+        reach = _max_rate(team, attack, execution)
         return ("rate unreachable" if reach is not None and rate > reach else "not calibrated"), str(err), reach
     return "ok", "", None
 
 
-def _max_rate(team, attack) -> float | None:
+def _max_rate(team, attack, execution: str) -> float | None:
     """The highest rate the attack's table reaches on ``team`` (None: no usable table)."""
     from marlguard.generator.attacks.calibration import load_table
 
     try:
-        return load_table(team.env, attack.name, attack.setting, attack.m_, team.team_id).max_rate
+        return load_table(team.env, attack.name, attack.setting, attack.m_, team.team_id,
+                          execution=execution).max_rate
     except ValueError:
         return None

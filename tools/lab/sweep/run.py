@@ -38,7 +38,8 @@ class SweepConfig:
     ``quick``); ``attacks`` None: every registered one; ``rates`` None: 0, .25, .5, .75, 1 (0, .5, 1 with
     ``quick``, which also adds no highest-reachable-rate cells); ``team`` a team folder instead of the
     shipped team (one env only); ``blackbox`` / ``adversary`` None: the shipped black-box models / policies;
-    ``compromised`` None: each attack's default agent."""
+    ``compromised`` None: each attack's default agent; ``execution`` how every run executes the team's
+    policy (soft or sampled; artifacts made for the other mode are refused, so their cells are not run)."""
 
     out: str | Path
     env: str = "all"
@@ -52,6 +53,7 @@ class SweepConfig:
     adversary: str | None = None
     compromised: int | None = None
     episode_len: int = 25
+    execution: str = "soft"
 
     def envs(self) -> list[str]:
         return ["spread", "deception"] if self.env == "all" else [self.env]
@@ -65,7 +67,7 @@ class SweepConfig:
     def command(self) -> str:
         """The flags of this sweep spelled out, so the manifest's command reproduces it whatever the defaults."""
         flags = ["--env", self.env, "--episodes", str(self.cell_episodes()), "--settings", ",".join(self.settings),
-                 "--out", str(self.out), "--episode-len", str(self.episode_len)]
+                 "--out", str(self.out), "--episode-len", str(self.episode_len), "--execution", self.execution]
         given = {"attacks": ",".join(self.attacks) if self.attacks is not None else None,
                  "rates": ",".join(f"{r:g}" for r in self.rates) if self.rates is not None else None,
                  "team": self.team, "blackbox": self.blackbox, "adversary": self.adversary,
@@ -92,7 +94,9 @@ class SweepResult:
 def check_config(cfg: SweepConfig) -> None:
     """UsageError naming the flag of the first value the sweep cannot use."""
     from marlguard.generator.attacks import ATTACKS
+    from marlguard.generator.rollout.execution import check_execution
 
+    check_execution(cfg.execution)
     if cfg.team and len(cfg.envs()) != 1:
         raise UsageError("--team: give the one --env the team plays")
     for a in cfg.attacks or ():
@@ -125,7 +129,7 @@ def run_sweep(cfg: SweepConfig, progress: bool = True) -> SweepResult:
         try:
             checked = check_cells(env, list(cfg.attacks) if cfg.attacks else None, list(cfg.settings),
                                   cfg.cell_rates(), cfg.blackbox, cfg.compromised, extend_reach=not cfg.quick,
-                                  adversary=cfg.adversary, team_dir=cfg.team)
+                                  adversary=cfg.adversary, team_dir=cfg.team, execution=cfg.execution)
         except MarlguardError:
             raise
         except ValueError as err:  # no such team, an agent it does not have
@@ -153,7 +157,8 @@ def measure(env: str, checked, cfg: SweepConfig, progress: bool = True) -> tuple
     runnable = [c.key for c in checked.cells if c.status == "ok"]
     with progress_bar(len(runnable) + 2, f"sweep {env}", "cell", enabled=progress) as bar:
         done = effects(checked.team, runnable, episodes, episode_len=cfg.episode_len, replica=checked.replica,
-                       compromised=cfg.compromised, progress=bar, options=attack_options(cfg.adversary))
+                       compromised=cfg.compromised, progress=bar, options=attack_options(cfg.adversary),
+                       execution=cfg.execution)
     table = f"{env}: {episodes} episodes per cell, seeds from the sweeps range\n{effect_table(env, done)}\n"
     measured = {(c.attack, c.setting, c.rate): c for c in done[2:]}
     rows = [measured_row(env, METRIC[env], c, "") for c in done[:2]]
@@ -173,7 +178,8 @@ def write_manifest(out: Path, files: list[Path], cfg: SweepConfig, teams: dict[s
 
     manifest = {"what": "marlguard sweep: attack x setting x rate, paired seeds", "command": cfg.command(),
                 "seed_range": "sweeps", "first_seed": seed_range("sweeps").start,
-                "episodes_per_cell": cfg.cell_episodes(), "episode_len": cfg.episode_len, "team_ids": teams,
+                "episodes_per_cell": cfg.cell_episodes(), "episode_len": cfg.episode_len, "execution": cfg.execution,
+                "team_ids": teams,
                 "seconds": round(seconds, 1), "cell_seconds": cell_seconds,
                 "files": {f.name: hashlib.sha256(f.read_bytes()).hexdigest() for f in files}}
     (out / "manifest.json").write_text(json.dumps(manifest, indent=1) + "\n")
