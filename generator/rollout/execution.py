@@ -8,7 +8,7 @@ Soft execution is the degenerate case where every action reveals pi; sampled exe
 Under sampled execution every episode has one stream of uniforms per agent, drawn at every step whether or
 not an attack fires, so a clean and an attacked run on the same seeds give every teammate the same draws:
 
-    key[e, i] = BLAKE2b-64(key = run secret, message = (seed_e, i))          keyed: a PRF of the secret
+    key[e, i] = word i of BLAKE2b(key = run secret, message = seed_e)          keyed: a PRF of the secret
     u[e, i, t] = SplitMix64(key[e, i] + (t + 1) gamma) / 2^64                 t = 0 .. T-1 (a counter stream)
     K = #{ j : (pi_0 + ... + pi_j) <= u (pi_0 + ... + pi_4) }                 (inverse CDF; K < 5 always)
 
@@ -71,12 +71,13 @@ def _splitmix(x: np.ndarray) -> np.ndarray:
 
 
 def stream_keys(seeds, n_agents: int, secret: int = DEFAULT_SECRET) -> np.ndarray:
-    """(B, N) uint64: the key of agent i's stream in the episode of seed ``seeds[e]``."""
-    key = _secret_bytes(secret)
-    return np.array([[int.from_bytes(hashlib.blake2b(int(s).to_bytes(8, "little", signed=True) + i.to_bytes(4, "little"),
-                                                     key=key, digest_size=8, person=_PERSON).digest(), "little")
-                      for i in range(n_agents)] for s in np.asarray(seeds, dtype=np.int64)],
-                    dtype=np.uint64).reshape(-1, n_agents)
+    """(B, N) uint64: the key of agent i's stream in the episode of seed ``seeds[e]``, the i-th 64-bit word
+    of BLAKE2b(seed_e || i // 8) keyed by the secret (one 64-byte hash per episode for up to 8 agents)."""
+    key, blocks = _secret_bytes(secret), -(-n_agents // 8)
+    digests = b"".join(hashlib.blake2b(s.to_bytes(8, "little", signed=True) + k.to_bytes(4, "little"), key=key,
+                                       digest_size=64, person=_PERSON).digest()
+                       for s in np.asarray(seeds, dtype=np.int64).tolist() for k in range(blocks))
+    return np.frombuffer(digests, dtype="<u8").astype(np.uint64).reshape(-1, 8 * blocks)[:, :n_agents]
 
 
 def draws(seeds, n_agents: int, episode_len: int, secret: int = DEFAULT_SECRET) -> np.ndarray:
@@ -91,6 +92,6 @@ def draws(seeds, n_agents: int, episode_len: int, secret: int = DEFAULT_SECRET) 
 def sample(probs: np.ndarray, u: np.ndarray) -> np.ndarray:
     """(..., 5) float32 one-hot e_K, K ~ pi by inverse CDF: ``probs`` (..., 5), ``u`` (...) in [0, 1).
     Scaling u by the total keeps K < 5 under rounding; an action of probability 0 is never drawn."""
-    c = np.cumsum(np.asarray(probs, dtype=np.float64), axis=-1)
-    k = np.sum(c <= (np.asarray(u) * c[..., -1])[..., None], axis=-1)
-    return np.eye(probs.shape[-1], dtype=np.float32)[k]
+    c = np.asarray(probs, dtype=np.float64).cumsum(-1)
+    k = (c <= (np.asarray(u) * c[..., -1])[..., None]).sum(-1)
+    return (k[..., None] == np.arange(c.shape[-1])).astype(np.float32)
