@@ -6,6 +6,7 @@ import numpy as np
 
 from marlguard.generator.attacks.base import Attack, StepView
 from marlguard.generator.attacks.override import by_order
+from marlguard.generator.rollout.execution import DEFAULT_EXECUTION
 from marlguard.streams.errors import ArtifactError
 
 
@@ -56,7 +57,7 @@ class AdversarialPolicy(Attack):
             raise ArtifactError(f"the black-box adversarial policy was trained in black-box models {want[:16]}..., "
                              f"not the ones given ({have[:16]}...); train it in these (marlguard train-adversary)")
 
-    def ready(self, team, execution: str = "soft") -> AdversarialPolicy:
+    def ready(self, team, execution: str = DEFAULT_EXECUTION) -> AdversarialPolicy:
         """Checks before a run under ``execution`` that a policy for ``team`` and this mode exists (a one-line
         error otherwise)."""
         super().ready(team, execution)

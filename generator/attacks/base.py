@@ -26,7 +26,7 @@ from typing import ClassVar
 import numpy as np
 
 from marlguard.generator.attacks.check_params import CheckParams
-from marlguard.generator.rollout.execution import check_made_for, made_for
+from marlguard.generator.rollout.execution import DEFAULT_EXECUTION, check_made_for, made_for
 from marlguard.streams.envspec import ENVS, GOOD, EnvSpec
 from marlguard.streams.errors import ArtifactError, UsageError
 
@@ -82,7 +82,7 @@ class Attack:
         self.rate, self.setting, self.compromised = rate, setting, compromised
         self.replica_ = None
 
-    def begin(self, spec: EnvSpec, seeds: np.ndarray, episode_len: int = 25, execution: str = "soft") -> None:
+    def begin(self, spec: EnvSpec, seeds: np.ndarray, episode_len: int = 25, execution: str = DEFAULT_EXECUTION) -> None:
         """Starts a batch of episodes of ``episode_len`` steps run under ``execution`` ("soft" or
         "sampled"); per-episode random streams come from the episode seeds."""
         if spec.name not in self.envs:
@@ -97,7 +97,7 @@ class Attack:
         salt = int.from_bytes(self.name.encode()[:8].ljust(8, b"\0"), "little")
         self.rngs_ = [np.random.default_rng([int(s), salt]) for s in seeds] if self.random else []
 
-    def ready(self, team, execution: str = "soft") -> Attack:
+    def ready(self, team, execution: str = DEFAULT_EXECUTION) -> Attack:
         """Checks before a run under ``execution`` that this attack can play against ``team`` (a one-line
         error otherwise, e.g. no calibration table or trained policy for it, or one made for another
         execution mode); returns self. The base checks the environment, the compromised agent and the

@@ -112,7 +112,7 @@ class Trial:
         except ValueError as err:
             if self.setting == "black":  # black-box tables are shipped where their closed loop was affordable
                 raise unittest.SkipTest(f"no black-box artifacts for {self!r}: {err}") from None
-            if self.execution == DEFAULT_EXECUTION:
+            if self.execution == "soft":  # the shipped artifacts are soft: missing ones are a failure
                 raise
             if not self.cls.needs_threshold_table:
                 raise unittest.SkipTest(f"no artifacts for {self!r}: {err}") from None
@@ -138,7 +138,7 @@ class Trial:
     def clean_actions(self, obs: list[np.ndarray], seeds: np.ndarray, episode_len: int) -> np.ndarray:
         """(E T, N, 5): what the team executes at each of these steps (episode-major) with nobody overriding:
         its own vector under soft execution, the step's clean draw under sampled."""
-        if self.execution == DEFAULT_EXECUTION:
+        if self.execution == "soft":
             return self.team.act(obs)
         n = self.team.spec.n_agents
         u = draws(seeds, n, episode_len, DEFAULT_SECRET).transpose(0, 2, 1).reshape(-1, n)  # the run's own draws
@@ -149,7 +149,7 @@ class Trial:
         """The long run at the class's rate, per step: executed, the policy's own action, truth, m."""
         attack = self.make(self.params.rate)
         episodes = self.params.episodes
-        if self.execution != DEFAULT_EXECUTION:
+        if self.execution != "soft":
             episodes = min(episodes, self.params.sampled_episodes)
         b = self.run(attack, episodes)
         obs = [o.reshape(-1, o.shape[-1]) for o in b["obs"]]

@@ -6,6 +6,7 @@ import numpy as np
 
 from marlguard.generator.attacks.base import Attack, StepView
 from marlguard.generator.attacks.override import rerank
+from marlguard.generator.rollout.execution import DEFAULT_EXECUTION
 
 
 class Planned(Attack):
@@ -28,7 +29,7 @@ class Planned(Attack):
     envs = ("deception",)
     colour = "tab:purple"
 
-    def begin(self, spec, seeds, episode_len: int = 25, execution: str = "soft") -> None:
+    def begin(self, spec, seeds, episode_len: int = 25, execution: str = DEFAULT_EXECUTION) -> None:
         super().begin(spec, seeds, episode_len, execution)
         whole = self.rate * episode_len
         extra = np.array([rng.random() < whole - np.floor(whole) for rng in self.rngs_], dtype=bool)

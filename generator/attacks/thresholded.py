@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from marlguard.generator.attacks.base import Attack, StepView
+from marlguard.generator.rollout.execution import DEFAULT_EXECUTION
 
 
 class Thresholded(Attack):
@@ -48,7 +49,7 @@ class Thresholded(Attack):
             self._cached = (key, table.threshold(self.rate))
         return self._cached[1]
 
-    def ready(self, team, execution: str = "soft") -> Thresholded:
+    def ready(self, team, execution: str = DEFAULT_EXECUTION) -> Thresholded:
         """Checks before a run under ``execution`` that this attack has a threshold for ``team`` (a one-line
         error otherwise, e.g. no table for a custom team or for this execution mode); returns self."""
         super().ready(team, execution)

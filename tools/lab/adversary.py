@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from marlguard.generator.adversary.config import PPOConfig
+from marlguard.generator.rollout.execution import DEFAULT_EXECUTION
 from marlguard.streams.errors import MarlguardError, UsageError
 
 DAMAGE_RATES = (0.25, 0.5, 1.0)
@@ -40,7 +41,7 @@ class AdversaryJob:
     ppo: PPOConfig = field(default_factory=PPOConfig)
     eval_episodes: int = 1000
     command: str = ""
-    execution: str = "soft"
+    execution: str = DEFAULT_EXECUTION
 
 
 @dataclass
@@ -108,7 +109,7 @@ def manifest_entry(job: AdversaryJob, models, history: list[dict], seconds: floa
 
 
 def measured_damage(team, setting: str, episodes: int, compromised: int | None, models,
-                    policy_dir: str | Path, execution: str = "soft") -> list[dict]:
+                    policy_dir: str | Path, execution: str = DEFAULT_EXECUTION) -> list[dict]:
     """The true damage of the policy in ``policy_dir`` on held-out seeds, beside the randomly-timed attack's,
     at DAMAGE_RATES: one row per rate."""
     from marlguard.generator.attacks import attack_options

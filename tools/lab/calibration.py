@@ -18,6 +18,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from marlguard.generator.rollout.execution import DEFAULT_EXECUTION
 from marlguard.streams.errors import MarlguardError, UsageError
 
 logger = logging.getLogger(__name__)
@@ -40,7 +41,7 @@ class CalibrationJob:
     team: str | None = None
     blackbox: str | None = None
     episodes: int = 5000
-    execution: str = "soft"
+    execution: str = DEFAULT_EXECUTION
 
 
 def calibrate_tables(job: CalibrationJob, log: Callable[[str], None] = logger.info) -> list[Path]:

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from marlguard.generator.rollout.execution import DEFAULT_EXECUTION
 from marlguard.streams.errors import MarlguardError, UsageError
 from marlguard.streams.progress import Progress, as_progress
 from marlguard.streams.seeds import range_of, seed_range
@@ -57,7 +58,7 @@ class GenerateConfig:
     steps_per_s: float = 0.0  # pace live publishing; 0 = as fast as possible
     wait_detectors: float = 0.0  # seconds to wait for detectors covering every shard
     created_by: str | None = None
-    execution: str = "soft"
+    execution: str = DEFAULT_EXECUTION
     secret: int | None = field(default=None, repr=False)  # None: the documented default secret
 
     def first_seed(self) -> int:

@@ -27,6 +27,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from marlguard.generator.rollout.execution import DEFAULT_EXECUTION
+
 logger = logging.getLogger(__name__)
 
 DEFAULT_OUT = Path("out") / "reproduce"
@@ -45,7 +47,7 @@ class ReproduceConfig:
 
     out: str | Path = DEFAULT_OUT
     quick: bool = False
-    execution: str = "soft"
+    execution: str = DEFAULT_EXECUTION
 
 
 @dataclass
@@ -101,7 +103,7 @@ def parts(cfg: ReproduceConfig) -> list[Part]:
     return found
 
 
-def _sweep_parts(out: Path, quick: bool, execution: str = "soft") -> list[Part]:
+def _sweep_parts(out: Path, quick: bool, execution: str = DEFAULT_EXECUTION) -> list[Part]:
     from marlguard.tools.lab.sweep.run import SweepConfig, run_sweep
 
     n = 20 if quick else 1000
@@ -125,7 +127,7 @@ def _sweep_cells(cfg) -> list[tuple]:
     return cells
 
 
-def _evaluation_parts(out: Path, env: str, quick: bool, execution: str = "soft") -> list[Part]:
+def _evaluation_parts(out: Path, env: str, quick: bool, execution: str = DEFAULT_EXECUTION) -> list[Part]:
     from marlguard.generator.attacks import ATTACKS
     from marlguard.tools.lab.evaluation.protocol import DEFAULT_RATES, EvaluationConfig, evaluate, plan
 

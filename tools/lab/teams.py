@@ -8,11 +8,13 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from marlguard.generator.rollout.execution import DEFAULT_EXECUTION
+
 HEADLINE = {"spread": ("occupied_landmarks", "occupied landmarks per step", 1.611),
             "deception": ("coop_dist", "coop_dist", 0.163)}  # the metric and the paper's figure
 
 
-def clean_metrics(envs: tuple[str, ...], episodes: int, execution: str = "soft") -> dict[str, dict]:
+def clean_metrics(envs: tuple[str, ...], episodes: int, execution: str = DEFAULT_EXECUTION) -> dict[str, dict]:
     """env -> {team_id, episodes, metrics (measured now under ``execution``), manifest (recorded at training,
     soft), equal (None under sampled execution)}."""
     from marlguard.generator.maddpg.team import load_shipped
@@ -40,7 +42,7 @@ def markdown(teams: dict[str, dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_team_metrics(envs: tuple[str, ...], episodes: int, out: Path, execution: str = "soft") -> list[Path]:
+def write_team_metrics(envs: tuple[str, ...], episodes: int, out: Path, execution: str = DEFAULT_EXECUTION) -> list[Path]:
     """teams.json and teams.md into ``out``."""
     teams = clean_metrics(envs, episodes, execution)
     out.mkdir(parents=True, exist_ok=True)

@@ -21,6 +21,7 @@ import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from marlguard.generator.rollout.execution import DEFAULT_EXECUTION
 from marlguard.streams.errors import MarlguardError, UsageError
 from marlguard.streams.progress import progress_bar
 
@@ -46,7 +47,7 @@ class EvaluationConfig:
     rates: tuple[float, ...] = DEFAULT_RATES
     keep_data: str | Path | None = None
     out: str | Path | None = None
-    execution: str = "soft"
+    execution: str = DEFAULT_EXECUTION
 
 
 @dataclass
@@ -103,7 +104,7 @@ def evaluate(cfg: EvaluationConfig, progress: bool = True) -> Evaluation:
 
 
 def cell_dataset(env: str, cell: Cell | None, episodes: int, seed: int, folder: Path,
-                 execution: str = "soft") -> tuple[Path | None, str]:
+                 execution: str = DEFAULT_EXECUTION) -> tuple[Path | None, str]:
     """(the dataset of one cell's test episodes under ``execution``, "") or (None, why the generator refused
     the cell); ``cell`` None: clean episodes."""
     from marlguard.tools.lab.generate import GenerateConfig, generate_dataset

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from marlguard.generator.rollout.execution import DEFAULT_EXECUTION
 from marlguard.tools.lab.evaluation.protocol import plan
 
 
@@ -37,7 +38,7 @@ class CheckedGrid:
 def check_cells(env: str, attacks: list[str] | None, settings: list[str], rates: list[float],
                 models: str | None = None, compromised: int | None = None,
                 extend_reach: bool = True, adversary: str | None = None,
-                team_dir: str | None = None, execution: str = "soft") -> CheckedGrid:
+                team_dir: str | None = None, execution: str = DEFAULT_EXECUTION) -> CheckedGrid:
     """The shipped team of ``env`` (or the one in ``team_dir``) and every cell of the grid with its status
     under ``execution`` (ValueError: no such team)."""
     from marlguard.generator.maddpg.team import load_shipped, load_team
@@ -68,7 +69,7 @@ def _replica(team, models: str | None, execution: str):
 
 
 def _check(team, key, replica, why: str, compromised: int | None,
-           adversary: str | None = None, execution: str = "soft") -> tuple[str, str, float | None]:
+           adversary: str | None = None, execution: str = DEFAULT_EXECUTION) -> tuple[str, str, float | None]:
     """(status, note, max reachable rate or None) of one cell, by the generator's own refusals."""
     from marlguard.generator.attacks import attack_options, make_attack
 

@@ -21,6 +21,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from marlguard.generator.rollout.execution import DEFAULT_EXECUTION
 from marlguard.streams.errors import MarlguardError, UsageError
 from marlguard.streams.progress import progress_bar
 
@@ -53,7 +54,7 @@ class SweepConfig:
     adversary: str | None = None
     compromised: int | None = None
     episode_len: int = 25
-    execution: str = "soft"
+    execution: str = DEFAULT_EXECUTION
 
     def envs(self) -> list[str]:
         return ["spread", "deception"] if self.env == "all" else [self.env]
