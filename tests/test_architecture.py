@@ -22,7 +22,9 @@ FORBIDDEN = {
     "tools/lab": ("marlguard.tools.cli", "marlguard.tools.commands", "argparse"),
 }
 # Modules that start marlguard processes on purpose (that is their job); no other library code may.
-MAY_START_PROCESSES = ("tools/commands/demo.py", "tools/commands/soak.py", "tools/lab/procs.py", "tools/lab/bench/")
+# `detect --rerun-dir` starts its recorder (`marlguard record`) beside itself.
+MAY_START_PROCESSES = ("tools/commands/demo.py", "tools/commands/soak.py", "tools/commands/detect.py",
+                       "tools/lab/procs.py", "tools/lab/bench/")
 
 
 def module_of(path) -> str:
@@ -70,7 +72,7 @@ def test_packages_import_only_what_the_architecture_allows(package):
             assert not bad, f"{path.relative_to(REPO)} imports {name}"
 
 
-def test_only_the_demo_soak_and_bench_start_marlguard_processes():
+def test_only_the_demo_soak_bench_and_detect_start_marlguard_processes():
     starts = re.compile(r"marlguard_cmd\(|\"marlguard\.tools\.cli\"|\bchild\(")
     offenders = [str(p.relative_to(REPO)) for folder in PACKAGES for p in (REPO / folder).rglob("*.py")
                  if starts.search(p.read_text())

@@ -134,3 +134,16 @@ def test_a_foreign_file_is_one_line_error(tmp_path):
     rec.disconnect()
     with pytest.raises(RecordingError, match="no /episode document"):
         read_recording(tmp_path / "other.rrd")
+
+
+def test_the_disk_budget_stops_writing_and_leaves_nothing_partial(tmp_path):
+    ep, end = flagged_episode()
+    size = write_recording(tmp_path / "probe.rrd", ep, end, INFO, 0).stat().st_size  # counted in the budget
+    recorder = Recorder(tmp_path, per_minute=60, max_bytes=int(2.5 * size))
+    assert recorder.used_bytes == size
+    assert recorder.record(*flagged_episode(4), INFO) is not None  # 2 of 2.5 sizes used
+    assert recorder.record(*flagged_episode(5), INFO) is None and recorder.budget_reached
+    assert recorder.record(*flagged_episode(6), INFO) is None  # stopped for good, even if one might fit
+    assert (recorder.written, recorder.over_budget, recorder.skipped) == (1, 2, 0)
+    assert sorted(p.name for p in tmp_path.iterdir()) == [recording_name("run1", 4), "probe.rrd"]
+    assert "budget reached, writing stopped" in recorder.line()

@@ -30,6 +30,7 @@ from marlguard.tools.commands import (
     generate,
     inspect,
     recon,
+    record,
     reproduce,
     router,
     score,
@@ -42,9 +43,9 @@ from marlguard.tools.commands import (
 )
 from marlguard.tools.commands.script import reporting_errors
 
-SERVICES = ("router", "detect", "tap", "soak")  # their status lines carry timestamps
+SERVICES = ("router", "detect", "record", "tap", "soak")  # their status lines carry timestamps
 SUBCOMMANDS = (router, train, recon, train_adversary, export_policy, generate, calibrate, sweep, tap, fit, score,
-               evaluate, detect, inspect, synth, demo, bench, bench_publish, soak, reproduce)
+               evaluate, detect, record, inspect, synth, demo, bench, bench_publish, soak, reproduce)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -39,14 +39,14 @@ class ServiceConfig:
     max_wait_ms: float = 2.0  # longest a step waits for its micro-batch to fill
     status_every_s: float = 5.0
     truth: bool = False  # also subscribe to truth and keep live precision / recall
-    keep_steps: bool = False  # keep each episode's steps (for recordings of flagged episodes)
+    keep_steps: bool = False  # keep each episode's steps and scores (recordings are `marlguard record`'s job)
     episode_timeout_s: float = 30.0  # an open episode without a step for this long is closed as incomplete
 
 
 class DetectorService:
-    def __init__(self, session: zenoh.Session, models: ModelSet, cfg: ServiceConfig, recorder=None, out=None):
+    def __init__(self, session: zenoh.Session, models: ModelSet, cfg: ServiceConfig, out=None):
         # ``out``: where status lines go (default: this module's logger, at INFO)
-        self.session, self.models, self.cfg, self.recorder = session, models, cfg, recorder
+        self.session, self.models, self.cfg = session, models, cfg
         self.out = out or logger.info
         self.spec = env_spec(cfg.env)
         if models.env != cfg.env:
@@ -58,7 +58,7 @@ class DetectorService:
             exprs = [keys.env_keyexpr(cfg.env)]
         else:
             exprs = keys.worker_keyexprs(cfg.env, cfg.worker, cfg.n_workers, cfg.n_shards)
-        self.tracker = EpisodeTracker(self.spec, models.window, keep_steps=cfg.keep_steps or recorder is not None)
+        self.tracker = EpisodeTracker(self.spec, models.window, keep_steps=cfg.keep_steps)
         self.stats = LiveStats(with_truth=cfg.truth)
         self.warned_teams: set[str] = set()
         self.sub = RecordSubscriber(session, exprs, "detector", cfg.instance, kinds=kinds)
@@ -113,8 +113,6 @@ class DetectorService:
         self.stats.episodes += 1
         if ep.flagged_at:
             self.stats.flagged_episodes += 1
-            if self.recorder is not None:
-                self.recorder.record(ep, rec, self.models, ep.compromised)
 
     # -- scoring ----------------------------------------------------------------------------------------
     def flush(self) -> None:
@@ -135,8 +133,8 @@ class DetectorService:
         self.stats.verdicts([b[1] for b in batch], flags, [b[3] for b in batch])
 
     def _remember(self, batch: list, scores: dict, flags: np.ndarray, attributed: np.ndarray) -> None:
-        """What each episode keeps of its verdicts: flagged steps and whom they blamed; every score while
-        recordings are on."""
+        """What each episode keeps of its verdicts: flagged steps and whom they blamed; every score with
+        ``keep_steps``."""
         for k in np.flatnonzero(flags).tolist():
             ep, rec = batch[k][0], batch[k][1]
             ep.flagged_at.append(rec.t)
@@ -193,13 +191,7 @@ class DetectorService:
         self.flush()
 
     def status_line(self) -> str:
-        line = self.stats.line(len(self.tracker.open), self.sub.rejects, self.sub.pending())
-        if self.recorder is not None:
-            self.recorder.poll()
-            line += f" | recordings {self.recorder.written}" + (
-                f", {self.recorder.skipped} over the per-minute cap" if self.recorder.skipped else "") + (
-                f", {self.recorder.failed} failed (last: {self.recorder.last_error})" if self.recorder.failed else "")
-        return line
+        return self.stats.line(len(self.tracker.open), self.sub.rejects, self.sub.pending())
 
     def close(self) -> None:
         self.flush()
@@ -209,5 +201,3 @@ class DetectorService:
         self.sub.close()
         self.watchdog.close()
         self.token.undeclare()
-        if self.recorder is not None:
-            self.recorder.close()

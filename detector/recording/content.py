@@ -61,7 +61,10 @@ def default_blueprint() -> rrb.Blueprint:
 
 
 def save_episode(tmp: Path, ep, end, models: RecordingInfo, compromised: int) -> None:
-    """Logs the episode (see the module's docstring for what) into a recording saved at ``tmp``."""
+    """Logs the episode (see the module's docstring for what) into a recording saved at ``tmp``.
+
+    ``ep``: an :class:`.assembly.EpisodeContent`, or anything with its fields (begin, steps, scores per step,
+    flagged steps, blamed agents, compromised)."""
     spec = env_spec(models.env)
     blamed = compromised if compromised >= 0 else most_blamed(ep)
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4(), send_properties=False)

@@ -1,112 +1,116 @@
-"""Rerun recordings of flagged episodes, written off the detector's scoring path.
+"""Writing Rerun recordings of episodes: one ``.rrd`` per episode, whole or not at all, within limits.
 
-One ``.rrd`` per flagged episode (what it holds: :mod:`.content`), written whole or not at all (temporary
-file, then rename). Only flagged episodes are recorded, and only when they end, so unflagged ones cost no
-Rerun memory; a cap on recordings per minute keeps disks safe (skipped ones are counted, never silently).
+What a recording holds is :mod:`.content`; which episodes are recorded, and where their data come from, is
+the recorder service (:mod:`.service`, `marlguard record`). Here: the file (a temporary name, then rename,
+so a reader never sees half a recording) and the two limits that keep a disk safe: a cap on recordings per
+minute and a disk budget. Every episode that is not written is counted under its reason, never silently.
 """
 
 from __future__ import annotations
 
-import multiprocessing
-import queue
 import time
 from collections import deque
 from pathlib import Path
 
 from marlguard.detector.recording.content import RecordingInfo, save_episode
 from marlguard.streams.artifacts import atomic_path
+from marlguard.streams.errors import MarlguardError
 
-__all__ = ["Recorder", "RecordingInfo", "recording_name", "write_recording"]
+__all__ = ["OverBudget", "Recorder", "RecordingInfo", "recording_name", "write_recording"]
+
+MB = 1_000_000
+
+
+class OverBudget(MarlguardError):
+    """A recording larger than the room left under the disk budget (nothing was written)."""
+
+    def __init__(self, path: Path, size: int, room: int):
+        super().__init__(f"{path}: a recording of {size} bytes, {max(room, 0)} bytes left under the disk budget")
+        self.size = size
 
 
 def recording_name(run: str, episode: int) -> str:
     return f"episode-{run}-{episode}.rrd"
 
 
-def write_recording(path: Path, ep, end, models, compromised: int = -1) -> Path:
-    """Writes the recording of one finished episode (``ep``: a LiveEpisode with steps and scores; ``models``
-    the model set or its RecordingInfo)."""
+def write_recording(path: Path, ep, end, models, compromised: int = -1, room: int | None = None) -> Path:
+    """Writes the recording of one finished episode (``ep``: its begin, steps, scores, flagged steps and
+    blamed agents, see :mod:`.content`; ``models`` the model set or its RecordingInfo). With ``room`` (bytes),
+    a recording larger than it raises OverBudget and leaves nothing behind."""
     with atomic_path(path) as tmp:  # whole or not at all
         save_episode(tmp, ep, end, RecordingInfo.of(models), compromised)
+        size = tmp.stat().st_size
+        if room is not None and size > room:
+            raise OverBudget(path, size, room)
     return path
 
 
 class Recorder:
-    """Writes flagged episodes to ``folder``, at most ``per_minute`` recordings per minute.
+    """Writes recordings to ``folder``: at most ``per_minute`` a minute, and never past ``max_bytes`` on disk.
 
-    With ``background`` (the live detector's way) a writer *process* builds and saves the files: building a
-    recording holds a GIL for milliseconds, which in a thread of the detector showed up in its latency. The
-    counts of written and failed recordings come back as they finish; :meth:`close` waits for every accepted
-    one. A recording that fails (disk full, permissions) is counted in ``failed`` with its last error.
+    The budget counts the ``.rrd`` files of the folder, those already there when the recorder starts
+    included (a restarted recorder does not get a fresh budget). Once a recording would not fit, the
+    recorder stops writing for good (``budget_reached``) and counts every later episode ``over_budget``.
+    Counts: ``written``, ``skipped`` (over the per-minute cap), ``over_budget``, ``failed`` (with the last
+    error: disk full, permissions, an episode that cannot be drawn).
     """
 
-    def __init__(self, folder, per_minute: int = 60, background: bool = False):
+    def __init__(self, folder, per_minute: int = 60, max_bytes: int | None = None):
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
-        self.per_minute = per_minute
-        self.written = self.skipped = self.failed = 0
+        self.per_minute, self.max_bytes = per_minute, max_bytes
+        self.written = self.skipped = self.over_budget = self.failed = 0
         self.last_error = ""
+        self.budget_reached = False
+        self.used_bytes = sum(p.stat().st_size for p in self.folder.glob("*.rrd"))
         self._times: deque[float] = deque()
-        self._jobs = self._results = self._process = None
-        if background:
-            ctx = multiprocessing.get_context("spawn")  # no fork of a process holding Zenoh and torch threads
-            self._jobs, self._results = ctx.Queue(), ctx.Queue()
-            self._process = ctx.Process(target=_writer_main, args=(self._jobs, self._results), daemon=True,
-                                        name="marlguard-recorder")
-            self._process.start()
 
     def record(self, ep, end, models, compromised: int = -1) -> Path | None:
+        """The recording's path once written; None when it was skipped, over budget or failed (counted)."""
+        if self.budget_reached:
+            self.over_budget += 1
+            return None
+        if not self._within_cap():
+            self.skipped += 1
+            return None
+        path = self.folder / recording_name(end.run, end.episode)
+        replaced = path.stat().st_size if path.is_file() else 0
+        room = None if self.max_bytes is None else self.max_bytes - self.used_bytes + replaced
+        try:
+            write_recording(path, ep, end, models, compromised, room)
+        except OverBudget:
+            self.budget_reached = True
+            self.over_budget += 1
+            return None
+        except Exception as err:  # one bad write must not stop the recorder
+            self.failed += 1
+            self.last_error = f"{path}: {type(err).__name__}: {err}"
+            return None
+        self.written += 1
+        self.used_bytes += path.stat().st_size - replaced
+        return path
+
+    def _within_cap(self) -> bool:
+        """True (and the slot taken) when fewer than ``per_minute`` recordings were started in the last minute."""
         now = time.monotonic()
         while self._times and now - self._times[0] > 60.0:
             self._times.popleft()
         if len(self._times) >= self.per_minute:
-            self.skipped += 1
-            return None
+            return False
         self._times.append(now)
-        path = self.folder / recording_name(end.run, end.episode)
-        if self._jobs is not None:
-            self._jobs.put((path, ep, end, RecordingInfo.of(models), compromised))
-            self.poll()
-            return path
-        return path if self._count(_write(path, ep, end, models, compromised)) else None
+        return True
 
-    def _count(self, error: str | None) -> bool:
-        """Counts one finished recording (``error`` None: written); True when it was written."""
-        if error is None:
-            self.written += 1
-            return True
-        self.failed += 1
-        self.last_error = error
-        return False
-
-    def poll(self) -> None:
-        """Takes in the results of recordings finished in the background so far."""
-        while self._results is not None:
-            try:
-                self._count(self._results.get_nowait())
-            except queue.Empty:
-                return
-
-    def close(self) -> None:
-        """Waits for the recordings accepted so far (background mode)."""
-        if self._process is None:
-            return
-        self._jobs.put(None)
-        self._process.join()
-        self.poll()
-        self._process = self._jobs = self._results = None
-
-
-def _write(path, ep, end, models, compromised) -> str | None:
-    """None when written, else the one-line error (one bad write must not stop the detector)."""
-    try:
-        write_recording(path, ep, end, models, compromised)
-    except Exception as err:
-        return f"{path}: {type(err).__name__}: {err}"
-    return None
-
-
-def _writer_main(jobs, results) -> None:
-    """The background writer process: one recording per job until None."""
-    while (job := jobs.get()) is not None:
-        results.put(_write(*job))
+    def line(self) -> str:
+        """The recordings' part of a status line."""
+        out = f"recordings {self.written} written"
+        if self.skipped:
+            out += f", {self.skipped} over the per-minute cap"
+        if self.over_budget:
+            out += f", {self.over_budget} over the disk budget"
+        if self.failed:
+            out += f", {self.failed} failed (last: {self.last_error})"
+        used = f"{self.used_bytes / MB:.1f}"
+        out += f" | disk {used} MB" if self.max_bytes is None else f" | disk {used} of {self.max_bytes / MB:g} MB"
+        if self.budget_reached:
+            out += ": budget reached, writing stopped"
+        return out

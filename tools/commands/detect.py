@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import logging
 
 
@@ -20,9 +21,12 @@ def add_parser(sub) -> None:
     p.add_argument("--shards", type=int, default=1, help="shard count S the generator uses (default 1)")
     p.add_argument("--instance", default=None, help="instance id on liveliness and diagnostics keys")
     p.add_argument("--truth", action="store_true", help="also subscribe to truth; report live precision / recall")
-    p.add_argument("--rerun-dir", metavar="DIR", help="write a Rerun recording of every flagged episode here")
+    p.add_argument("--rerun-dir", metavar="DIR", help="write a Rerun recording of every flagged episode here "
+                   "(by a `marlguard record` process started beside this one, with the same connection flags)")
     p.add_argument("--max-recordings", type=int, default=60, metavar="N",
                    help="at most N recordings a minute; flagged episodes beyond it are counted, not written (default 60)")
+    p.add_argument("--max-disk", type=float, default=1000.0, metavar="MB",
+                   help="disk budget of the recordings in --rerun-dir; once reached, writing stops (default 1000)")
     p.add_argument("--idle-exit", type=float, default=None, metavar="S", help="exit after S seconds without data")
     p.add_argument("--episode-timeout", type=float, default=30.0, metavar="S",
                    help="close an episode as incomplete after S seconds without a step (default 30); one whose "
@@ -41,11 +45,63 @@ def parse_worker(text: str) -> tuple[int, int]:
     return i, n
 
 
-def run(args) -> int:
-    from marlguard.detector.live.service import DetectorService, ServiceConfig
+def load_models(args):
+    """The model set of ``--models``/``--only`` for ``--env``; UsageError (before connecting) when it does not fit."""
     from marlguard.detector.modelsets.model_set import load_model_set
     from marlguard.detector.modelsets.shipped import shipped_model_set_dir
     from marlguard.streams.errors import MarlguardError, UsageError
+
+    try:
+        folder = args.models or shipped_model_set_dir(args.env)
+        models = load_model_set(folder, args.only.split(",") if args.only else None)
+        if models.env != args.env:
+            raise ValueError(f"{folder}: model set {models.id} is for {models.env}, not --env {args.env}")
+    except MarlguardError:
+        raise
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    return models
+
+
+def recorder_args(args, instance: str) -> list[str]:
+    """The `marlguard record` command line of a recorder beside this detector: same connection, env, shards,
+    model set, truth and limits."""
+    import os
+
+    from marlguard.tools.commands.zenoh_flags import client_flags
+
+    out = ["--log-level", getattr(args, "log_level", "INFO"), "record", *client_flags(args), "--rerun-dir", args.rerun_dir,
+           "--env", args.env, "--worker", args.worker, "--shards", str(args.shards), "--instance", f"rec-{instance}",
+           "--max-recordings", str(args.max_recordings), "--max-disk", str(args.max_disk),
+           "--episode-timeout", str(args.episode_timeout), "--status-every", str(args.status_every),
+           "--parent", str(os.getpid())]
+    out += ["--models", args.models] if args.models else []
+    out += ["--only", args.only] if args.only else []
+    return out + (["--truth"] if args.truth else [])
+
+
+@contextlib.contextmanager
+def recorder_beside(args, sess, instance: str, say):
+    """With --rerun-dir: `marlguard record` as a child, ready (subscribed) before this detector announces
+    itself, stopped after it (so it sees the last verdicts); yields a ChildWatch (its exit is reported)."""
+    from marlguard.detector.recording.service import COMPONENT
+    from marlguard.streams.transport import keys
+    from marlguard.tools.lab.procs import ChildWatch, child, wait_for_token
+
+    if not args.rerun_dir:
+        yield ChildWatch(None, "", say)
+        return
+    # its own session: a Ctrl-C at the terminal reaches the detector only, which stops the recorder in order
+    with child(*recorder_args(args, instance), stop_timeout_s=30.0, start_new_session=True) as proc:
+        what = f"the recorder (marlguard record, pid {proc.pid})"
+        wait_for_token(sess, keys.alive_key(COMPONENT, f"rec-{instance}"), proc, what)
+        say(f"recordings of flagged episodes go to {args.rerun_dir}, written by {what}")
+        yield ChildWatch(proc, what, say, then="no more recordings of flagged episodes; verdicts go on")
+
+
+def run(args) -> int:
+    from marlguard.detector.live.service import DetectorService, ServiceConfig
+    from marlguard.streams.errors import UsageError
     from marlguard.streams.transport.session import session
     from marlguard.tools.commands.zenoh_flags import client_settings
 
@@ -53,29 +109,23 @@ def run(args) -> int:
 
     try:
         worker, n_workers = parse_worker(args.worker)
-        folder = args.models or shipped_model_set_dir(args.env)
-        models = load_model_set(folder, args.only.split(",") if args.only else None)
-        if models.env != args.env:  # refused before connecting, not after
-            raise ValueError(f"{folder}: model set {models.id} is for {models.env}, not --env {args.env}")
-    except MarlguardError:
-        raise
     except ValueError as err:
         raise UsageError(str(err)) from None
-    cfg = ServiceConfig(env=args.env, worker=worker, n_workers=n_workers, n_shards=args.shards,
-                        instance=args.instance or f"w{worker}of{n_workers}", status_every_s=args.status_every,
-                        episode_timeout_s=args.episode_timeout,
-                        truth=args.truth)
-    recorder = None
-    if args.rerun_dir:
-        from marlguard.detector.recording.recorder import Recorder
-
-        recorder = Recorder(args.rerun_dir, per_minute=args.max_recordings, background=True)
-    with session(client_settings(args)) as sess:
-        service = DetectorService(sess, models, cfg, recorder, out=say)
+    models = load_models(args)
+    instance = args.instance or f"w{worker}of{n_workers}"
+    cfg = ServiceConfig(env=args.env, worker=worker, n_workers=n_workers, n_shards=args.shards, instance=instance,
+                        status_every_s=args.status_every, episode_timeout_s=args.episode_timeout, truth=args.truth)
+    with session(client_settings(args)) as sess, recorder_beside(args, sess, instance, say) as recorder:
+        service = DetectorService(sess, models, cfg, out=say)
         say(f"worker {worker}/{n_workers} of {args.env} with model set {models.id} "
             f"({', '.join(models.models)}), ready")
+
+        def should_stop() -> bool:
+            recorder.check()  # a recorder that exits is reported; the detector goes on without it
+            return False
+
         try:
-            service.run(idle_exit_s=args.idle_exit)
+            service.run(should_stop=should_stop, idle_exit_s=args.idle_exit)
         except KeyboardInterrupt:
             say("stopping")
         finally:

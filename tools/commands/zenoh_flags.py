@@ -85,3 +85,16 @@ def client_settings(args):
 
     settings = SessionSettings(mode="client", connect=args.connect or [DEFAULT_ENDPOINT], config_file=args.config)
     return apply_security(settings, args)
+
+
+def client_flags(args) -> list[str]:
+    """The client flags of ``args`` as a command line, for a child that must join Zenoh the same way (the
+    password travels as the file or the environment variable it came from, never on the command line)."""
+    out: list[str] = []
+    for endpoint in args.connect or []:
+        out += ["--connect", endpoint]
+    for flag, name in (("--config", "config"), ("--tls-ca", "tls_ca"), ("--tls-cert", "tls_cert"),
+                       ("--tls-key", "tls_key"), ("--user", "user"), ("--password-file", "password_file")):
+        if getattr(args, name, None):
+            out += [flag, str(getattr(args, name))]
+    return out

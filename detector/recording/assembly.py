@@ -1,0 +1,159 @@
+"""Assembling episodes from the streams for the recorder: begin, steps, verdicts (and truth), end.
+
+The recorder sees what any other subscriber sees: the generator's begin, steps and end (truth when asked)
+and the detector's verdicts, all through one subscriber so an episode's own records keep their order. An
+episode is *settled* when its end has come and every step it received has its verdict: the end usually
+overtakes the last verdicts, which the detector sends after scoring the last micro-batch. One that is not
+settled ``grace_s`` after its end (a step the detector rejected, a detector that died) is settled with what
+it has. Which settled episodes are recorded is one rule, :func:`should_record`.
+
+A recording shows the steps that have both their record and their verdict, in step order: exactly the
+steps the detector scored, so it holds what the detector itself would have drawn.
+
+Inputs are a table from record type to handler (:meth:`EpisodeAssembler.inputs`): an episode-level input
+(the detector's alarms, when they exist) is one more entry there, one more field of
+:class:`AssembledEpisode`, and a new rule in :func:`should_record`.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+
+from marlguard.streams.records import NO_AGENT, Begin, End, Step, Truth, Verdict
+
+
+@dataclass
+class EpisodeContent:
+    """What a recording draws of an episode (:mod:`.content` reads these fields; a live episode has them too)."""
+
+    begin: Begin
+    steps: list[Step]
+    scores: list[dict[str, float]]  # one per step: every model's score
+    flagged_at: list[int]  # steps whose verdict flagged
+    blamed: list[int]  # the agent each flagged step's verdict attributed
+    compromised: int = NO_AGENT  # from truth
+
+
+@dataclass
+class AssembledEpisode:
+    begin: Begin
+    steps: dict[int, Step] = field(default_factory=dict)  # t -> the first step record with that t
+    verdicts: dict[int, Verdict] = field(default_factory=dict)  # t -> the first verdict on it
+    end: End | None = None
+    compromised: int = NO_AGENT  # from truth, when subscribed
+    ended_at: float | None = None  # when its end arrived (monotonic seconds)
+    received: int = 0  # its records so far
+
+    @property
+    def next_t(self) -> int:
+        """Progress, under the name the episode watchdog reads: records received so far."""
+        return self.received
+
+    def judged(self) -> list[int]:
+        """The steps with both their record and their verdict, in order."""
+        return sorted(t for t in self.steps if t in self.verdicts)
+
+    def settled(self) -> bool:
+        return self.end is not None and all(t in self.verdicts for t in self.steps)
+
+    def missing(self) -> str:
+        """What this ended episode lacks ("" when complete): steps never received, steps never judged."""
+        lacks = []
+        unseen = self.end.n_steps - len(self.steps) if self.end is not None else 0
+        if unseen > 0:
+            lacks.append(f"{unseen} of {self.end.n_steps} steps never arrived")
+        unjudged = len(self.steps) - len(self.judged())
+        if unjudged:
+            lacks.append(f"{unjudged} steps without a verdict")
+        return "; ".join(lacks)
+
+    def content(self) -> EpisodeContent:
+        steps = self.judged()
+        flagged = [t for t in steps if self.verdicts[t].flag]
+        return EpisodeContent(self.begin, [self.steps[t] for t in steps], [dict(self.verdicts[t].scores) for t in steps],
+                              flagged, [int(self.verdicts[t].attributed) for t in flagged], self.compromised)
+
+
+def should_record(ep: AssembledEpisode) -> bool:
+    """The rule that picks the episodes to record: some verdict of the episode flagged a step.
+
+    (When the detector publishes episode alarms, the alarm rule takes this one's place.)"""
+    return any(v.flag for v in ep.verdicts.values())
+
+
+class EpisodeAssembler:
+    """The episodes being assembled: ``open`` (begun, not ended) and those ended but not yet settled.
+
+    ``model_set``: the id of the set whose verdicts are recorded; verdicts of any other set are counted in
+    ``foreign`` and left out (the recording's thresholds are that set's). Records of no episode being
+    assembled (never begun here, or arriving after it was settled) are counted in ``unmatched`` by kind.
+    """
+
+    def __init__(self, model_set: str, grace_s: float = 5.0):
+        self.model_set, self.grace_s = model_set, grace_s
+        self.open: dict[tuple[str, int], AssembledEpisode] = {}
+        self._ended: dict[tuple[str, int], AssembledEpisode] = {}
+        self.seen = 0
+        self.unmatched: Counter[str] = Counter()
+        self.foreign: Counter[str] = Counter()
+        self._handlers = self.inputs()
+
+    def inputs(self) -> dict[type, object]:
+        """Record type -> its handler: the inputs the recorder subscribes to."""
+        return {Begin: self._begin, Step: self._step, Verdict: self._verdict, Truth: self._truth, End: self._end}
+
+    def add(self, rec, now: float) -> None:
+        handler = self._handlers.get(type(rec))
+        if handler is not None:
+            handler(rec, now)
+
+    def _find(self, rec, kind: str, ended_too: bool = False) -> AssembledEpisode | None:
+        key = (rec.run, rec.episode)
+        ep = self.open.get(key) or (self._ended.get(key) if ended_too else None)
+        if ep is None:
+            self.unmatched[kind] += 1
+        else:
+            ep.received += 1
+        return ep
+
+    def _begin(self, rec: Begin, now: float) -> None:
+        key = (rec.run, rec.episode)
+        if key in self.open or key in self._ended:
+            self.unmatched["begin"] += 1  # a repeated begin: the first one stands
+            return
+        self.open[key] = AssembledEpisode(rec)
+        self.seen += 1
+
+    def _step(self, rec: Step, now: float) -> None:
+        if (ep := self._find(rec, "step")) is not None:
+            ep.steps.setdefault(rec.t, rec)
+
+    def _verdict(self, rec: Verdict, now: float) -> None:
+        if rec.model_set != self.model_set:
+            self.foreign[rec.model_set] += 1
+            return
+        if (ep := self._find(rec, "verdict", ended_too=True)) is not None:
+            ep.verdicts.setdefault(rec.t, rec)
+
+    def _truth(self, rec: Truth, now: float) -> None:
+        if (ep := self._find(rec, "truth", ended_too=True)) is not None:
+            ep.compromised = rec.compromised
+
+    def _end(self, rec: End, now: float) -> None:
+        if (ep := self._find(rec, "end")) is not None:
+            ep.end, ep.ended_at = rec, now
+            self._ended[(rec.run, rec.episode)] = self.open.pop((rec.run, rec.episode))
+
+    def settle(self, now: float, force: bool = False) -> list[AssembledEpisode]:
+        """The ended episodes now settled (all of them with ``force``), taken out of the assembly."""
+        done = [key for key, ep in self._ended.items() if force or ep.settled() or now - ep.ended_at >= self.grace_s]
+        return [self._ended.pop(key) for key in done]
+
+    def unsettled(self) -> int:
+        """Ended episodes still waiting for verdicts."""
+        return len(self._ended)
+
+    def abandon(self, key: tuple[str, int]) -> AssembledEpisode | None:
+        """Takes an open episode out (its end never came)."""
+        return self.open.pop(key, None)

@@ -1,0 +1,155 @@
+"""The recorder service (`marlguard record`): Rerun recordings of flagged episodes, out of the detector's path.
+
+A process of its own that subscribes, like any other reader, to the episodes of the shards it covers
+(begin, steps, end; truth with ``truth``) and to the detector's verdicts on them; it assembles each episode
+(:mod:`.assembly`), and when the episode is settled and :func:`.assembly.should_record` picks it, writes its
+recording (:mod:`.recorder`: whole or not at all, a per-minute cap, a disk budget). Nothing passes from the
+detector to it but what the detector publishes anyway: a recorder that falls behind, fails or dies changes
+no verdict.
+
+Episodes whose end never comes are closed as incomplete as the detector closes them (the generator's
+liveliness token went, or no record for ``episode_timeout_s``: :class:`..live.watchdog.EpisodeWatchdog`);
+ended episodes that lack steps or verdicts are counted incomplete too, and still recorded if flagged, with
+the steps that were judged. On stop it takes in what is queued, waits up to ``drain_s`` for the verdicts of
+episodes already ended, settles them, and counts those still open as incomplete.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+
+import zenoh
+
+from marlguard.detector.live.watchdog import EpisodeWatchdog
+from marlguard.detector.recording.assembly import AssembledEpisode, EpisodeAssembler, should_record
+from marlguard.detector.recording.recorder import MB, Recorder, RecordingInfo
+from marlguard.streams.transport import alive, keys
+from marlguard.streams.transport.publish import KIND_OF
+from marlguard.streams.transport.subscribe import RecordSubscriber
+
+logger = logging.getLogger(__name__)
+
+COMPONENT = "recorder"  # on liveliness (alive/recorder/<instance>) and diagnostics keys
+
+
+@dataclass
+class RecorderConfig:
+    folder: str = "recordings"
+    env: str = "spread"
+    worker: int = 0  # the shards covered: those of detector worker ``worker`` of ``n_workers``
+    n_workers: int = 1
+    n_shards: int = 1
+    instance: str = "r0"
+    truth: bool = False  # subscribe to truth: the compromised agent is marked in the recordings
+    per_minute: int = 60  # most recordings started in any minute
+    max_disk_mb: float | None = 1000.0  # the disk budget of the folder's recordings; None: no budget
+    status_every_s: float = 5.0
+    verdict_grace_s: float = 5.0  # after an episode's end, how long its last verdicts may take
+    episode_timeout_s: float = 30.0  # an open episode without a record for this long is closed as incomplete
+    drain_s: float = 2.0  # on stop: the longest wait for the verdicts of episodes already ended
+
+
+class RecorderService:
+    def __init__(self, session: zenoh.Session, info: RecordingInfo, cfg: RecorderConfig, out=None):
+        # ``out``: where status lines go (default: this module's logger, at INFO)
+        self.session, self.info, self.cfg = session, info, cfg
+        self.out = out or logger.info
+        if info.env != cfg.env:
+            raise ValueError(f"model set {info.id} is for {info.env}, not {cfg.env}")
+        max_bytes = None if cfg.max_disk_mb is None else int(cfg.max_disk_mb * MB)
+        self.recorder = Recorder(cfg.folder, cfg.per_minute, max_bytes)
+        self.assembler = EpisodeAssembler(info.id, cfg.verdict_grace_s)
+        self.flagged = self.incomplete = 0
+        kinds = {KIND_OF[t] for t in self.assembler.inputs()} - (set() if cfg.truth else {"truth"})
+        # One subscriber per shard over every kind, as the detector's: an episode's records stay in order.
+        if cfg.n_workers == 1:
+            exprs = [keys.env_keyexpr(cfg.env)]
+        else:
+            exprs = keys.worker_keyexprs(cfg.env, cfg.worker, cfg.n_workers, cfg.n_shards)
+        self.sub = RecordSubscriber(session, exprs, COMPONENT, cfg.instance, kinds=kinds)
+        self.watchdog = EpisodeWatchdog(session, cfg.episode_timeout_s)
+        self.token = alive.declare_component(session, COMPONENT, cfg.instance)  # last: subscribed, so ready
+
+    # -- the loop ---------------------------------------------------------------------------------------
+    def run(self, should_stop=lambda: False) -> None:
+        """Takes in records until ``should_stop``; then drains (see the module's docstring)."""
+        last_status = last_reap = time.monotonic()
+        while not should_stop():
+            now = self._take(self.sub.get_batch(timeout_s=0.1))
+            if now - last_reap >= 0.5:
+                self._reap()
+                last_reap = now
+            if now - last_status >= self.cfg.status_every_s:
+                self.out(self.status_line())
+                last_status = now
+        self.drain()
+
+    def _take(self, got) -> float:
+        """Adds records to the assembly and finishes the episodes they settle; returns the time."""
+        now = time.monotonic()
+        for one in got:
+            self.assembler.add(one.record, now)
+        for ep in self.assembler.settle(now):
+            self._finish(ep)
+        return now
+
+    def _finish(self, ep: AssembledEpisode) -> None:
+        lacks = ep.missing()
+        if lacks:
+            self.incomplete += 1
+            logger.debug("episode %s/%s incomplete: %s", ep.begin.run, ep.begin.episode, lacks)
+        if should_record(ep):
+            self.flagged += 1
+            self.recorder.record(ep.content(), ep.end, self.info, ep.compromised)
+
+    def _reap(self) -> None:
+        """Closes the open episodes whose end will not come (the watchdog's rule, as in the detector)."""
+        for key, cause in self.watchdog.due(self.assembler.open, self.sub.oldest_pending_ns()):
+            if self.assembler.abandon(key) is not None:
+                self.incomplete += 1
+                logger.debug("episode %s/%s closed incomplete: %s", *key, cause)
+
+    def drain(self) -> None:
+        """Takes in what is queued, waits up to ``drain_s`` for the last verdicts of ended episodes, settles
+        every ended episode and counts the open ones incomplete."""
+        deadline = time.monotonic() + self.cfg.drain_s
+        while True:
+            got = self.sub.get_batch(timeout_s=0.05)
+            now = self._take(got)
+            if (not got and not self.assembler.unsettled()) or now >= deadline:
+                break
+        for ep in self.assembler.settle(time.monotonic(), force=True):
+            self._finish(ep)
+        for key in list(self.assembler.open):
+            self.assembler.abandon(key)
+            self.incomplete += 1
+
+    # -- reports ----------------------------------------------------------------------------------------
+    def status_line(self) -> str:
+        a = self.assembler
+        line = (f"episodes {a.seen} seen, {len(a.open) + a.unsettled()} open, {self.flagged} flagged, "
+                f"{self.incomplete} incomplete | {self.recorder.line()}")
+        if self.sub.rejects:
+            line += " | rejected " + ", ".join(f"{r} {n}" for r, n in sorted(self.sub.rejects.items()))
+        if a.foreign:
+            line += " | verdicts of other model sets " + ", ".join(f"{m} {n}" for m, n in sorted(a.foreign.items()))
+        return line
+
+    def summary(self) -> str:
+        """The exit summary: every episode seen is accounted for."""
+        r = self.recorder
+        line = (f"{self.assembler.seen} episodes seen, {self.flagged} flagged, {r.written} recordings written, "
+                f"{r.skipped} skipped over the per-minute cap, {r.over_budget} over the disk budget, "
+                f"{r.failed} failed, {self.incomplete} incomplete episodes; recordings in {self.cfg.folder}")
+        if r.budget_reached:
+            line += f"; the disk budget of {r.max_bytes / MB:g} MB was reached: writing stopped"
+        if r.failed:
+            line += f"; last failure: {r.last_error}"
+        return line
+
+    def close(self) -> None:
+        self.sub.close()
+        self.watchdog.close()
+        self.token.undeclare()

@@ -1,0 +1,77 @@
+"""`marlguard record`: Rerun recordings of flagged episodes, written by a subscriber of its own."""
+
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import threading
+
+
+def add_parser(sub) -> None:
+    from marlguard.tools.commands.zenoh_flags import add_zenoh_flags
+
+    p = sub.add_parser("record", help="write a Rerun recording of every flagged episode (beside a detector)",
+                       description="Subscribes to the episodes of --env (begin, steps, end; truth with --truth) and "
+                       "to the detector's verdicts on them, assembles each episode and writes a Rerun recording of "
+                       "every episode a verdict flagged to --rerun-dir, whole or not at all, at most --max-recordings "
+                       "a minute and within --max-disk. `marlguard detect --rerun-dir` starts one beside itself. "
+                       "Prints a status line every few seconds and a summary on exit; Ctrl-C stops it after the "
+                       "episodes already ended are written.")
+    add_zenoh_flags(p)
+    p.add_argument("--rerun-dir", metavar="DIR", required=True, help="where the recordings go")
+    p.add_argument("--env", default="spread", choices=["spread", "deception"])
+    p.add_argument("--models", metavar="DIR", help="the detector's model set folder, for the thresholds the "
+                   "recordings show (default: the shipped set of --env)")
+    p.add_argument("--only", default=None, help="comma-separated subset of the set's models (as the detector's)")
+    p.add_argument("--worker", default="0/1", metavar="i/n", help="record the shards of detector worker i of n")
+    p.add_argument("--shards", type=int, default=1, help="shard count S the generator uses (default 1)")
+    p.add_argument("--instance", default=None, help="instance id on liveliness and diagnostics keys")
+    p.add_argument("--truth", action="store_true", help="also subscribe to truth: mark the compromised agent")
+    p.add_argument("--max-recordings", type=int, default=60, metavar="N",
+                   help="at most N recordings a minute; flagged episodes beyond it are counted, not written (default 60)")
+    p.add_argument("--max-disk", type=float, default=1000.0, metavar="MB",
+                   help="disk budget of the recordings in --rerun-dir; once reached, writing stops (default 1000)")
+    p.add_argument("--episode-timeout", type=float, default=30.0, metavar="S",
+                   help="close an episode as incomplete after S seconds without a record (default 30)")
+    p.add_argument("--status-every", type=float, default=5.0, metavar="S")
+    p.add_argument("--parent", type=int, default=None, metavar="PID",
+                   help="stop when process PID is no longer this one's parent (detect --rerun-dir sets it)")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from marlguard.detector.recording.recorder import RecordingInfo
+    from marlguard.detector.recording.service import RecorderConfig, RecorderService
+    from marlguard.streams.errors import UsageError
+    from marlguard.streams.transport.session import session
+    from marlguard.tools.commands.detect import load_models, parse_worker
+    from marlguard.tools.commands.zenoh_flags import client_settings
+
+    say = logging.getLogger("marlguard.record").info  # status lines, timestamped by cli's log format
+    if args.max_recordings < 0 or args.max_disk < 0:
+        raise UsageError("--max-recordings and --max-disk must be >= 0")
+    try:
+        worker, n_workers = parse_worker(args.worker)
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    info = RecordingInfo.of(load_models(args))
+    cfg = RecorderConfig(folder=args.rerun_dir, env=args.env, worker=worker, n_workers=n_workers,
+                         n_shards=args.shards, instance=args.instance or f"r{worker}of{n_workers}", truth=args.truth,
+                         per_minute=args.max_recordings, max_disk_mb=args.max_disk,
+                         status_every_s=args.status_every, episode_timeout_s=args.episode_timeout)
+    stop = threading.Event()  # a signal asks for a stop; the loop finishes what has ended, then returns
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    orphaned = (lambda: os.getppid() != args.parent) if args.parent is not None else (lambda: False)
+    with session(client_settings(args)) as sess:
+        service = RecorderService(sess, info, cfg, out=say)
+        say(f"recording flagged episodes of {args.env} (worker {worker}/{n_workers}, model set {info.id}) to "
+            f"{args.rerun_dir}, ready")
+        try:
+            service.run(should_stop=lambda: stop.is_set() or orphaned())
+        finally:
+            service.close()
+            say(service.status_line())
+            say(service.summary())
+    return 0
