@@ -190,7 +190,9 @@ def run_detector_bench(endpoint: str, quick: bool = False, env: str = "spread") 
     step = next(r for r in warm if isinstance(r, Step))
     recordings = tempfile.mkdtemp(prefix="marlguard-bench-rrd-")
     detector = ("detect", "--connect", endpoint, "--env", env, "--status-every", "3600", "--rerun-dir", recordings)
-    with child("router", "--listen", endpoint, stdout=sys.stderr), child(*detector, stderr=sys.stderr), \
+    # the detector stops its recorder (`marlguard record`) on exit, after the recorder has written what ended
+    with child("router", "--listen", endpoint, stdout=sys.stderr), child(*detector, stderr=sys.stderr,
+                                                                          stop_timeout_s=40.0), \
             session(SessionSettings(connect=[endpoint])) as sess:
         if alive.wait_for_detectors(sess, env, 1, 60.0):
             print("bench: the detector did not come up", file=sys.stderr)
@@ -202,7 +204,8 @@ def run_detector_bench(endpoint: str, quick: bool = False, env: str = "spread") 
                  for load in loads for c in ((128, 64) if load == 5_000 else (128,))]
     n_rrd = len(list(Path(recordings).glob("*.rrd")))
     shutil.rmtree(recordings, ignore_errors=True)
-    print(f"detector: one `marlguard detect` process, shipped {env} model set, recordings on ({n_rrd} written), "
+    print(f"detector: one `marlguard detect` process, shipped {env} model set, its recorder beside it "
+          f"(`marlguard record`, {n_rrd} recordings written), "
           f"{rows[0][2].steps} steps per row, router on loopback")
     print(f"  {'load':22s} {'episodes':>8s} {'steps/s':>10s} {'verdicts':>9s} {'of steps':>9s} {'p50 ms':>8s} {'p99 ms':>8s}")
     print(f"  {'raw Zenoh, 1 step/msg':22s} {'':>8s} {ceiling:10,.0f}   (the ceiling: messages/s, this process to itself)")
