@@ -111,6 +111,10 @@ def run(args) -> int:
         worker, n_workers = parse_worker(args.worker)
     except ValueError as err:
         raise UsageError(str(err)) from None
+    if args.rerun_dir:
+        from marlguard.tools.commands.record import check_limits
+
+        check_limits(args)  # here, not only in the recorder: one error line, before anything starts
     models = load_models(args)
     instance = args.instance or f"w{worker}of{n_workers}"
     cfg = ServiceConfig(env=args.env, worker=worker, n_workers=n_workers, n_shards=args.shards, instance=instance,

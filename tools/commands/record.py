@@ -40,6 +40,13 @@ def add_parser(sub) -> None:
     p.set_defaults(func=run)
 
 
+def check_limits(args) -> None:
+    from marlguard.streams.errors import UsageError
+
+    if args.max_recordings < 0 or args.max_disk < 0:
+        raise UsageError("--max-recordings and --max-disk must be >= 0")
+
+
 def run(args) -> int:
     from marlguard.detector.recording.recorder import RecordingInfo
     from marlguard.detector.recording.service import RecorderConfig, RecorderService
@@ -49,8 +56,7 @@ def run(args) -> int:
     from marlguard.tools.commands.zenoh_flags import client_settings
 
     say = logging.getLogger("marlguard.record").info  # status lines, timestamped by cli's log format
-    if args.max_recordings < 0 or args.max_disk < 0:
-        raise UsageError("--max-recordings and --max-disk must be >= 0")
+    check_limits(args)
     try:
         worker, n_workers = parse_worker(args.worker)
     except ValueError as err:
