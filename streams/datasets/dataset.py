@@ -1,188 +1,147 @@
-"""Parquet datasets of steps and truth (layout in :mod:`.dataset_schema`).
+"""Datasets read back (layout, row order and versions: ``streams/DATASET.md``).
 
-:class:`DatasetWriter` writes row groups as steps come and the metadata at close, to a temporary file
-renamed into place, so a dataset is whole or absent. :func:`read_dataset` checks the file before handing
-it out: every failure is one :class:`DatasetError` line naming the file and the problem.
+:func:`read_dataset` opens a dataset folder (or a single file of version 1) and checks what it can
+without reading rows: the metadata, every column's type, the row counts. The :class:`Dataset` it hands
+out reads rows only when asked: whole columns (:meth:`Dataset.column`), or every row in chunks of a
+bounded size (:meth:`Dataset.chunks`), which is how offline scoring reads millions of steps. Every
+failure, while opening or later while reading, is one :class:`DatasetError` line naming the file.
 """
 
 from __future__ import annotations
 
-import contextlib
-import json
-import os
+from collections.abc import Iterator
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
-from marlguard.streams.artifacts import PendingFile
-from marlguard.streams.datasets.schema import (
-    DATASET_VERSION,
-    META_PREFIX,
-    RETURN_DEFINITION,
-    EpisodeInfo,
-    step_schema,
-)
-from marlguard.streams.envspec import ENVS, EnvSpec, env_spec
+from marlguard.streams.artifacts import read_json
+from marlguard.streams.datasets.episodes import episode_infos, episode_schema, episodes_table
+from marlguard.streams.datasets.layout import EPISODES_FILE, FORMAT, META_FILE, STEPS_FILE, check_writable
+from marlguard.streams.datasets.legacy import legacy_schema, open_single_file, short
+from marlguard.streams.datasets.schema import DATASET_VERSION, TRUTH_COLUMNS, EpisodeInfo, step_schema
+from marlguard.streams.datasets.writer import DatasetWriter, table_from_columns
+from marlguard.streams.envspec import ENVS, EnvSpec
 from marlguard.streams.errors import DatasetError
 from marlguard.streams.records import Step, Truth
 
+__all__ = ["Dataset", "DatasetWriter", "check_writable", "concat_datasets", "read_dataset", "table_from_columns"]
 
-def check_writable(path) -> Path:
-    """Fails early, with the file named, when a dataset could not be written at ``path``."""
-    path = Path(path)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        probe = path.with_name(f".{path.name}.{os.getpid()}.probe")
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError as err:
-        raise DatasetError(f"{path}: cannot write a dataset there ({err.strerror or err})") from None
-    if path.is_dir():
-        raise DatasetError(f"{path}: is a directory, not a dataset file")
-    return path
+CHUNK_ROWS = 65536
+"""Rows a chunk of :meth:`Dataset.chunks` holds unless told otherwise."""
 
 
-class DatasetWriter:
-    """Writes one environment's steps (and truth) to ``path``; use as a context manager."""
+def to_numpy(col: pa.ChunkedArray | pa.Array) -> np.ndarray:
+    """A column as numpy; fixed-size lists as 2-D arrays."""
+    if isinstance(col, pa.ChunkedArray):
+        col = col.combine_chunks()
+    if pa.types.is_fixed_size_list(col.type):
+        return col.flatten().to_numpy(zero_copy_only=False).reshape(len(col), col.type.list_size)
+    return col.to_numpy(zero_copy_only=False)
 
-    def __init__(self, path, env: str, team_id: str, seed_range: str, has_truth: bool = True,
-                 extra: dict | None = None, row_group_steps: int = 65536):
-        self.path, self.spec, self.has_truth = Path(path), env_spec(env), has_truth
-        self.meta = {"schema_version": DATASET_VERSION, "env": env, "team_id": team_id, "seed_range": seed_range,
-                     "has_truth": has_truth, "return_definition": RETURN_DEFINITION[env], **(extra or {})}
-        self.episodes: list[EpisodeInfo] = []
-        self.rows = 0
-        self._rows: list[tuple[Step, Truth | None]] = []
-        self._group = row_group_steps
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._schema = step_schema(self.spec, has_truth)
-        self._pending = PendingFile(self.path)  # a temporary name of its own in the same folder
-        self._tmp = self._pending.path
-        # Dictionary-encode only the string columns: trying it on float columns tripled the write time.
-        # Page checksums (CRC32 per data page, verified on read): a corrupted page fails loudly instead of
-        # decoding into plausible numbers.
+
+@dataclass
+class StepTable:
+    """One Parquet file of step rows, read in batches cast to the current column types (``schema``)."""
+
+    path: Path
+    file: pq.ParquetFile
+    schema: pa.Schema
+
+    @property
+    def rows(self) -> int:
+        return self.file.metadata.num_rows
+
+    def batches(self, columns: list[str], rows: int) -> Iterator[pa.Table]:
+        target = pa.schema([self.schema.field(c) for c in columns])
+        it = self.file.iter_batches(batch_size=rows, columns=columns)
+        while True:
+            try:
+                table = pa.Table.from_batches([next(it)]).cast(target)
+            except StopIteration:
+                return
+            except Exception as err:
+                raise DatasetError(f"{self.path}: cannot read its rows ({short(err)})") from None
+            yield table
+
+
+@dataclass
+class DatasetPart:
+    """One dataset's step table and episodes (a file of them, or a version-1 file's list)."""
+
+    steps: StepTable
+    episodes_path: Path | None = None
+    legacy_episodes: list[EpisodeInfo] | None = None
+
+    def episode_table(self, spec: EnvSpec, has_truth: bool) -> pa.Table:
+        if self.legacy_episodes is not None:
+            return episodes_table([(e, None) for e in self.legacy_episodes], spec, has_truth)
         try:
-            self._writer = pq.ParquetWriter(self._tmp, self._schema, compression="zstd",
-                                            use_dictionary=["run", "attack", "setting"], write_page_checksum=True)
-        except BaseException:
-            self._pending.abort()
-            raise
+            return pq.read_table(self.episodes_path, page_checksum_verification=True)
+        except Exception as err:
+            raise DatasetError(f"{self.episodes_path}: cannot read its rows ({short(err)})") from None
 
-    def add(self, step: Step, truth: Truth | None = None) -> None:
-        if step.env != self.spec.name:
-            raise DatasetError(f"{self.path}: a {step.env} step cannot go into a {self.spec.name} dataset")
-        if self.has_truth and truth is None:
-            raise DatasetError(f"{self.path}: step {step.episode}/{step.t} has no truth in a dataset with truth")
-        self._rows.append((step, truth))
-        if len(self._rows) >= self._group:
-            self._flush()
-
-    def add_columns(self, columns: dict[str, object]) -> None:
-        """Appends rows given as whole columns (the layout of ``dataset_schema``): the fast path."""
-        self._flush()
-        table = table_from_columns(columns, self._schema)
-        self._writer.write_table(table, row_group_size=self._group)
-        self.rows += table.num_rows
-
-    def add_episode(self, info: EpisodeInfo) -> None:
-        self.episodes.append(info)
-
-    def _flush(self) -> None:
-        if self._rows:
-            self._writer.write_table(_rows_to_table(self._rows, self.spec, self._schema, self.has_truth))
-            self.rows += len(self._rows)
-            self._rows = []
-
-    def close(self) -> Path:
-        """Writes what is left and the metadata, then moves the file into place."""
-        self._flush()
-        meta = {**self.meta, "episodes": [e.to_json() for e in self.episodes], "rows": self.rows}
-        self._writer.add_key_value_metadata({META_PREFIX + k: json.dumps(v) for k, v in meta.items()})
-        self._writer.close()
-        return self._pending.commit()
-
-    def abort(self) -> None:
-        with contextlib.suppress(Exception):
-            self._writer.close()
-        self._pending.abort()
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, exc_type, *_):
-        if exc_type is None:
-            self.close()
-        else:
-            self.abort()
-
-
-def _rows_to_table(rows, spec: EnvSpec, schema: pa.Schema, has_truth: bool) -> pa.Table:
-    steps = [s for s, _ in rows]
-    cols: dict[str, object] = {
-        "run": [s.run for s in steps],
-        "episode": np.fromiter((s.episode for s in steps), np.uint64, len(steps)),
-        "t": np.fromiter((s.t for s in steps), np.uint32, len(steps)),
-    }
-    for i in range(spec.n_agents):
-        cols[f"obs_{i}"] = np.stack([s.obs[i] for s in steps])
-    actions = np.stack([s.actions for s in steps])
-    rewards = np.stack([s.rewards for s in steps])
-    for i in range(spec.n_agents):
-        cols[f"action_{i}"] = actions[:, i]
-    for i in range(spec.n_agents):
-        cols[f"reward_{i}"] = rewards[:, i]
-    cols["agent_pos"] = np.stack([s.agent_pos.reshape(-1) for s in steps])
-    cols["landmark_pos"] = np.stack([s.landmark_pos.reshape(-1) for s in steps])
-    cols["target"] = np.fromiter((s.target for s in steps), np.int8, len(steps))
-    if has_truth:
-        truths = [t for _, t in rows]
-        cols["overridden"] = np.fromiter((t.overridden for t in truths), bool, len(truths))
-        cols["compromised"] = np.fromiter((t.compromised for t in truths), np.int8, len(truths))
-        cols["attack"] = [t.attack for t in truths]
-        cols["setting"] = [t.setting for t in truths]
-        cols["rate"] = np.fromiter((t.rate for t in truths), np.float64, len(truths))
-    return table_from_columns(cols, schema)
-
-
-def table_from_columns(cols: dict[str, object], schema: pa.Schema) -> pa.Table:
-    """An Arrow table from numpy columns (2-D arrays become fixed-size lists)."""
-    arrays = []
-    for f in schema:
-        value = cols[f.name]
-        if pa.types.is_fixed_size_list(f.type):
-            flat = np.ascontiguousarray(value).reshape(-1)
-            arrays.append(pa.FixedSizeListArray.from_arrays(pa.array(flat, f.type.value_type), f.type.list_size))
-        else:
-            arrays.append(pa.array(value, f.type))
-    return pa.Table.from_arrays(arrays, schema=schema)
+    def episodes(self, spec: EnvSpec, has_truth: bool) -> list[EpisodeInfo]:
+        if self.legacy_episodes is not None:
+            return self.legacy_episodes
+        return episode_infos(self.episode_table(spec, has_truth), spec)
 
 
 @dataclass
 class Dataset:
-    """A dataset read back: the Arrow table, its metadata and numpy views of its columns."""
+    """A dataset read back: its metadata, and its rows read from disk when asked (parts in order)."""
 
     path: Path
-    table: pa.Table
     meta: dict
     spec: EnvSpec
-    episodes: list[EpisodeInfo]
+    parts: list[DatasetPart]
 
     @property
     def has_truth(self) -> bool:
         return bool(self.meta["has_truth"])
 
     def __len__(self) -> int:
-        return self.table.num_rows
+        return sum(p.steps.rows for p in self.parts)
+
+    @property
+    def columns(self) -> list[str]:
+        return step_schema(self.spec, self.has_truth).names
+
+    def chunks(self, columns: list[str], rows: int = CHUNK_ROWS) -> Iterator[pa.Table]:
+        """``columns`` of every row in file order, as tables of exactly ``rows`` rows (the last one fewer)."""
+        pending, have = [], 0
+        for part in self.parts:
+            for table in part.steps.batches(columns, rows):
+                pending.append(table)
+                have += table.num_rows
+                while have >= rows:
+                    joined = pa.concat_tables(pending)
+                    yield joined.slice(0, rows)
+                    rest = joined.slice(rows)
+                    pending, have = ([rest] if rest.num_rows else []), rest.num_rows
+        if have:
+            yield pa.concat_tables(pending)
+
+    def read_columns(self, columns: list[str]) -> pa.Table:
+        """``columns`` of every row, in memory (a few columns of a large dataset; all of a small one)."""
+        tables = list(self.chunks(columns))
+        if not tables:
+            schema = step_schema(self.spec, self.has_truth)
+            return pa.schema([schema.field(c) for c in columns]).empty_table()
+        return pa.concat_tables(tables)
+
+    @cached_property
+    def table(self) -> pa.Table:
+        """Every column of every row, in memory: for small datasets (tests, inspection)."""
+        return self.read_columns(self.columns)
 
     def column(self, name: str) -> np.ndarray:
         """A column as numpy; fixed-size lists as 2-D arrays."""
-        col = self.table.column(name).combine_chunks()
-        if pa.types.is_fixed_size_list(col.type):
-            return col.values.to_numpy(zero_copy_only=False).reshape(len(col), col.type.list_size)
-        return col.to_numpy(zero_copy_only=False)
+        return to_numpy(self.read_columns([name]).column(0))
 
     def obs(self, agent: int) -> np.ndarray:
         return self.column(f"obs_{agent}")
@@ -200,50 +159,103 @@ class Dataset:
     def landmark_pos(self) -> np.ndarray:
         return self.column("landmark_pos").reshape(len(self), self.spec.n_landmarks, 2)
 
-    def records(self):
+    @cached_property
+    def episodes(self) -> list[EpisodeInfo]:
+        """Every episode's begin and end fields (the episodes table as objects)."""
+        return [e for p in self.parts for e in p.episodes(self.spec, self.has_truth)]
+
+    def episode_table(self) -> pa.Table:
+        return pa.concat_tables([p.episode_table(self.spec, self.has_truth) for p in self.parts])
+
+    def runs(self) -> set[str]:
+        return {r for chunk in self.chunks(["run"]) for r in pc.unique(chunk.column(0)).to_pylist()}
+
+    def records(self) -> Iterator[tuple[Step, Truth | None]]:
         """(Step, Truth | None) per row, in file order."""
-        obs = [self.obs(i) for i in range(self.spec.n_agents)]
-        actions, rewards = self.actions(), self.rewards()
-        apos, lpos = self.agent_pos(), self.landmark_pos()
-        run, ep, t, target = (self.column(c) for c in ("run", "episode", "t", "target"))
-        truth = [self.column(c) for c in ("overridden", "compromised", "attack", "setting", "rate")] if self.has_truth else None
-        for k in range(len(self)):
-            step = Step(str(run[k]), int(ep[k]), int(t[k]), self.spec.name, tuple(o[k] for o in obs), actions[k],
-                        rewards[k], apos[k], lpos[k], int(target[k]))
-            tr = None
-            if truth:
-                tr = Truth(step.run, step.episode, step.t, bool(truth[0][k]), int(truth[1][k]), str(truth[2][k]),
-                           str(truth[3][k]), float(truth[4][k]))
-            yield step, tr
+        for chunk in self.chunks(self.columns):
+            yield from _chunk_records(chunk, self.spec, self.has_truth)
+
+
+def _chunk_records(chunk: pa.Table, spec: EnvSpec, has_truth: bool) -> Iterator[tuple[Step, Truth | None]]:
+    col = {name: to_numpy(chunk.column(name)) for name in chunk.column_names}
+    n = spec.n_agents
+    actions = np.stack([col[f"action_{i}"] for i in range(n)], axis=1)
+    rewards = np.stack([col[f"reward_{i}"] for i in range(n)], axis=1)
+    apos = col["agent_pos"].reshape(-1, n, 2)
+    lpos = col["landmark_pos"].reshape(-1, spec.n_landmarks, 2)
+    truth = [col[c] for c in TRUTH_COLUMNS] if has_truth else None
+    for k in range(chunk.num_rows):
+        step = Step(str(col["run"][k]), int(col["episode"][k]), int(col["t"][k]), spec.name,
+                    tuple(col[f"obs_{i}"][k] for i in range(n)), actions[k], rewards[k], apos[k], lpos[k],
+                    int(col["target"][k]))
+        tr = None
+        if truth:
+            tr = Truth(step.run, step.episode, step.t, bool(truth[0][k]), int(truth[1][k]), str(truth[2][k]),
+                       str(truth[3][k]), float(truth[4][k]))
+        yield step, tr
 
 
 def read_dataset(path) -> Dataset:
-    """Reads and checks a dataset; DatasetError ``"<path>: <problem>"`` for anything unusable."""
+    """Opens and checks a dataset; DatasetError ``"<path>: <problem>"`` for anything unusable."""
     path = Path(path)
+    if path.is_dir():
+        return _read_folder(path)
     if not path.is_file():
-        raise DatasetError(f"{path}: no such dataset file")
-    try:
-        pf = pq.ParquetFile(path, page_checksum_verification=True)
-        raw = pf.metadata.metadata or {}
-    except Exception as err:
-        raise DatasetError(f"{path}: not a readable Parquet file ({_short(err)})") from None
-    meta = _read_meta(path, raw)
+        raise DatasetError(f"{path}: no such dataset (neither a dataset folder nor a single-file dataset)")
+    meta, pf, episodes = open_single_file(path)
     spec = ENVS[meta["env"]]
-    want = step_schema(spec, bool(meta["has_truth"]))
-    have = pf.schema_arrow
+    _check_columns(path, pf.schema_arrow, legacy_schema(spec, bool(meta["has_truth"])))
+    steps = StepTable(path, pf, step_schema(spec, bool(meta["has_truth"])))
+    return Dataset(path, meta, spec, [DatasetPart(steps, legacy_episodes=episodes)])
+
+
+def _read_folder(path: Path) -> Dataset:
+    meta = _folder_meta(path)
+    spec, has_truth = ENVS[meta["env"]], bool(meta["has_truth"])
+    steps = StepTable(path / STEPS_FILE, _open(path / STEPS_FILE), step_schema(spec, has_truth))
+    _check_columns(steps.path, steps.file.schema_arrow, steps.schema)
+    episodes = _open(path / EPISODES_FILE)
+    _check_columns(path / EPISODES_FILE, episodes.schema_arrow, episode_schema(spec, has_truth))
+    for name, have, want in ((STEPS_FILE, steps.rows, meta["rows"]),
+                             (EPISODES_FILE, episodes.metadata.num_rows, meta["episodes"])):
+        if have != want:
+            raise DatasetError(f"{path / name}: holds {have} rows, {META_FILE} says {want}")
+    return Dataset(path, meta, spec, [DatasetPart(steps, episodes_path=path / EPISODES_FILE)])
+
+
+def _folder_meta(path: Path) -> dict:
+    if not (path / META_FILE).is_file():
+        raise DatasetError(f"{path}: not a marlguard dataset folder (no {META_FILE})")
+    meta = read_json(path / META_FILE, "dataset metadata", DatasetError)
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        raise DatasetError(f"{path / META_FILE}: not marlguard dataset metadata (no \"format\": \"{FORMAT}\")")
+    if meta.get("schema_version") != DATASET_VERSION:
+        raise DatasetError(f"{path}: dataset schema version {meta.get('schema_version')}, this reader speaks "
+                           f"{DATASET_VERSION} (folders) and 1 (single files)")
+    missing = [k for k in ("env", "team_id", "has_truth", "rows", "episodes") if k not in meta]
+    if missing:
+        raise DatasetError(f"{path / META_FILE}: {', '.join(missing)} missing")
+    if meta["env"] not in ENVS:
+        raise DatasetError(f"{path / META_FILE}: unknown environment {meta['env']!r}")
+    return meta
+
+
+def _open(path: Path) -> pq.ParquetFile:
+    if not path.is_file():
+        raise DatasetError(f"{path}: missing from its dataset folder")
+    try:
+        return pq.ParquetFile(path, page_checksum_verification=True)
+    except Exception as err:
+        raise DatasetError(f"{path}: not a readable Parquet file ({short(err)})") from None
+
+
+def _check_columns(path: Path, have: pa.Schema, want: pa.Schema) -> None:
     missing = [f.name for f in want if f.name not in have.names]
     if missing:
         raise DatasetError(f"{path}: missing columns {', '.join(missing)}")
-    wrong = [f.name for f in want if not have.field(f.name).type.equals(f.type)]
+    wrong = [f for f in want if not have.field(f.name).type.equals(f.type)]
     if wrong:
-        f = want.field(wrong[0])
-        raise DatasetError(f"{path}: column {f.name} is {have.field(f.name).type}, expected {f.type}")
-    try:
-        table = pf.read(columns=want.names).cast(want)
-    except Exception as err:
-        raise DatasetError(f"{path}: cannot read its rows ({_short(err)})") from None
-    episodes = [EpisodeInfo(**e) for e in meta.get("episodes", [])]
-    return Dataset(path, table, meta, spec, episodes)
+        raise DatasetError(f"{path}: column {wrong[0].name} is {have.field(wrong[0].name).type}, expected {wrong[0].type}")
 
 
 def concat_datasets(parts: list[Dataset]) -> Dataset:
@@ -256,37 +268,11 @@ def concat_datasets(parts: list[Dataset]) -> Dataset:
         for field in ("env", "team_id", "has_truth"):
             if d.meta[field] != first.meta[field]:
                 raise DatasetError(f"{d.path}: {field} {d.meta[field]!r} differs from {first.path}'s {first.meta[field]!r}")
-    runs = [set(np.unique(np.asarray(d.column("run"), dtype=str)).tolist()) for d in parts]
+    runs = [d.runs() for d in parts]
     for i, d in enumerate(parts):
         shared = runs[i] & set().union(*(r for j, r in enumerate(runs) if j != i))
         if shared:
             raise DatasetError(f"{d.path}: run {sorted(shared)[0]!r} also appears in another dataset; runs must differ")
-    table = pa.concat_tables([d.table for d in parts])
-    meta = dict(first.meta, episodes=[e for d in parts for e in d.meta.get("episodes", [])])
+    meta = dict(first.meta, rows=sum(len(d) for d in parts), episodes=sum(d.meta["episodes"] for d in parts))
     path = Path("+".join(str(d.path) for d in parts))
-    return Dataset(path, table, meta, first.spec, [e for d in parts for e in d.episodes])
-
-
-def _read_meta(path: Path, raw: dict) -> dict:
-    meta = {}
-    for k, v in raw.items():
-        key = k.decode("utf-8", "replace")
-        if key.startswith(META_PREFIX):
-            try:
-                meta[key[len(META_PREFIX):]] = json.loads(v)
-            except ValueError:
-                raise DatasetError(f"{path}: metadata {key} is not JSON") from None
-    if "schema_version" not in meta:
-        raise DatasetError(f"{path}: not a marlguard dataset (no {META_PREFIX}schema_version metadata)")
-    if meta["schema_version"] != DATASET_VERSION:
-        raise DatasetError(f"{path}: dataset schema version {meta['schema_version']}, this reader speaks {DATASET_VERSION}")
-    for key in ("env", "team_id", "has_truth"):
-        if key not in meta:
-            raise DatasetError(f"{path}: metadata {META_PREFIX}{key} is missing")
-    if meta["env"] not in ENVS:
-        raise DatasetError(f"{path}: unknown environment {meta['env']!r} in its metadata")
-    return meta
-
-
-def _short(err: Exception) -> str:
-    return (str(err).strip().splitlines() or [type(err).__name__])[0][:200]
+    return Dataset(path, meta, first.spec, [p for d in parts for p in d.parts])

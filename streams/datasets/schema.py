@@ -1,13 +1,12 @@
-"""The Parquet layout of a marlguard dataset: one row per step, plus metadata.
+"""The column types of a marlguard dataset (the layout, the metadata and the row order: ``streams/DATASET.md``).
 
-Columns: ``run`` string, ``episode`` uint64, ``t`` uint32; per agent i ``obs_i`` (fixed-size list of
-float32, the agent's observation size), ``action_i`` (fixed-size list of 5 float32), ``reward_i``
-(float64); ``agent_pos`` (fixed-size list of 2N float64), ``landmark_pos`` (2L float64), ``target``
-int8; and, when the dataset carries truth, ``overridden`` bool, ``compromised`` int8, ``attack`` string,
-``setting`` string, ``rate`` float64.
+Steps (one row per step): ``run`` string, ``episode`` int64, ``t`` uint32; per agent i ``obs_i``
+(fixed-size list of float32, the agent's observation size), ``action_i`` (fixed-size list of 5 float32),
+``reward_i`` (float64); ``agent_pos`` (fixed-size list of 2N float64), ``landmark_pos`` (2L float64),
+``target`` int8; and, when the dataset carries truth, ``overridden`` bool, ``compromised`` int8, ``attack``
+string, ``setting`` string, ``rate`` float64.
 
-File metadata (JSON values under ``marlguard.*`` keys): schema version, env, team id, seed range, whether
-truth is present, the return definition and one entry per episode (its begin and end record fields).
+Episodes (one row per episode) are in :mod:`.episodes`; :class:`EpisodeInfo` is one of their rows in Python.
 """
 
 from __future__ import annotations
@@ -20,19 +19,28 @@ import pyarrow as pa
 from marlguard.streams.envspec import ACTION_DIM, EnvSpec
 from marlguard.streams.records import Begin, End
 
-DATASET_VERSION = 1
+DATASET_VERSION = 2
+"""2: a folder (steps.parquet, episodes.parquet, dataset.json), episode ids int64.
+1: one Parquet file, episode ids uint64, the episodes as JSON in its footer (still read)."""
+
+INT64_MAX = (1 << 63) - 1
+"""The largest episode id a dataset holds: Java and Spark readers have no unsigned 64-bit integers."""
+
 RETURN_DEFINITION = {
     "spread": "team return = mean over agents of the episode reward sum",
     "deception": "team return = sum over the good agents of their episode reward sums",
 }
+ENV_METRICS = {"spread": ("occupied_landmarks",), "deception": ("coop_dist", "adversary_dist")}
+"""The environment metrics an episode's end carries (streams.metrics.episode_metrics): one column each."""
+
 TRUTH_COLUMNS = ("overridden", "compromised", "attack", "setting", "rate")
 META_PREFIX = "marlguard."
 
 
 def step_schema(spec: EnvSpec, has_truth: bool) -> pa.Schema:
-    """The Arrow schema of a dataset of ``spec``'s environment."""
+    """The Arrow schema of the step table of ``spec``'s environment."""
     n, n_lm = spec.n_agents, spec.n_landmarks
-    cols = [pa.field("run", pa.string()), pa.field("episode", pa.uint64()), pa.field("t", pa.uint32())]
+    cols = [pa.field("run", pa.string()), pa.field("episode", pa.int64()), pa.field("t", pa.uint32())]
     for i, size in enumerate(spec.obs_sizes):
         cols.append(pa.field(f"obs_{i}", pa.list_(pa.float32(), size)))
     for i in range(n):

@@ -4,7 +4,8 @@ An episode is written once its begin, end, every step 0..n_steps-1 and (with tru
 have arrived. What cannot be written is never dropped silently: :meth:`Tap.finish` writes the complete
 part of unfinished episodes, lists them as incomplete in the metadata, and returns a report of what was
 missing; duplicates, steps of episodes that never began and records of another team or environment are
-counted as rejects.
+counted as rejects, and so are records of an episode whose id does not fit an int64 and ends that carry
+metrics the environment has no column for (DATASET.md).
 """
 
 from __future__ import annotations
@@ -12,8 +13,8 @@ from __future__ import annotations
 from collections import Counter
 from dataclasses import dataclass, field
 
-from marlguard.streams.datasets.dataset import DatasetWriter
-from marlguard.streams.datasets.schema import EpisodeInfo
+from marlguard.streams.datasets.schema import ENV_METRICS, INT64_MAX, EpisodeInfo
+from marlguard.streams.datasets.writer import DatasetWriter
 from marlguard.streams.records import Begin, End, Record, Step, Truth
 from marlguard.streams.seeds import range_of
 
@@ -72,8 +73,9 @@ class Tap:
         if isinstance(record, Truth) and not self.with_truth:
             self.report.ignored["truth"] += 1
             return
-        if getattr(record, "env", self.env) != self.env:
-            self.report.rejects["env_mismatch"] += 1
+        problem = self._problem(record)
+        if problem:
+            self.report.rejects[problem] += 1
             return
         key = (record.run, record.episode)
         if key in self._done:
@@ -85,6 +87,15 @@ class Tap:
             return
         if self._is_whole(ep):
             self._write(key, ep, complete=True)
+
+    def _problem(self, record: Record) -> str | None:
+        if getattr(record, "env", self.env) != self.env:
+            return "env_mismatch"
+        if record.episode > INT64_MAX:
+            return "episode_id_range"
+        if isinstance(record, End) and not set(record.metrics) <= set(ENV_METRICS[self.env]):
+            return "unknown_metrics"
+        return None
 
     def _place(self, ep: _Episode, record: Record) -> bool:
         if isinstance(record, Begin):
