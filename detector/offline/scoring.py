@@ -1,4 +1,10 @@
-"""Offline scoring of a dataset with a model set, and the paper's Table 3 out of it."""
+"""Offline scoring of a dataset with a model set, and the paper's Table 3 out of it.
+
+:func:`score_dataset` streams: windows are built chunk by chunk (``detector.windows.stream_windows``) and
+scored in batches of ``SCORE_BATCH`` windows at the same rows whatever the chunk size (a multiple of it),
+so memory is one chunk's windows plus, per row, the scores and a :class:`StepIndex`, not the
+(rows, window, features) array of the whole dataset.
+"""
 
 from __future__ import annotations
 
@@ -11,34 +17,43 @@ import pyarrow.parquet as pq
 from marlguard.detector.models.sequential import sequential_metrics
 from marlguard.detector.modelsets.model_set import ModelSet
 from marlguard.detector.offline.evaluation import detection_metrics
-from marlguard.detector.windows import windows_of
+from marlguard.detector.windows import StepIndex, step_index, stream_windows
 from marlguard.streams.artifacts import atomic_path
 from marlguard.streams.datasets.dataset import Dataset
 
-CHUNK = 16384
+SCORE_BATCH = 16384
+"""Windows per model call."""
+CHUNK_ROWS = 4 * SCORE_BATCH
+"""Rows whose windows are built at once."""
 
 
-def score_dataset(ds: Dataset, ms: ModelSet, bar=None) -> tuple[dict, dict, np.ndarray | None, object]:
-    """(scores per model, flags per model, attributed agent per row or None, windows), rows in file order."""
-    w = windows_of(ds, ms.window)
-    scores = {name: np.empty(len(w)) for name in ms.models}
+def score_dataset(ds: Dataset, ms: ModelSet, bar=None,
+                  chunk_rows: int = CHUNK_ROWS) -> tuple[dict, dict, np.ndarray | None, StepIndex]:
+    """(scores per model, flags per model, attributed agent per row or None, the rows' StepIndex), rows in
+    file order; DatasetError for a row out of the order of DATASET.md, before any scoring."""
+    if chunk_rows < 1:
+        raise ValueError(f"chunk_rows must be positive, not {chunk_rows}")
+    index = step_index(ds)
+    scores = {name: np.empty(len(index)) for name in ms.models}
     attributed = None
-    for start in range(0, len(w), CHUNK):
-        x, mask = w.x[start:start + CHUNK], w.mask[start:start + CHUNK]
-        part, blamed = ms.score_all(x, mask)
-        for name in ms.models:
-            scores[name][start:start + len(x)] = part[name]
-        if blamed is not None:
-            if attributed is None:
-                attributed = np.full(len(w), -1, np.int64)
-            attributed[start:start + len(x)] = blamed
-        if bar is not None:
-            bar.update(len(x))
-    return scores, ms.flags(scores), attributed, w
+    for first, x, mask in stream_windows(ds, index, ms.window, chunk_rows):
+        for start in range(0, len(x), SCORE_BATCH):
+            part, blamed = ms.score_all(x[start:start + SCORE_BATCH], mask[start:start + SCORE_BATCH])
+            at = slice(first + start, first + start + len(part[ms.primary]))
+            for name in ms.models:
+                scores[name][at] = part[name]
+            if blamed is not None:
+                if attributed is None:
+                    attributed = np.full(len(index), -1, np.int64)
+                attributed[at] = blamed
+            if bar is not None:
+                bar.update(at.stop - at.start)
+    return scores, ms.flags(scores), attributed, index
 
 
 def write_scores(path, ds: Dataset, ms: ModelSet, scores, flags, attributed) -> None:
-    cols = {"run": ds.table.column("run"), "episode": ds.table.column("episode"), "t": ds.table.column("t")}
+    keys = ds.read_columns(["run", "episode", "t"])
+    cols = {name: keys.column(name) for name in ("run", "episode", "t")}
     for name in ms.models:
         cols[f"score_{name}"] = pa.array(scores[name])
         cols[f"flag_{name}"] = pa.array(flags[name])
@@ -48,13 +63,6 @@ def write_scores(path, ds: Dataset, ms: ModelSet, scores, flags, attributed) -> 
     table = pa.table(cols).replace_schema_metadata({"marlguard.model_set": ms.id, "marlguard.dataset": str(ds.path)})
     with atomic_path(path) as tmp:
         pq.write_table(table, tmp)
-
-
-def cells(ds: Dataset) -> list[tuple[str, str, float]]:
-    """The attack x setting x rate cells of a dataset's attacked episodes."""
-    attack, setting, rate = (np.asarray(ds.column(c), dtype=object) for c in ("attack", "setting", "rate"))
-    keys = {(a, s, float(r)) for a, s, r in zip(attack, setting, rate, strict=True) if a != "none"}
-    return sorted(keys)
 
 
 def attribution_rate(flags, attributed, w, sel) -> float:
@@ -69,36 +77,31 @@ def attribution_rate(flags, attributed, w, sel) -> float:
     return hits / total if total else float("nan")
 
 
-def sequential_report(ds: Dataset, w, scores, ms) -> list[dict]:
+def sequential_report(ds: Dataset, w: StepIndex, scores, ms) -> list[dict]:
     """The sequential detector per cell: detection, delay, false alarms, clean episodes flagged."""
     if ms.sequential is None:
         return []
-    attack = np.asarray(ds.column("attack"), dtype=object)
-    setting, rate = np.asarray(ds.column("setting"), dtype=object), ds.column("rate")
-    clean = attack == "none"
+    clean = w.clean
     seq = ms.sequential
     base = scores[seq.base]
     clean_alarms = seq.alarms(base[clean], w.episode[clean], w.t[clean]) if clean.any() else {}
     n_clean = len(np.unique(w.episode[clean]))
     rows = []
-    for a, s, r in cells(ds):
-        sel = (attack == a) & (setting == s) & (rate == r)
+    for a, s, r in w.cells:
+        sel = w.in_cell((a, s, r))
         alarms = seq.alarms(base[sel], w.episode[sel], w.t[sel])
         m = sequential_metrics(alarms, w.y[sel], w.episode[sel], w.t[sel], clean_alarms, n_clean)
         rows.append({"model": f"cusum({seq.base})", "attack": a, "setting": s, "rate": r, **m})
     return rows
 
 
-def report(ds: Dataset, w, scores, flags, attributed=None) -> list[dict]:
+def report(ds: Dataset, w: StepIndex, scores, flags, attributed=None) -> list[dict]:
     """One row per model x cell: the metrics of ARCHITECTURE.md, "Definitions"."""
-    attack = np.asarray(ds.column("attack"), dtype=object)
-    setting = np.asarray(ds.column("setting"), dtype=object)
-    rate = ds.column("rate")
-    clean = attack == "none"
+    clean = w.clean
     rows = []
     for name in scores:
-        for a, s, r in cells(ds):
-            sel = (attack == a) & (setting == s) & (rate == r)
+        for a, s, r in w.cells:
+            sel = w.in_cell((a, s, r))
             m = detection_metrics(scores[name][sel], flags[name][sel], w.y[sel], w.episode[sel], w.t[sel],
                                   scores[name][clean], flags[name][clean])
             row = {"model": name, "attack": a, "setting": s, "rate": r, **m.row()}
@@ -108,7 +111,7 @@ def report(ds: Dataset, w, scores, flags, attributed=None) -> list[dict]:
     return rows
 
 
-def truth_report(ds: Dataset, w, scores, flags, attributed, ms: ModelSet) -> tuple[list[dict], list[dict], str]:
+def truth_report(ds: Dataset, w: StepIndex, scores, flags, attributed, ms: ModelSet) -> tuple[list[dict], list[dict], str]:
     """(step rows, sequential rows, their printed form): Table 3 and the metrics, or for clean episodes only
     their false alarms, then the sequential detector's table."""
     rows, seq = report(ds, w, scores, flags, attributed), sequential_report(ds, w, scores, ms)
@@ -118,7 +121,7 @@ def truth_report(ds: Dataset, w, scores, flags, attributed, ms: ModelSet) -> tup
     return rows, seq, "\n".join(parts)
 
 
-def format_clean(ds: Dataset, w, flags) -> str:
+def format_clean(ds: Dataset, w: StepIndex, flags) -> str:
     """For a dataset of clean episodes only: how often each model raises a false alarm."""
     out = [f"clean episodes only ({len(np.unique(w.episode))} episodes, {len(w)} steps): false alarms"]
     for name, f in flags.items():
