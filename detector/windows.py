@@ -174,20 +174,16 @@ def stream_windows(ds: Dataset, index: StepIndex, window: int = DEFAULT_WINDOW,
 
 def _chunk_windows(f, episode, t, carry: _Carry, window: int, last_row, end: int):
     """Windows of one chunk's rows from the chunk and the carry; the carry for the next chunk."""
-    ext_f = np.concatenate([carry.f, f])
+    ext_f = np.concatenate([carry.f, f, np.zeros((1, f.shape[1]), np.float32)])  # last: the padding row
     ext_ep, ext_t = np.concatenate([carry.episode, episode]), np.concatenate([carry.t, t])
     order = np.lexsort((ext_t, ext_ep))  # an episode's rows side by side, in step order
     pos = np.empty(len(order), np.int64)
     pos[order] = np.arange(len(order))
-    mine = pos[len(carry.t):]
-    x = np.zeros((len(f), window, f.shape[1]), np.float32)
-    mask = np.zeros((len(f), window), np.float32)
-    for lag in range(window):  # row t - lag sits lag places before row t in that order
-        has = t >= lag
-        x[has, window - 1 - lag] = ext_f[order[mine[has] - lag]]
-        mask[has, window - 1 - lag] = 1.0
+    lags = np.arange(window - 1, -1, -1)  # slot j of a window holds the row lag W-1-j before its own
+    valid = t[:, None] >= lags  # row t - lag exists; it sits lag places before row t in that order
+    src = np.where(valid, order[np.maximum(pos[len(carry.t):, None] - lags, 0)], len(ext_f) - 1)
     sorted_ep = ext_ep[order]
     group_end = np.r_[np.flatnonzero(sorted_ep[1:] != sorted_ep[:-1]), len(order) - 1]
     to_end = group_end[np.searchsorted(group_end, np.arange(len(order)))] - np.arange(len(order))
     keep = order[(to_end < window - 1) & (last_row[sorted_ep] >= end)]
-    return x, mask, _Carry(ext_f[keep], ext_ep[keep], ext_t[keep])
+    return ext_f[src], valid.astype(np.float32), _Carry(ext_f[keep], ext_ep[keep], ext_t[keep])

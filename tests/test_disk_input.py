@@ -16,6 +16,8 @@ import torch
 from marlguard.detector.modelsets.shipped import shipped_model_set_dir
 from tests.conftest import marlguard
 
+FIXTURE_V1 = Path(__file__).parent / "fixtures" / "dataset_v1_spread.parquet"
+
 
 class Evil:
     """Unpickling this runs ``open(marker, "w")``: the proof that a loader trusted the file."""
@@ -29,7 +31,7 @@ class Evil:
 
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory):
-    path = tmp_path_factory.mktemp("ds") / "ok.parquet"
+    path = tmp_path_factory.mktemp("ds") / "ok"
     res = subprocess.run(marlguard("generate", "--env", "spread", "--episodes", "4", "--seed-range", "detector_test",
                                    "--batch", "4", "--out", str(path)), capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
@@ -50,23 +52,32 @@ def run_fails(args, names: str, out: Path | None = None, marker: Path | None = N
 
 
 # -- datasets -----------------------------------------------------------------------------------------------
-def _truncated(src: Path, dst: Path):
-    dst.write_bytes(src.read_bytes()[: src.stat().st_size // 2])
+# Each takes the good dataset folder and the bad one's path, and leaves a bad dataset there: a folder with
+# one file spoilt, or a single file (the layout of version 1, or not a dataset at all).
+def _spoil(name: str, how):
+    def make(src: Path, dst: Path):
+        shutil.copytree(src, dst)
+        how(dst / name)
+    return make
 
 
-def _no_footer(src: Path, dst: Path):
-    dst.write_bytes(src.read_bytes()[:-9])
+def _truncated(path: Path):
+    path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
 
 
-def _corrupted(src: Path, dst: Path):
-    raw = bytearray(src.read_bytes())
+def _no_footer(path: Path):
+    path.write_bytes(path.read_bytes()[:-9])
+
+
+def _corrupted(path: Path):
+    raw = bytearray(path.read_bytes())
     mid = len(raw) // 3
     raw[mid : mid + 256] = np.random.default_rng(0).integers(0, 256, 256, dtype=np.uint8).tobytes()
-    dst.write_bytes(bytes(raw))
+    path.write_bytes(bytes(raw))
 
 
-def _empty(src: Path, dst: Path):
-    dst.write_bytes(b"")
+def _empty(path: Path):
+    path.write_bytes(b"")
 
 
 def _json(src: Path, dst: Path):
@@ -77,7 +88,15 @@ def _pickle(src: Path, dst: Path):
     torch.save(Evil(dst.parent / "ran"), dst)
 
 
-DATASETS = {"truncated": _truncated, "no footer": _no_footer, "corrupted pages": _corrupted, "empty": _empty,
+def _single_file_truncated(src: Path, dst: Path):
+    dst.write_bytes(FIXTURE_V1.read_bytes()[:-100])
+
+
+DATASETS = {"truncated": _spoil("steps.parquet", _truncated), "no footer": _spoil("steps.parquet", _no_footer),
+            "corrupted pages": _spoil("steps.parquet", _corrupted), "empty": _spoil("steps.parquet", _empty),
+            "episodes truncated": _spoil("episodes.parquet", _truncated),
+            "metadata not JSON": _spoil("dataset.json", _corrupted),
+            "single file truncated": _single_file_truncated,
             "JSON named .parquet": _json, "pickle named .parquet": _pickle}
 
 

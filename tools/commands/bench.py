@@ -10,14 +10,17 @@ def add_parser(sub) -> None:
                        "episodes to Parquet beside a plain mpe2 loop with per-agent batch-1 policy calls; the live "
                        "detector's sustained steps/s and publish-to-verdict latency at several loads (recordings "
                        "on); microseconds per step of every detector model, offline scoring rows/s and "
-                       "milliseconds per Rerun recording.")
+                       "milliseconds per Rerun recording. `--only dataset` (minutes, never part of the whole "
+                       "table): generating and scoring 200,000 episodes, peak memory beside 220,000 steps.")
     p.add_argument("--quick", action="store_true", help="fewer repetitions (about a minute)")
-    p.add_argument("--only", choices=["streams", "generator", "detector", "models"], help="run one part of the table")
+    p.add_argument("--only", choices=["streams", "generator", "detector", "models", "dataset"],
+                   help="run one part of the table")
     p.add_argument("--listen", default="tcp/127.0.0.1:7460", metavar="EP", help="router endpoint for the benchmark")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
+    from marlguard.tools.lab.bench.dataset import run_dataset_bench
     from marlguard.tools.lab.bench.detector import run_detector_bench
     from marlguard.tools.lab.bench.generator import run_generator_bench
     from marlguard.tools.lab.bench.models import run_models_bench
@@ -27,6 +30,8 @@ def run(args) -> int:
              "generator": lambda: run_generator_bench(quick=args.quick),
              "detector": lambda: run_detector_bench(args.listen, quick=args.quick),
              "models": lambda: run_models_bench(quick=args.quick)}
+    if args.only == "dataset":  # minutes of generating and scoring: only when asked for
+        run_dataset_bench(quick=args.quick)
     for name, part in parts.items():
         if args.only in (None, name):
             part()

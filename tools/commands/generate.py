@@ -37,7 +37,7 @@ def add_parser(sub) -> None:
     p.add_argument("--episode-len", type=int, default=25)
     p.add_argument("--batch", type=int, default=512, help="worlds stepped together (default 512)")
     p.add_argument("--backend", default="twin", choices=["twin", "mpe2"])
-    p.add_argument("--out", metavar="FILE.parquet", help="write a dataset here")
+    p.add_argument("--out", metavar="DIR", help="write a dataset folder here (streams/DATASET.md)")
     p.add_argument("--publish", action="store_true", help="publish live over Zenoh (implied by --connect)")
     p.add_argument("--run", default=None,
                    help="run id on the wire and in the dataset (default ATTACK-SETTING-RATE-sSEED, unique per run)")

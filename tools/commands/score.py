@@ -15,7 +15,7 @@ def add_parser(sub) -> None:
                        "recall per attack x setting x rate (the paper's Table 3) and AUROC, AUPRC, false-positive "
                        "rates, episode detection and delay per model.")
     p.add_argument("dataset", metavar="DATASET", nargs="+",
-                   help="Parquet dataset(s); several (e.g. clean and attacked test sets) are scored as one")
+                   help="dataset folder(s) (or single-file datasets of version 1); several (e.g. clean and attacked test sets) are scored as one")
     p.add_argument("--models", required=True, metavar="DIR", help="model set folder (from `marlguard fit`)")
     p.add_argument("--only", default=None, help="comma-separated subset of the set's models")
     p.add_argument("--out", metavar="FILE.parquet", help="write per-step scores and flags here")

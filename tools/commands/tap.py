@@ -26,7 +26,7 @@ def add_parser(sub) -> None:
     p.add_argument("--env", default="spread", choices=["spread", "deception"], help="environment (default spread)")
     p.add_argument("--key", metavar="KEYEXPR", default=None,
                    help="key expression to record (default: every run of --env, marlguard/v1/<env>/*/*/*)")
-    p.add_argument("--out", required=True, metavar="FILE", help="Parquet file to write")
+    p.add_argument("--out", required=True, metavar="DIR", help="dataset folder to write (streams/DATASET.md)")
     p.add_argument("--episodes", type=int, default=0, help="stop after this many complete episodes (0 = no limit)")
     p.add_argument("--idle", type=float, default=0.0, help="stop after this many seconds without data (0 = never)")
     p.add_argument("--no-truth", action="store_true", help="record steps without truth labels (production streams)")
