@@ -17,10 +17,9 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
-import pyarrow.compute as pc
 
 from marlguard.detector.features import DEFAULT_WINDOW, dataset_windows, step_features
-from marlguard.streams.datasets.dataset import CHUNK_ROWS, Dataset, to_numpy
+from marlguard.streams.datasets.dataset import CHUNK_ROWS, Dataset, StringCodes, to_numpy
 from marlguard.streams.datasets.order import episode_order
 from marlguard.streams.envspec import EnvSpec
 
@@ -117,27 +116,28 @@ def step_index(ds: Dataset) -> StepIndex:
 
 
 def _add_truth(ds: Dataset, index: StepIndex) -> None:
-    names: dict[str, dict[str, int]] = {"attack": {}, "setting": {}}
-    y, comp, codes, rates = [], [], {"attack": [], "setting": []}, []
+    attacks, settings = StringCodes(), StringCodes()
+    parts: dict[str, list[np.ndarray]] = {"y": [], "compromised": [], "attack": [], "setting": [], "rate": []}
     for chunk in ds.chunks(["overridden", "compromised", "attack", "setting", "rate"]):
-        y.append(to_numpy(chunk.column("overridden")).astype(bool))
-        comp.append(to_numpy(chunk.column("compromised")).astype(np.int64))
-        rates.append(to_numpy(chunk.column("rate")))
-        for col, lookup in names.items():
-            encoded = pc.dictionary_encode(chunk.column(col)).combine_chunks()
-            table = np.array([lookup.setdefault(v, len(lookup)) for v in encoded.dictionary.to_pylist()], np.int64)
-            codes[col].append(table[encoded.indices.to_numpy()])
-    index.y = np.concatenate(y) if y else np.zeros(0, bool)
-    index.compromised = np.concatenate(comp) if comp else np.zeros(0, np.int64)
-    rate = np.concatenate(rates) if rates else np.zeros(0)
-    attack, setting = (np.concatenate(codes[c]) if codes[c] else np.zeros(0, np.int64) for c in ("attack", "setting"))
+        parts["y"].append(to_numpy(chunk.column("overridden")).astype(bool))
+        parts["compromised"].append(to_numpy(chunk.column("compromised")).astype(np.int64))
+        parts["attack"].append(attacks.encode(chunk.column("attack")))
+        parts["setting"].append(settings.encode(chunk.column("setting")))
+        parts["rate"].append(to_numpy(chunk.column("rate")))
+    y, compromised, attack, setting, rate = (np.concatenate(v) if v else np.zeros(0) for v in parts.values())
+    index.y, index.compromised = y.astype(bool), compromised.astype(np.int64)
+    index.cell, index.cell_keys = _cells(attack.astype(np.int64), attacks.values, setting.astype(np.int64),
+                                         settings.values, rate)
+
+
+def _cells(attack, attacks: list[str], setting, settings: list[str], rate) -> tuple[np.ndarray, tuple[Cell, ...]]:
+    """Per row the index of its (attack, setting, rate) among the distinct ones, and those, in code order."""
     rate_values, rate_code = np.unique(rate, return_inverse=True)
-    n_settings, n_rates = max(len(names["setting"]), 1), max(len(rate_values), 1)
-    keys, index.cell = np.unique((attack * n_settings + setting) * n_rates + rate_code, return_inverse=True)
+    n_settings, n_rates = max(len(settings), 1), max(len(rate_values), 1)
+    keys, cell = np.unique((attack * n_settings + setting) * n_rates + rate_code, return_inverse=True)
     a, rest = np.divmod(keys, n_settings * n_rates)
     s, r = np.divmod(rest, n_rates)
-    attacks, settings = list(names["attack"]), list(names["setting"])
-    index.cell_keys = tuple((attacks[i], settings[j], float(rate_values[k])) for i, j, k in zip(a, s, r, strict=True))
+    return cell, tuple((attacks[i], settings[j], float(rate_values[k])) for i, j, k in zip(a, s, r, strict=True))
 
 
 def feature_chunks(ds: Dataset, rows: int = CHUNK_ROWS) -> Iterator[np.ndarray]:

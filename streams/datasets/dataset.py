@@ -29,7 +29,7 @@ from marlguard.streams.envspec import ENVS, EnvSpec
 from marlguard.streams.errors import DatasetError
 from marlguard.streams.records import Step, Truth
 
-__all__ = ["Dataset", "DatasetWriter", "check_writable", "concat_datasets", "read_dataset", "table_from_columns"]
+__all__ = ["Dataset", "DatasetWriter", "StringCodes", "check_writable", "concat_datasets", "read_dataset", "table_from_columns"]
 
 CHUNK_ROWS = 65536
 """Rows a chunk of :meth:`Dataset.chunks` holds unless told otherwise."""
@@ -42,6 +42,25 @@ def to_numpy(col: pa.ChunkedArray | pa.Array) -> np.ndarray:
     if pa.types.is_fixed_size_list(col.type):
         return col.flatten().to_numpy(zero_copy_only=False).reshape(len(col), col.type.list_size)
     return col.to_numpy(zero_copy_only=False)
+
+
+class StringCodes:
+    """Integer codes for a string column read chunk by chunk: a string keeps its code across chunks;
+    ``values[code]`` is the string."""
+
+    def __init__(self):
+        self._codes: dict[str, int] = {}
+
+    def encode(self, col: pa.ChunkedArray | pa.Array) -> np.ndarray:
+        encoded = pc.dictionary_encode(col)
+        if isinstance(encoded, pa.ChunkedArray):
+            encoded = encoded.combine_chunks()
+        lookup = [self._codes.setdefault(v, len(self._codes)) for v in encoded.dictionary.to_pylist()]
+        return np.asarray(lookup, np.int64)[encoded.indices.to_numpy(zero_copy_only=False)]
+
+    @property
+    def values(self) -> list[str]:
+        return list(self._codes)
 
 
 @dataclass

@@ -1,8 +1,8 @@
 """Single-file datasets of version 1: one Parquet file of steps, every episode as JSON in its footer.
 
-Still read, never written. A large one has a footer beyond pyarrow's default limits (about 622 bytes of
-JSON an episode: 200,000 episodes pass the 100 MB default), so it is opened with raised limits; its
-``episode`` column is uint64, read as int64 (an id beyond int64 fails, naming the file).
+Still read, never written. The footer grows with the episodes, past pyarrow's default limits for a large
+dataset, so it is opened with raised limits; its ``episode`` column is uint64, read as int64 (an id beyond
+int64 fails, naming the file).
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from marlguard.streams.envspec import ENVS, EnvSpec
 from marlguard.streams.errors import DatasetError
 
 LEGACY_VERSION = 1
-FOOTER_LIMIT = 2**31 - 1  # bytes of footer strings; the default (100 MB) refuses 200,000 episodes
+FOOTER_LIMIT = 2**31 - 1  # bytes (and elements) the footer may hold; pyarrow's defaults refuse large files
 
 
 def legacy_schema(spec: EnvSpec, has_truth: bool) -> pa.Schema:

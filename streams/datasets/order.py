@@ -12,8 +12,8 @@ import logging
 from dataclasses import dataclass
 
 import numpy as np
-import pyarrow.compute as pc
 
+from marlguard.streams.datasets.dataset import Dataset, StringCodes
 from marlguard.streams.errors import DatasetError
 
 logger = logging.getLogger(__name__)
@@ -34,7 +34,7 @@ class EpisodeOrder:
         return len(self.episode)
 
 
-def episode_order(ds) -> EpisodeOrder:
+def episode_order(ds: Dataset) -> EpisodeOrder:
     """The dense episode ids and steps of ``ds``'s rows; DatasetError naming the first row out of order."""
     run, episode, t, run_names = _read_keys(ds)
     order = np.lexsort((episode, run))  # stable: an episode's rows keep their file order
@@ -55,17 +55,15 @@ def episode_order(ds) -> EpisodeOrder:
     return EpisodeOrder(dense, t, first_row, last_row, max_open)
 
 
-def _read_keys(ds) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
+def _read_keys(ds: Dataset) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
     """(run code, episode id, t) per row, and the runs in order of their codes."""
-    runs: dict[str, int] = {}
+    runs = StringCodes()
     codes, episodes, steps = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
     for chunk in ds.chunks(["run", "episode", "t"]):
-        encoded = pc.dictionary_encode(chunk.column("run")).combine_chunks()
-        lookup = np.array([runs.setdefault(r, len(runs)) for r in encoded.dictionary.to_pylist()], np.int64)
-        codes.append(lookup[encoded.indices.to_numpy()])
+        codes.append(runs.encode(chunk.column("run")))
         episodes.append(chunk.column("episode").to_numpy())
         steps.append(chunk.column("t").to_numpy().astype(np.int64))
-    return np.concatenate(codes), np.concatenate(episodes), np.concatenate(steps), list(runs)
+    return np.concatenate(codes), np.concatenate(episodes), np.concatenate(steps), runs.values
 
 
 def _check_steps(ds, t_sorted, expected, order, run, episode, run_names) -> None:

@@ -4,7 +4,8 @@ score` of it with the shipped model set, beside the same for 220,000 steps in th
 Both commands run as child processes, so each figure is a real process's: its wall time and its peak
 resident set (``ru_maxrss`` of that child, from ``os.wait4``). Generation speed is the command's own
 figure (rollouts and writing, without the interpreter's start); scoring speed is steps over the child's
-wall time less that of scoring a 1,000-step dataset (start-up: the interpreter, torch, the model set).
+wall time less that of scoring a 1,000-step dataset (start-up: the interpreter, torch, the model set);
+scoring writes the per-step scores file, as a user's `score --out` does.
 Last, the large dataset's tables are opened by pyarrow with its default limits, and counted by duckdb
 when it is installed (a dev dependency).
 """
@@ -60,9 +61,11 @@ def generate(folder: Path, name: str, episodes: int) -> tuple[Path, float]:
 
 
 def score(path: Path) -> ChildRun:
+    """`marlguard score` of the dataset, its per-step scores written beside it."""
     from marlguard.detector.modelsets.shipped import shipped_model_set_dir
 
-    return run_child("score", str(path), "--models", str(shipped_model_set_dir("spread")))
+    out = path.with_name(f"{path.name}-scores.parquet")
+    return run_child("score", str(path), "--models", str(shipped_model_set_dir("spread")), "--out", str(out))
 
 
 def open_checks(path: Path) -> list[str]:
