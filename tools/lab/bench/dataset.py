@@ -5,7 +5,8 @@ Both commands run as child processes, so each figure is a real process's: its wa
 resident set (``ru_maxrss`` of that child, from ``os.wait4``). Generation speed is the command's own
 figure (rollouts and writing, without the interpreter's start); scoring speed is steps over the child's
 wall time less that of scoring a 1,000-step dataset (start-up: the interpreter, torch, the model set);
-scoring writes the per-step scores file, as a user's `score --out` does.
+scoring writes the per-step scores file, as a user's `score --out` does. The same over the child's CPU time
+(user + system) is beside it: a figure that another busy process on the machine hardly moves.
 Last, the large dataset's tables are opened by pyarrow with its default limits, and counted by duckdb
 when it is installed (a dev dependency).
 """
@@ -31,6 +32,7 @@ QUICK_EPISODES = 20_000
 @dataclass
 class ChildRun:
     seconds: float
+    cpu_seconds: float  # user + system: what the child itself used, however busy the machine was
     peak_rss_mib: float
     output: str  # stdout, then stderr
 
@@ -48,7 +50,8 @@ def run_child(*args: str) -> ChildRun:
         output = out.read() + err.read()
         if proc.returncode != 0:
             raise RuntimeError(f"marlguard {' '.join(args)} failed ({proc.returncode}): {output[-500:]}")
-        return ChildRun(seconds, usage.ru_maxrss / 1024, output)  # ru_maxrss: KiB on Linux
+        cpu = usage.ru_utime + usage.ru_stime
+        return ChildRun(seconds, cpu, usage.ru_maxrss / 1024, output)  # ru_maxrss: KiB on Linux
 
 
 def generate(folder: Path, name: str, episodes: int) -> tuple[Path, float]:
@@ -90,24 +93,25 @@ def run_dataset_bench(quick: bool = False) -> None:
     with tempfile.TemporaryDirectory(prefix="marlguard-bench-dataset-") as tmp:
         folder = Path(tmp)
         tiny, _ = generate(folder, "tiny", 40)
-        start_up = score(tiny).seconds
+        start_up = score(tiny)
         rows = []
         for label, episodes in (("baseline", BASELINE_EPISODES), ("large", large)):
             path, gen_rate = generate(folder, label, episodes)
-            scored = score(path)
-            rows.append((label, episodes, gen_rate, scored))
+            rows.append((label, episodes * 25, gen_rate, score(path)))
         checks = open_checks(path)
-    print(f"datasets (spread, clean episodes of the shipped team, child processes; score start-up {start_up:.1f} s, "
-          "taken off the score throughput)")
-    print(f"  {'run':10s} {'episodes':>9s} {'steps':>10s} {'generate steps/s':>17s} {'score s':>8s} "
-          f"{'score steps/s':>14s} {'score peak RSS':>15s}")
-    for label, episodes, gen_rate, scored in rows:
-        steps = episodes * 25
-        rate = steps / max(scored.seconds - start_up, 1e-9)
-        print(f"  {label:10s} {episodes:9,d} {steps:10,d} {gen_rate:17,.0f} {scored.seconds:8.1f} {rate:14,.0f} "
+    print(f"datasets (spread, clean episodes of the shipped team, child processes; score start-up {start_up.seconds:.1f} s, "
+          f"{start_up.cpu_seconds:.1f} CPU s, taken off the score throughputs)")
+    print(f"  {'run':10s} {'steps':>10s} {'generate steps/s':>17s} {'score s':>8s} {'steps/s':>9s} "
+          f"{'steps/CPU s':>12s} {'score peak RSS':>15s}")
+    rates = []
+    for label, steps, gen_rate, scored in rows:
+        rate = steps / max(scored.seconds - start_up.seconds, 1e-9)
+        cpu_rate = steps / max(scored.cpu_seconds - start_up.cpu_seconds, 1e-9)
+        rates.append((rate, cpu_rate))
+        print(f"  {label:10s} {steps:10,d} {gen_rate:17,.0f} {scored.seconds:8.1f} {rate:9,.0f} {cpu_rate:12,.0f} "
               f"{scored.peak_rss_mib:11,.0f} MiB")
-    base, big = (r[1] * 25 / max(r[3].seconds - start_up, 1e-9) for r in rows)
-    print(f"  large / baseline score throughput: {big / base:.2f} (target >= 0.90); peak RSS target <= 4 GiB; "
-          "generate target >= 100,000 steps/s")
+    (base, base_cpu), (big, big_cpu) = rates
+    print(f"  large / baseline score throughput: {big / base:.2f} by wall time, {big_cpu / base_cpu:.2f} by CPU time "
+          "(target >= 0.90); peak RSS target <= 4 GiB; generate target >= 100,000 steps/s")
     for line in checks:
         print(f"  {line}")
