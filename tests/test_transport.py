@@ -121,3 +121,30 @@ def test_a_slow_consumer_holds_the_publisher_back_without_losing_anything(router
             assert sub.get(timeout_s=5.0) is not None
             got += 1
     assert got == sent and peak <= 51
+
+
+def test_a_remote_only_subscriber_leaves_out_its_own_sessions_puts_and_diagnostics_may_drop(router):
+    """``allowed_origin`` REMOTE (the detector's subscription covers its own verdict keys): what this
+    session puts never loops back; another session's puts arrive. Diagnostics are put with DROP at background
+    priority, so a flood of rejects cannot hold up ingest."""
+    import zenoh
+
+    from marlguard.streams.transport.publish import RecordPublisher
+    from marlguard.streams.transport.session import SessionSettings, session
+    from marlguard.streams.transport.subscribe import RecordSubscriber
+    from marlguard.tools.lab.synthetic import synthetic_episode
+
+    settings = SessionSettings(connect=[router])
+    own, _, _ = synthetic_episode("spread", "own", 0, 0)
+    other, _, _ = synthetic_episode("spread", "other", 0, 0)
+    with session(settings) as s1, session(settings) as s2, \
+            RecordSubscriber(s1, [keys.env_keyexpr()], "t", "t", allowed_origin=zenoh.Locality.REMOTE) as sub:
+        assert sub._diag.congestion_control == zenoh.CongestionControl.DROP
+        assert sub._diag.priority == zenoh.Priority.BACKGROUND
+        with RecordPublisher(s1, "spread", "own", 1) as mine, RecordPublisher(s2, "spread", "other", 1) as theirs:
+            assert theirs.wait_for_subscribers(5.0, kind="begin")
+            mine.publish(own)  # a local subscriber would have it before this call returns
+            theirs.publish(other)
+            got = sub.get(timeout_s=5.0)
+        assert got is not None and got.record == other
+        assert sub.get(timeout_s=0.5) is None

@@ -7,6 +7,8 @@ import random
 import time
 from collections import Counter
 
+import zenoh
+
 from marlguard.streams.codec.frame import encode
 from marlguard.streams.records import Diagnostic
 from marlguard.streams.transport import alive, keys
@@ -19,6 +21,7 @@ from tests.hostile import crafted, garbled
 from tests.test_live import start_detector
 
 EPISODES, STEPS = 4, 25
+BLOCK = zenoh.CongestionControl.BLOCK
 
 
 def publish_run(pub: RecordPublisher, run: str, noise=None) -> None:
@@ -47,7 +50,7 @@ def semantic_noise(pub: RecordPublisher) -> tuple[list, Counter]:
            (steps[1], "out_of_order"), (steps[0], "out_of_order"), (_beyond(steps[3]), "field"),
            (begin, "duplicate"), (end, "incomplete"), (other_end, "no_begin")]
     actions = [lambda r=rec: pub.publish(r) for rec, _ in seq]
-    actions.append(lambda: pub.session.put(evil_key, encode(deception_step)))
+    actions.append(lambda: pub.session.put(evil_key, encode(deception_step), congestion_control=BLOCK))
     reasons = Counter(reason for _, reason in seq if reason) + Counter({"key_mismatch": 1})
     return actions, reasons
 
@@ -69,7 +72,9 @@ def test_noise_changes_no_verdict_and_every_reject_is_counted(router):
             good = synthetic_episode("spread", "mix", 0, seed=100, steps=STEPS)[1][0][0]
             raw = crafted(good) + garbled(good, random.Random(5), 60)
             mix_key = keys.stream_key("spread", 0, "mix", "step")
-            noise = [lambda p=payload: s_evil.put(mix_key, p) for _, payload in raw]
+            # BLOCK, not a session put's default DROP: what is under test is what the detector does with
+            # every payload, not whether the transport drops some behind the big ones under load
+            noise = [lambda p=payload: s_evil.put(mix_key, p, congestion_control=BLOCK) for _, payload in raw]
             with RecordPublisher(s_evil, "spread", "evil", 1) as evil_pub:
                 semantic, semantic_reasons = semantic_noise(evil_pub)
                 noise += semantic[::-1]  # popped from the end: semantic records go out in their order

@@ -3,6 +3,11 @@
 Steps must come in order. A step after a gap is scored with the missing rows masked out and its verdict
 carries ``gap`` = how many earlier steps never arrived (never silently bridged); a repeated step, a late
 one, or a step of an episode that never began, is rejected with a reason.
+
+An episode is bound to the source of its begin (streams/transport/source.py): its steps, end and truth
+from any other source are rejected as ``spoofed`` and change nothing. A run is bound likewise while any of
+its episodes is open, so an injected begin cannot take an episode id the run's generator has yet to begin
+(a generator restarted under the same run id is accepted once the earlier episodes are closed).
 """
 
 from __future__ import annotations
@@ -33,6 +38,7 @@ class LiveEpisode:
     flagged_at: list[int] = field(default_factory=list)
     blamed: list[int] = field(default_factory=list)  # attributed agent at each flagged step
     compromised: int = -1  # from truth, when the detector subscribes to it
+    source: str | None = None  # who sent the begin; None: an anonymous publisher
 
 
 class EpisodeTracker:
@@ -42,21 +48,38 @@ class EpisodeTracker:
         self.spec, self.window, self.keep_steps = spec, window, keep_steps
         self.d = feature_size(spec)
         self.open: dict[tuple[str, int], LiveEpisode] = {}
+        self._runs: dict[str, list] = {}  # run -> [source of its open episodes, how many are open]
 
-    def begin(self, rec: Begin) -> LiveEpisode:
+    def begin(self, rec: Begin, source: str | None = None) -> LiveEpisode:
         key = (rec.run, rec.episode)
+        bound = self._runs.get(rec.run)
+        if bound is not None and bound[0] != source:
+            raise StepRejected("spoofed", f"begin of {rec.run}/{rec.episode} from {_name(source)}, "
+                                          f"not the source of the run's open episodes")
         if key in self.open:
             raise StepRejected("duplicate", f"begin of {rec.run}/{rec.episode} repeated")
-        ep = LiveEpisode(rec, EpisodeRows(self.d, self.window))
+        ep = LiveEpisode(rec, EpisodeRows(self.d, self.window), source=source)
         self.open[key] = ep
+        if bound is None:
+            self._runs[rec.run] = [source, 1]
+        else:
+            bound[1] += 1
         return ep
 
-    def step(self, rec: Step) -> tuple[LiveEpisode, int]:
+    def opened(self, what: str, run: str, episode: int, source: str | None) -> LiveEpisode:
+        """The open episode a record of ``source`` belongs to; StepRejected when there is none
+        (``no_begin``) or another source began it (``spoofed``)."""
+        ep = self.open.get((run, episode))
+        if ep is None or ep.source != source:
+            _refuse(what, run, episode, source, ep)
+        return ep
+
+    def step(self, rec: Step, source: str | None = None) -> tuple[LiveEpisode, int]:
         """(episode, gap: steps of it missing so far) for a step; StepRejected for one that cannot be scored.
         Its window is read later, with :meth:`windows`, for the whole micro-batch at once."""
         ep = self.open.get((rec.run, rec.episode))
-        if ep is None:
-            raise StepRejected("no_begin", f"step {rec.t} of {rec.run}/{rec.episode}, which never began")
+        if ep is None or ep.source != source:  # one comparison: the source was read once for its message
+            _refuse(f"step {rec.t}", rec.run, rec.episode, source, ep)
         if rec.t == ep.next_t - 1:
             raise StepRejected("duplicate", f"step {rec.t} of {rec.run}/{rec.episode} arrived twice")
         if rec.t < ep.next_t:
@@ -76,4 +99,21 @@ class EpisodeTracker:
         return np.stack([v[0] for v in views]), np.stack([v[1] for v in views])
 
     def close(self, run: str, episode: int) -> LiveEpisode | None:
-        return self.open.pop((run, episode), None)
+        ep = self.open.pop((run, episode), None)
+        if ep is not None:
+            bound = self._runs[run]
+            bound[1] -= 1
+            if not bound[1]:
+                del self._runs[run]
+        return ep
+
+
+def _refuse(what: str, run: str, episode: int, source: str | None, ep: LiveEpisode | None):
+    """Raises the reason a record of ``source`` cannot join episode ``ep`` (None: not open)."""
+    if ep is None:
+        raise StepRejected("no_begin", f"{what} of {run}/{episode}, which never began")
+    raise StepRejected("spoofed", f"{what} of {run}/{episode} from {_name(source)}, not the source of its begin")
+
+
+def _name(source: str | None) -> str:
+    return "an anonymous publisher" if source is None else f"source {source}"

@@ -3,7 +3,8 @@
 Loop: take records as they come; steps join a micro-batch (the windows of all concurrent episodes) that is
 scored when it is full or when no record is waiting, then one Verdict per step is published on the step's
 verdict key. Nothing is dropped silently: malformed payloads and unusable steps are counted by reason and
-reported on the diagnostics key; a step after missing ones carries the gap in its verdict.
+reported on the diagnostics key; a step after missing ones carries the gap in its verdict. Records of an
+episode from a source other than its begin's are rejected as ``spoofed`` (episodes.py) and change nothing.
 """
 
 from __future__ import annotations
@@ -61,7 +62,9 @@ class DetectorService:
         self.tracker = EpisodeTracker(self.spec, models.window, keep_steps=cfg.keep_steps or recorder is not None)
         self.stats = LiveStats(with_truth=cfg.truth)
         self.warned_teams: set[str] = set()
-        self.sub = RecordSubscriber(session, exprs, "detector", cfg.instance, kinds=kinds)
+        # REMOTE: the subscription covers this detector's own verdict keys; they need not loop back into it.
+        self.sub = RecordSubscriber(session, exprs, "detector", cfg.instance, kinds=kinds,
+                                    allowed_origin=zenoh.Locality.REMOTE)
         self._pubs: dict[str, RecordPublisher] = {}
         shards = keys.shards_of_worker(cfg.worker, cfg.n_workers, cfg.n_shards)
         self.token = alive.declare_detector(session, cfg.instance, cfg.env, cfg.n_shards, shards)
@@ -74,38 +77,45 @@ class DetectorService:
         rec = got.record
         try:
             if isinstance(rec, Step):
-                ep, gap = self.tracker.step(rec)
+                ep, gap = self.tracker.step(rec, got.source)
                 self._pending.append((ep, rec, gap, got.sent_ns))
             elif isinstance(rec, Begin):
-                self._begin(rec)
+                self._begin(rec, got.source)
             elif isinstance(rec, End):
-                self._end(rec, got.key)
+                self._end(rec, got.key, got.source)
             elif isinstance(rec, Truth):
-                self.stats.truth(rec)
-                ep = self.tracker.open.get((rec.run, rec.episode))
-                if ep is not None:
-                    ep.compromised = rec.compromised
+                self._truth(rec, got.source)
         except StepRejected as err:
             self.sub.reject(err.reason, got.key, str(err))
 
-    def _begin(self, rec: Begin) -> None:
+    def _truth(self, rec: Truth, source: str | None) -> None:
+        """Live precision / recall; a label of an open episode counts only from the source of its begin."""
+        ep = self.tracker.open.get((rec.run, rec.episode))
+        if ep is not None:
+            self.tracker.opened(f"truth {rec.t}", rec.run, rec.episode, source)
+            ep.compromised = rec.compromised
+        self.stats.truth(rec)
+
+    def _begin(self, rec: Begin, source: str | None) -> None:
         if rec.team_id != self.models.team_id and rec.team_id not in self.warned_teams:
             self.warned_teams.add(rec.team_id)
             logger.warning("episodes of team %s but model set %s was made for team %s; verdicts may be unreliable",
                            rec.team_id[:12], self.models.id, self.models.team_id[:12])
-        self.tracker.begin(rec)
+        self.tracker.begin(rec, source)
         if rec.run not in self._pubs:
             self._pubs[rec.run] = RecordPublisher(self.session, self.cfg.env, rec.run, rec.n_shards, kinds=("verdict",))
 
-    def _end(self, rec: End, key: str) -> None:
+    def _end(self, rec: End, key: str, source: str | None) -> None:
         """Queues the end: it is closed after the next flush, so the episode's last verdicts go out first
         and a burst of ends does not break the micro-batch into small pieces."""
-        if (rec.run, rec.episode) not in self.tracker.open:
-            raise StepRejected("no_begin", f"end of {rec.run}/{rec.episode}, which never began")
+        self.tracker.opened("end", rec.run, rec.episode, source)
         self._ending.append((rec, key))
 
     def _close(self, rec: End, key: str) -> None:
         ep = self.tracker.close(rec.run, rec.episode)
+        if ep is None:  # a second end queued before the first one closed the episode
+            self.sub.reject("duplicate", key, f"end of {rec.run}/{rec.episode} repeated")
+            return
         missing = ep.missing + max(0, rec.n_steps - ep.next_t)
         if missing:
             self.stats.incomplete += 1

@@ -1,13 +1,13 @@
 """Publishing records: one long-lived publisher per shard x kind, reliable, congestion control BLOCK.
 
 The send time rides in the Zenoh attachment (8 bytes, little-endian nanoseconds since the epoch), not in
-the payload, so records stay reproducible while latency stays measurable.
+the payload, so records stay reproducible while latency stays measurable. Every put names its source in
+Zenoh's source info, so a detector can bind an episode to the session that began it (source.py).
 """
 
 from __future__ import annotations
 
 import contextlib
-import struct
 import time
 
 import numpy as np
@@ -18,22 +18,11 @@ from marlguard.streams.codec.frame import encode
 from marlguard.streams.codec.message import MESSAGE_TARGET, encode_messages
 from marlguard.streams.records import Begin, End, Record, Step, Truth, Verdict
 from marlguard.streams.transport import keys
+from marlguard.streams.transport.source import SourcedPublisher, read_stamp, stamp
+
+__all__ = ["KIND_OF", "RecordPublisher", "read_stamp", "stamp"]  # the attachment's helpers, where they were
 
 KIND_OF = {Begin: "begin", Step: "step", Truth: "truth", End: "end", Verdict: "verdict"}
-_STAMP = struct.Struct("<Q")
-
-
-def stamp(now_ns: int | None = None) -> bytes:
-    """The attachment carrying the send time."""
-    return _STAMP.pack(time.time_ns() if now_ns is None else now_ns)
-
-
-def read_stamp(attachment) -> int | None:
-    """The send time in an attachment, or None when there is none or it is not ours."""
-    if attachment is None:
-        return None
-    raw = attachment.to_bytes() if hasattr(attachment, "to_bytes") else bytes(attachment)
-    return _STAMP.unpack(raw)[0] if len(raw) == _STAMP.size else None
 
 
 class RecordPublisher:
@@ -47,13 +36,13 @@ class RecordPublisher:
         self.session, self.env, self.run, self.n_shards = session, env, run, n_shards
         self.kinds = kinds
         self.sent = 0
-        self._pubs: dict[tuple[int, str], zenoh.Publisher] = {}
+        self._pubs: dict[tuple[int, str], SourcedPublisher] = {}
         for shard in range(n_shards):
             for kind in kinds:
                 key = keys.stream_key(env, shard, run, kind)
-                self._pubs[shard, kind] = session.declare_publisher(
+                self._pubs[shard, kind] = SourcedPublisher(session.declare_publisher(
                     key, congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE
-                )
+                ))
         # A generator's liveliness token (alive/generator/<run>): detectors close the run's open episodes
         # as incomplete when it disappears (process killed, link lost); undeclared after the final drain.
         self._token = session.liveliness().declare_token(keys.alive_key("generator", run)) if "step" in kinds else None
@@ -73,7 +62,7 @@ class RecordPublisher:
     def publish_bytes(self, episode: int, kind: str, payload: bytes) -> None:
         shard = keys.shard_of(episode, self.n_shards)
         self._covered(shard, (episode,))
-        self._pubs[shard, kind].put(payload, attachment=stamp())
+        self._pubs[shard, kind].put(payload)
         self.sent += 1
 
     def _covered(self, shard: int, episodes) -> None:
@@ -110,7 +99,7 @@ class RecordPublisher:
                 self._put_frames(self._pubs[shard, kind], frames)
             else:
                 for payload in encode_messages(mine):
-                    self._pubs[shard, kind].put(payload, attachment=stamp())
+                    self._pubs[shard, kind].put(payload)
             self.sent += len(mine)
 
     def publish_frames(self, kind: str, frames, episodes) -> None:
@@ -127,11 +116,11 @@ class RecordPublisher:
     def _put_frames(pub, frames) -> None:
         per_message = max(1, MESSAGE_TARGET // max(1, frames.shape[1]))
         for k in range(0, len(frames), per_message):
-            pub.put(frames[k : k + per_message].tobytes(), attachment=stamp())
+            pub.put(frames[k : k + per_message].tobytes())
 
     def matched(self, kind: str = "step") -> bool:
         """Whether every shard's publisher of ``kind`` has a matching subscriber now."""
-        return all(p.matching_status.matching for (_, k), p in self._pubs.items() if k == kind)
+        return all(p.pub.matching_status.matching for (_, k), p in self._pubs.items() if k == kind)
 
     def wait_for_subscribers(self, timeout_s: float, kind: str = "step") -> bool:
         """Waits until subscribers match every shard (matching_status is False right after declare)."""

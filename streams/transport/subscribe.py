@@ -2,7 +2,9 @@
 
 Nothing is dropped silently: a payload that does not decode, or decodes to a record that does not belong
 on its key, is counted under its reason and published as a ``Diagnostic`` on this component's
-diagnostics key. Valid records are queued for the consuming thread, with key, send and receive times.
+diagnostics key. Valid records are queued for the consuming thread, with key, send and receive times and
+the source of their message (source.py). Diagnostics go out with congestion control DROP at background
+priority: a flood of rejects nobody reads fast enough must never hold up the data path.
 """
 
 from __future__ import annotations
@@ -21,15 +23,19 @@ from marlguard.streams.codec.message import iter_message
 from marlguard.streams.errors import CodecError
 from marlguard.streams.records import Diagnostic, Record
 from marlguard.streams.transport import keys
-from marlguard.streams.transport.publish import KIND_OF, read_stamp
+from marlguard.streams.transport.publish import KIND_OF
+from marlguard.streams.transport.source import read_attachment, source_of
 
 
-@dataclass(frozen=True)
+# slots, not frozen: one is made a record on the hot path, and a frozen dataclass's __init__ costs three
+# times as much (it sets each field through object.__setattr__). Treat it as read-only all the same.
+@dataclass(slots=True)
 class Received:
     record: Record
     key: str
     sent_ns: int | None  # from the attachment; None when the publisher did not stamp it
     received_ns: int
+    source: str | None = None  # who sent its message (source.py); None: anonymous
 
 
 class RecordSubscriber:
@@ -39,12 +45,15 @@ class RecordSubscriber:
     rejects are counted as the consumer reaches them. zenoh-python runs each subscriber's callback on a
     thread of its own, so records of *different* subscribers reach the queue in any order: subscribe to
     everything that must stay in order (an episode's begin, steps and end) with one key expression, and
-    narrow it with ``kinds`` (checked on the key, before any decoding). Use as a
-    context manager or call :meth:`close` (Zenoh callback threads are not daemons).
+    narrow it with ``kinds`` (checked on the key, before any decoding). ``allowed_origin``
+    ``zenoh.Locality.REMOTE`` leaves out what this process's own session puts on those keys (a detector's
+    verdicts under its own subscription). Use as a context manager or call :meth:`close` (Zenoh callback
+    threads are not daemons).
     """
 
     def __init__(self, session: zenoh.Session, keyexprs: list[str], component: str, instance: str,
-                 max_pending: int = 200_000, kinds: set[str] | None = None):
+                 max_pending: int = 200_000, kinds: set[str] | None = None,
+                 allowed_origin: zenoh.Locality = zenoh.Locality.ANY):
         self.session, self.component, self.instance = session, component, instance
         self.rejects: Counter[str] = Counter()
         self.ignored: Counter[str] = Counter()  # other kinds on the same keys (``kinds``), not inputs
@@ -57,9 +66,13 @@ class RecordSubscriber:
         self._queue: collections.deque[tuple] = collections.deque()
         self._ready = threading.Event()
         self._decoded: collections.deque[Received] = collections.deque()  # the rest of a message's records
+        # DROP at background priority: when the diagnostics' readers fall behind, diagnostics are lost (each
+        # carries its reason's running count, so a reader sees the hole), never the records' ingest.
         self._diag = session.declare_publisher(keys.diag_key(component, instance),
-                                               congestion_control=zenoh.CongestionControl.BLOCK)
-        self._subs = [session.declare_subscriber(k, self._on_sample) for k in keyexprs]
+                                               congestion_control=zenoh.CongestionControl.DROP,
+                                               priority=zenoh.Priority.BACKGROUND)
+        self._subs = [session.declare_subscriber(k, self._on_sample, allowed_origin=allowed_origin)
+                      for k in keyexprs]
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         # Runs on Zenoh's thread: take the bytes and go. Decoding happens in the consumer's thread, which
@@ -74,13 +87,15 @@ class RecordSubscriber:
             # Backpressure: holding Zenoh's thread stops reading the socket, so a BLOCK publisher waits
             # instead of this process growing without bound.
             time.sleep(0.001)
-        self._queue.append((sample.payload.to_bytes(), key, sample.attachment, time.time_ns()))
+        self._queue.append((sample.payload.to_bytes(), key, sample.attachment, time.time_ns(), sample.source_info))
         self._ready.set()
 
     def _decode(self, raw) -> list[Received]:
-        """The valid records of one message; each frame that does not decode is counted and reported."""
-        payload, key, attachment, now = raw
-        sent = read_stamp(attachment)
+        """The valid records of one message; each frame that does not decode is counted and reported.
+        Attachment and source are read once for the message, not once a frame."""
+        payload, key, attachment, now, info = raw
+        sent, publisher_id = read_attachment(attachment)
+        source = source_of(info, publisher_id)
         out = []
         for item in iter_message(payload):
             if not isinstance(item, CodecError):
@@ -88,7 +103,7 @@ class RecordSubscriber:
             if isinstance(item, CodecError):
                 self.reject(item.reason, key, str(item))
             else:
-                out.append(Received(item, key, sent, now))
+                out.append(Received(item, key, sent, now, source))
         self.received += len(out)
         return out
 
