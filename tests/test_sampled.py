@@ -284,3 +284,30 @@ def test_the_sweep_runs_under_sampled_execution_and_refuses_the_soft_artifacts(t
     assert status[("random", "white")] == "ok" and status[("timed", "white")] == "not calibrated"
     assert status[("random", "black")] == "setting unavailable"
     assert json.loads((tmp_path / "manifest.json").read_text())["execution"] == "sampled"
+
+
+def _ok(*args: str) -> subprocess.CompletedProcess:
+    res = subprocess.run(marlguard(*args), capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    return res
+
+
+def test_a_model_set_keeps_the_mode_of_its_data_and_refuses_the_other(tmp_path):
+    """Fitted on sampled episodes, a set records "sampled" and will not score soft data (nor evaluate it)."""
+    train, val, soft = tmp_path / "train", tmp_path / "val", tmp_path / "soft"
+    _ok("generate", "--env", "spread", "--episodes", "40", "--seed-range", "detector_train", "--execution",
+        "sampled", "--out", str(train))
+    _ok("generate", "--env", "spread", "--episodes", "20", "--seed-range", "detector_validation",
+        "--execution", "sampled", "--out", str(val))
+    _ok("generate", "--env", "spread", "--episodes", "10", "--out", str(soft))
+    models = tmp_path / "set"
+    _ok("fit", "--env", "spread", "--data", str(train), "--validation", str(val), "--models", "online_linear",
+        "--out", str(models))
+    assert json.loads((models / "manifest.json").read_text())["execution"] == "sampled"
+    res = subprocess.run(marlguard("score", str(soft), "--models", str(models), "--out", str(tmp_path / "s")),
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
+    assert "fitted on sampled execution, the data is soft" in res.stderr
+    res = subprocess.run(marlguard("evaluate", "--env", "spread", "--episodes", "5", "--execution", "sampled"),
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2 and "fitted on soft execution" in res.stderr, res.stderr

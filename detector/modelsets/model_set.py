@@ -76,9 +76,19 @@ class ModelSet:
     def flags(self, scores: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         return {name: scores[name] > self.models[name].threshold_ for name in scores}
 
-    def check_stream(self, env: str, team_id: str) -> list[str]:
-        """Problems with scoring ``env`` episodes of ``team_id`` with this set (empty = none)."""
+    @property
+    def execution(self) -> str:
+        """The execution mode of the data the set was fitted on ("soft" or "sampled"; sets that record none
+        were fitted on soft data)."""
+        return self.info.get("execution") or "soft"
+
+    def check_stream(self, env: str, team_id: str, execution: str = "soft") -> list[str]:
+        """Problems with scoring ``env`` episodes of ``team_id`` executed ``execution`` with this set (empty =
+        none)."""
         problems = []
+        if execution != self.execution:
+            problems.append(f"model set {self.id} was fitted on {self.execution} execution, the data is "
+                            f"{execution}")
         if env != self.env:
             problems.append(f"model set {self.id} is for {self.env}, the data is {env}")
         if team_id != self.team_id:

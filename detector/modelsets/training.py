@@ -41,9 +41,13 @@ class FitConfig:
     extra: dict = field(default_factory=dict)
 
 
-def _check(datasets: list[Dataset]) -> tuple[str, str]:
+def _check(datasets: list[Dataset]) -> tuple[str, str, str]:
+    """(env, team id, execution mode) the datasets share; UsageError for a mix or data that may not train."""
     envs = {d.meta["env"] for d in datasets}
     teams = {d.meta["team_id"] for d in datasets}
+    modes = {d.execution for d in datasets}
+    if len(modes) > 1:
+        raise UsageError("datasets of several execution modes: " + ", ".join(f"{d.path} ({d.execution})" for d in datasets))
     if len(envs) > 1:
         raise UsageError(f"datasets of several environments: {', '.join(sorted(envs))}")
     if len(teams) > 1:
@@ -53,7 +57,7 @@ def _check(datasets: list[Dataset]) -> tuple[str, str]:
             raise UsageError(f"{d.path} comes from the detector_test seed range: test data never trains or calibrates")
         if not d.has_truth:
             raise UsageError(f"{d.path} has no truth labels")
-    return envs.pop(), teams.pop()
+    return envs.pop(), teams.pop(), modes.pop()
 
 
 def _clean_rows(d: Dataset) -> np.ndarray:
@@ -83,7 +87,7 @@ def _check_models(cfg: FitConfig) -> None:
 
 
 def fit_model_set(train: list[Dataset], validation: Dataset | None, cfg: FitConfig) -> ModelSet:
-    env, team = _check(train + ([validation] if validation else []))
+    env, team, execution = _check(train + ([validation] if validation else []))
     _check_models(cfg)
     w = _concat([windows_of(d, cfg.window) for d in train])
     clean = np.concatenate([_clean_rows(d) for d in train])
@@ -105,7 +109,7 @@ def fit_model_set(train: list[Dataset], validation: Dataset | None, cfg: FitConf
     held = w.subset(np.flatnonzero(choose_rows))
     models = {name: _fit_one(name, env, fit, fit_clean, held, val, cfg) for name in cfg.models}
     info = {"train": [str(d.path) for d in train], "validation": str(validation.path) if validation else "held out",
-            "validation_steps": len(val), **cfg.extra}
+            "validation_steps": len(val), "execution": execution, **cfg.extra}
     sequential = _fit_sequential(models, val, held, cfg)
     return ModelSet(env, team, models, cfg.fpr, cfg.window, info, sequential=sequential, primary=cfg.primary or "")
 

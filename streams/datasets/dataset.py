@@ -293,6 +293,8 @@ def concat_datasets(parts: list[Dataset]) -> Dataset:
         for field in ("env", "team_id", "has_truth"):
             if d.meta[field] != first.meta[field]:
                 raise DatasetError(f"{d.path}: {field} {d.meta[field]!r} differs from {first.path}'s {first.meta[field]!r}")
+        if d.execution != first.execution:
+            raise DatasetError(f"{d.path}: execution {d.execution!r} differs from {first.path}'s {first.execution!r}")
     runs = [d.runs() for d in parts]
     for i, d in enumerate(parts):
         shared = runs[i] & set().union(*(r for j, r in enumerate(runs) if j != i))

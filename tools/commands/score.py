@@ -43,7 +43,7 @@ def run(args) -> int:
         raise
     except ValueError as err:
         raise UsageError(str(err)) from None
-    problems = ms.check_stream(ds.meta["env"], ds.meta["team_id"])
+    problems = ms.check_stream(ds.meta["env"], ds.meta["team_id"], ds.execution)
     if problems and (not args.force or ds.meta["env"] != ms.env):
         raise UsageError(problems[0] + ("" if ds.meta["env"] != ms.env else " (--force to score anyway)"))
     for p in problems:

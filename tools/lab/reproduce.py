@@ -132,6 +132,11 @@ def _evaluation_parts(out: Path, env: str, quick: bool, execution: str = DEFAULT
     from marlguard.tools.lab.evaluation.protocol import DEFAULT_RATES, EvaluationConfig, evaluate, plan
 
     n, rates = (10, (0.5,)) if quick else (400, DEFAULT_RATES)
+    fitted_on = shipped_set_execution(env)
+    if fitted_on != execution:
+        logger.info("detector evaluation of %s not run: the shipped model set was fitted on %s execution", env,
+                    fitted_on)
+        return []
     folder = out / "detector" / "results" / env
     # The adversarial policy came after the shipped evaluation: it has its own run, as in detector/RESULTS.md.
     first = tuple(a for a in ATTACKS if a not in ("none", "adversarial"))
@@ -145,6 +150,16 @@ def _evaluation_parts(out: Path, env: str, quick: bool, execution: str = DEFAULT
         name = f"detector evaluation, {env}" + (" (adversarial)" if attacks == ("adversarial",) else "")
         found.append(Part(name, where, cells, lambda progress, ev=ev: evaluate(ev, progress), shipped))
     return found
+
+
+def shipped_set_execution(env: str) -> str:
+    """The execution mode the shipped model set of ``env`` was fitted on (its manifest; none recorded: soft)."""
+    import json
+
+    from marlguard.detector.modelsets.shipped import shipped_model_set_dir
+
+    manifest = json.loads((Path(shipped_model_set_dir(env)) / "manifest.json").read_text())
+    return manifest.get("execution") or "soft"
 
 
 def _shipped(package: str, *parts: str) -> Path | None:

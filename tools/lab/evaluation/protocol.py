@@ -76,13 +76,17 @@ def plan(env: str, attacks: list[str] | None, settings: list[str], rates: list[f
 def evaluate(cfg: EvaluationConfig, progress: bool = True) -> Evaluation:
     """Generates the clean test set and every cell's test episodes, scores them as one with the model set,
     reports; writes evaluation.json / .md into ``cfg.out`` when given. Each stage reports to a
-    ``progress_bar`` (``progress`` False: nowhere). UsageError: no clean test set, or more episodes than a
-    seed slice holds."""
+    ``progress_bar`` (``progress`` False: nowhere). UsageError: a model set fitted on the other execution mode,
+    no clean test set, or more episodes than a seed slice holds."""
     from marlguard.detector.modelsets.model_set import load_model_set
     from marlguard.detector.modelsets.shipped import shipped_model_set_dir
     from marlguard.streams.seeds import seed_range
 
-    ms = load_model_set(cfg.models or shipped_model_set_dir(cfg.env))
+    folder = cfg.models or shipped_model_set_dir(cfg.env)
+    ms = load_model_set(folder)
+    if ms.execution != cfg.execution:
+        raise UsageError(f"{folder}: model set {ms.id} was fitted on {ms.execution} execution; evaluating "
+                         f"{cfg.execution} execution needs a set fitted on {cfg.execution} data (--models DIR)")
     cells = plan(cfg.env, list(cfg.attacks) if cfg.attacks else None, list(cfg.settings), list(cfg.rates))
     clean_seed = seed_range("detector_test/clean").take(cfg.episodes).start  # checked before any work
     cell_seeds = [seed_range("detector_test/cells").cell(k, cfg.episodes).start for k in range(len(cells))]
