@@ -43,6 +43,11 @@ def highest_rank(models: dict[str, Detector], rank: str) -> str:
     return max(models, key=lambda name: getattr(models[name], rank))
 
 
+def fitted_execution(manifest: dict) -> str:
+    """The execution mode a set's manifest (or info) records for its data: sets that record none are soft."""
+    return manifest.get("execution") or "soft"
+
+
 @dataclass
 class ModelSet:
     env: str
@@ -80,7 +85,7 @@ class ModelSet:
     def execution(self) -> str:
         """The execution mode of the data the set was fitted on ("soft" or "sampled"; sets that record none
         were fitted on soft data)."""
-        return self.info.get("execution") or "soft"
+        return fitted_execution(self.info)
 
     def check_stream(self, env: str, team_id: str, execution: str = "soft") -> list[str]:
         """Problems with scoring ``env`` episodes of ``team_id`` executed ``execution`` with this set (empty =

@@ -38,14 +38,6 @@ def _raw(attachment) -> bytes:
     return attachment.to_bytes() if hasattr(attachment, "to_bytes") else bytes(attachment)
 
 
-def read_stamp(attachment) -> int | None:
-    """The send time in an attachment, or None when there is none or it is not ours."""
-    if attachment is None:
-        return None
-    raw = _raw(attachment)
-    return _STAMP.unpack_from(raw)[0] if len(raw) in (_STAMP.size, _STAMP.size + PUBLISHER_ID_SIZE) else None
-
-
 def read_attachment(attachment) -> tuple[int | None, str | None]:
     """(send time, publisher id as hex) of an attachment; None for what it does not carry."""
     if attachment is None:
@@ -56,6 +48,11 @@ def read_attachment(attachment) -> tuple[int | None, str | None]:
     if len(raw) == _STAMP.size + PUBLISHER_ID_SIZE:
         return _STAMP.unpack_from(raw)[0], raw[_STAMP.size :].hex()
     return None, None
+
+
+def read_stamp(attachment) -> int | None:
+    """The send time in an attachment, or None when there is none or it is not ours."""
+    return read_attachment(attachment)[0]
 
 
 def source_of(info: zenoh.SourceInfo | None, publisher_id: str | None) -> str | None:

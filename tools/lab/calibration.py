@@ -9,8 +9,6 @@ folder is named (`make refresh-shipped`).
 
 from __future__ import annotations
 
-import hashlib
-import json
 import logging
 import shlex
 import time
@@ -59,8 +57,7 @@ def calibrate_tables(job: CalibrationJob, log: Callable[[str], None] = logger.in
                 table.manifest["command"] = "python -m marlguard.tools.commands.calibrate " + shlex.join(
                     ["--env", env, "--attack", name, "--setting", setting, "--episodes", str(job.episodes),
                      "--execution", job.execution])
-                path = table.save(out)
-                record(out, path, table)
+                path = table.save(out)  # the table and its manifest entry (sha256, team, seeds, command)
                 log(f"wrote {path} ({time.perf_counter() - t0:.1f} s)")
                 paths.append(path)
     return paths
@@ -91,16 +88,3 @@ def _maker(name: str, setting: str, compromised: int | None, replica):
         a = make_attack(name, 0.5, setting, compromised)
         return a.use_replica(replica) if setting == "black" else a
     return make
-
-
-def record(folder: Path, path: Path, table) -> None:
-    """manifest.json beside the tables: per file its sha256, team id, seeds and command."""
-    man_path = folder / "manifest.json"
-    manifest = json.loads(man_path.read_text()) if man_path.is_file() else {
-        "what": "closed-loop rate -> threshold tables of the thresholded attacks", "tables": {}}
-    manifest["tables"][path.name] = {
-        "sha256": hashlib.sha256(path.read_bytes()).hexdigest(), "team_id": table.team_id, "env": table.env,
-        "attack": table.attack, "setting": table.setting, "compromised": table.compromised,
-        "execution": table.execution, "seed_range": table.manifest["seed_range"], "first_seed": table.manifest["first_seed"],
-        "episodes": table.manifest["episodes"], "command": table.manifest["command"]}
-    man_path.write_text(json.dumps(manifest, indent=1, sort_keys=True) + "\n")

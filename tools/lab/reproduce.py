@@ -156,10 +156,10 @@ def shipped_set_execution(env: str) -> str:
     """The execution mode the shipped model set of ``env`` was fitted on (its manifest; none recorded: soft)."""
     import json
 
+    from marlguard.detector.modelsets.model_set import fitted_execution
     from marlguard.detector.modelsets.shipped import shipped_model_set_dir
 
-    manifest = json.loads((Path(shipped_model_set_dir(env)) / "manifest.json").read_text())
-    return manifest.get("execution") or "soft"
+    return fitted_execution(json.loads((Path(shipped_model_set_dir(env)) / "manifest.json").read_text()))
 
 
 def _shipped(package: str, *parts: str) -> Path | None:

@@ -16,6 +16,7 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
+from marlguard.streams.artifacts import write_json
 from marlguard.streams.envspec import GOOD, env_spec
 from marlguard.streams.seeds import seed_range
 
@@ -88,4 +89,4 @@ def _describe(folder: Path, env: str, episodes: int, epochs: int) -> None:
                          f"({episodes // len(good)} each), detector_train seeds from {seed_range('detector_train/attacked').start}"]
     manifest["validation"] = f"{max(200, episodes // 4)} clean episodes, detector_validation seeds"
     manifest.pop("created_by", None)
-    path.write_text(json.dumps(manifest, indent=1) + "\n")
+    write_json(path, manifest, indent=1)  # whole or not at all

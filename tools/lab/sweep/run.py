@@ -13,8 +13,6 @@ seeds, team ids, the wall time of the whole sweep and of each cell (``cell_secon
 
 from __future__ import annotations
 
-import hashlib
-import json
 import logging
 import shlex
 import time
@@ -22,6 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from marlguard.generator.rollout.execution import DEFAULT_EXECUTION
+from marlguard.streams.artifacts import sha256_file, write_json
 from marlguard.streams.errors import MarlguardError, UsageError
 from marlguard.streams.progress import progress_bar
 
@@ -182,5 +181,5 @@ def write_manifest(out: Path, files: list[Path], cfg: SweepConfig, teams: dict[s
                 "episodes_per_cell": cfg.cell_episodes(), "episode_len": cfg.episode_len, "execution": cfg.execution,
                 "team_ids": teams,
                 "seconds": round(seconds, 1), "cell_seconds": cell_seconds,
-                "files": {f.name: hashlib.sha256(f.read_bytes()).hexdigest() for f in files}}
-    (out / "manifest.json").write_text(json.dumps(manifest, indent=1) + "\n")
+                "files": {f.name: sha256_file(f) for f in files}}
+    write_json(out / "manifest.json", manifest, indent=1)
