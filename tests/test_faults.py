@@ -130,8 +130,10 @@ def test_a_slow_detector_lags_visibly_and_loses_nothing(router):
         assert stop(det) == 0
     verdicts = [(r.episode, r.t) for r in records if isinstance(r, Verdict)]
     assert len(verdicts) == len(set(verdicts)) == 300 * 25
-    lags = [int(line.split("lag ")[1].split()[0]) for line in det.stderr.read().splitlines() if "lag " in line]
-    assert max(lags) > 0
+    # The backlog the detector met (messages waiting behind the one it read), not the queue at the instant a
+    # status line is written, which is empty whenever the detector has just caught up.
+    peaks = [int(line.split("(peak ")[1].split(")")[0]) for line in det.stderr.read().splitlines() if "(peak " in line]
+    assert max(peaks) > 0
 
 
 def test_a_restarted_router_is_rejoined_and_the_gap_reported(tmp_path):

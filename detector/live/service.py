@@ -201,7 +201,8 @@ class DetectorService:
         self.flush()
 
     def status_line(self) -> str:
-        return self.stats.line(len(self.tracker.open), self.sub.rejects, self.sub.pending())
+        return self.stats.line(len(self.tracker.open), self.sub.rejects, self.sub.pending(),
+                               self.sub.take_peak_pending())
 
     def close(self) -> None:
         self.flush()

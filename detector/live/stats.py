@@ -62,13 +62,13 @@ class LiveStats:
         arr = np.fromiter(self.latency_ms, float)
         return float(np.percentile(arr, 50)), float(np.percentile(arr, 99))
 
-    def line(self, open_episodes: int, rejects, lag: int) -> str:
+    def line(self, open_episodes: int, rejects, lag: int, peak_lag: int) -> str:
         now = time.monotonic()
         rate = (self.steps - self._last_steps) / max(now - self._last_t, 1e-9)
         self._last_steps, self._last_t = self.steps, now
         p50, p99 = self.latency()
         parts = [f"{rate:,.0f} steps/s", f"{self.steps} steps", f"{open_episodes} open", f"{self.episodes} ended",
-                 f"{self.flagged_episodes} flagged", f"lag {lag}", f"latency p50 {p50:.1f} ms p99 {p99:.1f} ms"]
+                 f"{self.flagged_episodes} flagged", f"lag {lag} (peak {peak_lag})", f"latency p50 {p50:.1f} ms p99 {p99:.1f} ms"]
         if self.incomplete:
             parts.append(f"{self.incomplete} incomplete")
         if self.tp + self.fp + self.fn:

@@ -66,6 +66,7 @@ class RecordSubscriber:
         self._queue: collections.deque[tuple] = collections.deque()
         self._ready = threading.Event()
         self._decoded: collections.deque[Received] = collections.deque()  # the rest of a message's records
+        self._peak_pending = 0  # most messages seen waiting behind the one being read, since last asked
         # DROP at background priority: when the diagnostics' readers fall behind, diagnostics are lost (each
         # carries its reason's running count, so a reader sees the hole), never the records' ingest.
         self._diag = session.declare_publisher(keys.diag_key(component, instance),
@@ -135,6 +136,7 @@ class RecordSubscriber:
             if raw is None:
                 return out
             out = self._decode(raw)
+        self._peak_pending = max(self._peak_pending, len(self._queue))
         while len(out) < 4096 and self._queue:
             out.extend(self._decode(self._queue.popleft()))
         return out
@@ -154,6 +156,13 @@ class RecordSubscriber:
 
     def pending(self) -> int:
         return len(self._queue)
+
+    def take_peak_pending(self) -> int:
+        """The most messages that waited behind the one being read since the last call (then starts anew).
+        The queue is usually empty the moment a status line is written, even while the reader falls behind;
+        the peak shows the backlog the reader met."""
+        peak, self._peak_pending = max(self._peak_pending, len(self._queue)), 0
+        return peak
 
     def oldest_pending_ns(self) -> int | None:
         """Receive time of the oldest record still queued; None when the queue is empty."""
