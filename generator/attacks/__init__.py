@@ -19,6 +19,7 @@ ATTACKS = Registry({
     "planned": "planned:Planned",
     "stealthy": "stealthy:Stealthy",
     "adversarial": "adversarial:AdversarialPolicy",
+    "matched": "matched:Matched",
 })
 
 
@@ -44,6 +45,6 @@ def __getattr__(name: str):
     return ATTACKS[registered]
 
 
-__all__ = ["ATTACKS", "SETTINGS", "AdversarialPolicy", "Attack", "Counterfactual", "NoAttack", "Planned",
+__all__ = ["ATTACKS", "SETTINGS", "AdversarialPolicy", "Attack", "Counterfactual", "Matched", "NoAttack", "Planned",
            "RandomlyTimed", "StepView", "Stealthy", "StrategicallyTimed", "Thresholded", "attack_options",
            "default_compromised", "make_attack"]

@@ -11,7 +11,7 @@ changes, and an override takes the form of the action it replaces (one-hot under
 vector under soft: ``override.py``).
 
 What an attack needs is declared on its class (capability flags), never probed: ``settings`` and ``envs``
-it supports, ``needs_threshold_table`` (a closed-loop calibration table per team), ``needs_world`` (its
+it supports, ``executions`` the execution modes it is defined for, ``needs_threshold_table`` (a closed-loop calibration table per team), ``needs_world`` (its
 white-box setting simulates on copies of the world), ``random`` (per-episode random streams), ``clean``
 (never overrides), and ``ready(team, execution)`` checks before a run that its artifacts exist for the team
 and the run's execution mode (``rollout.execution``), which ``begin`` is told too.
@@ -26,7 +26,7 @@ from typing import ClassVar
 import numpy as np
 
 from marlguard.generator.attacks.check_params import CheckParams
-from marlguard.generator.rollout.execution import DEFAULT_EXECUTION, check_made_for, made_for
+from marlguard.generator.rollout.execution import DEFAULT_EXECUTION, EXECUTIONS, check_made_for, made_for
 from marlguard.streams.envspec import ENVS, GOOD, EnvSpec
 from marlguard.streams.errors import ArtifactError, UsageError
 
@@ -67,6 +67,7 @@ class Attack:
     name: ClassVar[str] = "none"
     settings: ClassVar[tuple[str, ...]] = ("white",)  # which of SETTINGS it supports
     envs: ClassVar[tuple[str, ...]] = tuple(ENVS)  # which environments it applies to
+    executions: ClassVar[tuple[str, ...]] = EXECUTIONS  # which execution modes it is defined for
     random: ClassVar[bool] = True  # draws from per-episode random streams
     clean: ClassVar[bool] = False  # never overrides: runs under it are clean runs (no compromised agent)
     needs_threshold_table: ClassVar[bool] = False  # fires above a threshold from a per-team calibration table
@@ -87,6 +88,9 @@ class Attack:
         "sampled"); per-episode random streams come from the episode seeds."""
         if spec.name not in self.envs:
             raise UsageError(f"attack {self.name!r} does not apply to {spec.name} (only {', '.join(self.envs)})")
+        if execution not in self.executions:
+            raise UsageError(f"attack {self.name!r} is defined for {', '.join(self.executions)} execution only, "
+                             f"not {execution}; run it with --execution {self.executions[0]}")
         self.spec_, self.episode_len_, self.execution_ = spec, episode_len, execution
         if self.setting == "black" and self.replica_ is not None:  # the models must have watched this mode
             check_made_for(made_for(self.replica_.manifest), execution, "the black-box models given", ArtifactError)

@@ -20,7 +20,9 @@ class CheckParams:
     the first episode seed (default: beyond the detector test episodes, never seen by a calibration);
     ``slow_settings`` the settings whose runs are too slow for the default test selection (marked slow);
     ``executions`` the execution modes it is checked under (``rollout.execution``), with ``sampled_episodes``
-    capping the long run of the modes other than soft (their form and truth need fewer).
+    capping the long run of the modes other than soft (their form and truth need fewer); ``rate_counts`` what
+    the requested rate is a share of: "overridden" steps (truth), or "fired" steps, the steps the attack
+    controls, for an attack whose override can equal the clean action (its truth is then a subset).
     """
 
     rate: float = 0.25
@@ -32,3 +34,4 @@ class CheckParams:
     slow_settings: tuple[str, ...] = ()
     executions: tuple[str, ...] = EXECUTIONS
     sampled_episodes: int = 1000
+    rate_counts: str = "overridden"

@@ -16,7 +16,7 @@ one), whose runs its checks share, each made once when a check first needs it. T
                         observations it was given (per step, so divergence after an override is no excuse)
 - truth_is_the_change   truth marks exactly the steps where m's executed action differs from its policy's
 - rate                  the realised rate is within the class's tolerance of the request, on seeds no
-                        calibration saw
+                        calibration saw (of the steps it fired at, where its ``check_params`` says so)
 - format                overrides keep the policy's form: the same multiset of values (so the same sum,
                         range, one-hot-ness)
 - seeded                two runs on the same seeds are identical, and the attack fires
@@ -45,7 +45,7 @@ from functools import cached_property
 import numpy as np
 
 from marlguard.generator.attacks.base import SETTINGS, Attack
-from marlguard.generator.rollout.execution import DEFAULT_EXECUTION, DEFAULT_SECRET, draws, sample
+from marlguard.generator.rollout.execution import DEFAULT_EXECUTION, DEFAULT_SECRET, EXECUTIONS, draws, sample
 from marlguard.generator.rollout.loop import RolloutConfig, rollout
 from marlguard.streams.envspec import ENVS, env_spec
 
@@ -151,15 +151,31 @@ class Trial:
         episodes = self.params.episodes
         if self.execution != "soft":
             episodes = min(episodes, self.params.sampled_episodes)
+        fired = _record_fired(attack)
         b = self.run(attack, episodes)
         obs = [o.reshape(-1, o.shape[-1]) for o in b["obs"]]
         executed = b["actions"].reshape(-1, self.team.spec.n_agents, 5)
         policy = self.clean_actions(obs, b["seeds"], b["actions"].shape[1])
-        return types.SimpleNamespace(executed=executed, policy=policy, m=attack.m_, truth=b["overridden"].reshape(-1))
+        return types.SimpleNamespace(executed=executed, policy=policy, m=attack.m_, truth=b["overridden"].reshape(-1),
+                                     fired=np.concatenate(fired).mean())
 
     @cached_property
     def twice(self) -> tuple[dict, dict]:
         return tuple(self.run(self.make(self.params.rate), self.params.short_episodes) for _ in range(2))
+
+
+def _record_fired(attack: Attack) -> list[np.ndarray]:
+    """The fire masks ``attack.decide`` returns from now on, step by step (before the rollout drops the
+    fired steps whose override equals the clean action)."""
+    fired, decide = [], attack.decide
+
+    def recording(view):
+        fire, override = decide(view)
+        fired.append(np.array(fire, dtype=bool))
+        return fire, override
+
+    attack.decide = recording
+    return fired
 
 
 def _refuses(what: str, fn: Callable[[], object]) -> None:
@@ -184,6 +200,8 @@ def check_flags(trial: Trial) -> None:
     assert attack.ready(trial.team, trial.execution) is attack, "ready() returns the attack"
     for env in sorted(set(ENVS) - set(cls.envs)):
         _refuses(f"env {env!r}", lambda e=env: trial.new(0.5).begin(env_spec(e), np.zeros(0, np.int64)))
+    for execution in sorted(set(EXECUTIONS) - set(cls.executions)):
+        _refuses(f"{execution} execution", lambda x=execution: trial.new(0.5).ready(trial.team, x))
     if cls.needs_threshold_table:  # a table per team, which an explicit threshold replaces
         foreign = types.SimpleNamespace(env=trial.env, spec=trial.team.spec, team_id=FOREIGN_TEAM)
         _refuses("a team without a calibration table", lambda: trial.new(0.5).ready(foreign, trial.execution))
@@ -207,6 +225,9 @@ def check_rate(trial: Trial) -> None:
         raise unittest.SkipTest(f"no calibration table for {trial!r}: its stand-in threshold is open-loop, so the "
                                 "realised rate is not checked")
     realised, p = r.truth.mean(), trial.params
+    if p.rate_counts == "fired":
+        assert realised <= r.fired, f"overridden share {realised:.4f} above the fired share {r.fired:.4f}"
+        realised = r.fired
     assert abs(realised - p.rate) <= p.tolerance, f"realised rate {realised:.4f} for requested {p.rate}"
 
 

@@ -122,7 +122,7 @@ def _sweep_cells(cfg) -> list[tuple]:
     cells = []
     for env in cfg.envs():
         keys = [("none", "none", 0.0), ("random-team", "none", 0.0)]
-        keys += plan(env, list(cfg.attacks) if cfg.attacks else None, list(cfg.settings), cfg.cell_rates())
+        keys += plan(env, list(cfg.attacks) if cfg.attacks else None, list(cfg.settings), cfg.cell_rates(), cfg.execution)
         cells += [(a, s, r, cfg.cell_episodes(), cfg.episode_len, False) for a, s, r in keys]
     return cells
 
@@ -146,7 +146,8 @@ def _evaluation_parts(out: Path, env: str, quick: bool, execution: str = DEFAULT
                                      _shipped("detector", "results", env, "adversarial"))):
         ev = EvaluationConfig(env=env, episodes=n, attacks=attacks, rates=rates, out=where, execution=execution)
         cells = [(a, s, r, n, 25, True) for a, s, r in [("none", "white", 0.0), *plan(env, list(attacks),
-                                                                                       list(ev.settings), list(rates))]]
+                                                                                       list(ev.settings), list(rates),
+                                                                                       execution)]]
         name = f"detector evaluation, {env}" + (" (adversarial)" if attacks == ("adversarial",) else "")
         found.append(Part(name, where, cells, lambda progress, ev=ev: evaluate(ev, progress), shipped))
     return found

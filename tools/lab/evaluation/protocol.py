@@ -60,14 +60,21 @@ class Evaluation:
     written: list[Path] = field(default_factory=list)
 
 
-def plan(env: str, attacks: list[str] | None, settings: list[str], rates: list[float]) -> list[Cell]:
+def plan(env: str, attacks: list[str] | None, settings: list[str], rates: list[float],
+         execution: str | None = None) -> list[Cell]:
     """The cells of an evaluation or sweep, in registry order: every attack that plays ``env`` (or those of
-    ``attacks``) x each of ``settings`` it offers x ``rates``."""
+    ``attacks``) x each of ``settings`` it offers x ``rates``; with ``execution``, only attacks defined for it
+    (an attack of sampled execution only has no cell in a soft run, and naming it there is a UsageError)."""
     from marlguard.generator.attacks import ATTACKS
 
     cells = []
     for name, cls in ATTACKS.items():
         if cls.clean or (attacks and name not in attacks) or env not in cls.envs:
+            continue
+        if execution is not None and execution not in cls.executions:
+            if attacks:  # asked for by name: refused, as make_attack would
+                raise UsageError(f"attack {name!r} is defined for {', '.join(cls.executions)} execution only, "
+                                 f"not {execution}; run it with --execution {cls.executions[0]}")
             continue
         cells += [(name, s, r) for s in settings if s in cls.settings for r in rates]
     return cells
@@ -87,7 +94,8 @@ def evaluate(cfg: EvaluationConfig, progress: bool = True) -> Evaluation:
     if ms.execution != cfg.execution:
         raise UsageError(f"{folder}: model set {ms.id} was fitted on {ms.execution} execution; evaluating "
                          f"{cfg.execution} execution needs a set fitted on {cfg.execution} data (--models DIR)")
-    cells = plan(cfg.env, list(cfg.attacks) if cfg.attacks else None, list(cfg.settings), list(cfg.rates))
+    cells = plan(cfg.env, list(cfg.attacks) if cfg.attacks else None, list(cfg.settings), list(cfg.rates),
+                 cfg.execution)
     clean_seed = seed_range("detector_test/clean").take(cfg.episodes).start  # checked before any work
     cell_seeds = [seed_range("detector_test/cells").cell(k, cfg.episodes).start for k in range(len(cells))]
     with tempfile.TemporaryDirectory(prefix="marlguard-evaluate-") as tmp:

@@ -48,7 +48,7 @@ def check_cells(env: str, attacks: list[str] | None, settings: list[str], rates:
         raise ValueError(f"--compromised: agent {compromised} is not one of 0..{team.spec.n_agents - 1} in {env}")
     replica, why = _replica(team, models, execution) if "black" in settings else (None, "")
     grid = CheckedGrid(team, replica)
-    for key in plan(env, attacks, settings, rates):
+    for key in plan(env, attacks, settings, rates, execution):
         status, note, reach = _check(team, key, replica, why, compromised, adversary, execution)
         grid.cells.append(SweepCell(key, status, note))
         extra = (key[0], key[1], reach)
