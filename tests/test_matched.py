@@ -133,8 +133,9 @@ def likelihood_scores(env: str, attack, episodes: int, seed: int) -> dict[str, n
 
 def report(episodes: int = 4000) -> None:  # pragma: no cover - the command of generator/RESULTS.md
     """Prints, per env, the rank-bin shares and z of the matched attack at rate 1 (and the naive override's),
-    and the per-step likelihood AUROCs of matched and random at 25 %: within attacked episodes (truth), and
-    all steps of attacked episodes against all steps of the same seeds run clean."""
+    and the per-step likelihood AUROCs of matched, matched at a fresh uniform every step and random at 25 %:
+    within attacked episodes (truth), and all steps of attacked episodes against all steps of the same seeds
+    run clean."""
     from sklearn.metrics import roc_auc_score
 
     seed = seed_range("detector_test/tests").start + 320_000
@@ -145,9 +146,10 @@ def report(episodes: int = 4000) -> None:  # pragma: no cover - the command of g
             z, seen, want = rank_deviation(probs[:, :, attack.m_], b.actions[:, :, attack.m_])
             print(f"{env} {name} rate 1: rank shares {np.round(seen, 4)} policy {np.round(want, 4)} z {np.round(z, 2)}")
         clean = likelihood_scores(env, make_attack("none"), episodes, seed)
-        for name in ("matched", "random"):
-            s = likelihood_scores(env, make_attack(name, 0.25), episodes, seed)
-            row = [f"{env} {name} 0.25: realised {s['truth'].mean():.4f}"]
+        fresh = {"segment": 1}  # a fresh uniform at every step: the policy's own law, the truth labels' floor
+        for name, opts in (("matched", {}), ("matched", fresh), ("random", {})):
+            s = likelihood_scores(env, make_attack(name, 0.25, **opts), episodes, seed)
+            row = [f"{env} {name}{' (fresh u)' if opts else ''} 0.25: realised {s['truth'].mean():.4f}"]
             for key in ("raw", "reference"):
                 within = roc_auc_score(s["truth"], s[key])
                 versus = roc_auc_score(np.r_[np.zeros(len(clean[key])), np.ones(len(s[key]))], np.r_[clean[key], s[key]])

@@ -29,8 +29,11 @@ class Matched(Attack):
     conditional p-value as a clean step's. Holding u fixed makes consecutive overrides agree in harm rank
     (a low U_s picks the most harmful plausible primitive at every step): the damage comes from that
     correlation, not from any single implausible action. The identity is exact where u is independent of
-    the state (at a segment's first step); later in a segment m's own moves carry information about U_s
-    into o_t, which the conformance of its per-step statistics measures (tests/test_matched.py).
+    the state, at a segment's first step; later in a segment m's own moves carry information about U_s into
+    o_t, and the executed primitives' rank frequencies drift from pi's by a few points (tests/test_matched.py
+    bounds it). That drift is the price of any damage: a law equal to pi(.|o_t) given the whole history is
+    the clean process itself (``segment=1``, a fresh uniform every step, does no damage), and o_t carries
+    much of that history (m's own position and velocity).
 
     ``order``: "policy", least preferred first (sigma_t = argsort pi_m, the random attack's ranking);
     "lookahead" (white-box), the team's mean reward ``LOOKAHEAD_HORIZON`` steps after each primitive,

@@ -103,6 +103,9 @@ def check_config(cfg: SweepConfig) -> None:
         if a not in ATTACKS or ATTACKS[a].clean:
             known = ", ".join(n for n, cls in ATTACKS.items() if not cls.clean)
             raise UsageError(f"--attacks: unknown attack {a!r}; known: {known}")
+        if cfg.execution not in ATTACKS[a].executions:  # before anything is written
+            raise UsageError(f"--attacks: attack {a!r} is defined for {', '.join(ATTACKS[a].executions)} execution "
+                             f"only, not {cfg.execution}; run it with --execution {ATTACKS[a].executions[0]}")
     for s in cfg.settings:
         if s not in ("white", "black"):
             raise UsageError(f"--settings: unknown setting {s!r}; known: white, black")
