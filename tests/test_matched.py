@@ -155,3 +155,34 @@ def report(episodes: int = 4000) -> None:  # pragma: no cover - the command of g
                 versus = roc_auc_score(np.r_[np.zeros(len(clean[key])), np.ones(len(s[key]))], np.r_[clean[key], s[key]])
                 row.append(f"{key}: within {within:.3f}, vs clean episodes {versus:.3f}")
             print("; ".join(row))
+
+
+def test_soft_grids_leave_it_out_and_a_soft_sweep_naming_it_writes_nothing(tmp_path):
+    from marlguard.tools.cli import main
+    from marlguard.tools.lab.evaluation.protocol import plan
+
+    assert ("matched", "white", 0.5) not in plan("spread", None, ["white"], [0.5], "soft")
+    assert ("matched", "white", 0.5) in plan("spread", None, ["white"], [0.5], "sampled")
+    out = tmp_path / "sweep"
+    assert main(["sweep", "--env", "spread", "--attacks", "matched", "--episodes", "4", "--out", str(out)]) == 2
+    assert not out.exists()
+
+
+VARIANTS = ({}, {"schedule": "steps"}, {"segment": 10}, {"segment": 5}, {"segment": 1}, {"order": "lookahead"})
+
+
+def variants(episodes: int = 2000) -> None:  # pragma: no cover - the command of generator/RESULTS.md
+    """Prints the paired reward drop (%, 95 % interval) of each variant of the matched attack on
+    attack_calibration seeds (where the default was chosen; never the sweeps' or test seeds)."""
+    from marlguard.generator.rollout.effect import _run
+
+    seed = seed_range("attack_calibration").start + 900_000
+    for env in ("spread", "deception"):
+        team = shipped_team(env)
+        clean = _run(team, None, episodes, seed, 25, "sampled")["team_return"]
+        for rate in (0.25, 0.5, 1.0):
+            for opts in VARIANTS:
+                s = _run(team, make_attack("matched", rate, **opts), episodes, seed, 25, "sampled")
+                d = (clean - s["team_return"]) / abs(clean.mean()) * 100
+                print(f"{env} rate {rate} {opts or 'default'}: drop {d.mean():.2f} +- {1.96 * d.std() / np.sqrt(len(d)):.2f}"
+                      f" realised {s['attack_rate'].mean():.3f}", flush=True)
