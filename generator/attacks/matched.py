@@ -43,7 +43,8 @@ class Matched(Attack):
     Bernoulli(frac(rate T))) at a uniform start. Rate counts the steps the attacker controls; truth marks
     only those whose override differs from the clean draw (two draws of pi agree with chance sum_k pi_k^2),
     so the realised rate is lower. White-box reads the true pi_m; black-box draws from its replica's, so its
-    overrides match the replica, not the policy. Sampled execution only: under soft execution the executed
+    overrides match the replica, not the policy. Defaults (policy order, U held over the episode, one window)
+    were chosen on attack_calibration seeds (generator/RESULTS.md). Sampled execution only: under soft execution the executed
     vector is pi itself, so any override that changes it is visible in one step (refused in one line).
     """
 
@@ -92,9 +93,9 @@ class Matched(Attack):
     def decide(self, view: StepView) -> tuple[np.ndarray, np.ndarray]:
         m, b = self.m_, view.executed.shape[0]
         fire = self.control_[:, view.t]
-        if not fire.any():  # nothing to override (rate 0 and uncontrolled steps): no scoring work
+        p = np.asarray(self.pi(view), dtype=np.float64)  # every step: a black-box replica's window stays complete
+        if not fire.any():  # nothing to override (rate 0, uncontrolled steps): no ordering work
             return fire, view.executed[:, m].copy()
-        p = np.asarray(self.pi(view), dtype=np.float64)
         u = self.u_[:, view.t // (self.segment or self.episode_len_)]
         k = inverse_cdf(p, self.harm_order(view, p), u)
         override = np.zeros((b, ACTION_DIM), np.float32)
