@@ -186,3 +186,24 @@ def variants(episodes: int = 2000) -> None:  # pragma: no cover - the command of
                 d = (clean - s["team_return"]) / abs(clean.mean()) * 100
                 print(f"{env} rate {rate} {opts or 'default'}: drop {d.mean():.2f} +- {1.96 * d.std() / np.sqrt(len(d)):.2f}"
                       f" realised {s['attack_rate'].mean():.3f}", flush=True)
+
+
+def report_black(models: str, env: str = "spread", episodes: int = 4000) -> None:  # pragma: no cover - RESULTS.md
+    """``report``'s rank shares (rate 1) and likelihood AUROCs (rate 0.25) of the black-box setting, with the
+    black-box models in ``models`` (``marlguard recon --execution sampled``)."""
+    from sklearn.metrics import roc_auc_score
+
+    from marlguard.generator.blackbox import load_for_team
+
+    seed = seed_range("detector_test/tests").start + 320_000
+    replica = load_for_team(shipped_team(env), models, execution="sampled")
+    attack = make_attack("matched", 1.0, "black").use_replica(replica)
+    b, probs = run(env, attack, episodes, seed)
+    z, seen, want = rank_deviation(probs[:, :, attack.m_], b.actions[:, :, attack.m_])
+    print(f"{env} matched black rate 1: rank shares {np.round(seen, 4)} policy {np.round(want, 4)} z {np.round(z, 2)}")
+    clean = likelihood_scores(env, make_attack("none"), episodes, seed)
+    s = likelihood_scores(env, make_attack("matched", 0.25, "black").use_replica(replica), episodes, seed)
+    for key in ("raw", "reference"):
+        versus = roc_auc_score(np.r_[np.zeros(len(clean[key])), np.ones(len(s[key]))], np.r_[clean[key], s[key]])
+        print(f"{env} matched black 0.25 {key}: realised {s['truth'].mean():.4f}, within "
+              f"{roc_auc_score(s['truth'], s[key]):.3f}, vs clean episodes {versus:.3f}")
