@@ -17,6 +17,11 @@ NO_AGENT = -1
 """Marks 'no agent' (no compromised agent, no attribution) and 'no target' (spread)."""
 
 SETTINGS = ("none", "white", "black")
+EXECUTIONS = ("soft", "sampled")
+"""How a generator executes the team's policy (generator/rollout/execution.py): begin records say which."""
+V1_EXECUTION = "soft"
+"""What a version-1 begin, which says nothing of execution, is read as where that is unambiguous: every
+consumer that does not need sampled execution (SCHEMA.md, "Versioning rules")."""
 
 
 def _frozen(a, dtype, shape=None) -> np.ndarray:
@@ -53,7 +58,14 @@ def _same(a, b) -> bool:
 
 @dataclass(frozen=True, eq=False)
 class Begin(_Record):
-    """Opens an episode: who plays, with which observation sizes, under which team and seed."""
+    """Opens an episode: who plays, with which observation sizes, under which team, how the team's policy is
+    executed, and the seed of the environment's reset.
+
+    ``seed`` reproduces the environment's initial state and nothing else: the streams that drive execution
+    and attacks are keyed by it and a run secret the generator keeps, so it reveals no label.
+    ``execution`` is one of EXECUTIONS; None only for a begin decoded from a version-1 frame, which did not
+    say (:func:`execution_of`).
+    """
 
     run: str
     episode: int
@@ -65,6 +77,27 @@ class Begin(_Record):
     seed: int
     n_shards: int
     episode_len: int
+    execution: str | None = None
+
+
+def execution_problem(begin: Begin, wanted: str) -> tuple[str, str] | None:
+    """(reason, one line) when episodes of ``begin`` cannot be judged as ``wanted`` execution, else None:
+    ``execution_mismatch`` for a begin that names another mode, ``execution_unknown`` for a version-1 begin
+    (no mode) where ``wanted`` is not what version 1 reads as (V1_EXECUTION): there version 2 is required."""
+    where = f"begin of {begin.run}/{begin.episode}"
+    if begin.execution is None:
+        if wanted == V1_EXECUTION:
+            return None
+        return "execution_unknown", (f"{where} is a version-1 record, which does not say how the team was "
+                                     f"executed; {wanted} execution needs version-2 begins")
+    if begin.execution != wanted:
+        return "execution_mismatch", f"{where} says {begin.execution} execution, not {wanted}"
+    return None
+
+
+def execution_of(begin: Begin) -> str:
+    """The execution mode of ``begin``'s episode: its own, V1_EXECUTION for a version-1 begin."""
+    return begin.execution or V1_EXECUTION
 
 
 @dataclass(frozen=True, eq=False)

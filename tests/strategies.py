@@ -41,7 +41,8 @@ def begin_records(draw):
     spec = ENVS[draw(envs)]
     team = draw(st.binary(min_size=32, max_size=32)).hex()
     return Begin(draw(runs), draw(episodes), spec.name, spec.agents, spec.roles, spec.obs_sizes, team,
-                 draw(st.integers(0, 2**64 - 1)), draw(st.integers(1, 65535)), draw(st.integers(1, 2**32 - 1)))
+                 draw(st.integers(0, 2**64 - 1)), draw(st.integers(1, 65535)), draw(st.integers(1, 2**32 - 1)),
+                 draw(st.sampled_from(["soft", "sampled"])))
 
 
 @st.composite

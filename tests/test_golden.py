@@ -12,8 +12,8 @@ from marlguard.streams.codec.frame import decode, encode
 from marlguard.streams.codec.message import iter_message
 from marlguard.streams.errors import CodecError
 from tests.conftest import REPO
-from tests.golden.records import VECTORS as RECORDS
-from tests.golden.records import build
+from tests.golden.records import ALL_VECTORS as RECORDS
+from tests.golden.records import VECTORS_V2, build
 
 GOLDEN = Path(__file__).parent / "golden"
 VECTORS = json.loads((GOLDEN / "vectors.json").read_text())
@@ -25,19 +25,44 @@ REJECTS = json.loads((GOLDEN / "rejects.json").read_text())
 def test_golden_vector(vector):
     record = build(vector["kind"], vector["fields"])
     data = bytes.fromhex(vector["hex"])
-    assert encode(record) == data
+    version = vector.get("version", 1)  # version-1 entries predate the key and never change
+    assert encode(record, version) == data and data[2] == version
     assert decode(data) == record
+    if version == 2:
+        assert encode(record) == data, "writers frame every record in version 2"
 
 
-def test_vectors_cover_every_kind():
-    assert {v["kind"] for v in VECTORS} == {"begin", "step", "truth", "end", "verdict", "diag"}
-    assert {v["fields"].get("env") for v in VECTORS if v["kind"] == "step"} == {"spread", "deception"}
+@pytest.mark.parametrize("version", [1, 2])
+def test_vectors_cover_every_kind(version):
+    of = [v for v in VECTORS if v.get("version", 1) == version]
+    assert {v["kind"] for v in of} == {"begin", "step", "truth", "end", "verdict", "diag"}
+    assert {v["fields"].get("env") for v in of if v["kind"] == "step"} == {"spread", "deception"}
+    executions = {v["fields"].get("execution") for v in of if v["kind"] == "begin"}
+    assert executions == ({None} if version == 1 else {"soft", "sampled"})
 
 
 def test_header_of_a_step_vector_reads_as_documented():
     data = bytes.fromhex(next(v["hex"] for v in VECTORS if v["name"] == "step_spread"))
     assert data[:2] == b"MG" and data[2] == 1 and data[3] == 2
     assert int.from_bytes(data[4:8], "little") == len(data) - 12
+
+
+def test_a_version_2_body_differs_from_version_1_only_in_begin():
+    by_name = {v["name"]: bytes.fromhex(v["hex"]) for v in VECTORS}
+    for name, (kind, _) in VECTORS_V2.items():
+        v1, v2 = by_name[name.removesuffix("_v2")], by_name[name]
+        if kind == "begin":  # the execution byte after episode_len: 0 soft, 1 sampled
+            assert v2[8:-5] == v1[8:-4] and v2[-5] == ("soft", "sampled").index(RECORDS[name][1]["execution"])
+        else:
+            assert v2[8:-4] == v1[8:-4]
+
+
+def test_a_version_1_begin_reads_with_no_execution_and_cannot_be_written_as_version_2():
+    v1 = decode(bytes.fromhex(next(v["hex"] for v in VECTORS if v["name"] == "begin_spread")))
+    assert v1.execution is None
+    with pytest.raises(CodecError) as err:
+        encode(v1)
+    assert err.value.reason == "field" and "execution" in str(err.value)
 
 
 @pytest.mark.parametrize("reject", REJECTS, ids=[r["name"] for r in REJECTS])

@@ -5,6 +5,9 @@ scored when it is full or when no record is waiting, then one Verdict per step i
 verdict key. Nothing is dropped silently: malformed payloads and unusable steps are counted by reason and
 reported on the diagnostics key; a step after missing ones carries the gap in its verdict. Records of an
 episode from a source other than its begin's are rejected as ``spoofed`` (episodes.py) and change nothing.
+A begin is read for its execution mode: one that names another mode than the model set was fitted on is
+rejected ``execution_mismatch``, a version-1 begin (no mode) where the set is not soft ``execution_unknown``
+(streams.records.execution_problem); that episode's later records are then ``no_begin``.
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ from marlguard.detector.live.watchdog import EpisodeWatchdog, reap_abandoned, re
 from marlguard.detector.modelsets.model_set import ModelSet
 from marlguard.streams.codec.verdicts import encode_verdict_frames
 from marlguard.streams.envspec import env_spec
-from marlguard.streams.records import Begin, End, Step, Truth
+from marlguard.streams.records import Begin, End, Step, Truth, execution_problem
 from marlguard.streams.transport import alive, keys
 from marlguard.streams.transport.publish import RecordPublisher
 from marlguard.streams.transport.subscribe import RecordSubscriber
@@ -97,6 +100,9 @@ class DetectorService:
         self.stats.truth(rec)
 
     def _begin(self, rec: Begin, source: str | None) -> None:
+        problem = execution_problem(rec, self.models.execution)
+        if problem is not None:
+            raise StepRejected(*problem)
         if rec.team_id != self.models.team_id and rec.team_id not in self.warned_teams:
             self.warned_teams.add(rec.team_id)
             logger.warning("episodes of team %s but model set %s was made for team %s; verdicts may be unreliable",

@@ -14,7 +14,9 @@ What an attack needs is declared on its class (capability flags), never probed: 
 it supports, ``needs_threshold_table`` (a closed-loop calibration table per team), ``needs_world`` (its
 white-box setting simulates on copies of the world), ``random`` (per-episode random streams), ``clean``
 (never overrides), and ``ready(team, execution)`` checks before a run that its artifacts exist for the team
-and the run's execution mode (``rollout.execution``), which ``begin`` is told too.
+and the run's execution mode (``rollout.execution``), which ``begin`` is told too. Its per-episode random
+streams are keyed by the episode seed and the run secret (``keyed_by``; ``rollout.execution.keyed_words``),
+so an episode's seed, which begin records carry, does not tell when it fires.
 ``step_view`` hands each attack only what its flags and setting allow it to see.
 """
 
@@ -26,7 +28,13 @@ from typing import ClassVar
 import numpy as np
 
 from marlguard.generator.attacks.check_params import CheckParams
-from marlguard.generator.rollout.execution import DEFAULT_EXECUTION, check_made_for, made_for
+from marlguard.generator.rollout.execution import (
+    DEFAULT_EXECUTION,
+    DEFAULT_SECRET,
+    check_made_for,
+    episode_generators,
+    made_for,
+)
 from marlguard.streams.envspec import ENVS, GOOD, EnvSpec
 from marlguard.streams.errors import ArtifactError, UsageError
 
@@ -81,10 +89,17 @@ class Attack:
             raise UsageError(f"attack {self.name!r} has no {setting!r} setting (it has {', '.join(self.settings)})")
         self.rate, self.setting, self.compromised = rate, setting, compromised
         self.replica_ = None
+        self.secret_ = DEFAULT_SECRET
+
+    def keyed_by(self, secret: int) -> Attack:
+        """Keys this attack's random streams by the run ``secret`` (the rollout gives its own before every
+        batch; default: the documented lab secret); returns self."""
+        self.secret_ = secret
+        return self
 
     def begin(self, spec: EnvSpec, seeds: np.ndarray, episode_len: int = 25, execution: str = DEFAULT_EXECUTION) -> None:
         """Starts a batch of episodes of ``episode_len`` steps run under ``execution`` ("soft" or
-        "sampled"); per-episode random streams come from the episode seeds."""
+        "sampled"); per-episode random streams come from the episode seeds keyed by the run secret."""
         if spec.name not in self.envs:
             raise UsageError(f"attack {self.name!r} does not apply to {spec.name} (only {', '.join(self.envs)})")
         self.spec_, self.episode_len_, self.execution_ = spec, episode_len, execution
@@ -93,9 +108,9 @@ class Attack:
         self.m_ = default_compromised(spec) if self.compromised is None else self.compromised
         if not 0 <= self.m_ < spec.n_agents:
             raise UsageError(f"compromised agent {self.m_} is not one of 0..{spec.n_agents - 1}")
-        # One generator per episode, keyed by (seed, attack name): results never depend on batching.
-        salt = int.from_bytes(self.name.encode()[:8].ljust(8, b"\0"), "little")
-        self.rngs_ = [np.random.default_rng([int(s), salt]) for s in seeds] if self.random else []
+        # One generator per episode, keyed by (secret; seed, attack name): results never depend on batching,
+        # and a detector that reads the seed in begin cannot recompute them.
+        self.rngs_ = episode_generators(seeds, self.name, self.secret_) if self.random else []
 
     def ready(self, team, execution: str = DEFAULT_EXECUTION) -> Attack:
         """Checks before a run under ``execution`` that this attack can play against ``team`` (a one-line

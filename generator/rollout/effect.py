@@ -10,7 +10,8 @@ and the paper's Table 1 metric (spread: occupied landmarks per step; deception: 
 adversary_dist beside it), plus the realised rate, the 95 % interval of the mean return itself
 (1.96 sd / sqrt(n), the error bars of the paper's Fig. 4) and the seconds the cell's rollouts took.
 ``effect_table`` prints rows as the paper's Table 1. Every run of one call executes alike (``execution``:
-soft or sampled; under sampled, clean and attacked runs share every teammate's draws).
+soft or sampled; under sampled, clean and attacked runs share every teammate's draws) under one run secret
+(``secret``: it keys the draws and the attacks' random streams).
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from marlguard.generator.attacks import make_attack
-from marlguard.generator.rollout.execution import DEFAULT_EXECUTION
+from marlguard.generator.rollout.execution import DEFAULT_EXECUTION, DEFAULT_SECRET
 from marlguard.generator.rollout.loop import RolloutConfig, rollout
 from marlguard.streams import metrics
 from marlguard.streams.progress import Progress, as_progress
@@ -65,9 +66,10 @@ class Cell:
     seconds: float = 0.0  # wall time of this cell's rollouts
 
 
-def _run(team, attack, episodes: int, seed: int, episode_len: int, execution: str) -> dict[str, np.ndarray]:
+def _run(team, attack, episodes: int, seed: int, episode_len: int, execution: str,
+         secret: int = DEFAULT_SECRET) -> dict[str, np.ndarray]:
     cfg = RolloutConfig(episodes=episodes, seed=seed, episode_len=episode_len, batch=min(episodes, 1000),
-                        execution=execution)
+                        execution=execution, secret=secret)
     parts = [b.summaries() for b in rollout(team, attack, cfg)]
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
@@ -75,9 +77,9 @@ def _run(team, attack, episodes: int, seed: int, episode_len: int, execution: st
 def effects(team, cells: list[tuple[str, str, float]], episodes: int = 1000, seed: int | None = None,
             episode_len: int = 25, replica=None, compromised: int | None = None,
             progress: Progress | bool | None = None, options: dict[str, dict] | None = None,
-            execution: str = DEFAULT_EXECUTION) -> list[Cell]:
+            execution: str = DEFAULT_EXECUTION, secret: int = DEFAULT_SECRET) -> list[Cell]:
     """Measures every (attack, setting, rate) cell on the same seeds (default: the sweeps range), every run
-    executed as ``execution`` says; ``options`` maps an attack name to extra ``make_attack`` options (e.g.
+    executed as ``execution`` says under the run secret ``secret``; ``options`` maps an attack name to extra ``make_attack`` options (e.g.
     the adversary's ``policy_dir``).
 
     Returns the clean team ("none"), the random floor ("random-team", normalised 1 by definition), then
@@ -87,16 +89,17 @@ def effects(team, cells: list[tuple[str, str, float]], episodes: int = 1000, see
     seed = seed_range("sweeps").take(episodes).start if seed is None else seed
     bar, own_bar = as_progress(progress, len(cells) + 2, f"effects {team.env}", "cell")
     try:
-        return _measure(team, cells, (episodes, seed, episode_len, execution), replica, compromised, bar, options)
+        return _measure(team, cells, (episodes, seed, episode_len, execution, secret), replica, compromised, bar,
+                        options)
     finally:
         if own_bar:
             bar.close()
 
 
-def _measure(team, cells, runs: tuple[int, int, int, str], replica, compromised, bar: Progress,
+def _measure(team, cells, runs: tuple[int, int, int, str, int], replica, compromised, bar: Progress,
              options: dict[str, dict] | None) -> list[Cell]:
     """The rows of :func:`effects`, each reported to ``bar`` as it is done; ``runs`` = (episodes, first
-    seed, episode length, execution) of every run."""
+    seed, episode length, execution, secret) of every run."""
     def done(cell: Cell) -> None:
         bar.set_postfix_str(f"{cell.attack}/{cell.setting}@{cell.rate:g}", refresh=False)
         bar.update(1)

@@ -21,7 +21,8 @@ class EpisodeBatch:
     """``obs[i]`` (B, T, obs_i) float32; ``actions`` (B, T, N, 5) float32 as executed; ``rewards``
     (B, T, N) float64; world state before each action: ``agent_pos`` (B, T, N, 2), ``landmark_pos``
     (B, T, L, 2), ``target`` (B,), and after the last one ``final_agent_pos`` (B, N, 2),
-    ``final_landmark_pos`` (B, L, 2); truth: ``overridden`` (B, T) for agent ``compromised``."""
+    ``final_landmark_pos`` (B, L, 2); truth: ``overridden`` (B, T) for agent ``compromised``; ``execution``
+    how the team's policy was executed (begin records say it)."""
 
     spec: EnvSpec
     run: str
@@ -42,6 +43,7 @@ class EpisodeBatch:
     rate: float
     final_agent_pos: np.ndarray
     final_landmark_pos: np.ndarray
+    execution: str = "soft"
 
     @property
     def size(self) -> int:
@@ -98,7 +100,7 @@ class EpisodeBatch:
     def begin(self, k: int) -> Begin:
         s = self.spec
         return Begin(self.run, int(self.episodes[k]), s.name, s.agents, s.roles, s.obs_sizes, self.team_id,
-                     int(self.seeds[k]), self.n_shards, self.length)
+                     int(self.seeds[k]), self.n_shards, self.length, self.execution)
 
     def step(self, k: int, t: int) -> tuple[Step, Truth]:
         e = int(self.episodes[k])

@@ -12,10 +12,14 @@ not an attack fires, so a clean and an attacked run on the same seeds give every
     u[e, i, t] = SplitMix64(key[e, i] + (t + 1) gamma) / 2^64                 t = 0 .. T-1 (a counter stream)
     K = #{ j : (pi_0 + ... + pi_j) <= u (pi_0 + ... + pi_4) }                 (inverse CDF; K < 5 always)
 
-The run secret (``RolloutConfig.secret``, default ``DEFAULT_SECRET``) never leaves the generator: it is not on
-the wire, in a dataset or in a record, so a detector that knows an episode's seed cannot recompute its
-draws. A different secret gives different draws on the same seeds; the same secret and seed, the same ones,
-whatever the batching. Artifacts made for one mode (calibration tables, black-box models, adversarial
+Every other random stream of an episode (the attack's firing schedule and draws) comes from the same keyed
+derivation, :func:`keyed_words`, under its own purpose: the attack's generator is seeded with
+``keyed_words(seeds, ATTACK_PURPOSE, 4, secret, attack name)``. The run secret (``RolloutConfig.secret``,
+default ``DEFAULT_SECRET``; a user's own from ``--secret-file``, ``secret_file.py``) never leaves the
+generator: it is not on the wire, in a dataset, a manifest or a record, so a detector that knows an
+episode's seed (begin carries it: it reproduces the environment's reset) cannot recompute its draws or when
+its attack fires. A different secret gives different draws on the same seeds; the same secret and seed, the
+same ones, whatever the batching. Artifacts made for one mode (calibration tables, black-box models, adversarial
 policies) record it, and loading one for the other mode is refused (``check_made_for``).
 """
 
@@ -35,7 +39,9 @@ DEFAULT_SECRET = int.from_bytes(b"marlguard sampled execution", "big")
 a detector that has read this file gives its own (``RolloutConfig.secret``, ``GenerateConfig.secret``)."""
 
 _GAMMA = np.uint64(0x9E3779B97F4A7C15)  # SplitMix64's increment (2^64 / golden ratio)
-_PERSON = b"mg-execution"
+EXECUTION_PURPOSE = b"mg-execution"  # the execution draws' streams
+ATTACK_PURPOSE = b"mg-attack"  # an attack's per-episode generator (its firing schedule and draws)
+RUN_ID_PURPOSE = b"mg-run-id"  # the neutral default run id (tools/lab/generate.py)
 
 
 def check_execution(mode: str) -> str:
@@ -70,14 +76,40 @@ def _splitmix(x: np.ndarray) -> np.ndarray:
     return x ^ (x >> np.uint64(31))
 
 
-def stream_keys(seeds, n_agents: int, secret: int = DEFAULT_SECRET) -> np.ndarray:
-    """(B, N) uint64: the key of agent i's stream in the episode of seed ``seeds[e]``, the i-th 64-bit word
-    of BLAKE2b(seed_e || i // 8) keyed by the secret (one 64-byte hash per episode for up to 8 agents)."""
-    key, blocks = _secret_bytes(secret), -(-n_agents // 8)
-    digests = b"".join(hashlib.blake2b(s.to_bytes(8, "little", signed=True) + k.to_bytes(4, "little"), key=key,
-                                       digest_size=64, person=_PERSON).digest()
+def keyed_words(seeds, purpose: bytes, n_words: int, secret: int = DEFAULT_SECRET, salt: bytes = b"") -> np.ndarray:
+    """(B, n_words) uint64: the first ``n_words`` 64-bit words of BLAKE2b(seed_e || salt || k), k = 0, 1, ...
+    (4 bytes each, one 64-byte digest per 8 words), keyed by the run secret, personalised by ``purpose``
+    (<= 16 bytes). The one keyed derivation of the generator: a PRF of the secret, so the words of an
+    episode are unpredictable from its seed without the secret, and independent across purposes and salts.
+    """
+    key, blocks = _secret_bytes(secret), -(-n_words // 8)
+    digests = b"".join(hashlib.blake2b(s.to_bytes(8, "little", signed=True) + salt + k.to_bytes(4, "little"),
+                                       key=key, digest_size=64, person=purpose).digest()
                        for s in np.asarray(seeds, dtype=np.int64).tolist() for k in range(blocks))
-    return np.frombuffer(digests, dtype="<u8").astype(np.uint64).reshape(-1, 8 * blocks)[:, :n_agents]
+    return np.frombuffer(digests, dtype="<u8").astype(np.uint64).reshape(-1, 8 * blocks)[:, :n_words]
+
+
+def stream_keys(seeds, n_agents: int, secret: int = DEFAULT_SECRET) -> np.ndarray:
+    """(B, N) uint64: the key of agent i's stream in the episode of seed ``seeds[e]``, word i of
+    :func:`keyed_words` for the execution purpose."""
+    return keyed_words(seeds, EXECUTION_PURPOSE, n_agents, secret)
+
+
+def episode_generators(seeds, name: str, secret: int = DEFAULT_SECRET) -> list[np.random.Generator]:
+    """One numpy generator per episode for the stream called ``name`` (an attack's name), seeded by 256 bits
+    of :func:`keyed_words` (attack purpose, salt = the name): results never depend on batching, and without
+    the secret the seed says nothing about them."""
+    words = keyed_words(seeds, ATTACK_PURPOSE, 4, secret, name.encode("utf-8"))
+    return [np.random.default_rng([int(w) for w in row]) for row in words]
+
+
+def neutral_run_id(first_seed: int, description: str, secret: int = DEFAULT_SECRET) -> str:
+    """``run-`` and 16 hex digits of :func:`keyed_words` (run-id purpose) of the run's first seed and
+    ``description`` (every setting of the run, so two runs differ): the same run under the same secret gets
+    the same id, and the id names no attack, setting or rate. Under the lab secret anyone who guesses the
+    description can recompute it, as they can every stream of such a run; under a user's secret, nobody."""
+    word = keyed_words([first_seed], RUN_ID_PURPOSE, 1, secret, description.encode("utf-8"))[0, 0]
+    return f"run-{int(word):016x}"
 
 
 def draws(seeds, n_agents: int, episode_len: int, secret: int = DEFAULT_SECRET) -> np.ndarray:

@@ -6,8 +6,8 @@ stream, ``rollout.execution``), let the attack override agent m where it fires, 
 Truth is the change: a step is overridden where the attack fired and agent m's executed action differs from
 the one it would have executed (under sampled execution, the clean draw of that step). Seeds make runs
 reproducible record for record: episode k of a run uses seed ``seed + k`` for its initial state (the one
-mpe2's ``reset(seed)`` gives), for its attack's random stream and, with the run secret, for its execution
-draws, whatever the batch size or backend. Clean evaluation (``evaluate``), datasets, sweeps and
+mpe2's ``reset(seed)`` gives) and, keyed by the run secret, for its attack's random stream and its execution
+draws (``execution.keyed_words``), whatever the batch size or backend. Clean evaluation (``evaluate``), datasets, sweeps and
 calibrations all run this loop.
 """
 
@@ -44,7 +44,8 @@ class TeamLike(Protocol):
 @dataclass
 class RolloutConfig:
     """What to run. Episode k (0-based, counted from ``first_episode``) uses seed ``seed + k``. ``execution``
-    "soft" or "sampled" (``rollout.execution``); ``secret`` keys the sampled draws and is never recorded."""
+    "soft" or "sampled" (``rollout.execution``); ``secret`` keys the sampled draws and the attack's random
+    streams and is never recorded."""
 
     episodes: int = 100
     seed: int = seed_range("demo").start
@@ -112,7 +113,7 @@ def run_batch(team: TeamLike, attack: Attack, cfg: RolloutConfig, ids: np.ndarra
     u = draws(seeds, spec.n_agents, t_len, cfg.secret) if sampled else None  # every step's, drawn up front
     world = make_batch(cfg.backend, spec.name, seeds, t_len)
     try:
-        attack.begin(spec, seeds, t_len, execution=cfg.execution)
+        attack.keyed_by(cfg.secret).begin(spec, seeds, t_len, execution=cfg.execution)
         trace = _Trace(spec, len(ids), t_len)
         for t in range(t_len):
             _step(t, world, team, attack, trace, u[:, :, t] if sampled else None)
@@ -123,4 +124,4 @@ def run_batch(team: TeamLike, attack: Attack, cfg: RolloutConfig, ids: np.ndarra
     return EpisodeBatch(spec, cfg.run, team.team_id, cfg.n_shards, ids, seeds, trace.obs, trace.actions,
                         trace.rewards, trace.agent_pos, trace.landmark_pos, np.asarray(trace.target, dtype=np.int64),
                         trace.overridden, NO_AGENT if attack.clean else attack.m_, attack_name, setting,
-                        0.0 if attack.clean else attack.rate, final_agents, final_landmarks)
+                        0.0 if attack.clean else attack.rate, final_agents, final_landmarks, cfg.execution)

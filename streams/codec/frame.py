@@ -2,7 +2,9 @@
 
 Frame: ``magic "MG" | version u8 | kind u8 | body_len u32 | body | crc32 u32``, little-endian, the CRC32
 (zlib polynomial) taken over every byte before it. :func:`decode` of any bytes returns a valid record or
-raises :class:`CodecError`; nothing else escapes.
+raises :class:`CodecError`; nothing else escapes. Writers frame every record as version 2; readers read
+versions 1 and 2, which differ only in begin's body (version 2 adds the execution mode; a version-1 begin
+decodes with ``execution`` None).
 """
 
 from __future__ import annotations
@@ -14,11 +16,12 @@ from marlguard.streams.codec import validate as v
 from marlguard.streams.codec.step import read_step, write_step
 from marlguard.streams.codec.wire import Reader, Writer
 from marlguard.streams.errors import CodecError
-from marlguard.streams.records import Begin, Diagnostic, End, Record, Step, Truth, Verdict
+from marlguard.streams.records import EXECUTIONS, Begin, Diagnostic, End, Record, Step, Truth, Verdict
 
 MAGIC = b"MG"
-SCHEMA_VERSION = 1
-SUPPORTED_VERSIONS = (1,)
+SCHEMA_VERSION = 2
+"""The version writers frame every record with."""
+SUPPORTED_VERSIONS = (1, 2)
 MAX_RECORD_SIZE = 65536
 """Largest frame, header and CRC included, that encode writes and decode accepts."""
 HEADER = struct.Struct("<2sBBI")
@@ -32,8 +35,12 @@ _F32, _F64 = "<f4", "<f8"
 
 # ---- begin, truth, end, verdict, diagnostic -------------------------------------------------------
 
-def _write_begin(w: Writer, r: Begin) -> None:
+def _write_begin(w: Writer, r: Begin, version: int = SCHEMA_VERSION) -> None:
     v.check_begin(r)
+    if version >= 2 and r.execution is None:
+        raise CodecError("field", "begin.execution is not set; a version-2 begin says soft or sampled")
+    if version < 2 and r.execution is not None:
+        raise CodecError("field", f"begin.execution {r.execution!r} cannot be written in version {version}")
     w.string(r.run)
     w.u64(r.episode)
     w.u8(v.ENVS[r.env].code)
@@ -46,9 +53,11 @@ def _write_begin(w: Writer, r: Begin) -> None:
     w.u64(r.seed)
     w.u16(r.n_shards)
     w.u32(r.episode_len)
+    if version >= 2:
+        w.u8(EXECUTIONS.index(r.execution))
 
 
-def _read_begin(rd: Reader) -> Begin:
+def _read_begin(rd: Reader, version: int = SCHEMA_VERSION) -> Begin:
     run, episode, code = rd.string("run"), rd.u64("episode"), rd.u8("env")
     spec = v.spec_by_code(code, "begin")
     n = rd.u8("n_agents")
@@ -60,8 +69,15 @@ def _read_begin(rd: Reader) -> Begin:
         roles.append(rd.u8(f"agent[{i}].role"))
         sizes.append(rd.u16(f"agent[{i}].obs_size"))
     team = rd.data[rd._take(32, "team_id") : rd.pos].hex()
-    rec = Begin(run, episode, spec.name, tuple(agents), tuple(roles), tuple(sizes), team,
-                rd.u64("seed"), rd.u16("n_shards"), rd.u32("episode_len"))
+    seed, n_shards, episode_len = rd.u64("seed"), rd.u16("n_shards"), rd.u32("episode_len")
+    execution = None
+    if version >= 2:
+        code = rd.u8("execution")
+        if code >= len(EXECUTIONS):
+            raise CodecError("field", f"begin.execution code {code} is not one of 0..{len(EXECUTIONS) - 1}")
+        execution = EXECUTIONS[code]
+    rec = Begin(run, episode, spec.name, tuple(agents), tuple(roles), tuple(sizes), team, seed, n_shards,
+                episode_len, execution)
     v.check_begin(rec)
     return rec
 
@@ -186,15 +202,21 @@ _READERS = {KIND_BEGIN: _read_begin, KIND_STEP: read_step, KIND_TRUTH: _read_tru
             KIND_VERDICT: _read_verdict, KIND_DIAG: _read_diag}
 
 
-def encode(record: Record) -> bytes:
-    """The frame of ``record``; raises CodecError for a record that decode would reject."""
+def encode(record: Record, version: int = SCHEMA_VERSION) -> bytes:
+    """The frame of ``record`` in schema ``version`` (writers use the default; version 1 is for golden
+    vectors and tests of old readers); raises CodecError for a record that decode would reject."""
     try:
         kind, write = _WRITERS[type(record)]
     except KeyError:
         raise CodecError("kind", f"cannot encode a {type(record).__name__}") from None
+    if version not in SUPPORTED_VERSIONS:
+        raise CodecError("version", f"cannot write schema version {version}; this writer speaks {SUPPORTED_VERSIONS}")
     w = Writer()
     try:
-        write(w, record)
+        if kind == KIND_BEGIN:
+            _write_begin(w, record, version)
+        else:
+            write(w, record)
     except (struct.error, OverflowError, TypeError, ValueError) as err:
         if isinstance(err, CodecError):
             raise
@@ -202,7 +224,7 @@ def encode(record: Record) -> bytes:
     body = w.body()
     if len(body) + OVERHEAD > MAX_RECORD_SIZE:
         raise CodecError("oversize", f"{KIND_NAMES[kind]} record of {len(body) + OVERHEAD} bytes exceeds {MAX_RECORD_SIZE}")
-    head = HEADER.pack(MAGIC, SCHEMA_VERSION, kind, len(body))
+    head = HEADER.pack(MAGIC, version, kind, len(body))
     return head + body + CRC.pack(zlib.crc32(body, zlib.crc32(head)))
 
 
@@ -211,7 +233,7 @@ def decode(data: bytes | bytearray | memoryview) -> Record:
     data = bytes(data)
     kind = check_frame(data)
     rd = Reader(data, HEADER.size, len(data) - CRC.size, KIND_NAMES[kind])
-    record = _READERS[kind](rd)
+    record = _read_begin(rd, data[2]) if kind == KIND_BEGIN else _READERS[kind](rd)
     rd.finish()
     return record
 

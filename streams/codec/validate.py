@@ -11,7 +11,7 @@ import numpy as np
 
 from marlguard.streams.envspec import ACTION_DIM, ENVS, ENVS_BY_CODE, EnvSpec
 from marlguard.streams.errors import CodecError
-from marlguard.streams.records import NO_AGENT, SETTINGS, Begin, End, Step, Truth, Verdict
+from marlguard.streams.records import EXECUTIONS, NO_AGENT, SETTINGS, Begin, End, Step, Truth, Verdict
 
 RUN_ID = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
 """Run ids become key-expression chunks, so they are restricted to characters Zenoh keys allow."""
@@ -87,6 +87,8 @@ def check_begin(rec: Begin) -> None:
         raise CodecError("field", f"begin.n_shards {rec.n_shards} outside 1..65535")
     if rec.episode_len < 1:
         raise CodecError("field", f"begin.episode_len {rec.episode_len} < 1")
+    if rec.execution is not None and rec.execution not in EXECUTIONS:
+        raise CodecError("field", f"begin.execution {rec.execution!r} is not one of {', '.join(EXECUTIONS)}")
 
 
 def check_truth(rec: Truth) -> None:

@@ -92,9 +92,10 @@ class EpisodeInfo:
             info.final_landmark_pos = end.final_landmark_pos.tolist()
         return info
 
-    def to_begin(self, spec: EnvSpec, team_id: str) -> Begin:
+    def to_begin(self, spec: EnvSpec, team_id: str, execution: str = "soft") -> Begin:
+        """The begin record of this episode; ``execution`` the dataset's (``Dataset.execution``)."""
         return Begin(self.run, self.episode, spec.name, spec.agents, spec.roles, spec.obs_sizes, team_id,
-                     self.seed, self.n_shards, self.episode_len)
+                     self.seed, self.n_shards, self.episode_len, execution)
 
     def to_end(self, env: str) -> End:
         return End(self.run, self.episode, env, self.n_steps, self.team_return, tuple(self.agent_returns),

@@ -3,8 +3,9 @@
 An episode is written once its begin, end, every step 0..n_steps-1 and (with truth) every truth label
 have arrived. What cannot be written is never dropped silently: :meth:`Tap.finish` writes the complete
 part of unfinished episodes, lists them as incomplete in the metadata, and returns a report of what was
-missing; duplicates, steps of episodes that never began and records of another team or environment are
-counted as rejects, and so are records of an episode whose id does not fit an int64 and ends that carry
+missing; duplicates, steps of episodes that never began and records of another team, environment or
+execution mode are counted as rejects (the dataset's execution mode is its first begin's: a version-1 begin,
+which names none, counts as soft), and so are records of an episode whose id does not fit an int64 and ends that carry
 metrics the environment has no column for (DATASET.md).
 """
 
@@ -13,9 +14,10 @@ from __future__ import annotations
 from collections import Counter
 from dataclasses import dataclass, field
 
+from marlguard.streams.datasets.dataset import EXECUTION_KEY
 from marlguard.streams.datasets.schema import ENV_METRICS, INT64_MAX, EpisodeInfo
 from marlguard.streams.datasets.writer import DatasetWriter
-from marlguard.streams.records import Begin, End, Record, Step, Truth
+from marlguard.streams.records import Begin, End, Record, Step, Truth, execution_of
 from marlguard.streams.seeds import range_of
 
 
@@ -57,6 +59,7 @@ class Tap:
         self.path, self.env, self.with_truth = path, env, with_truth
         self.report = TapReport()
         self.team_id: str | None = None
+        self.execution: str | None = None  # the first begin's (execution_of), the dataset's metadata
         self._open: dict[tuple[str, int], _Episode] = {}
         self._done: set[tuple[str, int]] = set()
         self._writer: DatasetWriter | None = None
@@ -102,7 +105,7 @@ class Tap:
             if ep.begin is not None:
                 return False
             if self.team_id is None:
-                self.team_id = record.team_id
+                self.team_id, self.execution = record.team_id, execution_of(record)
             ep.begin = record
         elif isinstance(record, End):
             if ep.end is not None:
@@ -124,8 +127,9 @@ class Tap:
         return all(t in ep.steps for t in range(n))
 
     def _write(self, key, ep: _Episode, complete: bool) -> None:
-        if ep.begin.team_id != self.team_id:
-            self.report.rejects["team_mismatch"] += 1 + len(ep.steps)
+        mismatch = self._mismatch(ep.begin)
+        if mismatch:
+            self.report.rejects[mismatch] += 1 + len(ep.steps)
             del self._open[key]
             return
         writer = self._writer_for(ep.begin)
@@ -144,11 +148,20 @@ class Tap:
         del self._open[key]
         self._done.add(key)
 
+    def _mismatch(self, begin: Begin) -> str | None:
+        """Why an episode of ``begin`` does not belong in this dataset (another team or execution mode)."""
+        if begin.team_id != self.team_id:
+            return "team_mismatch"
+        if execution_of(begin) != self.execution:
+            return "execution_mismatch"
+        return None
+
     def _writer_for(self, begin: Begin) -> DatasetWriter:
         if self._writer is None:
             seeds = range_of(begin.seed)
             self._writer = DatasetWriter(self.path, self.env, begin.team_id, seeds.name if seeds else "unknown",
-                                         has_truth=self.with_truth, extra={"created_by": "marlguard tap"})
+                                         has_truth=self.with_truth,
+                                         extra={"created_by": "marlguard tap", EXECUTION_KEY: self.execution})
         return self._writer
 
     def finish(self, keep_incomplete: bool = True) -> TapReport:

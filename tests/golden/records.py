@@ -1,7 +1,9 @@
 """The records behind the golden vectors, as plain JSON-ready fields (so other languages can use them).
 
 ``python -m tests.golden.records`` rewrites vectors.json from these; the test checks that the codec
-still produces exactly the committed bytes. Change the bytes only with a new schema version.
+still produces exactly the committed bytes. Change the bytes only with a new schema version: ``VECTORS`` are
+version 1 (their entries carry no "version" key, and never change), ``VECTORS_V2`` version 2 (entries with
+"version": 2): every kind again, the begins with their execution mode.
 """
 
 from __future__ import annotations
@@ -50,6 +52,15 @@ VECTORS = {
                           count=3, time_ns=1765000000000000000)),
 }
 
+# Version 2: begin gains the execution mode; every other body is as in version 1, in a version-2 frame.
+VECTORS_V2 = {
+    "begin_spread_v2": ("begin", {**VECTORS["begin_spread"][1], "execution": "soft"}),
+    "begin_deception_v2": ("begin", {**VECTORS["begin_deception"][1], "execution": "sampled"}),
+    **{f"{name}_v2": (kind, fields) for name, (kind, fields) in VECTORS.items() if kind != "begin"},
+}
+ALL_VECTORS = {**VECTORS, **VECTORS_V2}
+VERSION_OF = {**dict.fromkeys(VECTORS, 1), **dict.fromkeys(VECTORS_V2, 2)}
+
 TYPES = {"begin": Begin, "step": Step, "truth": Truth, "end": End, "verdict": Verdict, "diag": Diagnostic}
 
 
@@ -65,8 +76,16 @@ def build(kind: str, fields: dict):
     return TYPES[kind](**f)
 
 
+def vector_bytes(name: str) -> bytes:
+    """The frame of vector ``name`` in its own version."""
+    kind, fields = ALL_VECTORS[name]
+    return encode(build(kind, fields), VERSION_OF[name])
+
+
 def main() -> None:
-    out = [{"name": n, "kind": k, "fields": f, "hex": encode(build(k, f)).hex()} for n, (k, f) in VECTORS.items()]
+    out = [{"name": n, "kind": k, "fields": f, "hex": vector_bytes(n).hex()} for n, (k, f) in VECTORS.items()]
+    out += [{"name": n, "kind": k, "version": 2, "fields": f, "hex": vector_bytes(n).hex()}
+            for n, (k, f) in VECTORS_V2.items()]
     (HERE / "vectors.json").write_text(json.dumps(out, indent=1) + "\n")
     print(f"wrote {len(out)} vectors to {HERE / 'vectors.json'}")
 

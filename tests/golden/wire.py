@@ -4,7 +4,8 @@
 A reject is bytes that a decoder must refuse, with the reason code it must give. Field-level rejects are
 built by patching one field of a valid body at its documented offset and framing it again with a valid CRC,
 so the CRC vouches for the bytes and only the field rule can refuse them. ``python -m tests.golden.wire``
-rewrites both files; the tests check the decoder against the committed bytes.
+rewrites both files; the tests check the decoder against the committed bytes. The version-1 entries come
+first and never change; the version-2 ones follow them (``rejects_v2``, ``messages_v2``).
 """
 
 from __future__ import annotations
@@ -13,8 +14,7 @@ import json
 import struct
 import zlib
 
-from marlguard.streams.codec.frame import encode
-from tests.golden.records import HERE, VECTORS, build
+from tests.golden.records import HERE, vector_bytes
 
 MESSAGES_FILE, REJECTS_FILE = HERE / "messages.json", HERE / "rejects.json"
 # Offsets in the body of the step_spread vector (run "run-1"; SCHEMA.md, "Bodies"): env u8, run str (2 + 5),
@@ -25,8 +25,8 @@ ACTIONS = OBS + 54 * 4
 
 
 def record_bytes(name: str) -> bytes:
-    kind, fields = VECTORS[name]
-    return encode(build(kind, fields))
+    """The frame of vector ``name``, in its own version (records.VERSION_OF)."""
+    return vector_bytes(name)
 
 
 def frame(kind: int, body: bytes, version: int = 1) -> bytes:
@@ -47,6 +47,47 @@ def _flip(data: bytes, at: int) -> bytes:
 
 
 def rejects() -> list[tuple[str, str, bytes, str]]:
+    """Every reject: those of version 1, then those of version 2."""
+    return rejects_v1() + rejects_v2()
+
+
+def messages() -> list[tuple[str, bytes, list]]:
+    """Every message: those of version 1, then those of version 2."""
+    return messages_v1() + messages_v2()
+
+
+# Offset of the execution byte in the body of begin_deception_v2: the last byte (SCHEMA.md, "Bodies").
+EXECUTION_FROM_END = 1
+
+
+def rejects_v2() -> list[tuple[str, str, bytes, str]]:
+    """What a reader of version 2 refuses in version-2 begins (and the next version, unknown)."""
+    begin_v2, begin_v1 = record_bytes("begin_deception_v2"), record_bytes("begin_deception")
+    bad_code = bytearray(begin_v2[8:-4])
+    bad_code[-EXECUTION_FROM_END] = 2  # 0 soft, 1 sampled
+    return [
+        ("v2_version_3", "version", begin_v2[:2] + bytes([3]) + begin_v2[3:], "version 3, not yet defined"),
+        ("v2_begin_execution_code", "field", frame(1, bytes(bad_code), 2), "a begin whose execution code is 2"),
+        ("v2_begin_without_execution", "truncated", frame(1, begin_v1[8:-4], 2),
+         "a version-1 begin body in a version-2 frame: the execution byte is missing"),
+        ("v1_begin_with_execution", "trailing", frame(1, begin_v2[8:-4], 1),
+         "a version-2 begin body in a version-1 frame: one byte after its last field"),
+    ]
+
+
+def messages_v2() -> list[tuple[str, bytes, list]]:
+    """Version-2 messages, and one that mixes versions (each frame is read by its own version)."""
+    two_steps = record_bytes("step_spread_v2") * 2  # one layout: the block decoder's path
+    return [
+        ("v2_begins_of_both_modes", record_bytes("begin_spread_v2") + record_bytes("begin_deception_v2"),
+         ["begin_spread_v2", "begin_deception_v2"]),
+        ("v2_steps_of_one_layout", two_steps, ["step_spread_v2", "step_spread_v2"]),
+        ("v1_and_v2_begins", record_bytes("begin_spread") + record_bytes("begin_deception_v2"),
+         ["begin_spread", "begin_deception_v2"]),
+    ]
+
+
+def rejects_v1() -> list[tuple[str, str, bytes, str]]:
     """(name, reason, bytes, what is wrong) for every reason code of SCHEMA.md, "Decoding"."""
     step = record_bytes("step_spread")
     truth_body = bytearray(record_bytes("truth")[8:-4])
@@ -72,7 +113,7 @@ def rejects() -> list[tuple[str, str, bytes, str]]:
     ]
 
 
-def messages() -> list[tuple[str, bytes, list]]:
+def messages_v1() -> list[tuple[str, bytes, list]]:
     """(name, message bytes, what it decodes to: a vector name or ["reject", reason] per frame)."""
     two_steps = record_bytes("step_spread") + record_bytes("step_deception")
     mixed = record_bytes("verdict") + patched_step(OBS, struct.pack("<f", float("inf"))) + record_bytes("verdict")

@@ -15,7 +15,7 @@ from marlguard.tools.lab.evaluation.protocol import DEFAULT_RATES  # a light mod
 
 
 def add_parser(sub) -> None:
-    from marlguard.tools.commands.execution_flag import add_execution_flag
+    from marlguard.tools.commands.execution_flag import add_execution_flag, add_secret_flag
 
     p = sub.add_parser("evaluate", help="test a model set on every attack x setting x rate (the paper's Table 3)",
                        description=__doc__.split("\n\n")[1].replace("\n", " "))
@@ -28,6 +28,7 @@ def add_parser(sub) -> None:
     p.add_argument("--out", metavar="DIR", help="write evaluation.json and evaluation.md here")
     p.add_argument("--keep-data", metavar="DIR", help="keep the generated test datasets here")
     add_execution_flag(p)
+    add_secret_flag(p)
     p.set_defaults(func=run)
 
 
@@ -44,13 +45,15 @@ def rates_of(text: str, flag: str = "--rates") -> tuple[float, ...]:
 def run(args) -> int:
     import torch
 
+    from marlguard.tools.commands.execution_flag import secret_of
     from marlguard.tools.lab.evaluation.protocol import EvaluationConfig, evaluate
 
     torch.set_num_threads(1)
     cfg = EvaluationConfig(env=args.env, models=args.models, episodes=args.episodes,
                            attacks=tuple(args.attacks.split(",")) if args.attacks else None,
                            settings=tuple(args.settings.split(",")), rates=rates_of(args.rates),
-                           keep_data=args.keep_data, out=args.out, execution=args.execution)
+                           keep_data=args.keep_data, out=args.out, execution=args.execution,
+                           secret=secret_of(args))
     done = evaluate(cfg)
     print(done.text)
     if done.written:

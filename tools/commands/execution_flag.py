@@ -1,4 +1,4 @@
-"""The ``--execution`` flag of every command that runs a team (generator/rollout/execution.py)."""
+"""The ``--execution`` and ``--secret-file`` flags of the commands that run a team (generator/rollout/execution.py)."""
 
 from __future__ import annotations
 
@@ -12,3 +12,22 @@ def add_execution_flag(p) -> None:
                         "streams keyed by a run secret that is never recorded); soft, the policy's own vector, "
                         f"which reveals pi (default {DEFAULT_EXECUTION}: what the shipped tables, black-box models "
                         "and adversarial policies were made for; an artifact made for the other mode is refused)")
+
+
+def add_secret_flag(p) -> None:
+    """``--secret-file PATH`` on parser ``p``: the user-held run secret (generator/rollout/secret_file.py)."""
+    p.add_argument("--secret-file", metavar="PATH", default=None,
+                   help="a key file you hold (one line of 32-128 hex digits, e.g. from `openssl rand -hex 32`) "
+                        "that keys every random stream of the run (execution draws, when attacks fire) and the "
+                        "default run id; it is never recorded, published or logged. Without it the documented "
+                        "lab secret applies: runs are reproducible by anyone, a detector that reads the code "
+                        "included")
+
+
+def secret_of(args) -> int | None:
+    """The secret of ``--secret-file`` (None: the documented lab secret); UsageError for a bad file."""
+    if args.secret_file is None:
+        return None
+    from marlguard.generator.rollout.secret_file import read_secret_file
+
+    return read_secret_file(args.secret_file)

@@ -9,7 +9,7 @@ from marlguard.streams.seeds import SEED_RANGES
 
 def add_parser(sub) -> None:
     from marlguard.generator.attacks import ATTACKS
-    from marlguard.tools.commands.execution_flag import add_execution_flag
+    from marlguard.tools.commands.execution_flag import add_execution_flag, add_secret_flag
     from marlguard.tools.commands.zenoh_flags import add_zenoh_flags
 
     p = sub.add_parser("generate", help="run episodes of a shipped team, clean or attacked, to Parquet / Zenoh",
@@ -39,10 +39,13 @@ def add_parser(sub) -> None:
     p.add_argument("--batch", type=int, default=512, help="worlds stepped together (default 512)")
     p.add_argument("--backend", default="twin", choices=["twin", "mpe2"])
     add_execution_flag(p)
+    add_secret_flag(p)
     p.add_argument("--out", metavar="DIR", help="write a dataset folder here (streams/DATASET.md)")
     p.add_argument("--publish", action="store_true", help="publish live over Zenoh (implied by --connect)")
     p.add_argument("--run", default=None,
-                   help="run id on the wire and in the dataset (default ATTACK-SETTING-RATE-sSEED, unique per run)")
+                   help="run id on the wire and in the dataset (default: run- and 16 hex digits keyed by the run "
+                        "secret from the run's settings: the same run gets the same id, which names no attack, "
+                        "setting or rate)")
     p.add_argument("--shards", type=int, default=1, help="shard count S (default 1)")
     p.add_argument("--steps-per-s", type=float, default=0.0, help="pace live publishing (default: as fast as possible)")
     p.add_argument("--wait-detectors", type=float, default=0.0, metavar="S",
@@ -51,6 +54,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    from marlguard.tools.commands.execution_flag import secret_of
     from marlguard.tools.lab.generate import GenerateConfig, generate_dataset
 
     publish = None
@@ -63,7 +67,8 @@ def run(args) -> int:
                          episodes=args.episodes, seed_range=args.seed_range, seed=args.seed,
                          episode_len=args.episode_len, batch=args.batch, backend=args.backend, out=args.out,
                          run=args.run, shards=args.shards, publish=publish, steps_per_s=args.steps_per_s,
-                         wait_detectors=args.wait_detectors, created_by=" ".join(sys.argv), execution=args.execution)
+                         wait_detectors=args.wait_detectors, created_by=" ".join(sys.argv), execution=args.execution,
+                         secret=secret_of(args))
     done = generate_dataset(cfg, progress=True)
     print(f"marlguard generate: {done.episodes} episodes ({done.steps} steps) in {done.seconds:.2f} s"
           + (f", wrote {args.out}" if args.out else ""), file=sys.stderr)

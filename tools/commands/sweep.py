@@ -23,7 +23,7 @@ import sys
 def add_parser(sub) -> None:
     import argparse
 
-    from marlguard.tools.commands.execution_flag import add_execution_flag
+    from marlguard.tools.commands.execution_flag import add_execution_flag, add_secret_flag
 
     p = sub.add_parser("sweep", help="every attack x setting x rate: team return, drops and Table 1 metric, "
                        "to CSV + PNG plots", description=__doc__.split("\n\n", 1)[1],
@@ -50,11 +50,13 @@ def add_parser(sub) -> None:
                    help="compromised agent (default: 0 in spread, the first good agent in deception)")
     p.add_argument("--episode-len", type=int, default=25, help="steps per episode (default 25)")
     add_execution_flag(p)
+    add_secret_flag(p)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     from marlguard.tools.commands.evaluate import rates_of
+    from marlguard.tools.commands.execution_flag import secret_of
     from marlguard.tools.lab.sweep.run import SweepConfig, run_sweep
 
     cfg = SweepConfig(out=args.out, env=args.env, episodes=args.episodes, quick=args.quick,
@@ -62,7 +64,7 @@ def run(args) -> int:
                       settings=tuple(s for s in args.settings.split(",") if s),
                       rates=rates_of(args.rates) if args.rates else None, blackbox=args.blackbox, team=args.team,
                       adversary=args.adversary, compromised=args.compromised, episode_len=args.episode_len,
-                      execution=args.execution)
+                      execution=args.execution, secret=secret_of(args))
     done = run_sweep(cfg)
     for table in done.tables:
         print(table)

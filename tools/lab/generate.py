@@ -31,11 +31,13 @@ logger = logging.getLogger(__name__)
 class GenerateConfig:
     """One generation run. ``team`` None: the shipped team of ``env``; ``blackbox`` / ``adversary`` None: the
     shipped black-box models / adversarial policies; ``compromised`` None: the attack's default agent;
-    ``seed`` None: the start of ``seed_range``; ``run`` None: ATTACK-SETTING-RATE-sSEED (clean-sSEED);
+    ``seed`` None: the start of ``seed_range``; ``run`` None: a neutral id, ``run-`` and 16 hex digits keyed
+    by the run secret from the run's settings (``execution.neutral_run_id``: reproducible, names no attack);
     ``publish`` the Zenoh session to publish on live (None: no publishing); ``created_by`` what the
     dataset's metadata names as its maker (None: the equivalent `marlguard generate` command);
     ``execution`` soft or sampled (generator/rollout/execution.py; recorded in the dataset's metadata);
-    ``secret`` the run secret keying the sampled draws (held here only: never written or published)."""
+    ``secret`` the run secret keying the sampled draws, the attack's random streams and the default run id
+    (held here only: never written or published; None: the documented lab secret)."""
 
     env: str = "spread"
     attack: str = "none"
@@ -67,17 +69,26 @@ class GenerateConfig:
     def run_id(self) -> str:
         if self.run is not None:
             return self.run
-        seed = self.first_seed()
-        return f"{self.attack}-{self.setting}-{self.rate:g}-s{seed}" if self.attack != "none" else f"clean-s{seed}"
+        from marlguard.generator.rollout.execution import DEFAULT_SECRET, neutral_run_id
 
-    def command(self) -> str:
-        """The `marlguard generate` command that makes the same dataset."""
+        described = shlex.join(self._flags())
+        return neutral_run_id(self.first_seed(), described, DEFAULT_SECRET if self.secret is None else self.secret)
+
+    def _flags(self) -> list[str]:
+        """Every setting that makes the run what it is, as `marlguard generate` flags (the run id aside)."""
         flags = ["--env", self.env, "--attack", self.attack, "--setting", self.setting, "--rate", f"{self.rate:g}",
-                 "--episodes", str(self.episodes), "--seed", str(self.first_seed()), "--run", self.run_id(),
-                 "--execution", self.execution]
-        for name in ("team", "blackbox", "adversary", "compromised", "out"):
+                 "--episodes", str(self.episodes), "--seed", str(self.first_seed()), "--execution", self.execution]
+        for name in ("team", "blackbox", "adversary", "compromised"):
             if getattr(self, name) is not None:
                 flags += [f"--{name}", str(getattr(self, name))]
+        if self.episode_len != 25:
+            flags += ["--episode-len", str(self.episode_len)]
+        return flags
+
+    def command(self) -> str:
+        """The `marlguard generate` command that makes the same dataset (with the same --secret-file, when
+        the run had one: the command names no secret)."""
+        flags = self._flags() + ["--run", self.run_id()] + (["--out", str(self.out)] if self.out is not None else [])
         return "marlguard generate " + shlex.join(flags)
 
 

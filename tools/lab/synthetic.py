@@ -27,7 +27,8 @@ def synthetic_episode(env: str, run: str, episode: int, seed: int, steps: int = 
     landmarks = rng.uniform(-1, 1, (n_lm, 2))
     pos = rng.uniform(-1, 1, (n, 2))
     target = int(rng.integers(n_lm)) if spec.has_target else -1
-    begin = Begin(run, episode, env, spec.agents, spec.roles, spec.obs_sizes, SYNTH_TEAM, seed, n_shards, steps)
+    begin = Begin(run, episode, env, spec.agents, spec.roles, spec.obs_sizes, SYNTH_TEAM, seed, n_shards, steps,
+                  "soft")
     pairs, rewards, positions, overridden = [], [], [], []
     for t in range(steps):
         obs = tuple(rng.normal(size=k).astype(np.float32) for k in spec.obs_sizes)

@@ -37,7 +37,8 @@ class EvaluationConfig:
     """One evaluation. ``models`` None: the shipped set of ``env``; ``attacks`` None: every registered attack
     that plays ``env``; ``keep_data`` a folder that keeps the generated test datasets (None: a temporary
     one); ``out`` a folder for evaluation.json and evaluation.md (None: nothing written); ``execution``
-    how the test episodes execute the team's policy (soft or sampled)."""
+    how the test episodes execute the team's policy (soft or sampled); ``secret`` the run secret of the test
+    episodes (None: the documented lab secret; never written)."""
 
     env: str = "spread"
     models: str | None = None
@@ -48,6 +49,7 @@ class EvaluationConfig:
     keep_data: str | Path | None = None
     out: str | Path | None = None
     execution: str = DEFAULT_EXECUTION
+    secret: int | None = field(default=None, repr=False)
 
 
 @dataclass
@@ -93,13 +95,14 @@ def evaluate(cfg: EvaluationConfig, progress: bool = True) -> Evaluation:
     with tempfile.TemporaryDirectory(prefix="marlguard-evaluate-") as tmp:
         folder = Path(cfg.keep_data or tmp)
         folder.mkdir(parents=True, exist_ok=True)
-        clean, why = cell_dataset(cfg.env, None, cfg.episodes, clean_seed, folder, cfg.execution)
+        clean, why = cell_dataset(cfg.env, None, cfg.episodes, clean_seed, folder, cfg.execution, cfg.secret)
         if clean is None:
             raise UsageError(f"the clean test episodes could not be generated: {why}")
         datasets, skipped = [clean], []
         with progress_bar(len(cells), "generate test cells", "cell", enabled=progress) as bar:
             for k, cell in enumerate(cells):
-                path, why = cell_dataset(cfg.env, cell, cfg.episodes, cell_seeds[k], folder, cfg.execution)
+                path, why = cell_dataset(cfg.env, cell, cfg.episodes, cell_seeds[k], folder, cfg.execution,
+                                         cfg.secret)
                 (datasets.append(path) if path else skipped.append((cell, why)))
                 bar.update(1)
         result, text = score_and_report(ms, datasets, skipped, progress)
@@ -108,15 +111,15 @@ def evaluate(cfg: EvaluationConfig, progress: bool = True) -> Evaluation:
 
 
 def cell_dataset(env: str, cell: Cell | None, episodes: int, seed: int, folder: Path,
-                 execution: str = DEFAULT_EXECUTION) -> tuple[Path | None, str]:
-    """(the dataset of one cell's test episodes under ``execution``, "") or (None, why the generator refused
-    the cell); ``cell`` None: clean episodes."""
+                 execution: str = DEFAULT_EXECUTION, secret: int | None = None) -> tuple[Path | None, str]:
+    """(the dataset of one cell's test episodes under ``execution`` and the run ``secret``, "") or (None, why
+    the generator refused the cell); ``cell`` None: clean episodes. Run ids are the neutral default."""
     from marlguard.tools.lab.generate import GenerateConfig, generate_dataset
 
     attack, setting, rate = cell or ("none", "white", 0.0)
     path = folder / f"{env}-{attack}-{setting}-{rate:g}.parquet"
     cfg = GenerateConfig(env=env, attack=attack, setting=setting, rate=rate, episodes=episodes, seed=seed,
-                         run=f"{attack}-{setting}-{int(round(rate * 100))}", out=path, execution=execution)
+                         out=path, execution=execution, secret=secret)
     try:
         generate_dataset(cfg)
     except MarlguardError as err:

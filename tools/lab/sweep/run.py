@@ -19,7 +19,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from marlguard.generator.rollout.execution import DEFAULT_EXECUTION
+from marlguard.generator.rollout.execution import DEFAULT_EXECUTION, DEFAULT_SECRET
 from marlguard.streams.artifacts import sha256_file, write_json
 from marlguard.streams.errors import MarlguardError, UsageError
 from marlguard.streams.progress import progress_bar
@@ -39,7 +39,9 @@ class SweepConfig:
     ``quick``, which also adds no highest-reachable-rate cells); ``team`` a team folder instead of the
     shipped team (one env only); ``blackbox`` / ``adversary`` None: the shipped black-box models / policies;
     ``compromised`` None: each attack's default agent; ``execution`` how every run executes the team's
-    policy (soft or sampled; artifacts made for the other mode are refused, so their cells are not run)."""
+    policy (soft or sampled; artifacts made for the other mode are refused, so their cells are not run);
+    ``secret`` the run secret keying every run's draws and attack streams (None: the documented lab secret;
+    never written: the manifest says only which kind applied)."""
 
     out: str | Path
     env: str = "all"
@@ -54,6 +56,7 @@ class SweepConfig:
     compromised: int | None = None
     episode_len: int = 25
     execution: str = DEFAULT_EXECUTION
+    secret: int | None = field(default=None, repr=False)
 
     def envs(self) -> list[str]:
         return ["spread", "deception"] if self.env == "all" else [self.env]
@@ -158,7 +161,7 @@ def measure(env: str, checked, cfg: SweepConfig, progress: bool = True) -> tuple
     with progress_bar(len(runnable) + 2, f"sweep {env}", "cell", enabled=progress) as bar:
         done = effects(checked.team, runnable, episodes, episode_len=cfg.episode_len, replica=checked.replica,
                        compromised=cfg.compromised, progress=bar, options=attack_options(cfg.adversary),
-                       execution=cfg.execution)
+                       execution=cfg.execution, secret=DEFAULT_SECRET if cfg.secret is None else cfg.secret)
     table = f"{env}: {episodes} episodes per cell, seeds from the sweeps range\n{effect_table(env, done)}\n"
     measured = {(c.attack, c.setting, c.rate): c for c in done[2:]}
     rows = [measured_row(env, METRIC[env], c, "") for c in done[:2]]
@@ -179,6 +182,7 @@ def write_manifest(out: Path, files: list[Path], cfg: SweepConfig, teams: dict[s
     manifest = {"what": "marlguard sweep: attack x setting x rate, paired seeds", "command": cfg.command(),
                 "seed_range": "sweeps", "first_seed": seed_range("sweeps").start,
                 "episodes_per_cell": cfg.cell_episodes(), "episode_len": cfg.episode_len, "execution": cfg.execution,
+                "run_secret": "lab (the documented default)" if cfg.secret is None else "user-held (--secret-file)",
                 "team_ids": teams,
                 "seconds": round(seconds, 1), "cell_seconds": cell_seconds,
                 "files": {f.name: sha256_file(f) for f in files}}
