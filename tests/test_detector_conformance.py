@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from marlguard.detector import REGISTRY
+from marlguard.detector.models.check_label_free import check_label_free
 from marlguard.detector.models.checks import CHECKS, CheckData, Trial, check_detector, instance_for_checks
 from marlguard.detector.windows import windows_of
 from marlguard.streams.datasets.dataset import read_dataset
@@ -75,6 +76,30 @@ def _items():
 @pytest.mark.parametrize(("name", "check"), list(_items()))
 def test_detector(name, check, data):
     CHECK[check](trial_of(name, data))
+
+
+@pytest.mark.parametrize("name", sorted(REGISTRY))
+def test_detector_is_label_free(name, data):
+    """Every registered detector, on its shared fit: a dataset scored again with random run ids, episode ids
+    and seeds scores the same (ARCHITECTURE.md, Contracts)."""
+    check_label_free(trial_of(name, data).fitted, data.paths["test_attacked"], seed=len(name))
+
+
+def test_the_label_free_check_renames_every_episode_and_keeps_every_step(data, tmp_path):
+    """What the check scores twice: the same rows, with no run id, episode id or seed left as it was."""
+    from marlguard.detector.models.check_label_free import renamed_copy
+
+    ds = read_dataset(data.paths["test_attacked"])
+    copy = renamed_copy(ds, tmp_path / "renamed", np.random.default_rng(1))
+    assert len(copy) == len(ds) and copy.execution == ds.execution and copy.meta["team_id"] == ds.meta["team_id"]
+    assert not set(copy.column("run")) & set(ds.column("run"))
+    assert not set(copy.column("episode").tolist()) & set(ds.column("episode").tolist())
+    assert len(set(copy.column("episode").tolist())) == len(set(ds.column("episode").tolist()))
+    before, after = ds.episodes, copy.episodes
+    assert [e.seed for e in before] != [e.seed for e in after] and len(before) == len(after)
+    for name in ds.columns:
+        if name not in ("run", "episode"):
+            np.testing.assert_array_equal(copy.column(name), ds.column(name), err_msg=name)
 
 
 def test_a_new_detector_is_one_file_and_one_line(data, monkeypatch, tmp_path):

@@ -115,3 +115,38 @@ def test_verdict_scores_are_finite_and_named(router, verdict_sub, tmp_path):
     finally:
         stop(det)
     assert all(np.isfinite(list(v.scores.values())).all() and "ensemble" in v.scores for v in verdicts)
+
+
+def test_a_begin_is_judged_by_its_execution_mode(router):
+    """A begin of another mode than the model set's is rejected ``execution_mismatch``; a version-1 begin (no
+    mode) is read as soft, and where the set is sampled rejected ``execution_unknown``; their episodes' later
+    records are ``no_begin``. Every reject is counted."""
+    import dataclasses
+
+    from marlguard.detector.live.service import DetectorService, ServiceConfig
+    from marlguard.detector.modelsets.model_set import load_model_set
+    from marlguard.detector.modelsets.shipped import shipped_model_set_dir
+    from marlguard.streams.transport.subscribe import Received
+    from marlguard.tools.lab.synthetic import synthetic_episode
+
+    ms = load_model_set(shipped_model_set_dir("spread"))
+    assert ms.execution == "soft"
+    begin, pairs, _ = synthetic_episode("spread", "modes", 0, seed=1, steps=2)
+
+    def got(rec):
+        return Received(rec, "marlguard/v1/spread/0/modes/x", None, 0)
+
+    with session(SessionSettings(connect=[router])) as sess:
+        svc = DetectorService(sess, ms, ServiceConfig(env="spread"))
+        try:
+            svc.handle(got(dataclasses.replace(begin, execution="sampled")))
+            svc.handle(got(pairs[0][0]))
+            svc.handle(got(dataclasses.replace(begin, episode=1, execution=None)))  # version 1: soft
+            ms.info = {**ms.info, "execution": "sampled"}
+            svc.handle(got(dataclasses.replace(begin, episode=2, execution=None)))
+            svc.handle(got(dataclasses.replace(begin, episode=3, execution="sampled")))
+            rejects = dict(svc.sub.rejects)
+            assert rejects == {"execution_mismatch": 1, "no_begin": 1, "execution_unknown": 1}, rejects
+            assert set(svc.tracker.open) == {("modes", 1), ("modes", 3)}
+        finally:
+            svc.close()

@@ -112,3 +112,34 @@ def test_tap_without_a_router_fails_in_one_line(tmp_path):
 def test_every_subcommand_explains_itself(command):
     res = subprocess.run(marlguard(command, "--help"), capture_output=True, text=True, timeout=30)
     assert res.returncode == 0 and "usage: marlguard " + command in res.stdout
+
+
+def _feed(tap, episode) -> None:
+    begin, pairs, end = episode
+    tap.add(begin)
+    for step, truth in pairs:
+        tap.add(step)
+        tap.add(truth)
+    tap.add(end)
+
+
+def test_the_dataset_takes_its_execution_mode_from_begin(tmp_path):
+    """Version-2 begins name the mode, which dataset.json records; a begin of another mode is rejected;
+    a version-1 begin (no mode) counts as soft."""
+    import dataclasses
+
+    from marlguard.streams.datasets.tap import Tap
+
+    episodes = expected(3, seed=30, shards=1)
+    sampled = [(dataclasses.replace(b, execution="sampled"), p, e) for b, p, e in episodes]
+    tap = Tap(tmp_path / "sampled", "deception")
+    _feed(tap, sampled[0])
+    _feed(tap, episodes[1])  # soft: not this dataset's mode
+    _feed(tap, sampled[2])
+    report = tap.finish()
+    assert report.written_episodes == 2 and report.rejects["execution_mismatch"] == 26
+    ds = read_dataset(tmp_path / "sampled")
+    assert ds.execution == "sampled" and sorted(e.episode for e in ds.episodes) == [0, 2]
+    v1 = Tap(tmp_path / "v1", "deception")
+    _feed(v1, tuple([dataclasses.replace(episodes[0][0], execution=None), *episodes[0][1:]]))
+    assert v1.finish().written_episodes == 1 and read_dataset(tmp_path / "v1").meta["execution"] == "soft"
