@@ -9,7 +9,8 @@
 
 A model fits once per :class:`Trial` (on a clone), and the checks share that fit. The checks of the
 class's ``_xfail_checks`` are expected to fail; :func:`check_detector` skips them and says why. The class's
-``_test_params()`` make the checks quick (e.g. more epochs on little data).
+``_test_params()`` make the checks quick (e.g. more epochs on little data). Beside the suite, on a fitted
+model and a dataset: ``check_label_free.check_label_free`` (run ids, episode ids and seeds move no score).
 """
 
 from __future__ import annotations

@@ -36,7 +36,8 @@ DEFAULT_EXECUTION = "soft"  # what the shipped tables, models and policies were 
 ARTIFACT_DEFAULT = "soft"  # the mode of an artifact that records none (everything made before modes existed)
 DEFAULT_SECRET = int.from_bytes(b"marlguard sampled execution", "big")
 """The documented default run secret: reproducible runs out of the box. A run that must keep its draws from
-a detector that has read this file gives its own (``RolloutConfig.secret``, ``GenerateConfig.secret``)."""
+a detector that has read this file gives its own (``--secret-file``, ``secret_file.py``; in code
+``RolloutConfig.secret``, ``GenerateConfig.secret``)."""
 
 _GAMMA = np.uint64(0x9E3779B97F4A7C15)  # SplitMix64's increment (2^64 / golden ratio)
 EXECUTION_PURPOSE = b"mg-execution"  # the execution draws' streams
