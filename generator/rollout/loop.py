@@ -7,8 +7,8 @@ Truth is the change: a step is overridden where the attack fired and agent m's e
 the one it would have executed (under sampled execution, the clean draw of that step). Seeds make runs
 reproducible record for record: episode k of a run uses seed ``seed + k`` for its initial state (the one
 mpe2's ``reset(seed)`` gives) and, keyed by the run secret, for its attack's random stream and its execution
-draws (``execution.keyed_words``), whatever the batch size or backend. Clean evaluation (``evaluate``), datasets, sweeps and
-calibrations all run this loop.
+draws (``execution.keyed_words``), whatever the batch size or backend. Clean evaluation (``evaluate``),
+datasets, sweeps and calibrations all run this loop.
 """
 
 from __future__ import annotations

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from marlguard.generator.rollout.execution import DEFAULT_EXECUTION
+from marlguard.generator.rollout.execution import DEFAULT_EXECUTION, DEFAULT_SECRET, neutral_run_id
 from marlguard.streams.errors import MarlguardError, UsageError
 from marlguard.streams.progress import Progress, as_progress
 from marlguard.streams.seeds import range_of, seed_range
@@ -69,8 +69,6 @@ class GenerateConfig:
     def run_id(self) -> str:
         if self.run is not None:
             return self.run
-        from marlguard.generator.rollout.execution import DEFAULT_SECRET, neutral_run_id
-
         described = shlex.join(self._flags())
         return neutral_run_id(self.first_seed(), described, DEFAULT_SECRET if self.secret is None else self.secret)
 
@@ -106,7 +104,6 @@ class Generated:
 def generate_dataset(cfg: GenerateConfig, progress: Progress | bool | None = False) -> Generated:
     """Runs ``cfg``; finished episodes are reported to ``progress`` (a Progress, True: a ``progress_bar``;
     False, the default for the many small runs of evaluations: nowhere). UsageError: refused as given."""
-    from marlguard.generator.rollout.execution import DEFAULT_SECRET
     from marlguard.generator.rollout.loop import RolloutConfig, rollout
 
     if cfg.out is None and cfg.publish is None:
