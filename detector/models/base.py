@@ -8,7 +8,7 @@ It is a scikit-learn estimator: ``__init__`` stores its parameters unchanged (so
 ``score > threshold_``.
 
 What a model can do is declared by capability flags on its class (``supervised``, ``attributes_agent``,
-``learns_online``, ``has_epochs``, ``has_hidden``, ``primary_rank``, ``sequential_rank``), read by training, model sets and the conformance checks
+``learns_online``, ``has_epochs``, ``has_hidden``, ``needs_policy``, ``primary_rank``, ``sequential_rank``), read by training, model sets and the conformance checks
 (:mod:`marlguard.detector.models.checks`) instead of lists of names.
 
 On disk a model is a folder: ``model.json`` (format, name, parameters, threshold), ``arrays.npz`` (read
@@ -58,6 +58,7 @@ class Detector(BaseEstimator):
     learns_online: ClassVar[bool] = False  # learn_normal keeps learning from windows judged normal
     has_epochs: ClassVar[bool] = False  # takes ``epochs``, the training budget FitConfig.epochs sets
     has_hidden: ClassVar[bool] = False  # takes ``hidden``, the width FitConfig.hidden sets
+    needs_policy: ClassVar[bool] = False  # takes ``policy``, an exported team policy (FILE.onnx) its maker names
     # a model set's default primary (whose flag is the verdict) and the model its episode-level detector
     # runs over: the model of highest rank in the set, the first among equals
     primary_rank: ClassVar[int] = 0

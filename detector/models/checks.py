@@ -189,7 +189,8 @@ def check_flags_consistent(trial: Trial) -> None:
     cls, params = type(trial.model), trial.model.get_params(deep=False)
     assert not cls.has_epochs or "epochs" in params, "has_epochs: the model must take an epochs parameter"
     assert not cls.has_hidden or "hidden" in params, "has_hidden: the model must take a hidden parameter"
-    for flag in ("supervised", "attributes_agent", "learns_online", "has_epochs", "has_hidden"):
+    assert not cls.needs_policy or "policy" in params, "needs_policy: the model must take a policy parameter"
+    for flag in ("supervised", "attributes_agent", "learns_online", "has_epochs", "has_hidden", "needs_policy"):
         assert isinstance(getattr(cls, flag), bool), f"{flag} must be a bool"
     assert all(isinstance(getattr(cls, r), int) for r in ("primary_rank", "sequential_rank"))
     assert set(cls._xfail_checks) <= {name for name, _ in CHECKS}, "_xfail_checks names no check"

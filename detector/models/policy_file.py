@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from marlguard.streams.artifacts import POLICY_FILE_FORMAT, read_bytes, read_json
+from marlguard.streams.artifacts import POLICY_FILE_FORMAT, read_bytes, read_json, sha256_bytes
 from marlguard.streams.envspec import ACTION_DIM, ROLE_NAMES, env_spec
 from marlguard.streams.errors import ArtifactError, UsageError
 
@@ -70,7 +70,11 @@ def _check_against_spec(meta: dict, agents: list[PolicyAgent]) -> None:
 def read_sidecar(path: Path) -> tuple[dict, list[PolicyAgent]]:
     """The sidecar of ``path`` (FILE.onnx) and its agents, or a one-line PolicyFileError naming it."""
     side = sidecar_path(path)
-    meta = read_json(side, "policy sidecar", PolicyFileError)
+    return parse_sidecar(side, read_json(side, "policy sidecar", PolicyFileError))
+
+
+def parse_sidecar(side: Path, meta) -> tuple[dict, list[PolicyAgent]]:
+    """A sidecar's content (read from ``side``) checked, and its agents; a one-line PolicyFileError naming it."""
     try:
         if not isinstance(meta, dict) or meta.get("format") != FORMAT:
             found = meta.get("format") if isinstance(meta, dict) else type(meta).__name__
@@ -92,6 +96,8 @@ def _session(path: Path, data: bytes):
 
     options = ort.SessionOptions()
     options.intra_op_num_threads = options.inter_op_num_threads = 1  # one thread, as every marlguard process
+    options.add_session_config_entry("session.intra_op.allow_spinning", "0")  # no busy-wait beside
+    options.add_session_config_entry("session.inter_op.allow_spinning", "0")  # other processes
     options.log_severity_level = 3  # errors only: a bad graph is reported below, once
     try:
         return ort.InferenceSession(data, options, providers=["CPUExecutionProvider"])
@@ -114,8 +120,9 @@ def _check_graph(path: Path, session, agents: list[PolicyAgent]) -> None:
 class PolicyFile:
     """An exported team policy: ``log_pi(observations)`` -> (B, n_agents exported, 5) float32."""
 
-    def __init__(self, path: Path, meta: dict, agents: list[PolicyAgent], session):
+    def __init__(self, path: Path, meta: dict, agents: list[PolicyAgent], session, graph_bytes: bytes = b""):
         self.path, self.meta, self.agents, self._session = path, meta, agents, session
+        self.graph_bytes = graph_bytes  # the checked bytes the session was built from
         self.env: str = meta["env"]
         self.team_id: str = meta["team_id"]
         self.temperature = float(meta["temperature"])
@@ -165,11 +172,32 @@ def load_policy_file(path: str | Path, team_id: str | None = None, env: str | No
     be the sidecar's."""
     path = Path(path)
     meta, agents = read_sidecar(path)
+    _check_expected(path, meta, team_id, env)
+    data = read_bytes(path, "policy graph", PolicyFileError, sha256=meta["onnx_sha256"])
+    return _open(path, meta, agents, data)
+
+
+def policy_from_bytes(path: str | Path, meta, data: bytes, team_id: str | None = None,
+                      env: str | None = None) -> PolicyFile:
+    """The same checks as :func:`load_policy_file` on a graph's bytes and its sidecar's content held
+    elsewhere (e.g. inside a saved detector); ``path`` names them in errors."""
+    path = Path(path)
+    meta, agents = parse_sidecar(sidecar_path(path), meta)
+    _check_expected(path, meta, team_id, env)
+    if (digest := sha256_bytes(data)) != meta["onnx_sha256"]:
+        raise PolicyFileError(f"policy graph {path}: sha256 {digest[:16]}... is not its sidecar's "
+                              f"{meta['onnx_sha256'][:16]}...")
+    return _open(path, meta, agents, data)
+
+
+def _check_expected(path: Path, meta: dict, team_id: str | None, env: str | None) -> None:
     if env is not None and meta["env"] != env:
         raise PolicyFileError(f"policy file {path} is for env {meta['env']!r}, not {env!r}")
     if team_id is not None and meta["team_id"] != team_id:
         raise PolicyFileError(f"policy file {path} is of team {meta['team_id'][:16]}..., not {team_id[:16]}...")
-    data = read_bytes(path, "policy graph", PolicyFileError, sha256=meta["onnx_sha256"])
+
+
+def _open(path: Path, meta: dict, agents: list[PolicyAgent], data: bytes) -> PolicyFile:
     session = _session(path, data)
     _check_graph(path, session, agents)
-    return PolicyFile(path, meta, agents, session)
+    return PolicyFile(path, meta, agents, session, data)

@@ -23,6 +23,7 @@ BUILTIN = {
     "knn": "knn:KNN",
     "online_hst": "online_hst:OnlineHST",
     "online_linear": "online_linear:OnlineLinear",
+    "policy_check": "policy_check:PolicyCheck",
     "predictive_lstm": "predictive_lstm:PredictiveLSTM",
     "random_forest": "random_forest:RandomForest",
     "svm": "svm:SVM",
