@@ -16,6 +16,8 @@ import pytest
 from marlguard.detector import REGISTRY
 from marlguard.detector.models.checks import CHECKS, CheckData, Trial, check_detector, instance_for_checks
 from marlguard.detector.windows import windows_of
+from marlguard.generator.maddpg.export import export_policy
+from marlguard.generator.maddpg.team import load_shipped
 from marlguard.streams.datasets.dataset import read_dataset
 from marlguard.streams.seeds import seed_range
 from tests.conftest import marlguard
@@ -29,6 +31,7 @@ CHECK = dict(CHECKS)
 class RealData:
     checks: CheckData
     paths: dict[str, Path]
+    policy: Path  # the shipped team's policy exported (models with needs_policy read it)
 
 
 def generate(path, env, attack, rate, seed):
@@ -50,7 +53,8 @@ def data(request, tmp_path_factory) -> RealData:
         paths[name] = folder / f"{name}.parquet"
         generate(paths[name], env, attack, rate, seed)
     windows = [windows_of(read_dataset(paths[name])) for name in ("train_clean", "train_attacked", "test_attacked")]
-    return RealData(CheckData.from_windows(env, *windows), paths)
+    export_policy(load_shipped(env), folder / "policy.onnx")
+    return RealData(CheckData.from_windows(env, *windows), paths, folder / "policy.onnx")
 
 
 _TRIALS: dict[tuple[str, str], Trial] = {}
@@ -60,7 +64,10 @@ def trial_of(name: str, data: RealData) -> Trial:
     """The model's one fit on this environment's data, shared by its checks."""
     key = (data.checks.env, name)
     if key not in _TRIALS:
-        _TRIALS[key] = Trial(instance_for_checks(REGISTRY[name], data.checks.env, seed=3), data.checks)
+        model = instance_for_checks(REGISTRY[name], data.checks.env, seed=3)
+        if REGISTRY[name].needs_policy:
+            model.set_params(policy=str(data.policy))
+        _TRIALS[key] = Trial(model, data.checks)
     return _TRIALS[key]
 
 

@@ -128,6 +128,10 @@ class PolicyFile:
         self.temperature = float(meta["temperature"])
         self.action_gain = float(meta["execution"]["action_gain"])
 
+    def __reduce__(self):
+        """Copied or pickled as its checked bytes and sidecar: the runtime's session is rebuilt from them."""
+        return policy_from_bytes, (self.path, self.meta, self.graph_bytes)
+
     @property
     def names(self) -> tuple[str, ...]:
         return tuple(a.name for a in self.agents)

@@ -38,6 +38,7 @@ class FitConfig:
     validation_fraction: float = 0.2  # clean episodes held out when no validation dataset is given
     rule_choice_fraction: float = 0.1  # attacked training episodes held out for post-fit choices (rule, drift)
     episode_alpha: float = 0.01  # sequential detector: fraction of clean validation episodes that may alarm
+    policy: str | None = None  # FILE.onnx, an exported team policy, for models with needs_policy (policy_check)
     extra: dict = field(default_factory=dict)
 
 
@@ -89,6 +90,7 @@ def _check_models(cfg: FitConfig) -> None:
 def fit_model_set(train: list[Dataset], validation: Dataset | None, cfg: FitConfig) -> ModelSet:
     env, team, execution = _check(train + ([validation] if validation else []))
     _check_models(cfg)
+    _check_policies(env, team, execution, cfg)
     w = _concat([windows_of(d, cfg.window) for d in train])
     clean = np.concatenate([_clean_rows(d) for d in train])
     if validation is not None:
@@ -107,28 +109,46 @@ def fit_model_set(train: list[Dataset], validation: Dataset | None, cfg: FitConf
     if not fit_clean.any():
         raise UsageError("no clean episodes to learn normal behaviour from")
     held = w.subset(np.flatnonzero(choose_rows))
-    models = {name: _fit_one(name, env, fit, fit_clean, held, val, cfg) for name in cfg.models}
+    models = {name: _fit_one(name, env, fit, fit_clean, held, val, cfg, (team, execution)) for name in cfg.models}
     info = {"train": [str(d.path) for d in train], "validation": str(validation.path) if validation else "held out",
             "validation_steps": len(val), "execution": execution, **cfg.extra}
     sequential = _fit_sequential(models, val, held, cfg)
     return ModelSet(env, team, models, cfg.fpr, cfg.window, info, sequential=sequential, primary=cfg.primary or "")
 
 
-def model_params(cls, cfg: FitConfig) -> dict:
-    """The training budget ``cfg`` sets for a model of class ``cls``, by its capability flags."""
+def _check_policies(env: str, team: str, execution: str, cfg: FitConfig) -> None:
+    """Models that read an exported policy load and check it (team, env, agents) before any work."""
+    from marlguard.detector.features import feature_size
+    from marlguard.streams.envspec import env_spec
+
+    for name in cfg.models:
+        cls = REGISTRY[name]
+        if cls.needs_policy:
+            empty = np.zeros((0, cfg.window, feature_size(env_spec(env))), np.float32)
+            cls(env=env, window=cfg.window, **model_params(cls, cfg, team, execution)).fit(empty, empty[..., 0])
+
+
+def model_params(cls, cfg: FitConfig, team: str = "", execution: str = "soft") -> dict:
+    """The training budget ``cfg`` sets for a model of class ``cls``, by its capability flags; a model with
+    needs_policy gets ``cfg.policy`` and the data's team and execution mode."""
     params = {"epochs": cfg.epochs} if cls.has_epochs else {}
+    if cls.needs_policy:
+        if cfg.policy is None:
+            raise UsageError(f"{cls.name} reads an exported team policy: give it (--policy FILE.onnx)")
+        params.update(policy=str(cfg.policy), team_id=team, execution=execution)
     if cfg.hidden is not None and cls.has_hidden:
         params["hidden"] = cfg.hidden
     return params
 
 
-def _fit_one(name: str, env: str, fit: Windows, fit_clean: np.ndarray, held: Windows, val: Windows, cfg: FitConfig):
+def _fit_one(name: str, env: str, fit: Windows, fit_clean: np.ndarray, held: Windows, val: Windows, cfg: FitConfig,
+             data: tuple[str, str] = ("", "soft")):
     """One model fitted on ``fit``, its post-fit choices made on ``held``, its threshold set on ``val``."""
     cls = REGISTRY[name]
     if cls.supervised and not fit.y.any():
         raise UsageError(f"{name} is supervised and the training data holds no overridden step")
     logger.info("%s on %d windows (%d clean, %d overridden)", name, len(fit), int(fit_clean.sum()), int(fit.y.sum()))
-    model = cls(env=env, window=cfg.window, seed=cfg.seed, **model_params(cls, cfg)).fit(fit.x, fit.mask, fit.y, fit_clean)
+    model = cls(env=env, window=cfg.window, seed=cfg.seed, **model_params(cls, cfg, *data)).fit(fit.x, fit.mask, fit.y, fit_clean)
     if len(held) and (choice := model.post_fit_choice(held.x, held.mask, held.y)):
         logger.info("%s %s", name, choice)
     return model.calibrate(val.x, val.mask, cfg.fpr)

@@ -27,6 +27,11 @@ def add_parser(sub) -> None:
     p.add_argument("--rates", default=",".join(str(r) for r in DEFAULT_RATES), help="comma-separated rates")
     p.add_argument("--out", metavar="DIR", help="write evaluation.json and evaluation.md here")
     p.add_argument("--keep-data", metavar="DIR", help="keep the generated test datasets here")
+    p.add_argument("--force", action="store_true",
+                   help="score with a model set fitted on the other execution mode anyway (as score --force)")
+    p.add_argument("--blackbox", metavar="DIR", help="the black-box attacker's models (default: the shipped ones)")
+    p.add_argument("--bootstrap", type=int, default=1000, metavar="N",
+                   help="replicates of the paired bootstrap of the reference table (default 1000)")
     add_execution_flag(p)
     p.set_defaults(func=run)
 
@@ -50,7 +55,8 @@ def run(args) -> int:
     cfg = EvaluationConfig(env=args.env, models=args.models, episodes=args.episodes,
                            attacks=tuple(args.attacks.split(",")) if args.attacks else None,
                            settings=tuple(args.settings.split(",")), rates=rates_of(args.rates),
-                           keep_data=args.keep_data, out=args.out, execution=args.execution)
+                           keep_data=args.keep_data, out=args.out, execution=args.execution,
+                           force=args.force, replicates=args.bootstrap, blackbox=args.blackbox)
     done = evaluate(cfg)
     print(done.text)
     if done.written:

@@ -29,6 +29,8 @@ def add_parser(sub) -> None:
     p.add_argument("--hidden", type=int, default=None,
                    help="hidden units of the networks (default: each model's own, 32 for the ensemble)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--policy", metavar="FILE.onnx", default=None,
+                   help="an exported team policy (marlguard export-policy), for policy_check")
     p.add_argument("--out", required=True, metavar="DIR", help="folder of the model set")
     p.set_defaults(func=run)
 
@@ -41,7 +43,7 @@ def run(args) -> int:
 
     torch.set_num_threads(1)
     cfg = FitConfig(models=tuple(m.strip() for m in args.models.split(",") if m.strip()), primary=args.primary,
-                    fpr=args.fpr, seed=args.seed, epochs=args.epochs, hidden=args.hidden,
+                    fpr=args.fpr, seed=args.seed, epochs=args.epochs, hidden=args.hidden, policy=args.policy,
                     extra={"created_by": " ".join(sys.argv)})
     ms = fit_datasets(FitJob(args.env, tuple(args.data), args.out, cfg, args.validation))
     thresholds = ", ".join(f"{n} {m.threshold_:.4g}" for n, m in ms.models.items())

@@ -37,7 +37,10 @@ class EvaluationConfig:
     """One evaluation. ``models`` None: the shipped set of ``env``; ``attacks`` None: every registered attack
     that plays ``env``; ``keep_data`` a folder that keeps the generated test datasets (None: a temporary
     one); ``out`` a folder for evaluation.json and evaluation.md (None: nothing written); ``execution``
-    how the test episodes execute the team's policy (soft or sampled)."""
+    how the test episodes execute the team's policy (soft or sampled); ``force`` scores with a model set
+    fitted on the other execution mode anyway (as ``score --force``); ``replicates`` of the paired
+    bootstrap of the reference table (yardstick.py); ``blackbox`` the black-box attacker's models (None: the
+    shipped ones, made for soft execution)."""
 
     env: str = "spread"
     models: str | None = None
@@ -48,6 +51,9 @@ class EvaluationConfig:
     keep_data: str | Path | None = None
     out: str | Path | None = None
     execution: str = DEFAULT_EXECUTION
+    force: bool = False
+    replicates: int = 1000
+    blackbox: str | None = None
 
 
 @dataclass
@@ -84,31 +90,37 @@ def evaluate(cfg: EvaluationConfig, progress: bool = True) -> Evaluation:
 
     folder = cfg.models or shipped_model_set_dir(cfg.env)
     ms = load_model_set(folder)
-    if ms.execution != cfg.execution:
+    if ms.execution != cfg.execution and cfg.force:
+        logger.warning("model set %s was fitted on %s execution; scoring %s execution anyway (--force)", ms.id,
+                       ms.execution, cfg.execution)
+    elif ms.execution != cfg.execution:
         raise UsageError(f"{folder}: model set {ms.id} was fitted on {ms.execution} execution; evaluating "
                          f"{cfg.execution} execution needs a set fitted on {cfg.execution} data (--models DIR)")
+    if cfg.replicates < 1:
+        raise UsageError(f"--bootstrap {cfg.replicates}: the bootstrap needs at least one replicate")
     cells = plan(cfg.env, list(cfg.attacks) if cfg.attacks else None, list(cfg.settings), list(cfg.rates))
     clean_seed = seed_range("detector_test/clean").take(cfg.episodes).start  # checked before any work
     cell_seeds = [seed_range("detector_test/cells").cell(k, cfg.episodes).start for k in range(len(cells))]
     with tempfile.TemporaryDirectory(prefix="marlguard-evaluate-") as tmp:
         folder = Path(cfg.keep_data or tmp)
         folder.mkdir(parents=True, exist_ok=True)
-        clean, why = cell_dataset(cfg.env, None, cfg.episodes, clean_seed, folder, cfg.execution)
+        clean, why = cell_dataset(cfg.env, None, cfg.episodes, clean_seed, folder, cfg.execution, cfg.blackbox)
         if clean is None:
             raise UsageError(f"the clean test episodes could not be generated: {why}")
         datasets, skipped = [clean], []
         with progress_bar(len(cells), "generate test cells", "cell", enabled=progress) as bar:
             for k, cell in enumerate(cells):
-                path, why = cell_dataset(cfg.env, cell, cfg.episodes, cell_seeds[k], folder, cfg.execution)
+                path, why = cell_dataset(cfg.env, cell, cfg.episodes, cell_seeds[k], folder, cfg.execution,
+                                         cfg.blackbox)
                 (datasets.append(path) if path else skipped.append((cell, why)))
                 bar.update(1)
-        result, text = score_and_report(ms, datasets, skipped, progress)
+        result, text = score_and_report(ms, datasets, skipped, progress, team_of(cfg.env), cfg.replicates)
     written = write(Path(cfg.out), cfg.env, result) if cfg.out is not None else []
     return Evaluation(result, text, written)
 
 
 def cell_dataset(env: str, cell: Cell | None, episodes: int, seed: int, folder: Path,
-                 execution: str = DEFAULT_EXECUTION) -> tuple[Path | None, str]:
+                 execution: str = DEFAULT_EXECUTION, blackbox: str | None = None) -> tuple[Path | None, str]:
     """(the dataset of one cell's test episodes under ``execution``, "") or (None, why the generator refused
     the cell); ``cell`` None: clean episodes."""
     from marlguard.tools.lab.generate import GenerateConfig, generate_dataset
@@ -116,7 +128,7 @@ def cell_dataset(env: str, cell: Cell | None, episodes: int, seed: int, folder: 
     attack, setting, rate = cell or ("none", "white", 0.0)
     path = folder / f"{env}-{attack}-{setting}-{rate:g}.parquet"
     cfg = GenerateConfig(env=env, attack=attack, setting=setting, rate=rate, episodes=episodes, seed=seed,
-                         run=f"{attack}-{setting}-{int(round(rate * 100))}", out=path, execution=execution)
+                         run=f"{attack}-{setting}-{int(round(rate * 100))}", out=path, execution=execution, blackbox=blackbox)
     try:
         generate_dataset(cfg)
     except MarlguardError as err:
@@ -125,8 +137,17 @@ def cell_dataset(env: str, cell: Cell | None, episodes: int, seed: int, folder: 
     return path, ""
 
 
-def score_and_report(ms, paths: list[Path], skipped: list, progress: bool = True) -> tuple[dict, str]:
-    """(the evaluation's result, its printed report) of the test datasets ``paths`` scored as one."""
+def team_of(env: str):
+    """The team the test episodes are generated with (the shipped team of ``env``, as generate's default)."""
+    from marlguard.generator.maddpg.team import load_shipped
+
+    return load_shipped(env)
+
+
+def score_and_report(ms, paths: list[Path], skipped: list, progress: bool = True, team=None,
+                     replicates: int = 1000) -> tuple[dict, str]:
+    """(the evaluation's result, its printed report) of the test datasets ``paths`` scored as one; with
+    ``team`` (the team that played them) every model beside the white-box reference too."""
     from marlguard.detector.offline.scoring import score_dataset, truth_report
     from marlguard.streams.datasets.dataset import concat_datasets, read_dataset
 
@@ -134,10 +155,27 @@ def score_and_report(ms, paths: list[Path], skipped: list, progress: bool = True
     with progress_bar(len(ds), "score", "step", enabled=progress) as bar:
         scores, flags, attributed, w = score_dataset(ds, ms, bar)
     rows, seq, text = truth_report(ds, w, scores, flags, attributed, ms)
+    reference = reference_rows(team, ds, w, scores, replicates) if team is not None and w.y is not None else []
+    if reference:
+        from marlguard.tools.lab.evaluation.yardstick import format_yardstick
+
+        text += "\n" + format_yardstick(reference)
     lines = [text] + [f"not run: {attack}/{setting} at {rate:.0%}: {why}" for (attack, setting, rate), why in skipped]
-    result = {"model_set": ms.id, "team_id": ms.team_id, "steps": rows, "sequential": seq,
+    result = {"model_set": ms.id, "team_id": ms.team_id, "execution": ds.execution, "steps": rows, "sequential": seq,
+              "reference": reference,
               "skipped": [{"attack": c[0], "setting": c[1], "rate": c[2], "why": why} for c, why in skipped]}
     return result, "\n".join(lines)
+
+
+def reference_rows(team, ds, w, scores: dict, replicates: int) -> list[dict]:
+    """The reference table (yardstick.py) of R, raw, own, policy_check and every model of the set."""
+    from marlguard.tools.lab.evaluation.yardstick import reference_columns, yardstick
+
+    if team.team_id != ds.meta["team_id"]:
+        raise UsageError(f"the test episodes come from team {ds.meta['team_id'][:12]}, the reference holds team "
+                         f"{team.team_id[:12]}")
+    cols, ref = reference_columns(team, ds, w)
+    return yardstick(w, {**cols, **scores}, ref, replicates)
 
 
 def write(out: Path, env: str, result: dict) -> list[Path]:

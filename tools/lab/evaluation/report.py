@@ -55,6 +55,21 @@ def sequential_table(rows: list[dict]) -> list[str]:
     return out
 
 
+def reference_table(rows: list[dict]) -> list[str]:
+    """Every score beside R per cell: AUROC [95 % CI], the difference from R [CI], recall at 1 % clean FPR and
+    its share of R's."""
+    out = ["AUROC per step within attacked episodes, paired bootstrap 95 % CI over episodes; recall at each "
+           "score's 1 % clean-FPR point and its share of R's; \"own\" needs the truth, not attainable.", "",
+           "| score | attack | setting | rate | realised | AUROC [95 % CI] | vs R [95 % CI] | recall @1 % | of R's |",
+           "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        out.append(f"| {r['score']} | {r['attack']} | {r['setting']} | {100 * r['rate']:.0f}% | "
+                   f"{100 * r['realised']:.1f}% | {r['auroc']:.4f} [{r['low']:.4f}, {r['high']:.4f}] | "
+                   f"{r['diff']:+.4f} [{r['diff_low']:+.4f}, {r['diff_high']:+.4f}] | {_pct(r['recall_1pct'])} | "
+                   f"{_pct(r['share_of_R'])} |")
+    return out
+
+
 def markdown(env: str, result: dict) -> str:
     rows = result["steps"]
     lines = [f"# Detection on {env}: model set {result['model_set']} (team {result['team_id'][:12]})", ""]
@@ -62,6 +77,8 @@ def markdown(env: str, result: dict) -> str:
         lines += table3(env, rows, model)
     lines += ["## Every metric per cell", ""] + metrics_table(rows) + ["", "## Sequential detector", ""]
     lines += sequential_table(result["sequential"])
+    if result.get("reference"):
+        lines += ["", "## Beside the white-box reference R", ""] + reference_table(result["reference"])
     if result["skipped"]:
         lines += ["", "## Cells not run", ""] + [f"- {s['attack']}/{s['setting']} at {100 * s['rate']:.0f}%: {s['why']}"
                                                   for s in result["skipped"]]
