@@ -41,6 +41,15 @@ def _time(fn, n_rows: int, min_s: float = 0.3) -> float:
             return elapsed / reps / n_rows * 1e6
 
 
+def _policy(folder: Path, env: str) -> Path:
+    from marlguard.generator.maddpg.export import export_policy
+    from marlguard.generator.maddpg.team import load_shipped
+
+    path = folder / f"{env}-policy.onnx"
+    export_policy(load_shipped(env), path)
+    return path
+
+
 def model_speeds(env: str, folder: Path, quick: bool) -> list[tuple[str, float, float]]:
     from marlguard.detector.models.registry import REGISTRY
     from marlguard.detector.windows import windows_of
@@ -55,7 +64,10 @@ def model_speeds(env: str, folder: Path, quick: bool) -> list[tuple[str, float, 
     rows, big = [], min(4096, len(clean))
     for name in sorted(REGISTRY):
         cls = REGISTRY[name]
-        model = cls(env=env, **({"epochs": 1} if cls.has_epochs else {})).fit(x, mask, y, is_clean)
+        params = {"epochs": 1} if cls.has_epochs else {}
+        if cls.needs_policy:  # the owner's detector reads the shipped team's policy, exported
+            params.update(policy=str(_policy(folder, env)), execution="soft")
+        model = cls(env=env, **params).fit(x, mask, y, is_clean)
         live = _time(lambda m=model: m.score(clean.x[:128], clean.mask[:128]), 128)
         offline = _time(lambda m=model: m.score(clean.x[:big], clean.mask[:big]), big)
         rows.append((name, live, offline))

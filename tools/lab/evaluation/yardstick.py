@@ -89,12 +89,14 @@ def yardstick(index, cols: dict[str, np.ndarray], ref: ReferenceScores,
 def format_yardstick(rows: list[dict]) -> str:
     """The printed table: one line per cell x score."""
     head = ("score", "attack", "setting", "rate", "real.", "AUROC", "95% CI", "vs R", "95% CI", "rec@1%", "of R")
+    widths = (21, 9, 9, 5, 6, 6, 13, 7, 15, 6, 6)
     out = ["beside the white-box reference R (AUROC per step within attacked episodes, paired bootstrap over "
            "episodes; recall at the 1 % clean-FPR point; own needs the truth, not attainable)",
-           "  ".join(f"{h:>14s}" if i == 0 else f"{h:>9s}" for i, h in enumerate(head))]
+           "  ".join(f"{h:>{n}s}" for h, n in zip(head, widths, strict=True))]
     for r in rows:
         vals = (f"{100 * r['rate']:.0f}%", f"{100 * r['realised']:.1f}%", f"{r['auroc']:.4f}",
-                f"{r['low']:.3f}-{r['high']:.3f}", f"{r['diff']:+.4f}", f"{r['diff_low']:+.3f}/{r['diff_high']:+.3f}",
+                f"{r['low']:.4f}-{r['high']:.4f}", f"{r['diff']:+.4f}", f"{r['diff_low']:+.4f}/{r['diff_high']:+.4f}",
                 f"{100 * r['recall_1pct']:.1f}%", f"{100 * r['share_of_R']:.1f}%")
-        out.append(f"{r['score'][:14]:>14s}  {r['attack'][:9]:>9s}  {r['setting']:>9s}  " + "  ".join(f"{v:>9s}" for v in vals))
+        cols = (r["score"][:21], r["attack"][:9], r["setting"], *vals)
+        out.append("  ".join(f"{v:>{n}s}" for v, n in zip(cols, widths, strict=True)))
     return "\n".join(out)
