@@ -150,3 +150,43 @@ def test_weighted_auroc_is_the_auroc_and_the_bootstrap_is_paired():
     assert ivs["noise"].diff_high < 0 < ivs["noise"].high - 0.5 + 0.2
     again = paired_auroc({"R": a}, y, episode, "R", seed=1, replicates=200)["R"]
     assert (again.low, again.high) == (ivs["R"].low, ivs["R"].high)  # seeded
+
+
+def test_any_graph_that_follows_the_sidecar_contract_works(datasets, tmp_path):
+    """A third party's policy: one MatMul and a LogSoftmax per agent, named and described as the sidecar says."""
+    from onnx import TensorProto, helper, numpy_helper
+
+    from marlguard.streams.artifacts import POLICY_FILE_FORMAT
+    from marlguard.streams.envspec import env_spec
+
+    spec, rng = env_spec("spread"), np.random.default_rng(5)
+    weights = {a: rng.normal(size=(spec.obs_sizes[i], 5)).astype(np.float32) for i, a in enumerate(spec.agents)}
+    nodes, inits, inputs, outputs, agents = [], [], [], [], []
+    for i, a in enumerate(spec.agents):
+        inits.append(numpy_helper.from_array(weights[a], f"w_{a}"))
+        nodes += [helper.make_node("MatMul", [f"in_{a}", f"w_{a}"], [f"z_{a}"]),
+                  helper.make_node("LogSoftmax", [f"z_{a}"], [f"out_{a}"], axis=-1)]
+        inputs.append(helper.make_tensor_value_info(f"in_{a}", TensorProto.FLOAT, ["n", spec.obs_sizes[i]]))
+        outputs.append(helper.make_tensor_value_info(f"out_{a}", TensorProto.FLOAT, ["n", 5]))
+        agents.append({"name": a, "index": i, "role": "good", "obs_size": spec.obs_sizes[i], "input": f"in_{a}",
+                       "output": f"out_{a}"})
+    graph = helper.make_model(helper.make_graph(nodes, "theirs", inputs, outputs, initializer=inits),
+                              opset_imports=[helper.make_opsetid("", 17)], ir_version=8)
+    data = graph.SerializeToString()
+    path = tmp_path / "theirs.onnx"
+    write_bytes(path, data)
+    write_json(path.with_suffix(".json"), {"format": POLICY_FILE_FORMAT, "env": "spread", "agents": agents,
+                                           "temperature": 1.0, "execution": {"action_gain": 1.0},
+                                           "onnx_sha256": sha256_bytes(data), "team_id": "f" * 64})
+    w = windows_of(read_dataset(datasets["spread", "sampled"]))
+    scores = PolicyCheck(env="spread", policy=str(path), team_id="f" * 64).fit(w.x, w.mask).score(w.x, w.mask)
+    offsets = np.cumsum([0, *spec.obs_sizes])
+    last, worst = w.x[:, -1], np.zeros(len(w.x))
+    for i, a in enumerate(spec.agents):
+        z = last[:, offsets[i]:offsets[i + 1]].astype(np.float64) @ weights[a]
+        pi = np.exp(z - z.max(axis=1, keepdims=True))
+        pi /= pi.sum(axis=1, keepdims=True)
+        k = last[:, offsets[-1] + 5 * i:offsets[-1] + 5 * i + 5].argmax(axis=1)
+        u = (pi * (pi <= pi[np.arange(len(k)), k][:, None])).sum(axis=1)
+        worst = np.maximum(worst, -np.log(u))
+    np.testing.assert_allclose(scores, np.maximum(worst, 0.0), atol=ATOL, rtol=0)
