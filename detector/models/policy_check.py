@@ -63,11 +63,15 @@ class TeamId:
 
 
 def conditional_p_values(log_pi: np.ndarray, actions: np.ndarray) -> np.ndarray:
-    """(B, n) u_i = sum_k pi_i(k) 1[pi_i(k) <= pi_i(a_i)], with a_i the one-hot ``actions`` (B, n, 5)."""
+    """(B, n) u_i = sum_k pi_i(k) 1[pi_i(k) <= pi_i(a_i)], with a_i the one-hot ``actions`` (B, n, 5).
+
+    Divided by sum_k pi_i(k) (1 up to rounding): the policy's most likely action then gets u = 1 exactly, so
+    those steps tie at score 0 whatever runtime computed pi."""
     lp = np.asarray(log_pi, np.float64)
     k = np.asarray(actions).argmax(axis=-1)
     lp_a = np.take_along_axis(lp, k[..., None], axis=-1)
-    return np.where(lp <= lp_a, np.exp(lp), 0.0).sum(axis=-1)
+    p = np.exp(lp)
+    return np.where(lp <= lp_a, p, 0.0).sum(axis=-1) / p.sum(axis=-1)
 
 
 class PolicyCheck(Detector):

@@ -71,7 +71,7 @@ def agent_scores(pi: np.ndarray, executed: np.ndarray, actions: np.ndarray, exec
         return np.abs(a - np.asarray(executed, np.float64)).sum(axis=-1), cross
     k = a.argmax(axis=-1)
     p_a = np.take_along_axis(pi, k[..., None], axis=-1)
-    u = (pi * (pi <= p_a)).sum(axis=-1)
+    u = np.where(pi <= p_a, pi, 0.0).sum(axis=-1) / pi.sum(axis=-1)  # the most likely action: u = 1 exactly
     return np.maximum(0.0, -np.log(u)), cross
 
 
