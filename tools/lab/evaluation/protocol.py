@@ -11,6 +11,9 @@ reports; thresholds are the model set's (calibrated on clean validation data). S
 
 so a cell's episodes depend only on its position in the plan. A cell the generator refuses (an attack
 without that setting, a rate its calibration table cannot reach) is reported as not run, with the reason.
+Beside every model of the set, the white-box reference R of the team that played the episodes (reference.py:
+R, the raw -log pi, the compromised agent's own score, and policy_check on the exported team), with AUROC CIs
+from a paired bootstrap over episodes and each score's share of R's recall at 1 % clean FPR (yardstick.py).
 """
 
 from __future__ import annotations
