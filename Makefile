@@ -44,7 +44,8 @@ refresh-shipped: setup
 	$(BIN)/marlguard calibrate --setting white --episodes 5000 --out $(CALIBRATIONS)
 	$(BIN)/marlguard calibrate --setting black --attack timed --episodes 3000 --out $(CALIBRATIONS)
 	$(BIN)/marlguard calibrate --setting black --attack counterfactual stealthy --episodes 400 --out $(CALIBRATIONS)
-	$(BIN)/python -m marlguard.tools.commands.ship_model_sets --episodes 8800 --epochs 3 --out detector/model_sets
+	$(BIN)/python -m marlguard.tools.commands.ship_model_sets --episodes 8800 --epochs 3 --execution soft --out detector/model_sets
+	$(BIN)/python -m marlguard.tools.commands.ship_model_sets --episodes 8800 --epochs 3 --execution sampled --out detector/model_sets
 
 clean:
 	rm -rf $(VENV) build dist *.egg-info

@@ -14,6 +14,7 @@ import pytest
 import torch
 
 from marlguard.detector.modelsets.shipped import shipped_model_set_dir
+from marlguard.generator.rollout.execution import DEFAULT_EXECUTION
 from tests.conftest import marlguard
 
 FIXTURE_V1 = Path(__file__).parent / "fixtures" / "dataset_v1_spread.parquet"
@@ -106,7 +107,7 @@ def test_a_bad_dataset_is_named_and_nothing_is_written(dataset, tmp_path, how, c
     bad = tmp_path / "bad.parquet"
     DATASETS[how](dataset, bad)
     out = tmp_path / ("scores.parquet" if command == "score" else "set")
-    args = (["score", bad, "--models", shipped_model_set_dir("spread"), "--out", out] if command == "score" else
+    args = (["score", bad, "--models", shipped_model_set_dir("spread", DEFAULT_EXECUTION), "--out", out] if command == "score" else
             ["fit", "--env", "spread", "--data", bad, "--out", out, "--epochs", "1"])
     run_fails(args, str(bad), out=out, marker=tmp_path / "ran")
 
@@ -114,7 +115,7 @@ def test_a_bad_dataset_is_named_and_nothing_is_written(dataset, tmp_path, how, c
 # -- model sets ---------------------------------------------------------------------------------------------
 def _copy_set(tmp_path: Path, env: str = "spread") -> Path:
     folder = tmp_path / f"set-{env}"
-    shutil.copytree(shipped_model_set_dir(env), folder)
+    shutil.copytree(shipped_model_set_dir(env, DEFAULT_EXECUTION), folder)
     return folder
 
 
@@ -184,7 +185,7 @@ def test_a_bad_model_set_is_named_by_score(dataset, tmp_path, how):
 
 def test_a_model_set_of_the_other_environment(dataset, tmp_path):
     out = tmp_path / "scores.parquet"
-    line = run_fails(["score", dataset, "--models", shipped_model_set_dir("deception"), "--out", out], "deception", out=out)
+    line = run_fails(["score", dataset, "--models", shipped_model_set_dir("deception", DEFAULT_EXECUTION), "--out", out], "deception", out=out)
     assert "spread" in line
 
 
@@ -246,7 +247,7 @@ def test_a_write_left_unfinished_in_a_model_set_is_not_part_of_it(tmp_path):
 
 def test_score_defaults_to_the_shipped_set_of_the_datasets_env(dataset, tmp_path):
     outs = [tmp_path / "default.parquet", tmp_path / "named.parquet"]
-    for out, extra in zip(outs, ([], ["--models", str(shipped_model_set_dir("spread"))]), strict=True):
+    for out, extra in zip(outs, ([], ["--models", str(shipped_model_set_dir("spread", DEFAULT_EXECUTION))]), strict=True):
         res = subprocess.run(marlguard("score", str(dataset), "--out", str(out), *extra), capture_output=True,
                              text=True, timeout=120)
         assert res.returncode == 0, res.stderr

@@ -43,7 +43,9 @@ def test_wheel_layout_and_import(tmp_path):
     assert {t for t in tops if not t.endswith(".dist-info")} == {"marlguard"}
     for module in ("streams/codec/frame.py", "streams/SCHEMA.md", "generator/__init__.py", "detector/__init__.py",
                    "tools/cli.py", "generator/teams/spread/team.pt", "generator/teams/deception/manifest.json",
-                   "detector/model_sets/spread/manifest.json", "detector/model_sets/deception/ensemble/binary/weights.pt",
+                   "detector/model_sets/soft/spread/manifest.json", "detector/model_sets/soft/deception/ensemble/binary/weights.pt",
+                   "detector/model_sets/sampled/deception/manifest.json",
+                   "detector/model_sets/sampled/spread/ensemble/binary/weights.pt",
                    "generator/blackbox/replica.py", "generator/blackbox_models/spread/models.pt",
                    "generator/blackbox_models/deception/manifest.json"):
         assert f"marlguard/{module}" in names, module

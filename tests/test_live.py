@@ -103,8 +103,9 @@ def test_two_workers_give_exactly_one_verdict_per_step(router, verdict_sub, tmp_
 
 def _shipped():
     from marlguard.detector.modelsets.shipped import shipped_model_set_dir
+    from marlguard.generator.rollout.execution import DEFAULT_EXECUTION
 
-    return shipped_model_set_dir("spread")
+    return shipped_model_set_dir("spread", DEFAULT_EXECUTION)
 
 
 def test_verdict_scores_are_finite_and_named(router, verdict_sub, tmp_path):

@@ -20,6 +20,7 @@ from marlguard.detector.modelsets.model_set import load_model_set
 from marlguard.detector.modelsets.shipped import shipped_model_set_dir
 from marlguard.detector.recording.inspect import read_recording
 from marlguard.detector.recording.recorder import MB, recording_name, write_recording
+from marlguard.generator.rollout.execution import DEFAULT_EXECUTION
 from marlguard.streams.records import Verdict
 from marlguard.streams.transport import keys
 from marlguard.streams.transport.session import SessionSettings, session
@@ -76,7 +77,7 @@ def run(tmp_path_factory):
     recorders = {"all": start_recorder(endpoint, folders["all"]),
                  "capped": start_recorder(endpoint, folders["capped"], "--max-recordings", "2"),
                  "budget": start_recorder(endpoint, folders["budget"], "--max-disk", str(BUDGET_MB))}
-    models = load_model_set(shipped_model_set_dir("spread"))
+    models = load_model_set(shipped_model_set_dir("spread", DEFAULT_EXECUTION))
     try:
         with session(SessionSettings(connect=[endpoint])) as sess:
             service = DetectorService(sess, models, ServiceConfig(truth=True, keep_steps=True, status_every_s=60))

@@ -10,6 +10,7 @@ import subprocess
 import numpy as np
 import pytest
 
+from marlguard.detector.modelsets.shipped import shipped_model_set_dir
 from marlguard.generator.attacks import make_attack
 from marlguard.generator.attacks.base import Attack, default_compromised
 from marlguard.generator.maddpg.team import load_shipped
@@ -308,6 +309,7 @@ def test_a_model_set_keeps_the_mode_of_its_data_and_refuses_the_other(tmp_path):
                          capture_output=True, text=True, timeout=120)
     assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
     assert "fitted on sampled execution, the data is soft" in res.stderr
-    res = subprocess.run(marlguard("evaluate", "--env", "spread", "--episodes", "5", "--execution", "sampled"),
-                         capture_output=True, text=True, timeout=120)
+    soft_set = str(shipped_model_set_dir("spread", "soft"))
+    res = subprocess.run(marlguard("evaluate", "--env", "spread", "--episodes", "5", "--execution", "sampled",
+                                   "--models", soft_set), capture_output=True, text=True, timeout=120)
     assert res.returncode == 2 and "fitted on soft execution" in res.stderr, res.stderr

@@ -10,6 +10,7 @@ from marlguard.detector.modelsets.model_set import load_model_set
 from marlguard.detector.modelsets.shipped import shipped_model_set_dir
 from marlguard.detector.offline.scoring import SCORE_BATCH, score_dataset, truth_report
 from marlguard.detector.windows import step_index, stream_windows, windows_of
+from marlguard.generator.rollout.execution import DEFAULT_EXECUTION
 from marlguard.streams.datasets.dataset import DatasetWriter, concat_datasets, read_dataset
 from marlguard.streams.datasets.schema import EpisodeInfo
 from marlguard.streams.errors import DatasetError
@@ -64,7 +65,7 @@ def real(tmp_path_factory):
         generate_dataset(GenerateConfig(env="spread", attack=attack, rate=rate, episodes=40, seed=seed,
                                         out=folder / name))
     ds = concat_datasets([read_dataset(folder / n) for n in ("random", "timed", "clean")])
-    return ds, load_model_set(shipped_model_set_dir("spread"))
+    return ds, load_model_set(shipped_model_set_dir("spread", DEFAULT_EXECUTION))
 
 
 def test_scores_flags_and_reports_do_not_depend_on_the_chunk_size(real):

@@ -23,6 +23,8 @@ RUNS = (("none", 0.0), ("random", 0.25), ("random", 0.5))
 
 
 def add_parser(sub) -> None:
+    from marlguard.tools.commands.execution_flag import add_execution_flag
+
     p = sub.add_parser("demo", help="the live path end to end on the embedded router (about a minute)",
                        description="Starts a Zenoh router in this process, the live detector with the shipped "
                        "model set, and generators streaming clean and attacked episodes of the shipped team; "
@@ -32,6 +34,7 @@ def add_parser(sub) -> None:
     p.add_argument("--episodes", type=int, default=40, help="episodes per run (clean, random 25 %%, random 50 %%)")
     p.add_argument("--out", default="out/demo", metavar="DIR", help="where recordings go (default out/demo)")
     p.add_argument("--timeout", type=float, default=180.0, help="give up after this many seconds (default 180)")
+    add_execution_flag(p)  # the generators run it; the detector gets the shipped model set of that mode
     p.set_defaults(func=run)
 
 
@@ -40,8 +43,8 @@ def run(args) -> int:
     rec_dir = Path(args.out) / "recordings"
     with session(router_settings(args.listen)):
         print(f"demo: router listening on {args.listen}", flush=True)
-        detect = ("detect", "--connect", args.listen, "--env", args.env, "--truth", "--rerun-dir", str(rec_dir),
-                  "--shards", "2", "--status-every", "5", "--idle-exit", "3")
+        detect = ("detect", "--connect", args.listen, "--env", args.env, "--execution", args.execution, "--truth",
+                  "--rerun-dir", str(rec_dir), "--shards", "2", "--status-every", "5", "--idle-exit", "3")
         client = SessionSettings(mode="client", connect=[args.listen])
         with session(client) as sess, child(*detect) as detector:
             exprs = [keys.env_keyexpr(args.env, "verdict"), keys.env_keyexpr(args.env, "truth")]
@@ -63,7 +66,7 @@ def _generator(args, attack: str, rate: float, k: int) -> subprocess.Popen:
     cmd = marlguard_cmd("generate", "--connect", args.listen, "--env", args.env, "--episodes", str(args.episodes),
                         "--attack", attack, "--rate", str(rate), "--seed-range", "demo", "--seed",
                         str(seed), "--shards", "2", "--batch", "8", "--steps-per-s", "500",
-                        "--wait-detectors", "60")
+                        "--wait-detectors", "60", "--execution", args.execution)
     return subprocess.Popen(cmd, stderr=subprocess.DEVNULL)
 
 

@@ -7,6 +7,7 @@ import logging
 
 
 def add_parser(sub) -> None:
+    from marlguard.tools.commands.execution_flag import add_stream_execution_flag
     from marlguard.tools.commands.zenoh_flags import add_zenoh_flags
 
     p = sub.add_parser("detect", help="run the live detector against streamed episodes",
@@ -15,8 +16,10 @@ def add_parser(sub) -> None:
                        "line every few seconds; Ctrl-C stops it after the verdicts in flight are out.")
     add_zenoh_flags(p)
     p.add_argument("--env", default="spread", choices=["spread", "deception"])
-    p.add_argument("--models", metavar="DIR", help="model set folder (default: the shipped set of --env)")
+    p.add_argument("--models", metavar="DIR", help="model set folder (default: the shipped set of --env and "
+                   "--execution)")
     p.add_argument("--only", default=None, help="comma-separated subset of the set's models")
+    add_stream_execution_flag(p)
     p.add_argument("--worker", default="0/1", metavar="i/n", help="this worker's index of n (default 0/1)")
     p.add_argument("--shards", type=int, default=1, help="shard count S the generator uses (default 1)")
     p.add_argument("--instance", default=None, help="instance id on liveliness and diagnostics keys")
@@ -46,16 +49,18 @@ def parse_worker(text: str) -> tuple[int, int]:
 
 
 def load_models(args):
-    """The model set of ``--models``/``--only`` for ``--env``; UsageError (before connecting) when it does not fit."""
+    """The model set of ``--models``/``--only`` (default: the shipped set of ``--env`` and ``--execution``);
+    UsageError (before connecting) when it does not fit the env or the execution mode."""
     from marlguard.detector.modelsets.model_set import load_model_set
-    from marlguard.detector.modelsets.shipped import shipped_model_set_dir
+    from marlguard.detector.modelsets.shipped import check_set_execution, shipped_model_set_dir
     from marlguard.streams.errors import MarlguardError, UsageError
 
     try:
-        folder = args.models or shipped_model_set_dir(args.env)
+        folder = args.models or shipped_model_set_dir(args.env, args.execution)
         models = load_model_set(folder, args.only.split(",") if args.only else None)
         if models.env != args.env:
             raise ValueError(f"{folder}: model set {models.id} is for {models.env}, not --env {args.env}")
+        check_set_execution(models, folder, args.execution)
     except MarlguardError:
         raise
     except ValueError as err:
@@ -71,7 +76,7 @@ def recorder_args(args, instance: str) -> list[str]:
     from marlguard.tools.commands.zenoh_flags import client_flags
 
     out = ["--log-level", getattr(args, "log_level", "INFO"), "record", *client_flags(args), "--rerun-dir", args.rerun_dir,
-           "--env", args.env, "--worker", args.worker, "--shards", str(args.shards), "--instance", f"rec-{instance}",
+           "--env", args.env, "--execution", args.execution, "--worker", args.worker, "--shards", str(args.shards), "--instance", f"rec-{instance}",
            "--max-recordings", str(args.max_recordings), "--max-disk", str(args.max_disk),
            "--episode-timeout", str(args.episode_timeout), "--status-every", str(args.status_every),
            "--parent", str(os.getpid())]

@@ -12,3 +12,25 @@ def add_execution_flag(p) -> None:
                         "streams keyed by a run secret that is never recorded); soft, the policy's own vector, "
                         f"which reveals pi (default {DEFAULT_EXECUTION}: what the shipped tables, black-box models "
                         "and adversarial policies were made for; an artifact made for the other mode is refused)")
+
+
+def stream_execution_default() -> str:
+    """The execution mode `detect` and `record` assume of the episodes they subscribe to when --execution is
+    not given: the one place that decides it. Begin records of wire schema 1 do not say how the team was
+    executed, so until they do (schema 2) this is the generator's default mode, which a `generate` run
+    without --execution streams; once begin carries the mode, the detector takes it from the stream."""
+    from marlguard.generator.rollout.execution import DEFAULT_EXECUTION
+
+    return DEFAULT_EXECUTION
+
+
+def add_stream_execution_flag(p) -> None:
+    """``--execution soft|sampled`` of a command that reads streamed episodes: it picks the shipped model set
+    of that mode, and a --models set fitted on the other mode is refused."""
+    from marlguard.generator.rollout.execution import EXECUTIONS
+
+    default = stream_execution_default()
+    p.add_argument("--execution", choices=EXECUTIONS, default=default,
+                   help="how the generator executes the team in the streamed episodes (its --execution): picks the "
+                        "shipped model set fitted on that mode; a --models set of the other mode is refused "
+                        f"(default {default}, the generator's default, until begin records carry the mode)")

@@ -9,6 +9,7 @@ import threading
 
 
 def add_parser(sub) -> None:
+    from marlguard.tools.commands.execution_flag import add_stream_execution_flag
     from marlguard.tools.commands.zenoh_flags import add_zenoh_flags
 
     p = sub.add_parser("record", help="write a Rerun recording of every flagged episode (beside a detector)",
@@ -22,8 +23,9 @@ def add_parser(sub) -> None:
     p.add_argument("--rerun-dir", metavar="DIR", required=True, help="where the recordings go")
     p.add_argument("--env", default="spread", choices=["spread", "deception"])
     p.add_argument("--models", metavar="DIR", help="the detector's model set folder, for the thresholds the "
-                   "recordings show (default: the shipped set of --env)")
+                   "recordings show (default: the shipped set of --env and --execution)")
     p.add_argument("--only", default=None, help="comma-separated subset of the set's models (as the detector's)")
+    add_stream_execution_flag(p)
     p.add_argument("--worker", default="0/1", metavar="i/n", help="record the shards of detector worker i of n")
     p.add_argument("--shards", type=int, default=1, help="shard count S the generator uses (default 1)")
     p.add_argument("--instance", default=None, help="instance id on liveliness and diagnostics keys")

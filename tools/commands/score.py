@@ -17,11 +17,13 @@ def add_parser(sub) -> None:
     p.add_argument("dataset", metavar="DATASET", nargs="+",
                    help="dataset folder(s) (or single-file datasets of version 1); several (e.g. clean and attacked test sets) are scored as one")
     p.add_argument("--models", metavar="DIR", default=None,
-                   help="model set folder (from `marlguard fit`; default: the shipped set of the dataset's env)")
+                   help="model set folder (from `marlguard fit`; default: the shipped set of the dataset's env "
+                   "and execution mode)")
     p.add_argument("--only", default=None, help="comma-separated subset of the set's models")
     p.add_argument("--out", metavar="FILE.parquet", help="write per-step scores and flags here")
     p.add_argument("--json", metavar="FILE", help="write the metrics rows as JSON here")
-    p.add_argument("--force", action="store_true", help="score even if the set was made for another team")
+    p.add_argument("--force", action="store_true",
+                   help="score even if the set was made for another team or execution mode")
     p.set_defaults(func=run)
 
 
@@ -37,7 +39,7 @@ def run(args) -> int:
     torch.set_num_threads(1)
     ds = concat_datasets([read_dataset(p) for p in args.dataset])
     try:
-        folder = args.models or shipped_model_set_dir(ds.meta["env"])
+        folder = args.models or shipped_model_set_dir(ds.meta["env"], ds.execution)
         ms = load_model_set(folder, args.only.split(",") if args.only else None)
     except MarlguardError:
         raise

@@ -1,9 +1,10 @@
 """Rebuilds the detector model sets of the shipped teams (a maintainer's command; tools/lab/ship_model_sets.py):
 
     python -m marlguard.tools.commands.ship_model_sets [--env spread deception] [--episodes 8800] [--epochs 2]
-                                                      [--out DIR]
+                                                      [--execution soft|sampled] [--out DIR]
 
-into DIR/<env> (default out/model_sets under the working directory). `make refresh-shipped` names
+into DIR/<mode>/<env> (default out/model_sets under the working directory), fitted on data generated under
+that execution mode (default: the generator's default). `make refresh-shipped` names
 detector/model_sets, the shipped folder, and so replaces the shipped sets.
 """
 
@@ -19,8 +20,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--env", nargs="+", default=["spread", "deception"], choices=["spread", "deception"])
     p.add_argument("--epochs", type=int, default=2)
     p.add_argument("--episodes", type=int, default=8800)
+    from marlguard.generator.rollout.execution import DEFAULT_EXECUTION, EXECUTIONS
+
+    p.add_argument("--execution", default=DEFAULT_EXECUTION, choices=EXECUTIONS,
+                   help=f"how the generator executes the team in the training and validation data (default "
+                        f"{DEFAULT_EXECUTION})")
     p.add_argument("--out", default="out/model_sets",
-                   help="the sets go to OUT/<env> (default out/model_sets; detector/model_sets: the shipped ones)")
+                   help="the sets go to OUT/<mode>/<env> (default out/model_sets; detector/model_sets: the "
+                        "shipped ones)")
     return p
 
 
@@ -30,7 +37,7 @@ def run(args) -> int:
     from marlguard.tools.lab.ship_model_sets import ShipConfig, ship_model_sets
 
     torch.set_num_threads(1)
-    for folder in ship_model_sets(ShipConfig(tuple(args.env), args.epochs, args.episodes, args.out)):
+    for folder in ship_model_sets(ShipConfig(tuple(args.env), args.epochs, args.episodes, args.out, args.execution)):
         print(folder)
     return 0
 

@@ -132,10 +132,10 @@ def _evaluation_parts(out: Path, env: str, quick: bool, execution: str = DEFAULT
     from marlguard.tools.lab.evaluation.protocol import DEFAULT_RATES, EvaluationConfig, evaluate, plan
 
     n, rates = (10, (0.5,)) if quick else (400, DEFAULT_RATES)
-    fitted_on = shipped_set_execution(env)
+    fitted_on = shipped_set_execution(env, execution)
     if fitted_on != execution:
-        logger.info("detector evaluation of %s not run: the shipped model set was fitted on %s execution", env,
-                    fitted_on)
+        logger.info("detector evaluation of %s not run: no shipped model set fitted on %s execution (%s)", env,
+                    execution, fitted_on or "none shipped")
         return []
     folder = out / "detector" / "results" / env
     # The adversarial policy came after the shipped evaluation: it has its own run, as in detector/RESULTS.md.
@@ -152,14 +152,16 @@ def _evaluation_parts(out: Path, env: str, quick: bool, execution: str = DEFAULT
     return found
 
 
-def shipped_set_execution(env: str) -> str:
-    """The execution mode the shipped model set of ``env`` was fitted on (its manifest; none recorded: soft)."""
+def shipped_set_execution(env: str, execution: str) -> str | None:
+    """The execution mode the shipped model set of ``env`` for ``execution`` was fitted on (its manifest; none
+    recorded: soft); None when no such set is shipped."""
     import json
 
     from marlguard.detector.modelsets.model_set import fitted_execution
     from marlguard.detector.modelsets.shipped import shipped_model_set_dir
 
-    return fitted_execution(json.loads((Path(shipped_model_set_dir(env)) / "manifest.json").read_text()))
+    manifest = Path(shipped_model_set_dir(env, execution)) / "manifest.json"
+    return fitted_execution(json.loads(manifest.read_text())) if manifest.is_file() else None
 
 
 def _shipped(package: str, *parts: str) -> Path | None:

@@ -1,10 +1,11 @@
 """Rebuilding the shipped detector model sets from the shipped teams (a maintainer's job), in-process.
 
-For each environment: ``episodes`` clean training episodes (8,800 = 220,000 steps, the paper's size) and as
-many randomly-timed white-box 50 % episodes from the detector_train seed range (the compromised agent each
-good agent in turn), max(200, episodes / 4) clean validation episodes from detector_validation (thresholds
-at 1 % false positives), then the default set fitted into OUT/<env>. The datasets go to a temporary folder:
-they are regenerated, never committed. OUT defaults to out/model_sets under the working directory; the
+For each environment, under one execution mode (generator/rollout/execution.py: every dataset is generated
+under it and the set records it): ``episodes`` clean training episodes (8,800 = 220,000 steps, the paper's
+size) and as many randomly-timed white-box 50 % episodes from the detector_train seed range (the compromised
+agent each good agent in turn), max(200, episodes / 4) clean validation episodes from detector_validation
+(thresholds at 1 % false positives), then the default set fitted into OUT/<mode>/<env>. The datasets go to a
+temporary folder: they are regenerated, never committed. OUT defaults to out/model_sets under the working directory; the
 shipped sets (detector/model_sets) change only when that folder is named (`make refresh-shipped`).
 """
 
@@ -16,6 +17,7 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
+from marlguard.generator.rollout.execution import DEFAULT_EXECUTION
 from marlguard.streams.artifacts import write_json
 from marlguard.streams.envspec import GOOD, env_spec
 from marlguard.streams.seeds import seed_range
@@ -27,12 +29,14 @@ DEFAULT_OUT = Path("out") / "model_sets"
 
 @dataclass
 class ShipConfig:
-    """Which sets to build and how: one per env, into ``out``/<env>."""
+    """Which sets to build and how: one per env, into ``out``/<execution>/<env>, fitted on data generated
+    under ``execution``."""
 
     envs: tuple[str, ...] = ("spread", "deception")
     epochs: int = 2
     episodes: int = 8800
     out: str | Path = DEFAULT_OUT
+    execution: str = DEFAULT_EXECUTION
 
 
 def ship_model_sets(cfg: ShipConfig) -> list[Path]:
@@ -40,7 +44,8 @@ def ship_model_sets(cfg: ShipConfig) -> list[Path]:
     folders = []
     with tempfile.TemporaryDirectory(prefix="marlguard-ship-") as tmp:
         for env in cfg.envs:
-            folders.append(build(env, cfg.epochs, cfg.episodes, Path(tmp), Path(cfg.out) / env))
+            out = Path(cfg.out) / cfg.execution / env
+            folders.append(build(env, cfg.epochs, cfg.episodes, Path(tmp), out, cfg.execution))
     return folders
 
 
@@ -58,8 +63,9 @@ def training_runs(env: str, episodes: int) -> dict[str, tuple[str, float, int, i
     return runs
 
 
-def build(env: str, epochs: int, episodes: int, tmp: Path, out: Path) -> Path:
-    """Generates the datasets of ``env`` into ``tmp``, fits the set into ``out``, records how it was made."""
+def build(env: str, epochs: int, episodes: int, tmp: Path, out: Path, execution: str = DEFAULT_EXECUTION) -> Path:
+    """Generates the datasets of ``env`` under ``execution`` into ``tmp``, fits the set into ``out``, records
+    how it was made."""
     from marlguard.detector.modelsets.training import FitConfig
     from marlguard.tools.lab.fit import FitJob, fit_datasets
     from marlguard.tools.lab.generate import GenerateConfig, generate_dataset
@@ -67,26 +73,30 @@ def build(env: str, epochs: int, episodes: int, tmp: Path, out: Path) -> Path:
     runs = training_runs(env, episodes)
     for name, (attack, rate, seed, n, m) in runs.items():
         done = generate_dataset(GenerateConfig(env=env, attack=attack, rate=rate, seed=seed, episodes=n,
-                                               compromised=m, run=name, out=tmp / f"{env}-{name}.parquet"))
+                                               compromised=m, run=name, out=tmp / f"{env}-{name}.parquet",
+                                               execution=execution))
         logger.info("%s: %d episodes (%d steps) in %.2f s", done.path, done.episodes, done.steps, done.seconds)
     data = tuple(tmp / f"{env}-{name}.parquet" for name in runs if name != "validation")
     cfg = FitConfig(epochs=epochs)  # the default models (registry.DEFAULT_MODELS), as the shipped sets hold
     ms = fit_datasets(FitJob(env, data, out, cfg, tmp / f"{env}-validation.parquet"))
     logger.info("model set %s for %s team %s -> %s", ms.id, env, ms.team_id[:12], out)
-    _describe(out, env, episodes, epochs)
+    _describe(out, env, episodes, epochs, execution)
     return out
 
 
-def _describe(folder: Path, env: str, episodes: int, epochs: int) -> None:
+def _describe(folder: Path, env: str, episodes: int, epochs: int, execution: str) -> None:
     """Records how the set was made (the temporary dataset paths fit wrote mean nothing once deleted)."""
     good = [i for i, role in enumerate(env_spec(env).roles) if role == GOOD]
     path = folder / "manifest.json"
     manifest = json.loads(path.read_text())
     manifest["made_by"] = (f"python -m marlguard.tools.commands.ship_model_sets --env {env} --episodes {episodes} "
-                           f"--epochs {epochs}")
-    manifest["train"] = [f"{episodes} clean episodes, detector_train seeds from {seed_range('detector_train').start}",
+                           f"--epochs {epochs} --execution {execution} --out {folder.parent.parent}")
+    manifest["train"] = [f"{episodes} clean episodes, detector_train seeds from {seed_range('detector_train').start}, "
+                         f"{execution} execution",
                          f"{episodes} random white-box 50 % episodes, compromised agent in turn each of {good} "
-                         f"({episodes // len(good)} each), detector_train seeds from {seed_range('detector_train/attacked').start}"]
-    manifest["validation"] = f"{max(200, episodes // 4)} clean episodes, detector_validation seeds"
+                         f"({episodes // len(good)} each), detector_train seeds from {seed_range('detector_train/attacked').start}, "
+                         f"{execution} execution"]
+    manifest["validation"] = (f"{max(200, episodes // 4)} clean episodes, detector_validation seeds, "
+                              f"{execution} execution")
     manifest.pop("created_by", None)
     write_json(path, manifest, indent=1)  # whole or not at all

@@ -64,11 +64,9 @@ def generate(folder: Path, name: str, episodes: int) -> tuple[Path, float]:
 
 
 def score(path: Path) -> ChildRun:
-    """`marlguard score` of the dataset, its per-step scores written beside it."""
-    from marlguard.detector.modelsets.shipped import shipped_model_set_dir
-
+    """`marlguard score` of the dataset with the shipped set of its mode, its per-step scores written beside it."""
     out = path.with_name(f"{path.name}-scores.parquet")
-    return run_child("score", str(path), "--models", str(shipped_model_set_dir("spread")), "--out", str(out))
+    return run_child("score", str(path), "--out", str(out))
 
 
 def open_checks(path: Path) -> list[str]:

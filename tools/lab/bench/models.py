@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from marlguard.generator.rollout.execution import DEFAULT_EXECUTION
 from marlguard.streams.seeds import seed_range
 from marlguard.tools.lab.procs import marlguard_cmd
 
@@ -69,7 +70,7 @@ def offline_scoring(env: str, folder: Path, quick: bool) -> tuple[int, float]:
     from marlguard.detector.offline.scoring import score_dataset
 
     ds = _dataset(folder, env, "offline", 880 if quick else 8800, "none", 0.0, seed_range("demo/bench_offline").start)
-    ms = load_model_set(shipped_model_set_dir(env))
+    ms = load_model_set(shipped_model_set_dir(env, DEFAULT_EXECUTION))
     t0 = time.perf_counter()
     score_dataset(ds, ms)
     return len(ds), time.perf_counter() - t0
@@ -86,7 +87,7 @@ def recording_cost(env: str, folder: Path, episodes: int = 20) -> float:
     from marlguard.generator.rollout.loop import RolloutConfig, rollout
     from marlguard.streams.envspec import env_spec
 
-    ms = load_model_set(shipped_model_set_dir(env))
+    ms = load_model_set(shipped_model_set_dir(env, DEFAULT_EXECUTION))
     batch = next(rollout(load_shipped(env), make_attack("random", 0.5), RolloutConfig(episodes=episodes, batch=episodes)))
     tracker = EpisodeTracker(env_spec(env), ms.window, keep_steps=True)
     eps = [tracker.begin(batch.begin(k)) for k in range(episodes)]

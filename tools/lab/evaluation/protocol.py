@@ -34,7 +34,7 @@ Cell = tuple[str, str, float]  # (attack, setting, rate)
 
 @dataclass
 class EvaluationConfig:
-    """One evaluation. ``models`` None: the shipped set of ``env``; ``attacks`` None: every registered attack
+    """One evaluation. ``models`` None: the shipped set of ``env`` and ``execution``; ``attacks`` None: every registered attack
     that plays ``env``; ``keep_data`` a folder that keeps the generated test datasets (None: a temporary
     one); ``out`` a folder for evaluation.json and evaluation.md (None: nothing written); ``execution``
     how the test episodes execute the team's policy (soft or sampled)."""
@@ -79,14 +79,12 @@ def evaluate(cfg: EvaluationConfig, progress: bool = True) -> Evaluation:
     ``progress_bar`` (``progress`` False: nowhere). UsageError: a model set fitted on the other execution mode,
     no clean test set, or more episodes than a seed slice holds."""
     from marlguard.detector.modelsets.model_set import load_model_set
-    from marlguard.detector.modelsets.shipped import shipped_model_set_dir
+    from marlguard.detector.modelsets.shipped import check_set_execution, shipped_model_set_dir
     from marlguard.streams.seeds import seed_range
 
-    folder = cfg.models or shipped_model_set_dir(cfg.env)
+    folder = cfg.models or shipped_model_set_dir(cfg.env, cfg.execution)
     ms = load_model_set(folder)
-    if ms.execution != cfg.execution:
-        raise UsageError(f"{folder}: model set {ms.id} was fitted on {ms.execution} execution; evaluating "
-                         f"{cfg.execution} execution needs a set fitted on {cfg.execution} data (--models DIR)")
+    check_set_execution(ms, folder, cfg.execution)
     cells = plan(cfg.env, list(cfg.attacks) if cfg.attacks else None, list(cfg.settings), list(cfg.rates))
     clean_seed = seed_range("detector_test/clean").take(cfg.episodes).start  # checked before any work
     cell_seeds = [seed_range("detector_test/cells").cell(k, cfg.episodes).start for k in range(len(cells))]
