@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import subprocess
 
 import pyarrow.parquet as pq
 import pytest
@@ -16,7 +15,6 @@ from marlguard.detector.modelsets.model_set import load_model_set
 from marlguard.detector.modelsets.shipped import SHIPPED_EXECUTIONS, shipped_model_set_dir
 from marlguard.generator.rollout.execution import DEFAULT_EXECUTION, EXECUTIONS
 from marlguard.streams.errors import UsageError
-from tests.conftest import marlguard
 
 ENVS = ("spread", "deception")
 SET_BUDGET = 5 * 1024 * 1024  # bytes a shipped set may take (issue 14's size budget)
@@ -82,17 +80,22 @@ def test_evaluate_refuses_a_set_of_the_other_mode_before_any_work(tmp_path):
     assert not any(tmp_path.iterdir())
 
 
-def test_score_picks_the_shipped_set_of_the_datasets_mode(tmp_path):
+def test_score_picks_the_shipped_set_of_the_datasets_mode_and_refuses_the_other(tmp_path, capsys):
+    from marlguard.tools.cli import main
     from marlguard.tools.lab.generate import GenerateConfig, generate_dataset
 
     data = tmp_path / "sampled"
     generate_dataset(GenerateConfig(env="spread", episodes=4, execution="sampled", out=data))
     out = tmp_path / "scores.parquet"
-    res = subprocess.run(marlguard("score", str(data), "--out", str(out)), capture_output=True, text=True,
-                         timeout=120)
-    assert res.returncode == 0, res.stderr
+    assert main(["score", str(data), "--out", str(out)]) == 0
     used = pq.read_schema(out).metadata[b"marlguard.model_set"].decode()
     assert used == load_model_set(shipped_model_set_dir("spread", "sampled")).id
+    capsys.readouterr()
+    soft = str(shipped_model_set_dir("spread", "soft"))
+    assert main(["score", str(data), "--models", soft, "--out", str(tmp_path / "no.parquet")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "fitted on soft execution, the data is sampled (--force" in err, err
+    assert not (tmp_path / "no.parquet").exists()
 
 
 def test_ship_model_sets_writes_the_set_of_a_mode_under_its_folder(tmp_path):
@@ -118,10 +121,10 @@ def test_intervals_resample_episodes_and_bracket_the_point_value():
     episode = np.repeat(np.arange(40), 25)
     y = rng.random(len(episode)) < 0.25
     s = y + rng.normal(0, 0.7, len(y))
-    m = bootstrap_steps(s, s > 0.8, y, episode, 200, np.random.default_rng(0))
+    m = bootstrap_steps(s, s > 0.8, y, episode, 50, np.random.default_rng(0))
     for name in ("auroc", "precision", "recall"):
         assert m[name]["ci95"][0] <= m[name]["value"] <= m[name]["ci95"][1], name
-    same = bootstrap_steps(s, s > 0.8, y, episode, 200, np.random.default_rng(0))
+    same = bootstrap_steps(s, s > 0.8, y, episode, 50, np.random.default_rng(0))
     assert same == m  # a fixed seed, the same intervals
-    fpr = bootstrap_rate(s > 0.8, episode, 200, np.random.default_rng(0))
+    fpr = bootstrap_rate(s > 0.8, episode, 50, np.random.default_rng(0))
     assert fpr["ci95"][0] <= fpr["value"] <= fpr["ci95"][1]

@@ -76,7 +76,8 @@ def recorder_args(args, instance: str) -> list[str]:
     from marlguard.tools.commands.zenoh_flags import client_flags
 
     out = ["--log-level", getattr(args, "log_level", "INFO"), "record", *client_flags(args), "--rerun-dir", args.rerun_dir,
-           "--env", args.env, "--execution", args.execution, "--worker", args.worker, "--shards", str(args.shards), "--instance", f"rec-{instance}",
+           "--env", args.env, "--execution", args.execution, "--worker", args.worker, "--shards", str(args.shards),
+           "--instance", f"rec-{instance}",
            "--max-recordings", str(args.max_recordings), "--max-disk", str(args.max_disk),
            "--episode-timeout", str(args.episode_timeout), "--status-every", str(args.status_every),
            "--parent", str(os.getpid())]

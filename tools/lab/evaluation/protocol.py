@@ -34,8 +34,8 @@ Cell = tuple[str, str, float]  # (attack, setting, rate)
 
 @dataclass
 class EvaluationConfig:
-    """One evaluation. ``models`` None: the shipped set of ``env`` and ``execution``; ``attacks`` None: every registered attack
-    that plays ``env``; ``keep_data`` a folder that keeps the generated test datasets (None: a temporary
+    """One evaluation. ``models`` None: the shipped set of ``env`` and ``execution``; ``attacks`` None: every
+    registered attack that plays ``env``; ``keep_data`` a folder that keeps the generated test datasets (None: a temporary
     one); ``out`` a folder for evaluation.json and evaluation.md (None: nothing written); ``execution``
     how the test episodes execute the team's policy (soft or sampled)."""
 
