@@ -130,7 +130,7 @@ def test_a_begin_is_judged_by_its_execution_mode(router):
     from marlguard.streams.transport.subscribe import Received
     from marlguard.tools.lab.synthetic import synthetic_episode
 
-    ms = load_model_set(shipped_model_set_dir("spread"))
+    ms = load_model_set(shipped_model_set_dir("spread", "soft"))
     assert ms.execution == "soft"
     begin, pairs, _ = synthetic_episode("spread", "modes", 0, seed=1, steps=2)
 
