@@ -39,11 +39,17 @@ reproduce: setup
 
 # Maintainers only: rebuild the shipped calibration tables and detector model sets IN PLACE, with the
 # settings their manifests record (hours). Nothing else writes into the shipped folders.
+# Calibration tables of both execution modes, each into its own folder (calibrations/<mode>/); black-box
+# tables use the shipped black-box models of the same mode (blackbox_models/<mode>/<env>/).
 CALIBRATIONS := generator/attacks/calibrations
+MODES        := soft sampled
 refresh-shipped: setup
-	$(BIN)/marlguard calibrate --setting white --episodes 5000 --out $(CALIBRATIONS)
-	$(BIN)/marlguard calibrate --setting black --attack timed --episodes 3000 --out $(CALIBRATIONS)
-	$(BIN)/marlguard calibrate --setting black --attack counterfactual stealthy --episodes 400 --out $(CALIBRATIONS)
+	for mode in $(MODES); do \
+	  $(BIN)/marlguard calibrate --setting white --episodes 5000 --execution $$mode --out $(CALIBRATIONS)/$$mode && \
+	  $(BIN)/marlguard calibrate --setting black --attack timed --episodes 3000 --execution $$mode --out $(CALIBRATIONS)/$$mode && \
+	  $(BIN)/marlguard calibrate --setting black --attack counterfactual stealthy --episodes 400 --execution $$mode \
+	    --out $(CALIBRATIONS)/$$mode || exit 1; \
+	done
 	$(BIN)/python -m marlguard.tools.commands.ship_model_sets --episodes 8800 --epochs 3 --out detector/model_sets
 
 clean:

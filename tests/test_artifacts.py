@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import torch
 
+from marlguard.generator.rollout.execution import EXECUTIONS
 from marlguard.streams import artifacts
 from marlguard.streams.errors import ArtifactError
 
@@ -110,10 +111,10 @@ def test_every_load_error_is_an_artifact_error():
 
 # -- calibration tables: their recorded sha256 is checked on load -------------------------------------------
 def _tables(tmp_path):
-    from marlguard.generator.attacks.calibration import TABLE_DIR
+    from marlguard.generator.attacks.calibration import table_dir
 
     root = tmp_path / "calibrations"
-    shutil.copytree(TABLE_DIR, root)
+    shutil.copytree(table_dir("soft"), root)
     return root
 
 
@@ -123,14 +124,17 @@ def _team_id(env: str) -> str:
     return json.loads((shipped_team_dir(env) / "manifest.json").read_text())["sha256"]
 
 
-def test_every_shipped_table_matches_its_manifest():
-    from marlguard.generator.attacks.calibration import TABLE_DIR, load_table, read_manifest
+@pytest.mark.parametrize("mode", EXECUTIONS)
+def test_every_shipped_table_matches_its_manifest(mode):
+    from marlguard.generator.attacks.calibration import load_table, read_manifest, table_dir
 
-    tables = read_manifest()["tables"]
-    assert tables and set(tables) == {p.name for p in TABLE_DIR.glob("*_m*.json")}
+    tables = read_manifest(table_dir(mode))["tables"]
+    assert tables and set(tables) == {p.name for p in table_dir(mode).glob("*_m*.json")}
     for entry in tables.values():
-        table = load_table(entry["env"], entry["attack"], entry["setting"], entry["compromised"], _team_id(entry["env"]))
-        assert table.team_id == entry["team_id"]
+        assert entry["execution"] == mode
+        table = load_table(entry["env"], entry["attack"], entry["setting"], entry["compromised"], _team_id(entry["env"]),
+                           execution=mode)
+        assert table.team_id == entry["team_id"] and table.execution == mode
 
 
 def test_a_corrupted_table_is_refused_in_one_line(tmp_path):
@@ -162,9 +166,9 @@ def test_a_table_without_a_recorded_checksum_is_refused(tmp_path):
 
 
 def test_a_saved_table_records_itself_and_loads(tmp_path):
-    from marlguard.generator.attacks.calibration import load_table, read_table, table_path
+    from marlguard.generator.attacks.calibration import load_table, read_table, table_dir, table_path
 
-    src = read_table(table_path("deception", "timed", "white", 1))
+    src = read_table(table_path("deception", "timed", "white", 1, table_dir("soft")))
     src.manifest = {"seed_range": "attack_calibration", "first_seed": 4_000_000, "episodes": 40, "command": "x"}
     path = src.save(tmp_path)
     entry = json.loads((tmp_path / "manifest.json").read_text())["tables"][path.name]

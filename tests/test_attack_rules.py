@@ -11,11 +11,12 @@ import numpy as np
 import pytest
 
 from marlguard.generator.attacks import make_attack
-from marlguard.generator.attacks.calibration import TABLE_DIR, load_table, read_table
+from marlguard.generator.attacks.calibration import load_table, read_table, table_dir
 from marlguard.generator.attacks.override import top_swaps
 from marlguard.generator.attacks.world_kl import simulate_kl, teammates
 from marlguard.generator.envs.backends import TwinBatch
 from marlguard.generator.maddpg.team import load_shipped
+from marlguard.generator.rollout.execution import sample
 from marlguard.generator.rollout.loop import RolloutConfig, rollout
 from tests.conftest import marlguard
 
@@ -31,17 +32,26 @@ def test_top_swaps_give_each_primitive_the_top_value_in_the_policys_form():
     np.testing.assert_array_equal(differs, np.arange(5)[:, None] != np.argmax(a, -1)[None])
 
 
-@pytest.mark.parametrize("env", ["spread", "deception"])
-def test_batched_counterfactual_kl_equals_stepping_world_copies_one_by_one(env):
+@pytest.mark.parametrize(("env", "execution", "horizon"),
+                         [("spread", "soft", 2), ("deception", "soft", 2), ("deception", "sampled", 3)])
+def test_batched_counterfactual_kl_equals_stepping_world_copies_one_by_one(env, execution, horizon):
+    """After the override step the team plays its mean executed action: min(1, k pi) under soft execution,
+    pi itself under sampled (E[e_K] = pi; deception's k = 2 tells the two apart from horizon 3 on, the first
+    whose observations that action reaches)."""
     team = load_shipped(env)
     m = 0 if env == "spread" else 1
     world = TwinBatch(env, np.arange(6) + 7, 25)
     for _ in range(3):  # a few steps in, so velocities are not zero
         world.step(team.act(world.obs))
     executed = team.act(world.obs)
+    if execution == "sampled":  # the step's one-hot draws
+        executed = sample(team.probs(world.obs), np.random.default_rng(3).random(executed.shape[:2]))
     cands, _ = top_swaps(executed[:, m])
     ref = np.argmax(executed[:, m], -1)
-    kl = simulate_kl(world, team, executed, m, cands, ref)
+    kl = simulate_kl(world, team, executed, m, cands, ref, horizon, execution)
+    mean = team.act if execution == "soft" else (lambda o: team.probs(o).astype(np.float32))
+    if execution == "sampled":  # the soft look-ahead, min(1, 2 pi), is another course
+        assert not np.allclose(kl, simulate_kl(world, team, executed, m, cands, ref, horizon, "soft"))
     assert kl.shape == (5, 6) and np.all(kl[ref, np.arange(6)] == 0) and kl.max() > 0
     mates = teammates(team.spec, m)
     for k in range(5):
@@ -49,16 +59,17 @@ def test_batched_counterfactual_kl_equals_stepping_world_copies_one_by_one(env):
         joint = executed.copy()
         joint[:, m] = cands[k]
         obs, _ = copy.step(joint)
-        obs, _ = copy.step(team.act(obs))
         ob, _ = base.step(executed)
-        ob, _ = base.step(team.act(ob))
+        for _ in range(horizon - 1):
+            obs, _ = copy.step(mean(obs))
+            ob, _ = base.step(mean(ob))
         p, q = team.probs(obs)[:, mates], team.probs(ob)[:, mates]
         want = np.sum(p * (np.log(p + 1e-12) - np.log(q + 1e-12)), axis=(-1, -2))
         np.testing.assert_allclose(kl[k], np.maximum(want, 0), rtol=1e-5, atol=1e-9)
 
 
 def test_a_table_interpolates_between_grid_rates_and_refuses_another_team_or_an_unreachable_rate():
-    path = TABLE_DIR / "spread_stealthy_white_m0.json"
+    path = table_dir("soft") / "spread_stealthy_white_m0.json"
     t = read_table(path)
     assert np.all(np.diff(t.thresholds) <= 0)
     for r, b in zip(t.rates, t.thresholds, strict=True):

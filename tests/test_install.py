@@ -44,8 +44,11 @@ def test_wheel_layout_and_import(tmp_path):
     for module in ("streams/codec/frame.py", "streams/SCHEMA.md", "generator/__init__.py", "detector/__init__.py",
                    "tools/cli.py", "generator/teams/spread/team.pt", "generator/teams/deception/manifest.json",
                    "detector/model_sets/spread/manifest.json", "detector/model_sets/deception/ensemble/binary/weights.pt",
-                   "generator/blackbox/replica.py", "generator/blackbox_models/spread/models.pt",
-                   "generator/blackbox_models/deception/manifest.json"):
+                   "generator/blackbox/replica.py", "generator/blackbox_models/soft/spread/models.pt",
+                   "generator/blackbox_models/sampled/deception/manifest.json",
+                   "generator/adversary_policies/sampled/spread/white-agent0.pt",
+                   "generator/attacks/calibrations/sampled/manifest.json",
+                   "generator/attacks/calibrations/soft/spread_timed_white_m0.json"):
         assert f"marlguard/{module}" in names, module
     site = tmp_path / "site"
     zipfile.ZipFile(wheel).extractall(site)

@@ -146,27 +146,34 @@ def test_truth_marks_exactly_the_steps_whose_action_differs_from_the_clean_draw(
 
 
 # -- artifacts of the other mode ---------------------------------------------------------------------------------
-def test_shipped_soft_artifacts_load_and_are_refused_under_sampled_execution(team):
+@pytest.mark.parametrize(("mode", "other"), [("soft", "sampled"), ("sampled", "soft")])
+def test_shipped_artifacts_of_each_mode_load_under_it_and_the_other_modes_are_refused(team, mode, other):
+    """Each mode has its own folders (calibrations/<mode>/, blackbox_models/<mode>/<env>/,
+    adversary_policies/<mode>/<env>/); a run loads its own, and an artifact of the other mode handed over
+    by path is refused in one line by the mode it records."""
     from marlguard.generator.adversary import load as load_adversary
-    from marlguard.generator.adversary import shipped_dir
-    from marlguard.generator.attacks.calibration import load_table
+    from marlguard.generator.adversary import shipped_dir as adversary_dir
+    from marlguard.generator.attacks.calibration import load_table, table_dir
+    from marlguard.generator.blackbox import load as load_models
     from marlguard.generator.blackbox import load_shipped_blackbox
+    from marlguard.generator.blackbox import shipped_dir as models_dir
 
     m = make_attack("random").ready(team).m_
-    load_table(team.env, "timed", "white", m, team.team_id)
-    load_shipped_blackbox(team.env, team.team_id)
-    load_adversary(shipped_dir(team.env), team.env, "white", m, team.team_id)
-    for load, name in ((lambda: load_table(team.env, "timed", "white", m, team.team_id, execution="sampled"),
+    assert load_table(team.env, "timed", "white", m, team.team_id, execution=mode).execution == mode
+    assert load_shipped_blackbox(team.env, team.team_id, execution=mode).manifest["execution"] == mode
+    load_adversary(adversary_dir(team.env, mode), team.env, "white", m, team.team_id, execution=mode)
+    for load, name in ((lambda: load_table(team.env, "timed", "white", m, team.team_id, table_dir(other), mode),
                         f"{team.env}_timed_white_m{m}.json"),
-                       (lambda: load_shipped_blackbox(team.env, team.team_id, execution="sampled"), "manifest.json"),
-                       (lambda: load_adversary(shipped_dir(team.env), team.env, "white", m, team.team_id,
-                                               execution="sampled"), f"white-agent{m}.pt")):
-        with pytest.raises(ArtifactError, match="made for soft execution, not sampled") as err:
+                       (lambda: load_models(models_dir(team.env, other), team.team_id, execution=mode), "manifest.json"),
+                       (lambda: load_adversary(adversary_dir(team.env, other), team.env, "white", m, team.team_id,
+                                               execution=mode), f"white-agent{m}.pt")):
+        with pytest.raises(ArtifactError, match=f"made for {other} execution, not {mode}") as err:
             load()
         assert name in str(err.value) and "\n" not in str(err.value)
-    for attack in ("timed", "adversarial"):  # the attack refuses before a run, and so does a run
-        with pytest.raises(ArtifactError, match="soft execution"):
-            make_attack(attack, 0.5).ready(team, "sampled")
+    for attack in ("timed", "adversarial"):  # the attack finds its mode's artifacts before a run
+        make_attack(attack, 0.5).ready(team, mode)
+    with pytest.raises(ArtifactError, match=f"made for {other} execution"):  # and refuses the other's
+        make_attack("adversarial", 0.5, policy_dir=str(adversary_dir(team.env, other))).ready(team, mode)
 
 
 @pytest.fixture(scope="module")
@@ -208,11 +215,11 @@ def test_artifacts_made_under_sampled_execution_record_it_and_are_refused_under_
 
 
 def test_a_calibration_table_records_its_mode_and_is_refused_under_the_other(tmp_path):
-    from marlguard.generator.attacks.calibration import TABLE_DIR, load_table, read_table
+    from marlguard.generator.attacks.calibration import load_table, read_table, table_dir
 
     team = load_shipped("spread")
     for name in ("spread_timed_white_m0.json", "manifest.json"):
-        shutil.copy(TABLE_DIR / name, tmp_path / name)
+        shutil.copy(table_dir("soft") / name, tmp_path / name)
     table = read_table(tmp_path / "spread_timed_white_m0.json")
     assert table.execution == "soft"  # the shipped tables predate modes
     table.execution = "sampled"

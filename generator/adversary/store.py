@@ -4,7 +4,8 @@ A directory holds one weights file per (setting, compromised agent), ``<setting>
 state dict with its sizes, read with weights_only), and ``manifest.json`` with one entry per file:
 provenance (command, seed, config, wall time), the training curve's ends, the team id the policy was
 trained against, the execution mode it was trained under (an entry without one is soft) and the file's
-sha256. Loading checks all of them and says in one line what does not fit.
+sha256. Loading checks all of them and says in one line what does not fit. The shipped policies are kept
+per execution mode, ``adversary_policies/<mode>/<env>/`` (``shipped_dir``): a run loads its own mode's.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from pathlib import Path
 import torch
 
 from marlguard.generator.adversary.policy import AdversaryNet
-from marlguard.generator.rollout.execution import ARTIFACT_DEFAULT, check_made_for, made_for
+from marlguard.generator.rollout.execution import ARTIFACT_DEFAULT, check_execution, check_made_for, made_for
 from marlguard.streams.artifacts import (
     atomic_path,
     read_json,
@@ -26,7 +27,7 @@ from marlguard.streams.artifacts import (
 from marlguard.streams.errors import ArtifactError
 
 FORMAT = "marlguard-adversary/1"
-SHIPPED = Path(__file__).resolve().parent.parent / "adversary_policies"
+SHIPPED = Path(__file__).resolve().parent.parent / "adversary_policies"  # <mode>/<env>/ below it
 
 
 class AdversaryLoadError(ArtifactError):
@@ -37,8 +38,9 @@ def file_name(setting: str, m: int) -> str:
     return f"{setting}-agent{int(m)}.pt"
 
 
-def shipped_dir(env: str) -> Path:
-    return SHIPPED / env
+def shipped_dir(env: str, execution: str) -> Path:
+    """The folder of the shipped policies of ``env`` trained under ``execution``."""
+    return SHIPPED / check_execution(execution) / env
 
 
 def read_manifest(d: Path) -> dict:

@@ -43,7 +43,7 @@ class AdversarialPolicy(Attack):
 
         key = (self.spec_.name, self.m_, team_id, self.execution_)
         if self._cached is None or self._cached[0] != key:
-            where = self.policy_dir or shipped_dir(self.spec_.name)
+            where = self.policy_dir or shipped_dir(self.spec_.name, self.execution_)
             net = load(where, self.spec_.name, self.setting, self.m_, team_id, execution=self.execution_)
             self._check_models(net)
             self._cached = (key, net)

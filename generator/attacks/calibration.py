@@ -5,9 +5,10 @@ the ``attack_calibration`` seeds, see ``calibrate_loop``) equals them. Off-grid 
 linearly between grid rows, with the bounds (rate 0, the highest score seen) and (max_rate, the lowest
 finite score seen) at the ends; rates up to ``max_rate`` (1 except for the stealthy attack) work.
 Every table records the team id and the execution mode (``rollout.execution``; a table without one is
-soft) it was made for; using it on another team or under the other mode is an error. ``manifest.json``
-beside the tables records each file's sha256 (and team, seeds, command); a table is loaded only when its
-bytes match it.
+soft) it was made for; using it on another team or under the other mode is an error. The shipped tables of
+each mode are in their own folder, ``calibrations/<mode>/`` (``table_dir``): a run loads the folder of its
+own execution mode. ``manifest.json`` beside the tables records each file's sha256 (and team, seeds, wall
+time, command); a table is loaded only when its bytes match it.
 """
 
 from __future__ import annotations
@@ -17,27 +18,32 @@ from pathlib import Path
 
 import numpy as np
 
-from marlguard.generator.rollout.execution import ARTIFACT_DEFAULT, check_made_for
+from marlguard.generator.rollout.execution import ARTIFACT_DEFAULT, check_execution, check_made_for
 from marlguard.streams.artifacts import read_json, sha256_file, with_provenance, write_json
 from marlguard.streams.errors import ArtifactError, UsageError
 
 FORMAT = "marlguard-attack-calibration/1"
-TABLE_DIR = Path(__file__).resolve().parent / "calibrations"
+TABLES_ROOT = Path(__file__).resolve().parent / "calibrations"  # one folder per execution mode below it
 MANIFEST = "manifest.json"
 ABOUT = "closed-loop rate -> threshold tables of the thresholded attacks"
-RECORDED = ("seed_range", "first_seed", "episodes", "command")  # from a table's own manifest into its entry
+RECORDED = ("seed_range", "first_seed", "episodes", "wall_s", "command")  # from a table's own manifest into its entry
 RATE_GRID = tuple(round(0.05 * k, 2) for k in range(1, 20))  # 0.05 .. 0.95
 REACH_SLACK = 0.02  # a rate this close above max_rate still counts as reachable (fires everywhere it can)
 
 
-def table_path(env: str, attack: str, setting: str, compromised: int, root: Path = TABLE_DIR) -> Path:
+def table_dir(execution: str = ARTIFACT_DEFAULT) -> Path:
+    """The folder of the shipped tables made for ``execution``: ``calibrations/<mode>/``."""
+    return TABLES_ROOT / check_execution(execution)
+
+
+def table_path(env: str, attack: str, setting: str, compromised: int, root: Path) -> Path:
     return Path(root) / f"{env}_{attack}_{setting}_m{compromised}.json"
 
 
 def regenerate_hint(env: str, attack: str, setting: str, execution: str = ARTIFACT_DEFAULT) -> str:
     # --out names the folder tables are loaded from: the command writes elsewhere unless told.
-    mode = f" --execution {execution}" if execution != ARTIFACT_DEFAULT else ""
-    return f"marlguard calibrate --env {env} --attack {attack} --setting {setting}{mode} --out {TABLE_DIR}"
+    return (f"marlguard calibrate --env {env} --attack {attack} --setting {setting} --execution {execution} "
+            f"--out {table_dir(execution)}")
 
 
 class CalibrationLoadError(ArtifactError):
@@ -78,16 +84,17 @@ class CalibrationTable:
     def to_json(self) -> dict:
         return {"format": FORMAT, **asdict(self)}
 
-    def save(self, root: Path = TABLE_DIR) -> Path:
+    def save(self, root: Path | None = None) -> Path:
         """Writes the table and its entry in ``root/manifest.json`` (sha256, team, seeds, command,
-        provenance), each whole or not at all."""
-        path = table_path(self.env, self.attack, self.setting, self.compromised, root)
+        provenance), each whole or not at all; ``root`` None: the shipped folder of its execution mode."""
+        path = table_path(self.env, self.attack, self.setting, self.compromised,
+                          table_dir(self.execution) if root is None else root)
         write_json(path, self.to_json(), indent=1)
         record(path, self)
         return path
 
 
-def read_manifest(root: Path = TABLE_DIR) -> dict:
+def read_manifest(root: Path) -> dict:
     """``root/manifest.json`` ({"what", "tables": {file name: entry}}), empty when there is none yet."""
     man = read_json(Path(root) / MANIFEST, "attack calibration manifest", CalibrationLoadError, missing_ok=True)
     if man is None:
@@ -121,9 +128,11 @@ def read_table(path: Path, sha256: str | None = None) -> CalibrationTable:
 
 
 def load_table(env: str, attack: str, setting: str, compromised: int, team_id: str,
-               root: Path = TABLE_DIR, execution: str = ARTIFACT_DEFAULT) -> CalibrationTable:
-    """The shipped table for this attack, checked against its manifest's sha256, the team it is used on and
-    the run's execution mode."""
+               root: Path | None = None, execution: str = ARTIFACT_DEFAULT) -> CalibrationTable:
+    """The table for this attack in ``root`` (None: the shipped folder of ``execution``), checked against its
+    manifest's sha256, the team it is used on and the run's execution mode (a table of the other mode is
+    refused by what it records, wherever it lies)."""
+    root = table_dir(execution) if root is None else Path(root)
     path = table_path(env, attack, setting, compromised, root)
     hint = regenerate_hint(env, attack, setting, execution)
     if not path.is_file():

@@ -20,7 +20,8 @@ class Counterfactual(Thresholded):
     C(a) = ``top_swaps(a)``: the executed vector with its largest value moved to each other primitive (the
     policy's own format). The teammates -m are the other agents of m's role (deception: only the other good
     agent). White-box simulates every candidate on a copy of the world (``world_kl.simulate_kl``, batched
-    over worlds and candidates); black-box asks its learned models, ``replica().counterfactual_kl(t, obs,
+    over worlds and candidates; after the override step the team plays its mean executed action, pi itself
+    under sampled execution); black-box asks its learned models, ``replica().counterfactual_kl(t, obs,
     candidates)`` -> (K, B). b is calibrated in closed loop for the requested rate.
     """
 
@@ -37,7 +38,7 @@ class Counterfactual(Thresholded):
         cands, differs = top_swaps(view.executed[:, m])
         if self.setting == "white":
             ref = np.argmax(view.executed[:, m], axis=-1)
-            kl = simulate_kl(view.world, view.team, view.executed, m, cands, ref)
+            kl = simulate_kl(view.world, view.team, view.executed, m, cands, ref, execution=self.execution_)
         else:
             kl = np.asarray(self.replica().counterfactual_kl(view.t, view.obs, cands), dtype=np.float64)
         return cands, kl, differs

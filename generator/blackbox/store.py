@@ -1,7 +1,8 @@
 """Saving and loading black-box models: ``models.pt`` (torch state dicts, read with weights_only) and
 ``manifest.json`` (provenance, held-out figures, the sha256 of models.pt, and the team id and execution mode
 they were made for: models that record no mode are soft). Loading checks the checksum and refuses models
-made for another team or another execution mode with a one-line error.
+made for another team or another execution mode with a one-line error. The shipped models are kept per
+execution mode, ``blackbox_models/<mode>/<env>/`` (``shipped_dir``): a run loads the folder of its own mode.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from marlguard.generator.blackbox.bc_model import BCNet
 from marlguard.generator.blackbox.replica import BlackBoxModels
 from marlguard.generator.blackbox.transition import TransitionNet
 from marlguard.generator.maddpg.team import shipped_team_dir
-from marlguard.generator.rollout.execution import ARTIFACT_DEFAULT, check_made_for, made_for
+from marlguard.generator.rollout.execution import ARTIFACT_DEFAULT, check_execution, check_made_for, made_for
 from marlguard.streams.artifacts import (
     atomic_path,
     read_json,
@@ -27,7 +28,7 @@ from marlguard.streams.artifacts import (
 from marlguard.streams.errors import ArtifactError
 
 FORMAT = "marlguard-blackbox/1"
-SHIPPED = Path(__file__).resolve().parent.parent / "blackbox_models"
+SHIPPED = Path(__file__).resolve().parent.parent / "blackbox_models"  # <mode>/<env>/ below it
 
 
 class BlackBoxLoadError(ArtifactError):
@@ -99,8 +100,9 @@ def load(path: str | Path, team_id: str | None = None, compromised: int | None =
     return models
 
 
-def shipped_dir(env: str) -> Path:
-    return SHIPPED / env
+def shipped_dir(env: str, execution: str) -> Path:
+    """The folder of the shipped models of ``env`` made under ``execution``."""
+    return SHIPPED / check_execution(execution) / env
 
 
 def load_shipped_blackbox(env: str, team_id: str | None = None, compromised: int | None = None,
@@ -109,7 +111,11 @@ def load_shipped_blackbox(env: str, team_id: str | None = None, compromised: int
     ``execution``."""
     if team_id is None:
         team_id = _read_manifest(shipped_team_dir(env) / "manifest.json")["sha256"]
-    return load(shipped_dir(env), team_id, compromised, execution)
+    d = shipped_dir(env, execution)
+    if not (d / "manifest.json").is_file():
+        raise BlackBoxLoadError(f"no shipped black-box models of {env} for {execution} execution in {d}; make them "
+                                f"with `marlguard recon --env {env} --execution {execution} --out DIR`, pass --blackbox DIR")
+    return load(d, team_id, compromised, execution)
 
 
 def load_for_team(team, path: str | Path | None = None, compromised: int | None = None,

@@ -1,13 +1,15 @@
 """Builds the closed-loop calibration tables of the thresholded attacks (timed, counterfactual, stealthy), one
 JSON per env x attack x setting x compromised agent, and their manifest, into --out (default
-out/calibrations; `make refresh-shipped` rebuilds the shipped ones in generator/attacks/calibrations).
+out/calibrations; `make refresh-shipped` rebuilds the shipped ones, generator/attacks/calibrations/<mode>/ for each
+execution mode).
 
     python -m marlguard.tools.commands.calibrate [--env spread deception] [--attack timed counterfactual stealthy]
                                                 [--setting white] [--episodes 5000]
     marlguard calibrate ...                      (the same, as a subcommand)
 
 Each table is computed on the ``attack_calibration`` seed range (generator/attacks/calibrate_loop.py) for the
-shipped team of its environment, or --team; black-box tables use the attacker's learned models (--blackbox, default the shipped ones).
+shipped team of its environment, or --team; black-box tables use the attacker's learned models (--blackbox, default the
+shipped ones of --execution).
 """
 
 from __future__ import annotations
@@ -41,7 +43,7 @@ def _arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--episodes", type=int, default=5000, help="episodes per closed-loop run (default 5000)")
     p.add_argument("--out", metavar="DIR", default="out/calibrations",
                    help="table folder (default out/calibrations under the working directory; the shipped tables, "
-                        "generator/attacks/calibrations, change only when named here: `make refresh-shipped`)")
+                        "generator/attacks/calibrations/<mode>/, change only when named here: `make refresh-shipped`)")
     add_execution_flag(p)
     p.add_argument("--quiet", action="store_true")
 

@@ -3,8 +3,8 @@ setting x compromised agent, with their manifest.json (per file its sha256, team
 
 Each table comes from generator/attacks/calibrate_loop.py on the ``attack_calibration`` seed range, for the
 shipped team of its environment or the given one; black-box tables use the attacker's learned models. The
-tables go to the job's folder: the shipped ones (generator/attacks/calibrations) change only when that
-folder is named (`make refresh-shipped`).
+tables go to the job's folder: the shipped ones (generator/attacks/calibrations/<mode>/, one folder per
+execution mode) change only when that folder is named (`make refresh-shipped`).
 """
 
 from __future__ import annotations
@@ -56,7 +56,8 @@ def calibrate_tables(job: CalibrationJob, log: Callable[[str], None] = logger.in
                 table = calibrate(team, _maker(name, setting, job.compromised, replica), cfg, log)
                 table.manifest["command"] = "python -m marlguard.tools.commands.calibrate " + shlex.join(
                     ["--env", env, "--attack", name, "--setting", setting, "--episodes", str(job.episodes),
-                     "--execution", job.execution])
+                     "--execution", job.execution, "--out", str(out)]
+                    + (["--blackbox", str(job.blackbox)] if setting == "black" and job.blackbox else []))
                 path = table.save(out)  # the table and its manifest entry (sha256, team, seeds, command)
                 log(f"wrote {path} ({time.perf_counter() - t0:.1f} s)")
                 paths.append(path)
