@@ -41,10 +41,9 @@ def test_a_third_party_attack_registers_in_one_line_passes_the_suite_and_runs(mo
     monkeypatch.setitem(ATTACKS, Mirror.name, Mirror)
     results = check_attack(Mirror)
     assert len(results) == 2 * 2 * 2 * 7, results
-    # every trial passes, except the black-box ones under sampled execution: no black-box models are shipped for it
+    # every trial passes: black-box models are shipped for both execution modes
     for where, outcome in results:
-        unshipped = "/black/" in where and "(sampled execution)" in where
-        assert outcome.startswith("skipped: no black-box models") if unshipped else outcome == "passed", (where, outcome)
+        assert outcome == "passed", (where, outcome)
     batch = next(rollout(shipped_team("spread"), make_attack("mirror", 0.5), RolloutConfig(episodes=8, batch=8)))
     assert (batch.attack, batch.setting) == ("mirror", "white") and 0.3 < batch.overridden.mean() < 0.7
     # the lists derived from the registry have it: evaluation plans, plot colours (a free one)
