@@ -8,10 +8,11 @@ For K candidate actions c_k of agent m in B worlds (state s_t, the team's execut
 
 with s^ref the rollout under the executed action and a-bar the team's mean executed action: under soft
 execution the executed vector itself, min(1, k pi) (``team.act``); under sampled execution E[e_K] = pi, so
-pi itself (``team.probs``): the look-ahead follows the expected course, not one draw (a product of independent per-teammate policies has the
-sum of their KLs as its KL). H = 2 by default: mpe2 integrates p' = p + v dt with the *old* velocity, so
-an action at t moves agent m only from t+2 on, and t+2 is the first step whose teammate observations
-(relative positions) can differ; at H = 1 every KL is exactly 0. All K*B copies run in one twin and one
+pi itself (``team.probs``), the expected course rather than one draw. A product of independent per-teammate
+policies has the sum of their KLs as its KL. H = 2 by default: mpe2 integrates p' = p + v dt with the *old*
+velocity, so an action at t moves agent m only from t+2 on, and t+2 is the first step whose teammate
+observations (relative positions) can differ; at H = 1 every KL is exactly 0, and a-bar first reaches the KL
+at H = 3. All K*B copies run in one twin and one
 batched policy pass per simulated step.
 """
 
