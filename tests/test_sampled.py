@@ -267,11 +267,15 @@ def test_generate_sampled_writes_the_mode_into_the_dataset_and_a_soft_artifact_i
     assert ds.execution == "sampled" and ds.meta["execution"] == "sampled"
     assert "--execution sampled" in ds.meta["created_by"] and str(DEFAULT_SECRET) not in json.dumps(ds.meta)
     assert is_one_hot(ds.actions()) and ds.column("overridden").any()
-    res = subprocess.run(marlguard("generate", "--env", "spread", "--episodes", "2", "--attack", "timed",
-                                   "--rate", "0.5", "--execution", "sampled", "--out", str(tmp_path / "t.parquet")),
-                         capture_output=True, text=True, timeout=120)
+    from marlguard.generator.adversary import shipped_dir
+
+    soft = shipped_dir("spread", "soft")  # the shipped soft policies, handed over by path
+    res = subprocess.run(marlguard("generate", "--env", "spread", "--episodes", "2", "--attack", "adversarial",
+                                   "--rate", "0.5", "--execution", "sampled", "--adversary", str(soft),
+                                   "--out", str(tmp_path / "t.parquet")), capture_output=True, text=True, timeout=120)
     assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
-    assert "spread_timed_white_m0.json: made for soft execution, not sampled" in res.stderr
+    assert "white-agent0.pt: made for soft execution, not sampled" in res.stderr
+    assert not (tmp_path / "t.parquet").exists()
 
 
 def test_a_dataset_that_records_no_mode_is_soft(tmp_path):
@@ -283,14 +287,18 @@ def test_a_dataset_that_records_no_mode_is_soft(tmp_path):
 
 
 def test_the_sweep_runs_under_sampled_execution_and_refuses_the_soft_artifacts(tmp_path):
+    from marlguard.generator.blackbox import shipped_dir
     from marlguard.tools.lab.sweep.run import SweepConfig, run_sweep
 
-    done = run_sweep(SweepConfig(out=tmp_path, env="spread", episodes=10, rates=(0.5,), execution="sampled",
+    done = run_sweep(SweepConfig(out=tmp_path / "a", env="spread", episodes=10, rates=(0.5,), execution="sampled",
                                  attacks=("random", "timed")), progress=False)
     status = {(r["attack"], r["setting"]): r["status"] for r in done.rows}
-    assert status[("random", "white")] == "ok" and status[("timed", "white")] == "not calibrated"
-    assert status[("random", "black")] == "setting unavailable"
-    assert json.loads((tmp_path / "manifest.json").read_text())["execution"] == "sampled"
+    assert set(status.values()) == {"ok"}  # the shipped sampled tables and black-box models
+    assert json.loads((tmp_path / "a" / "manifest.json").read_text())["execution"] == "sampled"
+    done = run_sweep(SweepConfig(out=tmp_path / "b", env="spread", episodes=10, rates=(0.5,), execution="sampled",
+                                 attacks=("random",), settings=("black",), blackbox=str(shipped_dir("spread", "soft"))),
+                     progress=False)
+    assert [r["status"] for r in done.rows if r["setting"] == "black"] == ["setting unavailable"]
 
 
 def _ok(*args: str) -> subprocess.CompletedProcess:
