@@ -13,8 +13,8 @@ writes the shipped sweep.csv and evaluation.json byte for byte (each is compared
 the episode counts, at per-episode costs measured on the shared 2-core machine (SECONDS_PER_EPISODE): it is
 an estimate, not a promise. Trained artifacts (teams, black-box models, adversarial policies, model sets,
 calibration tables) are used as shipped, never retrained. ``execution`` sampled runs every part under
-sampled execution: the shipped results are soft, so nothing is compared, and cells whose artifacts were
-made for soft execution are reported as not run.
+sampled execution: the shipped results are soft, so nothing is compared, and cells whose artifacts exist
+only for soft execution are reported as not run.
 """
 
 from __future__ import annotations
