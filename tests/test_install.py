@@ -46,8 +46,11 @@ def test_wheel_layout_and_import(tmp_path):
                    "detector/model_sets/soft/spread/manifest.json", "detector/model_sets/soft/deception/ensemble/binary/weights.pt",
                    "detector/model_sets/sampled/deception/manifest.json",
                    "detector/model_sets/sampled/spread/ensemble/binary/weights.pt",
-                   "generator/blackbox/replica.py", "generator/blackbox_models/spread/models.pt",
-                   "generator/blackbox_models/deception/manifest.json"):
+                   "generator/blackbox/replica.py", "generator/blackbox_models/soft/spread/models.pt",
+                   "generator/blackbox_models/sampled/deception/manifest.json",
+                   "generator/adversary_policies/sampled/spread/white-agent0.pt",
+                   "generator/attacks/calibrations/sampled/manifest.json",
+                   "generator/attacks/calibrations/soft/spread_timed_white_m0.json"):
         assert f"marlguard/{module}" in names, module
     site = tmp_path / "site"
     zipfile.ZipFile(wheel).extractall(site)
