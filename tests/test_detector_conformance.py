@@ -67,7 +67,7 @@ def trial_of(name: str, data: RealData) -> Trial:
     if key not in _TRIALS:
         model = instance_for_checks(REGISTRY[name], data.checks.env, seed=3)
         if REGISTRY[name].needs_policy:
-            model.set_params(policy=str(data.policy))
+            model.set_params(policy=str(data.policy), execution=read_dataset(data.paths["train_clean"]).execution)
         _TRIALS[key] = Trial(model, data.checks)
     return _TRIALS[key]
 

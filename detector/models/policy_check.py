@@ -85,10 +85,6 @@ class PolicyCheck(Detector):
         super().__init__(env, window, seed)
         self.policy, self.execution, self.team_id = policy, execution, team_id
 
-    @classmethod
-    def _test_params(cls) -> dict:
-        return {"execution": "soft"}  # the conformance data are generated under the default, soft execution
-
     # -- the policy ------------------------------------------------------------------------------------
     def _use(self, policy: PolicyFile) -> None:
         """Keeps ``policy`` when it exports every monitored agent (UsageError naming both lists otherwise)."""
