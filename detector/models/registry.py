@@ -21,6 +21,7 @@ BUILTIN = {
     "dense": "dense:Dense",
     "ensemble": "ensemble:Ensemble",
     "knn": "knn:KNN",
+    "likelihood": "likelihood:Likelihood",
     "online_hst": "online_hst:OnlineHST",
     "online_linear": "online_linear:OnlineLinear",
     "policy_check": "policy_check:PolicyCheck",
