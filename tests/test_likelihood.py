@@ -116,3 +116,18 @@ def test_soft_data_is_read_as_soft(tmp_path):
     model = Likelihood(env="spread", seed=1, **TINY).fit(w.x, w.mask)
     assert model.execution_ == "soft"
     assert np.isfinite(model.score(w.x, w.mask)).all()
+
+
+def test_ship_model_sets_takes_a_models_list(tmp_path):
+    """The option a set with the likelihood model would be rebuilt with (the shipped sets are not)."""
+    import json
+
+    from marlguard.detector.modelsets.model_set import load_model_set
+    from marlguard.tools.lab.ship_model_sets import ShipConfig, ship_model_sets
+
+    cfg = ShipConfig(envs=("spread",), epochs=1, episodes=12, out=tmp_path, execution="sampled",
+                     models=("likelihood",), primary="likelihood")
+    (folder,) = ship_model_sets(cfg)
+    ms = load_model_set(folder)
+    assert list(ms.models) == ["likelihood"] and ms.primary == "likelihood"
+    assert "--models likelihood --primary likelihood" in json.loads((folder / "manifest.json").read_text())["made_by"]

@@ -2,6 +2,7 @@
 
     python -m marlguard.tools.commands.ship_model_sets [--env spread deception] [--episodes 8800] [--epochs 2]
                                                       [--execution soft|sampled] [--out DIR]
+                                                      [--models M1,M2] [--primary M]
 
 into DIR/<mode>/<env> (default out/model_sets under the working directory), fitted on data generated under
 that execution mode (default: the generator's default). `make refresh-shipped` names
@@ -28,6 +29,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="out/model_sets",
                    help="the sets go to OUT/<mode>/<env> (default out/model_sets; detector/model_sets: the "
                         "shipped ones)")
+    p.add_argument("--models", default=None,
+                   help="comma-separated models of each set (default: the default models, as shipped)")
+    p.add_argument("--primary", default=None, help="the model whose flag is the verdict (default: by primary_rank)")
     return p
 
 
@@ -37,7 +41,9 @@ def run(args) -> int:
     from marlguard.tools.lab.ship_model_sets import ShipConfig, ship_model_sets
 
     torch.set_num_threads(1)
-    for folder in ship_model_sets(ShipConfig(tuple(args.env), args.epochs, args.episodes, args.out, args.execution)):
+    models = tuple(m.strip() for m in args.models.split(",") if m.strip()) if args.models else None
+    cfg = ShipConfig(tuple(args.env), args.epochs, args.episodes, args.out, args.execution, models, args.primary)
+    for folder in ship_model_sets(cfg):
         print(folder)
     return 0
 

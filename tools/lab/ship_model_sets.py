@@ -37,6 +37,8 @@ class ShipConfig:
     episodes: int = 8800
     out: str | Path = DEFAULT_OUT
     execution: str = DEFAULT_EXECUTION
+    models: tuple[str, ...] | None = None  # None: the default models (registry.DEFAULT_MODELS)
+    primary: str | None = None  # the set's verdict model; None: by the models' primary_rank
 
 
 def ship_model_sets(cfg: ShipConfig) -> list[Path]:
@@ -45,7 +47,7 @@ def ship_model_sets(cfg: ShipConfig) -> list[Path]:
     with tempfile.TemporaryDirectory(prefix="marlguard-ship-") as tmp:
         for env in cfg.envs:
             out = Path(cfg.out) / cfg.execution / env
-            folders.append(build(env, cfg.epochs, cfg.episodes, Path(tmp), out, cfg.execution))
+            folders.append(build(env, cfg.epochs, cfg.episodes, Path(tmp), out, cfg.execution, cfg.models, cfg.primary))
     return folders
 
 
@@ -63,9 +65,10 @@ def training_runs(env: str, episodes: int) -> dict[str, tuple[str, float, int, i
     return runs
 
 
-def build(env: str, epochs: int, episodes: int, tmp: Path, out: Path, execution: str = DEFAULT_EXECUTION) -> Path:
-    """Generates the datasets of ``env`` under ``execution`` into ``tmp``, fits the set into ``out``, records
-    how it was made."""
+def build(env: str, epochs: int, episodes: int, tmp: Path, out: Path, execution: str = DEFAULT_EXECUTION,
+          models: tuple[str, ...] | None = None, primary: str | None = None) -> Path:
+    """Generates the datasets of ``env`` under ``execution`` into ``tmp``, fits the set of ``models`` (None:
+    the default ones) into ``out``, records how it was made."""
     from marlguard.detector.modelsets.training import FitConfig
     from marlguard.tools.lab.fit import FitJob, fit_datasets
     from marlguard.tools.lab.generate import GenerateConfig, generate_dataset
@@ -77,20 +80,25 @@ def build(env: str, epochs: int, episodes: int, tmp: Path, out: Path, execution:
                                                execution=execution))
         logger.info("%s: %d episodes (%d steps) in %.2f s", done.path, done.episodes, done.steps, done.seconds)
     data = tuple(tmp / f"{env}-{name}.parquet" for name in runs if name != "validation")
-    cfg = FitConfig(epochs=epochs)  # the default models (registry.DEFAULT_MODELS), as the shipped sets hold
+    cfg = FitConfig(epochs=epochs, primary=primary)  # the default models (registry.DEFAULT_MODELS), as shipped
+    if models:
+        cfg.models = tuple(models)
     ms = fit_datasets(FitJob(env, data, out, cfg, tmp / f"{env}-validation.parquet"))
     logger.info("model set %s for %s team %s -> %s", ms.id, env, ms.team_id[:12], out)
-    _describe(out, env, episodes, epochs, execution)
+    _describe(out, env, episodes, epochs, execution, models, primary)
     return out
 
 
-def _describe(folder: Path, env: str, episodes: int, epochs: int, execution: str) -> None:
+def _describe(folder: Path, env: str, episodes: int, epochs: int, execution: str,
+              models: tuple[str, ...] | None = None, primary: str | None = None) -> None:
     """Records how the set was made (the temporary dataset paths fit wrote mean nothing once deleted)."""
     good = [i for i, role in enumerate(env_spec(env).roles) if role == GOOD]
     path = folder / "manifest.json"
     manifest = json.loads(path.read_text())
     manifest["made_by"] = (f"python -m marlguard.tools.commands.ship_model_sets --env {env} --episodes {episodes} "
-                           f"--epochs {epochs} --execution {execution} --out {folder.parent.parent}")
+                           f"--epochs {epochs} --execution {execution} --out {folder.parent.parent}"
+                           + (f" --models {','.join(models)}" if models else "")
+                           + (f" --primary {primary}" if primary else ""))
     manifest["train"] = [f"{episodes} clean episodes, detector_train seeds from {seed_range('detector_train').start}, "
                          f"{execution} execution",
                          f"{episodes} random white-box 50 % episodes, compromised agent in turn each of {good} "
