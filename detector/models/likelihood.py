@@ -11,15 +11,16 @@ against the normalised executed vector abar_i,t = a_i,t / sum_k a_i,t(k) on clea
 
     loss = - mean_{t, i in M} sum_k abar_i,t(k) log q_i(k | context_i,t).
 
-Per monitored agent, the execution mode read from the clean training actions (``execution="auto"``: sampled
-when every one of them is one-hot):
+Per monitored agent i, under the execution mode read from the clean training actions (``execution="auto"``:
+sampled when every one of them is one-hot):
 
     sampled   u_i,t = sum_k q_i(k) 1[q_i(k) <= q_i(a_i,t)],   s_i,t = -log u_i,t   (a_i,t = e_k executed)
     soft      s_i,t = || abar_i,t - q_i ||_1   (q is the learnt expected execution, normalised: the soft
               analogue of the reference's L1 residual of the execution map, which needs the team's gain)
 
 Calibrated per agent (``agent_calibration``) on a held-out fraction of the clean rows (never used to fit q):
-with S_i the K sorted held-out s_i values,
+with S_i the sorted held-out s_i values (K of them, evenly spaced order statistics, at most
+CALIBRATION_POINTS),
 
     c_i,t = -log((1 + #{s in S_i : s >= s_i,t}) / (K + 1)) + eps s_i,t     (eps = 1e-3 keeps the order of s
                                                                               within one bin and beyond S_i)
@@ -115,7 +116,7 @@ class Likelihood(Detector):
         per_step = self.obs_width_ if self.context == "current" else self.window * (self.obs_width_ + 1)
         return per_step + len(self.monitored_)
 
-    def _observations(self, x: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    def _observations(self, x: np.ndarray) -> np.ndarray:
         """(R, M, W', obs_width) each monitored agent's observations (W' = 1 for the current one), padded."""
         rows = x[:, -1:] if self.context == "current" else x
         out = np.zeros((len(x), len(self.monitored_), rows.shape[1], self.obs_width_), np.float32)
@@ -126,7 +127,7 @@ class Likelihood(Detector):
 
     def _inputs(self, x: np.ndarray, mask: np.ndarray) -> np.ndarray:
         """(R * M, n_inputs) the network's input of every (row, monitored agent), row-major."""
-        obs = (self._observations(x, mask) - self.mean_[:, None]) / self.std_[:, None]
+        obs = (self._observations(x) - self.mean_[:, None]) / self.std_[:, None]
         r, m = obs.shape[:2]
         if self.context == "current":
             parts = [obs[:, :, 0]]
@@ -157,7 +158,7 @@ class Likelihood(Detector):
         held = rng.random(len(x)) < self.calibration_fraction
         if held.all() or not held.any():
             held = np.arange(len(x)) == 0
-        self.mean_, self.std_ = self._standardisation(self._observations(x[~held], mask[~held]), mask[~held])
+        self.mean_, self.std_ = self._standardisation(self._observations(x[~held]), mask[~held])
         actions = self._actions(x)
         self.execution_ = self._read_execution(actions[~held])
         share = actions / np.maximum(actions.sum(axis=-1, keepdims=True), EPS)
