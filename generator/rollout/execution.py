@@ -32,7 +32,7 @@ import numpy as np
 from marlguard.streams.errors import UsageError
 
 EXECUTIONS = ("soft", "sampled")
-DEFAULT_EXECUTION = "soft"  # what the shipped tables, models and policies were made for
+DEFAULT_EXECUTION = "sampled"  # the paper's threat model; every shipped artifact exists for both modes
 ARTIFACT_DEFAULT = "soft"  # the mode of an artifact that records none (everything made before modes existed)
 DEFAULT_SECRET = int.from_bytes(b"marlguard sampled execution", "big")
 """The documented default run secret: reproducible runs out of the box. A run that must keep its draws from
