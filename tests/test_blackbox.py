@@ -33,8 +33,10 @@ def tiny(request, tmp_path_factory):
 
 @pytest.mark.parametrize("env", ENVS)
 def test_the_policy_is_read_back_from_executed_actions(env):
+    """Under soft execution the executed action is an invertible map of pi (the attacker's strongest case):
+    sampled execution shows one draw, from which pi cannot be read back."""
     team = load_shipped(env)
-    data = collect(team, 16)
+    data = collect(team, 16, execution="soft")
     codec = ActionCodec.fit(data.actions)
     assert codec.gain == pytest.approx(team.action_gain, rel=1e-6)
     obs = [o.reshape(-1, o.shape[2]) for o in data.obs]

@@ -15,7 +15,7 @@ from pathlib import Path
 import torch
 
 from marlguard.generator.adversary.policy import AdversaryNet
-from marlguard.generator.rollout.execution import ARTIFACT_DEFAULT, check_execution, check_made_for, made_for
+from marlguard.generator.rollout.execution import DEFAULT_EXECUTION, check_execution, check_made_for, made_for
 from marlguard.streams.artifacts import (
     atomic_path,
     read_json,
@@ -54,7 +54,7 @@ def read_manifest(d: Path) -> dict:
 
 
 def save(net: AdversaryNet, out_dir: str | Path, env: str, setting: str, team_id: str, entry: dict,
-         execution: str = ARTIFACT_DEFAULT) -> dict:
+         execution: str = DEFAULT_EXECUTION) -> dict:
     """Write the weights and this policy's manifest entry (with provenance and the ``execution`` mode it was
     trained under; other entries kept), each whole or not at all; returns the entry."""
     d = Path(out_dir)
@@ -73,7 +73,7 @@ def save(net: AdversaryNet, out_dir: str | Path, env: str, setting: str, team_id
 
 
 def load(path: str | Path, env: str, setting: str, m: int, team_id: str,
-         execution: str = ARTIFACT_DEFAULT) -> AdversaryNet:
+         execution: str = DEFAULT_EXECUTION) -> AdversaryNet:
     """The adversarial policy for (env, setting, agent m) against team ``team_id``, trained under
     ``execution``, from a directory."""
     d = Path(path)

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from marlguard.generator.rollout.execution import ARTIFACT_DEFAULT, check_execution, check_made_for
+from marlguard.generator.rollout.execution import ARTIFACT_DEFAULT, DEFAULT_EXECUTION, check_execution, check_made_for
 from marlguard.streams.artifacts import read_json, sha256_file, with_provenance, write_json
 from marlguard.streams.errors import ArtifactError, UsageError
 
@@ -31,7 +31,7 @@ RATE_GRID = tuple(round(0.05 * k, 2) for k in range(1, 20))  # 0.05 .. 0.95
 REACH_SLACK = 0.02  # a rate this close above max_rate still counts as reachable (fires everywhere it can)
 
 
-def table_dir(execution: str = ARTIFACT_DEFAULT) -> Path:
+def table_dir(execution: str = DEFAULT_EXECUTION) -> Path:
     """The folder of the shipped tables made for ``execution``: ``calibrations/<mode>/``."""
     return TABLES_ROOT / check_execution(execution)
 
@@ -40,7 +40,7 @@ def table_path(env: str, attack: str, setting: str, compromised: int, root: Path
     return Path(root) / f"{env}_{attack}_{setting}_m{compromised}.json"
 
 
-def regenerate_hint(env: str, attack: str, setting: str, execution: str = ARTIFACT_DEFAULT) -> str:
+def regenerate_hint(env: str, attack: str, setting: str, execution: str = DEFAULT_EXECUTION) -> str:
     # --out names the folder tables are loaded from: the command writes elsewhere unless told.
     return (f"marlguard calibrate --env {env} --attack {attack} --setting {setting} --execution {execution} "
             f"--out {table_dir(execution)}")
@@ -128,7 +128,7 @@ def read_table(path: Path, sha256: str | None = None) -> CalibrationTable:
 
 
 def load_table(env: str, attack: str, setting: str, compromised: int, team_id: str,
-               root: Path | None = None, execution: str = ARTIFACT_DEFAULT) -> CalibrationTable:
+               root: Path | None = None, execution: str = DEFAULT_EXECUTION) -> CalibrationTable:
     """The table for this attack in ``root`` (None: the shipped folder of ``execution``), checked against its
     manifest's sha256, the team it is used on and the run's execution mode (a table of the other mode is
     refused by what it records, wherever it lies)."""

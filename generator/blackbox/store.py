@@ -16,7 +16,7 @@ from marlguard.generator.blackbox.bc_model import BCNet
 from marlguard.generator.blackbox.replica import BlackBoxModels
 from marlguard.generator.blackbox.transition import TransitionNet
 from marlguard.generator.maddpg.team import shipped_team_dir
-from marlguard.generator.rollout.execution import ARTIFACT_DEFAULT, check_execution, check_made_for, made_for
+from marlguard.generator.rollout.execution import DEFAULT_EXECUTION, check_execution, check_made_for, made_for
 from marlguard.streams.artifacts import (
     atomic_path,
     read_json,
@@ -65,7 +65,7 @@ def _read_manifest(path: Path) -> dict:
 
 
 def load(path: str | Path, team_id: str | None = None, compromised: int | None = None,
-         execution: str = ARTIFACT_DEFAULT) -> BlackBoxModels:
+         execution: str = DEFAULT_EXECUTION) -> BlackBoxModels:
     """Black-box models from a directory; ``team_id`` given: refuse models made for another team; refuse
     models made for another execution mode than ``execution``."""
     d = Path(path)
@@ -106,7 +106,7 @@ def shipped_dir(env: str, execution: str) -> Path:
 
 
 def load_shipped_blackbox(env: str, team_id: str | None = None, compromised: int | None = None,
-                          execution: str = ARTIFACT_DEFAULT) -> BlackBoxModels:
+                          execution: str = DEFAULT_EXECUTION) -> BlackBoxModels:
     """The shipped black-box models of ``env``, checked against ``team_id`` (default: the shipped team's) and
     ``execution``."""
     if team_id is None:
@@ -119,7 +119,7 @@ def load_shipped_blackbox(env: str, team_id: str | None = None, compromised: int
 
 
 def load_for_team(team, path: str | Path | None = None, compromised: int | None = None,
-                  execution: str = ARTIFACT_DEFAULT) -> BlackBoxModels:
+                  execution: str = DEFAULT_EXECUTION) -> BlackBoxModels:
     """The attacker's learned models for ``team`` (the object ``Attack.use_replica`` takes): those in ``path``,
     or with ``path`` None the shipped ones of the team's environment; refused when made for another team or
     another execution mode."""
