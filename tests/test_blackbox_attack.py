@@ -53,13 +53,16 @@ def test_replica_beats_the_free_baselines_on_unseen_episodes(shipped):
     assert figs["mean_kl_true_replica"] < copy_last, (figs, copy_last)
 
 
-def run(team, attack, episodes=64):
-    cfg = RolloutConfig(episodes=episodes, seed=5_000_000, batch=episodes)
+def run(team, attack, episodes=64, execution="soft"):
+    cfg = RolloutConfig(episodes=episodes, seed=5_000_000, batch=episodes, execution=execution)
     return next(rollout(team, attack, cfg))
 
 
 def test_black_box_overrides_rank_by_the_replica_not_the_true_policy(shipped):
-    team, models = shipped
+    """Soft execution, where an override is the least-preferred transform of the policy's own vector (so the
+    ranking it used can be read off the executed action); the replica is the soft one."""
+    team, _ = shipped
+    models = load_shipped_blackbox(team.env, team.team_id, execution="soft")
     white = run(team, RandomlyTimed(rate=1.0, setting="white"))
     black = run(team, RandomlyTimed(rate=1.0, setting="black").use_replica(models))
     m = models.m
