@@ -58,8 +58,9 @@ def test_rate_zero_random_attack_equals_clean(team):
 
 
 def test_only_the_compromised_agent_is_overridden_and_in_the_policys_own_form(team):
+    """Soft execution, where the policy's own form is its vector (sampled: tests/test_sampled.py)."""
     attack = make_attack("random", 0.5)
-    _, batches = run(team, attack, episodes=40, batch=40)
+    _, batches = run(team, attack, episodes=40, batch=40, execution="soft")
     b = batches[0]
     m = b.compromised
     obs = [o.reshape(-1, o.shape[-1]) for o in b.obs]

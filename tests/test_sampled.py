@@ -207,9 +207,9 @@ def test_artifacts_made_under_sampled_execution_record_it_and_are_refused_under_
     load(where / "blackbox", team.team_id, execution="sampled")
     load_adversary(where / "adversary", "spread", "white", 0, team.team_id, execution="sampled")
     with pytest.raises(ArtifactError, match=r"blackbox.manifest.json: made for sampled execution, not soft"):
-        load(where / "blackbox", team.team_id)
+        load(where / "blackbox", team.team_id, execution="soft")
     with pytest.raises(ArtifactError, match=r"white-agent0.pt: made for sampled execution, not soft"):
-        load_adversary(where / "adversary", "spread", "white", 0, team.team_id)
+        load_adversary(where / "adversary", "spread", "white", 0, team.team_id, execution="soft")
     models = load(where / "blackbox", team.team_id, execution="sampled")
     with pytest.raises(ArtifactError, match="black-box models given: made for sampled"):  # handed over, not loaded
         make_attack("random", 0.5, "black").use_replica(models).ready(team, "soft")
@@ -229,7 +229,7 @@ def test_a_calibration_table_records_its_mode_and_is_refused_under_the_other(tmp
         "execution"] == "sampled"
     assert load_table("spread", "timed", "white", 0, team.team_id, tmp_path, "sampled").execution == "sampled"
     with pytest.raises(ArtifactError, match="spread_timed_white_m0.json: made for sampled execution, not soft"):
-        load_table("spread", "timed", "white", 0, team.team_id, tmp_path)
+        load_table("spread", "timed", "white", 0, team.team_id, tmp_path, "soft")
 
 
 def test_every_attack_that_has_artifacts_for_sampled_execution_conforms_under_it(sampled_artifacts):
@@ -315,7 +315,7 @@ def test_a_model_set_keeps_the_mode_of_its_data_and_refuses_the_other(tmp_path):
         "sampled", "--out", str(train))
     _ok("generate", "--env", "spread", "--episodes", "20", "--seed-range", "detector_validation",
         "--execution", "sampled", "--out", str(val))
-    _ok("generate", "--env", "spread", "--episodes", "10", "--out", str(soft))
+    _ok("generate", "--env", "spread", "--episodes", "10", "--execution", "soft", "--out", str(soft))
     models = tmp_path / "set"
     _ok("fit", "--env", "spread", "--data", str(train), "--validation", str(val), "--models", "online_linear",
         "--out", str(models))
