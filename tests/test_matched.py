@@ -164,7 +164,8 @@ def test_soft_grids_leave_it_out_and_a_soft_sweep_naming_it_writes_nothing(tmp_p
     assert ("matched", "white", 0.5) not in plan("spread", None, ["white"], [0.5], "soft")
     assert ("matched", "white", 0.5) in plan("spread", None, ["white"], [0.5], "sampled")
     out = tmp_path / "sweep"
-    assert main(["sweep", "--env", "spread", "--attacks", "matched", "--episodes", "4", "--out", str(out)]) == 2
+    assert main(["sweep", "--env", "spread", "--attacks", "matched", "--episodes", "4", "--execution", "soft",
+                 "--out", str(out)]) == 2
     assert not out.exists()
 
 
