@@ -12,6 +12,7 @@ from marlguard.tools.lab.synthetic import publish_episodes
 
 
 def add_parser(sub) -> None:
+    from marlguard.generator.rollout.execution import DEFAULT_EXECUTION, EXECUTIONS
     from marlguard.tools.commands.zenoh_flags import add_zenoh_flags
 
     p = sub.add_parser("synth", help="publish synthetic episodes (tests the wire, not the agents)",
@@ -29,6 +30,9 @@ def add_parser(sub) -> None:
                    help="seconds to wait for a subscriber on every shard before publishing (default 10)")
     p.add_argument("--hold-detectors", type=float, default=0.0, metavar="S",
                    help="while a shard has no live detector, hold its records up to S seconds (default 0: off)")
+    p.add_argument("--execution", choices=EXECUTIONS, default=DEFAULT_EXECUTION,
+                   help="the execution mode the begins announce: sampled sends one-hot actions, soft probability "
+                        f"vectors (default {DEFAULT_EXECUTION}, the generator's, which a detector's default set takes)")
     p.set_defaults(func=run)
 
 
@@ -43,7 +47,8 @@ def run(args) -> int:
             pub.hold_while_uncovered(args.hold_detectors, say=lambda m: print(f"marlguard synth: {m}", file=sys.stderr,
                                                                               flush=True))
         t0 = time.perf_counter()
-        sent = publish_episodes(pub, args.env, args.run, args.episodes, args.steps, args.seed, args.rate)
+        sent = publish_episodes(pub, args.env, args.run, args.episodes, args.steps, args.seed, args.rate,
+                                execution=args.execution)
         pub.drain()
         if pub.coverage is not None and pub.coverage.uncovered_sent:
             print(f"marlguard synth: {pub.coverage.uncovered_sent} records went out while their shard had no live "
