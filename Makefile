@@ -33,9 +33,10 @@ lint: setup
 bench: setup
 	$(BIN)/marlguard bench
 
-# Every table and figure of generator/RESULTS.md and detector/RESULTS.md, into out/reproduce (minutes).
+# Every table and figure of generator/RESULTS.md and detector/RESULTS.md, into out/reproduce (minutes); the
+# shipped results are soft, so this runs soft and compares with them (sampled is the default execution).
 reproduce: setup
-	$(BIN)/marlguard reproduce
+	$(BIN)/marlguard reproduce --execution soft
 
 # Maintainers only: rebuild the shipped calibration tables and detector model sets IN PLACE, with the
 # settings their manifests record (hours). Nothing else writes into the shipped folders.
