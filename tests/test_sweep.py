@@ -15,7 +15,7 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 def test_quick_sweep_rows_plots_and_rate_zero_is_clean(tmp_path, capsys):
     rc = main(["sweep", "--env", "spread", "--quick", "--episodes", "40", "--attacks", "random,stealthy",
-               "--rates", "0,0.5", "--out", str(tmp_path)])
+               "--rates", "0,0.75", "--out", str(tmp_path)])  # the default execution, sampled
     assert rc == 0
     rows = read_csv(tmp_path / "sweep.csv")
     by_key = {(r["attack"], r["setting"], r["rate"]): r for r in rows}
@@ -27,13 +27,14 @@ def test_quick_sweep_rows_plots_and_rate_zero_is_clean(tmp_path, capsys):
         zero = by_key[(attack, "white", 0.0)]
         assert zero["status"] == "ok" and zero["realised_rate"] == 0.0
         assert zero["team_return"] == clean["team_return"] and abs(zero["drop_pct"]) < 1e-9
-    half = by_key[("random", "white", 0.5)]
-    assert abs(half["realised_rate"] - 0.5) < 0.05 and half["drop_pct"] - half["drop_ci95"] > 0
+    half = by_key[("random", "white", 0.75)]
+    assert abs(half["realised_rate"] - 0.75) < 0.05 and half["drop_pct"] - half["drop_ci95"] > 0
     assert half["table1_metric"] == "occupied_landmarks" and half["table1_value"] < clean["table1_value"]
     assert "seconds" not in half  # wall times live in manifest.json, so sweep.csv is reproducible byte for byte
 
-    # The shipped spread table reaches a stealthy rate of about 0.42: refused with the table's own reason.
-    capped = by_key[("stealthy", "white", 0.5)]
+    # The shipped sampled spread table of the white-box stealthy attack does not reach 0.75 (read its
+    # max_rate in generator/attacks/calibrations/sampled/): refused with the table's own reason.
+    capped = by_key[("stealthy", "white", 0.75)]
     assert capped["status"] == "rate unreachable" and "reaches at most" in capped["note"]
     assert capped["team_return"] is None
     for key, r in by_key.items():  # black-box cells run, or say why not (models not in this install)
@@ -47,8 +48,8 @@ def test_quick_sweep_rows_plots_and_rate_zero_is_clean(tmp_path, capsys):
         assert h > 200 and w > 300
     manifest = json.loads((tmp_path / "manifest.json").read_text())
     assert manifest["files"]["sweep.csv"] == hashlib.sha256((tmp_path / "sweep.csv").read_bytes()).hexdigest()
-    assert manifest["episodes_per_cell"] == 40 and "--rates 0,0.5" in manifest["command"]
-    assert manifest["cell_seconds"]["spread/random/white/0.5"] > 0
+    assert manifest["episodes_per_cell"] == 40 and "--rates 0,0.75" in manifest["command"]
+    assert manifest["cell_seconds"]["spread/random/white/0.75"] > 0
     assert set(manifest["cell_seconds"]) == {f"spread/{a}/{s}/{r:g}" for (a, s, r), c in by_key.items()
                                              if c["status"] == "ok"}
     out = capsys.readouterr().out

@@ -33,8 +33,10 @@ def synth(endpoint, episodes, run="taprun", seed=11, shards=3):
     assert res.returncode == 0, res.stderr
 
 
-def expected(episodes, run="taprun", seed=11, shards=3):
-    return [synthetic_episode("deception", run, e, seed + e, 25, shards, attacked=e % 2 == 1) for e in range(episodes)]
+def expected(episodes, run="taprun", seed=11, shards=3, **mode):
+    """What `synth` publishes (``mode``: ``execution=...``; none: synth's default, the generator's)."""
+    return [synthetic_episode("deception", run, e, seed + e, 25, shards, attacked=e % 2 == 1, **mode)
+            for e in range(episodes)]
 
 
 def test_tap_records_a_published_run_exactly(router, tmp_path):
@@ -51,7 +53,7 @@ def test_tap_records_a_published_run_exactly(router, tmp_path):
     by_episode = {e.episode: e for e in ds.episodes}
     for begin, _, end in want:
         info = by_episode[begin.episode]
-        assert info.complete and info.to_end("deception") == end and info.to_begin(ds.spec, ds.meta["team_id"]) == begin
+        assert info.complete and info.to_end("deception") == end and info.to_begin(ds.spec, ds.meta["team_id"], ds.execution) == begin
 
 
 def test_malformed_payloads_are_counted_reported_and_never_written(router, tmp_path):
@@ -130,7 +132,7 @@ def test_the_dataset_takes_its_execution_mode_from_begin(tmp_path):
 
     from marlguard.streams.datasets.tap import Tap
 
-    episodes = expected(3, seed=30, shards=1)
+    episodes = expected(3, seed=30, shards=1, execution="soft")
     sampled = [(dataclasses.replace(b, execution="sampled"), p, e) for b, p, e in episodes]
     tap = Tap(tmp_path / "sampled", "deception")
     _feed(tap, sampled[0])

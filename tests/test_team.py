@@ -30,7 +30,7 @@ def test_shipped_team_matches_manifest(env):
     assert team.env == env and team.team_id == man["sha256"] == sha256_file(shipped_team_dir(env) / "team.pt")
     assert tuple(man["obs_sizes"]) == env_spec(env).obs_sizes and team.execution == man["execution"]
     assert (shipped_team_dir(env) / "team.pt").stat().st_size < 500_000
-    m = ev.evaluate(team.act, env, N_CHECK, "team_evaluation")
+    m = ev.evaluate(team.act, env, N_CHECK, "team_evaluation", execution="soft")  # the manifest's figures are soft
     # the first 50 evaluation episodes are replayed exactly ...
     for k, v in man["metrics_first50"].items():
         assert m[k] == pytest.approx(v, rel=1e-6, abs=1e-9), k
