@@ -114,7 +114,7 @@ def _tables(tmp_path):
     from marlguard.generator.attacks.calibration import table_dir
 
     root = tmp_path / "calibrations"
-    shutil.copytree(table_dir("soft"), root)
+    shutil.copytree(table_dir(), root)  # the default execution's tables, which load_table wants by default
     return root
 
 
@@ -168,7 +168,7 @@ def test_a_table_without_a_recorded_checksum_is_refused(tmp_path):
 def test_a_saved_table_records_itself_and_loads(tmp_path):
     from marlguard.generator.attacks.calibration import load_table, read_table, table_dir, table_path
 
-    src = read_table(table_path("deception", "timed", "white", 1, table_dir("soft")))
+    src = read_table(table_path("deception", "timed", "white", 1, table_dir()))
     src.manifest = {"seed_range": "attack_calibration", "first_seed": 4_000_000, "episodes": 40, "command": "x"}
     path = src.save(tmp_path)
     entry = json.loads((tmp_path / "manifest.json").read_text())["tables"][path.name]

@@ -18,7 +18,12 @@ from pathlib import Path
 
 import numpy as np
 
-from marlguard.generator.rollout.execution import ARTIFACT_DEFAULT, DEFAULT_EXECUTION, check_execution, check_made_for
+from marlguard.generator.rollout.execution import (
+    ARTIFACT_DEFAULT,
+    DEFAULT_EXECUTION,
+    check_execution,
+    check_made_for,
+)
 from marlguard.streams.artifacts import read_json, sha256_file, with_provenance, write_json
 from marlguard.streams.errors import ArtifactError, UsageError
 
