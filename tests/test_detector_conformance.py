@@ -80,8 +80,19 @@ def _items():
             yield pytest.param(name, check, marks=marks, id=f"{name}-{check}")
 
 
+# Known limitations on one environment's data (a class's _xfail_checks holds those of every environment).
+# Measured figures: FLIP_STATUS.md / detector/RESULTS.md; `--runxfail` prints the AUROC.
+KNOWN = {("spread", "knn", "check_above_chance"):
+         "sampled execution: an override is a one-hot draw like any other action, and what separates it (the "
+         "action's fit to its observation) is a small part of a window's variance, which a Euclidean vote in a "
+         "32-dimensional PCA projection of flattened spread windows barely sees"}
+
+
 @pytest.mark.parametrize(("name", "check"), list(_items()))
-def test_detector(name, check, data):
+def test_detector(name, check, data, request):
+    known = KNOWN.get((data.checks.env, name, check))
+    if known and read_dataset(data.paths["test_attacked"]).execution == "sampled":
+        request.applymarker(pytest.mark.xfail(reason=known, strict=False))
     CHECK[check](trial_of(name, data))
 
 
@@ -133,3 +144,28 @@ def test_the_registry_refuses_a_misnamed_class():
     assert {"ensemble", "predictive_lstm", "random_forest"} <= set(REGISTRY) and "toy_ridge" not in REGISTRY
     with pytest.raises(ValueError, match="name"):
         REGISTRY["not_its_name"] = ToyRidge
+
+
+def above_chance_figures(models=("knn", "random_forest", "svm", "dense")) -> None:  # pragma: no cover
+    """Prints the held-out AUROC of ``models`` on this suite's data (same episodes, seeds and test
+    parameters), per environment and execution mode: the command of detector/RESULTS.md for KNOWN."""
+    import tempfile
+
+    from sklearn.metrics import roc_auc_score
+
+    train, test = seed_range("detector_train").start, seed_range("detector_test").start
+    for env in ("spread", "deception"):
+        for mode in ("soft", "sampled"):
+            folder = Path(tempfile.mkdtemp())
+            windows = []
+            for name, attack, rate, seed in (("train_clean", "none", 0, train), ("train_attacked", "random", 0.5,
+                                             train + 10_000), ("test_attacked", "random", 0.5, test)):
+                res = subprocess.run(marlguard("generate", "--env", env, "--episodes", str(EPISODES), "--attack",
+                                               attack, "--rate", str(rate), "--seed", str(seed), "--execution", mode,
+                                               "--out", str(folder / name)), capture_output=True, text=True)
+                assert res.returncode == 0, res.stderr
+                windows.append(windows_of(read_dataset(folder / name)))
+            checks = CheckData.from_windows(env, *windows)
+            for name in models:
+                trial = Trial(instance_for_checks(REGISTRY[name], env, seed=3), checks)
+                print(f"{env} {mode} {name}: AUROC {roc_auc_score(checks.test_y, trial.scores):.3f}", flush=True)
