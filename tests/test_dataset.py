@@ -29,7 +29,9 @@ FIXTURE_V1 = Path(__file__).parent / "fixtures" / "dataset_v1_spread.parquet"
 
 
 def episodes_of(env="spread", episodes=3, run="ds", steps=25):
-    return [synthetic_episode(env, run, e, 100 + e, steps, attacked=e % 2 == 1) for e in range(episodes)]
+    """Soft synthetic episodes: what a DatasetWriter that is given no mode holds (and the v1 fixture was made of)."""
+    return [synthetic_episode(env, run, e, 100 + e, steps, attacked=e % 2 == 1, execution="soft")
+            for e in range(episodes)]
 
 
 def write(path, env="spread", episodes=3, step_major=False, **kw):
