@@ -121,7 +121,9 @@ def _validate(learner: Maddpg, cfg: TrainConfig, seeds) -> tuple[float, float, d
     best = (-np.inf, 1.0, {})
     for temp in cfg.eval_temperatures:
         team = team_of(learner, cfg.env, temp)
-        m = ev.evaluate_on(team.act, cfg.env, seeds, cfg.episode_len)
+        # soft, as before the default became sampled: team.act is the soft vector (min(1, 2 pi) in deception),
+        # not a distribution to draw from; selecting under sampled would take ev.policy_of(team, "sampled")
+        m = ev.evaluate_on(team.act, cfg.env, seeds, cfg.episode_len, execution="soft")
         s = ev.selection_score(cfg.env, m)
         if s > best[0]:
             best = (s, temp, m)
@@ -244,14 +246,14 @@ def _finish(cfg: TrainConfig, out: Path, command: str | None, best: dict, episod
     """Evaluates the best checkpoint on the team_evaluation seeds and writes it as out/team.pt + manifest."""
     from marlguard.generator.maddpg.team import load_team
     team = load_team(out / "best")
-    final = ev.evaluate(team.act, cfg.env, cfg.final_eval_episodes, "team_evaluation")
+    final = ev.evaluate(team.act, cfg.env, cfg.final_eval_episodes, "team_evaluation", execution="soft")
     manifest = {
         "env": cfg.env, "command": command, "seed": cfg.seed, "episodes": best["episodes"],
         "episodes_run": episodes, "updates": best["updates"], "updates_run": updates,
         "wall_time_s": round(best["wall_s"], 1), "wall_time_run_s": round(wall, 1),
         "first_target_wall_s": None if first_target_s is None else round(first_target_s, 1),
         "metrics": final, "metrics_seed_range": "team_evaluation",
-        "metrics_first50": ev.evaluate(team.act, cfg.env, 50, "team_evaluation"),
+        "metrics_first50": ev.evaluate(team.act, cfg.env, 50, "team_evaluation", execution="soft"),
         "targets_met": ev.targets_met(cfg.env, final), "validation": best["metrics"],
         "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(cfg).items()},
         "torch": torch.__version__,
