@@ -36,9 +36,9 @@ def secret_of(args) -> int | None:
 
 def stream_execution_default() -> str:
     """The execution mode `detect` and `record` assume of the episodes they subscribe to when --execution is
-    not given: the one place that decides it. Begin records of wire schema 1 do not say how the team was
-    executed, so until they do (schema 2) this is the generator's default mode, which a `generate` run
-    without --execution streams; once begin carries the mode, the detector takes it from the stream."""
+    not given, which picks the shipped model set they load before any record arrives: the one place that
+    decides it, the generator's default mode (what a `generate` run without --execution streams). Begin
+    records of schema 2 carry the mode; one of another mode is rejected `execution_mismatch`."""
     from marlguard.generator.rollout.execution import DEFAULT_EXECUTION
 
     return DEFAULT_EXECUTION
