@@ -1,7 +1,7 @@
 """The record types of the streams contract (ARCHITECTURE.md, "Contracts"; the streams contract is SCHEMA.md).
 
 A generator publishes ``Begin``, one ``Step`` per environment step, ``Truth`` labels (evaluation only) and
-``End``; a detector publishes one ``Verdict`` per step it scored; every component publishes ``Diagnostic``
+``End``; a detector publishes one ``Verdict`` per step it scored and at most one ``Alarm`` per episode; every component publishes ``Diagnostic``
 records for rejected payloads and status. Records are immutable values; arrays are read-only.
 
 Equality is exact (bit for bit on arrays), which is what reproducibility tests need.
@@ -219,5 +219,27 @@ class Diagnostic(_Record):
     time_ns: int = 0
 
 
-RECORD_TYPES = (Begin, Step, Truth, End, Verdict, Diagnostic)
-Record = Begin | Step | Truth | End | Verdict | Diagnostic
+@dataclass(frozen=True, eq=False)
+class Alarm(_Record):
+    """The detector's episode-level alarm: its sequential statistic first crossed its threshold at step t.
+
+    At most one per episode (the first crossing). ``model`` is the model whose per-step scores the
+    statistic accumulates, ``statistic`` its name (``cusum``), ``value`` the statistic at step t (above
+    ``threshold``), ``attributed`` the agent the model set blamed at step t (NO_AGENT: none), ``model_set``
+    the set's id, ``time_ns`` when the detector raised it (nanoseconds since the Unix epoch; 0 offline).
+    """
+
+    run: str
+    episode: int
+    t: int
+    model: str
+    statistic: str
+    value: float
+    threshold: float
+    attributed: int
+    model_set: str
+    time_ns: int = 0
+
+
+RECORD_TYPES = (Begin, Step, Truth, End, Verdict, Alarm, Diagnostic)
+Record = Begin | Step | Truth | End | Verdict | Alarm | Diagnostic

@@ -35,7 +35,8 @@ def test_golden_vector(vector):
 @pytest.mark.parametrize("version", [1, 2])
 def test_vectors_cover_every_kind(version):
     of = [v for v in VECTORS if v.get("version", 1) == version]
-    assert {v["kind"] for v in of} == {"begin", "step", "truth", "end", "verdict", "diag"}
+    kinds = {"begin", "step", "truth", "end", "verdict", "diag"} | ({"alarm"} if version == 2 else set())
+    assert {v["kind"] for v in of} == kinds  # the alarm came later, in version-2 frames only
     assert {v["fields"].get("env") for v in of if v["kind"] == "step"} == {"spread", "deception"}
     executions = {v["fields"].get("execution") for v in of if v["kind"] == "begin"}
     assert executions == ({None} if version == 1 else {"soft", "sampled"})

@@ -16,7 +16,7 @@ from marlguard.streams.codec import validate as v
 from marlguard.streams.codec.step import read_step, write_step
 from marlguard.streams.codec.wire import Reader, Writer
 from marlguard.streams.errors import CodecError
-from marlguard.streams.records import EXECUTIONS, Begin, Diagnostic, End, Record, Step, Truth, Verdict
+from marlguard.streams.records import EXECUTIONS, Alarm, Begin, Diagnostic, End, Record, Step, Truth, Verdict
 
 MAGIC = b"MG"
 SCHEMA_VERSION = 2
@@ -28,8 +28,9 @@ HEADER = struct.Struct("<2sBBI")
 CRC = struct.Struct("<I")
 OVERHEAD = HEADER.size + CRC.size
 
-KIND_BEGIN, KIND_STEP, KIND_TRUTH, KIND_END, KIND_VERDICT, KIND_DIAG = 1, 2, 3, 4, 5, 6
-KIND_NAMES = {1: "begin", 2: "step", 3: "truth", 4: "end", 5: "verdict", 6: "diag"}
+KIND_BEGIN, KIND_STEP, KIND_TRUTH, KIND_END, KIND_VERDICT, KIND_DIAG, KIND_ALARM = 1, 2, 3, 4, 5, 6, 7
+KIND_NAMES = {1: "begin", 2: "step", 3: "truth", 4: "end", 5: "verdict", 6: "diag", 7: "alarm"}
+"""Kind 7 (alarm) came after version 2 without changing it (SCHEMA.md, "Versioning rules", rule 3)."""
 _F32, _F64 = "<f4", "<f8"
 
 
@@ -155,6 +156,30 @@ def _read_verdict(rd: Reader) -> Verdict:
     return rec
 
 
+def _write_alarm(w: Writer, r: Alarm) -> None:
+    v.check_alarm(r)
+    w.string(r.run)
+    w.u64(r.episode)
+    w.u32(r.t)
+    w.string(r.model)
+    w.string(r.statistic)
+    w.f64(r.value)
+    w.f64(r.threshold)
+    w.i8(r.attributed)
+    w.string(r.model_set)
+    w.u64(r.time_ns)
+
+
+def _read_alarm(rd: Reader) -> Alarm:
+    run, episode, t = rd.string("run"), rd.u64("episode"), rd.u32("t")
+    model, statistic = rd.string("model"), rd.string("statistic")
+    value, threshold, attributed = rd.f64("value"), rd.f64("threshold"), rd.i8("attributed")
+    rec = Alarm(run, episode, t, model, statistic, value, threshold, attributed, rd.string("model_set"),
+                rd.u64("time_ns"))
+    v.check_alarm(rec)
+    return rec
+
+
 def _write_diag(w: Writer, r: Diagnostic) -> None:
     for s in (r.component, r.instance, r.kind, r.reason, r.key, r.message):
         w.string(s)
@@ -197,9 +222,10 @@ def _read_bool(rd: Reader, field: str) -> bool:
 # ---- framing ---------------------------------------------------------------------------------------
 
 _WRITERS = {Begin: (KIND_BEGIN, _write_begin), Step: (KIND_STEP, write_step), Truth: (KIND_TRUTH, _write_truth),
-            End: (KIND_END, _write_end), Verdict: (KIND_VERDICT, _write_verdict), Diagnostic: (KIND_DIAG, _write_diag)}
+            End: (KIND_END, _write_end), Verdict: (KIND_VERDICT, _write_verdict), Diagnostic: (KIND_DIAG, _write_diag),
+            Alarm: (KIND_ALARM, _write_alarm)}
 _READERS = {KIND_BEGIN: _read_begin, KIND_STEP: read_step, KIND_TRUTH: _read_truth, KIND_END: _read_end,
-            KIND_VERDICT: _read_verdict, KIND_DIAG: _read_diag}
+            KIND_VERDICT: _read_verdict, KIND_DIAG: _read_diag, KIND_ALARM: _read_alarm}
 
 
 def encode(record: Record, version: int = SCHEMA_VERSION) -> bytes:

@@ -11,7 +11,7 @@ import numpy as np
 
 from marlguard.streams.envspec import ACTION_DIM, ENVS, ENVS_BY_CODE, EnvSpec
 from marlguard.streams.errors import CodecError
-from marlguard.streams.records import EXECUTIONS, NO_AGENT, SETTINGS, Begin, End, Step, Truth, Verdict
+from marlguard.streams.records import EXECUTIONS, NO_AGENT, SETTINGS, Alarm, Begin, End, Step, Truth, Verdict
 
 RUN_ID = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
 """Run ids become key-expression chunks, so they are restricted to characters Zenoh keys allow."""
@@ -121,6 +121,13 @@ def check_verdict(rec: Verdict) -> None:
     _check_finite(np.asarray(list(rec.scores.values()), dtype=np.float64), "verdict.scores")
     if not NO_AGENT <= rec.attributed < MAX_AGENTS:
         raise CodecError("field", f"verdict.attributed {rec.attributed} outside -1..{MAX_AGENTS - 1}")
+
+
+def check_alarm(rec: Alarm) -> None:
+    check_run(rec.run, "alarm")
+    _check_finite(np.asarray([rec.value, rec.threshold], dtype=np.float64), "alarm")
+    if not NO_AGENT <= rec.attributed < MAX_AGENTS:
+        raise CodecError("field", f"alarm.attributed {rec.attributed} outside -1..{MAX_AGENTS - 1}")
 
 
 def _check_target(target: int, spec: EnvSpec, what: str) -> None:

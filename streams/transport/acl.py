@@ -5,7 +5,7 @@ Rule (default deny, checked by the router on every message it routes):
 * everyone listed (generators, detectors, readers) may subscribe, query and hold liveliness tokens under
   ``marlguard/**``, may receive puts (egress) there and may put diagnostics (``marlguard/v1/diag/**``);
 * only generators may put ``begin``, ``step``, ``end`` and ``truth``;
-* only detectors may put ``verdict``.
+* only detectors may put ``verdict`` and ``alarm``.
 
 A user not listed, or one without credentials, gets nothing through. Zenoh delivers a put to subscribers of
 the *same* session without asking the router, so a denied put is invisible only to other processes.
@@ -14,7 +14,7 @@ the *same* session without asking the router, so a denied put is invisible only 
 from __future__ import annotations
 
 from marlguard.streams.errors import ConfigError
-from marlguard.streams.transport.keys import GENERATOR_KINDS, ROOT
+from marlguard.streams.transport.keys import DETECTOR_KINDS, GENERATOR_KINDS, ROOT
 
 READ_MESSAGES = ("declare_subscriber", "liveliness_token", "declare_liveliness_subscriber", "liveliness_query",
                  "query", "reply", "declare_queryable")
@@ -38,7 +38,7 @@ def marlguard_acl(generators: list[str], detectors: list[str], readers: list[str
             rule("deliver", ["egress"], ["put"], [f"{ROOT}/**"]),
             rule("diagnose", ["ingress"], ["put"], [f"{ROOT}/diag/**"]),
             rule("generate", ["ingress"], ["put"], _stream_keys(GENERATOR_KINDS)),
-            rule("judge", ["ingress"], ["put"], _stream_keys(("verdict",))),
+            rule("judge", ["ingress"], ["put"], _stream_keys(DETECTOR_KINDS)),
         ],
         "subjects": [
             {"id": "everyone", "usernames": everyone},

@@ -3,7 +3,8 @@
 ``python -m tests.golden.records`` rewrites vectors.json from these; the test checks that the codec
 still produces exactly the committed bytes. Change the bytes only with a new schema version: ``VECTORS`` are
 version 1 (their entries carry no "version" key, and never change), ``VECTORS_V2`` version 2 (entries with
-"version": 2): every kind again, the begins with their execution mode.
+"version": 2): every kind again, the begins with their execution mode; ``ADDED_V2`` the kinds that came
+later without a new version (SCHEMA.md rule 3: the alarm), in version-2 frames, after them.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from marlguard.streams.codec.frame import encode
-from marlguard.streams.records import Begin, Diagnostic, End, Step, Truth, Verdict
+from marlguard.streams.records import Alarm, Begin, Diagnostic, End, Step, Truth, Verdict
 
 HERE = Path(__file__).resolve().parent
 TEAM = "9f86d081884c7d659a2feaa0c55ad015a3bf4f1b2b0b822cd15d6c15b0f00a08"
@@ -58,10 +59,20 @@ VECTORS_V2 = {
     "begin_deception_v2": ("begin", {**VECTORS["begin_deception"][1], "execution": "sampled"}),
     **{f"{name}_v2": (kind, fields) for name, (kind, fields) in VECTORS.items() if kind != "begin"},
 }
-ALL_VECTORS = {**VECTORS, **VECTORS_V2}
-VERSION_OF = {**dict.fromkeys(VECTORS, 1), **dict.fromkeys(VECTORS_V2, 2)}
+# Record kinds added to version 2 later (rule 3: a new kind changes no version): written in version-2 frames.
+ADDED_V2 = {
+    "alarm_v2": ("alarm", dict(run="run-1", episode=42, t=6, model="ensemble", statistic="cusum", value=13.25,
+                               threshold=12.341648149941964, attributed=0, model_set="spread-ms-0001",
+                               time_ns=1765000000000000000)),
+    "alarm_unattributed_v2": ("alarm", dict(run="run-1", episode=43, t=0, model="predictive_lstm", statistic="cusum",
+                                            value=0.5, threshold=0.25, attributed=-1, model_set="deception-ms-0002",
+                                            time_ns=0)),
+}
+ALL_VECTORS = {**VECTORS, **VECTORS_V2, **ADDED_V2}
+VERSION_OF = {**dict.fromkeys(VECTORS, 1), **dict.fromkeys(VECTORS_V2, 2), **dict.fromkeys(ADDED_V2, 2)}
 
-TYPES = {"begin": Begin, "step": Step, "truth": Truth, "end": End, "verdict": Verdict, "diag": Diagnostic}
+TYPES = {"begin": Begin, "step": Step, "truth": Truth, "end": End, "verdict": Verdict, "diag": Diagnostic,
+         "alarm": Alarm}
 
 
 def build(kind: str, fields: dict):
@@ -85,7 +96,7 @@ def vector_bytes(name: str) -> bytes:
 def main() -> None:
     out = [{"name": n, "kind": k, "fields": f, "hex": vector_bytes(n).hex()} for n, (k, f) in VECTORS.items()]
     out += [{"name": n, "kind": k, "version": 2, "fields": f, "hex": vector_bytes(n).hex()}
-            for n, (k, f) in VECTORS_V2.items()]
+            for n, (k, f) in {**VECTORS_V2, **ADDED_V2}.items()]
     (HERE / "vectors.json").write_text(json.dumps(out, indent=1) + "\n")
     print(f"wrote {len(out)} vectors to {HERE / 'vectors.json'}")
 

@@ -60,9 +60,18 @@ def messages() -> list[tuple[str, bytes, list]]:
 EXECUTION_FROM_END = 1
 
 
+# Offset of attributed in the body of alarm_v2: run str (2 + 5), episode u64, t u32, model str (2 + 8),
+# statistic str (2 + 5), value f64, threshold f64 (SCHEMA.md, "Bodies").
+ALARM_ATTRIBUTED = 7 + 8 + 4 + 10 + 7 + 8 + 8
+
+
 def rejects_v2() -> list[tuple[str, str, bytes, str]]:
-    """What a reader of version 2 refuses in version-2 begins (and the next version, unknown)."""
+    """What a reader of version 2 refuses in version-2 begins (and the next version, unknown), then in the
+    alarm (a kind added to version 2)."""
     begin_v2, begin_v1 = record_bytes("begin_deception_v2"), record_bytes("begin_deception")
+    alarm = record_bytes("alarm_v2")[8:-4]
+    blames_minus_2 = alarm[:ALARM_ATTRIBUTED] + b"\xfe" + alarm[ALARM_ATTRIBUTED + 1:]  # neither an agent nor -1
+    inf_threshold = alarm[:ALARM_ATTRIBUTED - 8] + struct.pack("<d", float("inf")) + alarm[ALARM_ATTRIBUTED:]
     bad_code = bytearray(begin_v2[8:-4])
     bad_code[-EXECUTION_FROM_END] = 2  # 0 soft, 1 sampled
     return [
@@ -72,6 +81,8 @@ def rejects_v2() -> list[tuple[str, str, bytes, str]]:
          "a version-1 begin body in a version-2 frame: the execution byte is missing"),
         ("v1_begin_with_execution", "trailing", frame(1, begin_v2[8:-4], 1),
          "a version-2 begin body in a version-1 frame: one byte after its last field"),
+        ("v2_alarm_attributed", "field", frame(7, blames_minus_2, 2), "an alarm blaming agent -2"),
+        ("v2_alarm_nonfinite", "nonfinite", frame(7, inf_threshold, 2), "an alarm whose threshold is inf"),
     ]
 
 
@@ -84,6 +95,8 @@ def messages_v2() -> list[tuple[str, bytes, list]]:
         ("v2_steps_of_one_layout", two_steps, ["step_spread_v2", "step_spread_v2"]),
         ("v1_and_v2_begins", record_bytes("begin_spread") + record_bytes("begin_deception_v2"),
          ["begin_spread", "begin_deception_v2"]),
+        ("v2_alarms", record_bytes("alarm_v2") + record_bytes("alarm_unattributed_v2"),
+         ["alarm_v2", "alarm_unattributed_v2"]),
     ]
 
 
