@@ -18,7 +18,7 @@ import numpy as np
 
 from marlguard.detector.features import EpisodeRows, feature_size
 from marlguard.streams.errors import MarlguardError
-from marlguard.streams.records import Begin, Step
+from marlguard.streams.records import Alarm, Begin, Step
 
 
 class StepRejected(MarlguardError):
@@ -39,6 +39,8 @@ class LiveEpisode:
     blamed: list[int] = field(default_factory=list)  # attributed agent at each flagged step
     compromised: int = -1  # from truth, when the detector subscribes to it
     source: str | None = None  # who sent the begin; None: an anonymous publisher
+    cusum: float = 0.0  # the sequential statistic S_t so far (alarms.py)
+    alarm: Alarm | None = None  # its one alarm, once raised
 
 
 class EpisodeTracker:

@@ -8,6 +8,10 @@ episode from a source other than its begin's are rejected as ``spoofed`` (episod
 A begin is read for its execution mode: one that names another mode than the model set was fitted on is
 rejected ``execution_mismatch``, a version-1 begin (no mode) where the set is not soft ``execution_unknown``
 (streams.records.execution_problem); that episode's later records are then ``no_begin``.
+
+Episode alarms: the model set's sequential detector runs over the scored steps (alarms.py); an episode's
+first crossing is published as an Alarm on the episode's alarm key, before the verdicts of its micro-batch
+(so a reader that has every verdict of an episode has its alarm too). Verdicts, flags included, are unchanged.
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 import zenoh
 
+from marlguard.detector.live.alarms import EpisodeAlarms
 from marlguard.detector.live.episodes import EpisodeTracker, StepRejected
 from marlguard.detector.live.stats import LiveStats
 from marlguard.detector.live.watchdog import EpisodeWatchdog, reap_abandoned, report_open_at_exit
@@ -64,6 +69,9 @@ class DetectorService:
             exprs = keys.worker_keyexprs(cfg.env, cfg.worker, cfg.n_workers, cfg.n_shards)
         self.tracker = EpisodeTracker(self.spec, models.window, keep_steps=cfg.keep_steps)
         self.stats = LiveStats(with_truth=cfg.truth)
+        self.alarms = EpisodeAlarms(models)
+        if not self.alarms.active:
+            logger.warning("model set %s has no sequential detector: no episode alarms", models.id)
         self.warned_teams: set[str] = set()
         # REMOTE: the subscription covers this detector's own verdict keys; they need not loop back into it.
         self.sub = RecordSubscriber(session, exprs, "detector", cfg.instance, kinds=kinds,
@@ -109,7 +117,8 @@ class DetectorService:
                            rec.team_id[:12], self.models.id, self.models.team_id[:12])
         self.tracker.begin(rec, source)
         if rec.run not in self._pubs:
-            self._pubs[rec.run] = RecordPublisher(self.session, self.cfg.env, rec.run, rec.n_shards, kinds=("verdict",))
+            self._pubs[rec.run] = RecordPublisher(self.session, self.cfg.env, rec.run, rec.n_shards,
+                                                  kinds=keys.DETECTOR_KINDS)
 
     def _end(self, rec: End, key: str, source: str | None) -> None:
         """Queues the end: it is closed after the next flush, so the episode's last verdicts go out first
@@ -129,6 +138,8 @@ class DetectorService:
         self.stats.episodes += 1
         if ep.flagged_at:
             self.stats.flagged_episodes += 1
+        if ep.alarm is not None:
+            self.stats.alarmed_episodes += 1
 
     # -- scoring ----------------------------------------------------------------------------------------
     def flush(self) -> None:
@@ -145,6 +156,8 @@ class DetectorService:
         flags = self.models.flags(scores)[self.models.primary]
         attributed = np.where(flags, -1 if blamed is None else blamed, -1)
         self._remember(batch, scores, flags, attributed)
+        for alarm in self.alarms.update(batch, scores, blamed):
+            self._pubs[alarm.run].publish(alarm)
         self._publish_verdicts(batch, scores, flags, attributed)
         self.stats.verdicts([b[1] for b in batch], flags, [b[3] for b in batch])
 

@@ -13,6 +13,7 @@ from marlguard.streams.records import Truth
 class LiveStats:
     def __init__(self, latency_window: int = 20_000, with_truth: bool = True, max_unmatched: int = 100_000):
         self.steps = self.flagged = self.episodes = self.flagged_episodes = self.incomplete = 0
+        self.alarmed_episodes = 0  # ended episodes with an alarm (the sequential detector's, live/alarms.py)
         self.latency_ms: deque[float] = deque(maxlen=latency_window)
         self.t0 = time.monotonic()
         self._last_steps, self._last_t = 0, self.t0
@@ -68,7 +69,7 @@ class LiveStats:
         self._last_steps, self._last_t = self.steps, now
         p50, p99 = self.latency()
         parts = [f"{rate:,.0f} steps/s", f"{self.steps} steps", f"{open_episodes} open", f"{self.episodes} ended",
-                 f"{self.flagged_episodes} flagged", f"lag {lag} (peak {peak_lag})", f"latency p50 {p50:.1f} ms p99 {p99:.1f} ms"]
+                 f"{self.flagged_episodes} flagged", f"{self.alarmed_episodes} alarmed", f"lag {lag} (peak {peak_lag})", f"latency p50 {p50:.1f} ms p99 {p99:.1f} ms"]
         if self.incomplete:
             parts.append(f"{self.incomplete} incomplete")
         if self.tp + self.fp + self.fn:

@@ -46,6 +46,8 @@ def first_alarms(paths: np.ndarray, episode: np.ndarray, t: np.ndarray, h: float
     return alarms
 
 
+STATISTIC = "cusum"
+"""The statistic's name in alarm records (streams.records.Alarm)."""
 LEVELS = np.linspace(0.0, 1.0, 401)
 DRIFT_GRID = (0.9, 0.95, 0.98, 0.99, 0.995)
 Z_CAP = -np.log(1e-4)

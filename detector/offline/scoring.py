@@ -51,7 +51,9 @@ def score_dataset(ds: Dataset, ms: ModelSet, bar=None,
     return scores, ms.flags(scores), attributed, index
 
 
-def write_scores(path, ds: Dataset, ms: ModelSet, scores, flags, attributed) -> None:
+def write_scores(path, ds: Dataset, ms: ModelSet, scores, flags, attributed, alarms=None) -> None:
+    """Per row its scores and flags per model, the verdict's flag and attributed agent; with ``alarms`` (the
+    dataset's Alarm records, detector/offline/alarms.py) an ``alarm`` column, true at each alarm's step."""
     keys = ds.read_columns(["run", "episode", "t"])
     cols = {name: keys.column(name) for name in ("run", "episode", "t")}
     for name in ms.models:
@@ -60,6 +62,10 @@ def write_scores(path, ds: Dataset, ms: ModelSet, scores, flags, attributed) -> 
     cols["flag"] = pa.array(flags[ms.primary])
     if attributed is not None:
         cols["attributed"] = pa.array(attributed.astype(np.int8))
+    if alarms is not None:
+        at = {(a.run, a.episode, a.t) for a in alarms}
+        cols["alarm"] = pa.array([key in at for key in zip(*(keys.column(c).to_pylist() for c in ("run", "episode", "t")),
+                                                           strict=True)])
     table = pa.table(cols).replace_schema_metadata({"marlguard.model_set": ms.id, "marlguard.dataset": str(ds.path)})
     with atomic_path(path) as tmp:
         pq.write_table(table, tmp)

@@ -5,14 +5,15 @@ and the detector's verdicts, all through one subscriber so an episode's own reco
 episode is *settled* when its end has come and every step it received has its verdict: the end usually
 overtakes the last verdicts, which the detector sends after scoring the last micro-batch. One that is not
 settled ``grace_s`` after its end (a step the detector rejected, a detector that died) is settled with what
-it has. Which settled episodes are recorded is one rule, :func:`should_record`.
+it has. Which settled episodes are recorded is one rule, :func:`should_record`: by default those the
+detector alarmed (its Alarm record, published before the verdicts of its micro-batch, so an episode with
+every verdict in has its alarm in too); the rule ``flagged`` keeps the older "any flagged step".
 
 A recording shows the steps that have both their record and their verdict, in step order: exactly the
 steps the detector scored, so it holds what the detector itself would have drawn.
 
-Inputs are a table from record type to handler (:meth:`EpisodeAssembler.inputs`): an episode-level input
-(the detector's alarms, when they exist) is one more entry there, one more field of
-:class:`AssembledEpisode`, and a new rule in :func:`should_record`.
+Inputs are a table from record type to handler (:meth:`EpisodeAssembler.inputs`); the detector's alarm is
+the episode-level one (:attr:`AssembledEpisode.alarm`).
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from __future__ import annotations
 from collections import Counter
 from dataclasses import dataclass, field
 
-from marlguard.streams.records import NO_AGENT, Begin, End, Step, Truth, Verdict
+from marlguard.streams.records import NO_AGENT, Alarm, Begin, End, Step, Truth, Verdict
 
 
 @dataclass
@@ -41,6 +42,7 @@ class AssembledEpisode:
     steps: dict[int, Step] = field(default_factory=dict)  # t -> the first step record with that t
     verdicts: dict[int, Verdict] = field(default_factory=dict)  # t -> the first verdict on it
     end: End | None = None
+    alarm: Alarm | None = None  # the detector's alarm on it (the first, if one were repeated)
     compromised: int = NO_AGENT  # from truth, when subscribed
     ended_at: float | None = None  # when its end arrived (monotonic seconds)
     received: int = 0  # its records so far
@@ -75,11 +77,22 @@ class AssembledEpisode:
                               flagged, [int(self.verdicts[t].attributed) for t in flagged], self.compromised)
 
 
-def should_record(ep: AssembledEpisode) -> bool:
-    """The rule that picks the episodes to record: some verdict of the episode flagged a step.
+RULES = ("alarmed", "flagged")
+"""Which episodes are recorded: ``alarmed`` (the default) those with an alarm, ``flagged`` those with a
+flagged step in some verdict."""
 
-    (When the detector publishes episode alarms, the alarm rule takes this one's place.)"""
+
+def is_flagged(ep: AssembledEpisode) -> bool:
+    """Some verdict of the episode flagged a step."""
     return any(v.flag for v in ep.verdicts.values())
+
+
+def should_record(ep: AssembledEpisode, rule: str = "alarmed") -> bool:
+    """The rule that picks the episodes to record (one of RULES): the detector alarmed the episode, or with
+    ``flagged`` some verdict of it flagged a step."""
+    if rule not in RULES:
+        raise ValueError(f"unknown recording rule {rule!r}; known: {', '.join(RULES)}")
+    return ep.alarm is not None if rule == "alarmed" else is_flagged(ep)
 
 
 class EpisodeAssembler:
@@ -101,7 +114,8 @@ class EpisodeAssembler:
 
     def inputs(self) -> dict[type, object]:
         """Record type -> its handler: the inputs the recorder subscribes to."""
-        return {Begin: self._begin, Step: self._step, Verdict: self._verdict, Truth: self._truth, End: self._end}
+        return {Begin: self._begin, Step: self._step, Verdict: self._verdict, Alarm: self._alarm, Truth: self._truth,
+                End: self._end}
 
     def add(self, rec, now: float) -> None:
         handler = self._handlers.get(type(rec))
@@ -135,6 +149,13 @@ class EpisodeAssembler:
             return
         if (ep := self._find(rec, "verdict", ended_too=True)) is not None:
             ep.verdicts.setdefault(rec.t, rec)
+
+    def _alarm(self, rec: Alarm, now: float) -> None:
+        if rec.model_set != self.model_set:
+            self.foreign[rec.model_set] += 1
+            return
+        if (ep := self._find(rec, "alarm", ended_too=True)) is not None and ep.alarm is None:
+            ep.alarm = rec
 
     def _truth(self, rec: Truth, now: float) -> None:
         if (ep := self._find(rec, "truth", ended_too=True)) is not None:

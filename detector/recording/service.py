@@ -1,8 +1,9 @@
-"""The recorder service (`marlguard record`): Rerun recordings of flagged episodes, out of the detector's path.
+"""The recorder service (`marlguard record`): Rerun recordings of alarmed episodes, out of the detector's path.
 
 A process of its own that subscribes, like any other reader, to the episodes of the shards it covers
-(begin, steps, end; truth with ``truth``) and to the detector's verdicts on them; it assembles each episode
-(:mod:`.assembly`), and when the episode is settled and :func:`.assembly.should_record` picks it, writes its
+(begin, steps, end; truth with ``truth``) and to the detector's verdicts and alarms on them; it assembles each
+episode (:mod:`.assembly`), and when the episode is settled and :func:`.assembly.should_record` picks it
+(``rule``: alarmed by default, or any flagged step), writes its
 recording (:mod:`.recorder`: whole or not at all, a per-minute cap, a disk budget). Nothing passes from the
 detector to it but what the detector publishes anyway: a recorder that falls behind, fails or dies changes
 no verdict.
@@ -23,7 +24,13 @@ from dataclasses import dataclass
 import zenoh
 
 from marlguard.detector.live.watchdog import EpisodeWatchdog
-from marlguard.detector.recording.assembly import AssembledEpisode, EpisodeAssembler, should_record
+from marlguard.detector.recording.assembly import (
+    RULES,
+    AssembledEpisode,
+    EpisodeAssembler,
+    is_flagged,
+    should_record,
+)
 from marlguard.detector.recording.recorder import MB, Recorder, RecordingInfo
 from marlguard.streams.transport import alive, keys
 from marlguard.streams.transport.publish import KIND_OF
@@ -49,6 +56,7 @@ class RecorderConfig:
     verdict_grace_s: float = 5.0  # after an episode's end, how long its last verdicts may take
     episode_timeout_s: float = 30.0  # an open episode without a record for this long is closed as incomplete
     drain_s: float = 2.0  # on stop: the longest wait for the verdicts of episodes already ended
+    rule: str = "alarmed"  # which episodes are recorded (assembly.RULES): alarmed ones, or any flagged step
 
 
 class RecorderService:
@@ -61,7 +69,9 @@ class RecorderService:
         max_bytes = None if cfg.max_disk_mb is None else int(cfg.max_disk_mb * MB)
         self.recorder = Recorder(cfg.folder, cfg.per_minute, max_bytes)
         self.assembler = EpisodeAssembler(info.id, cfg.verdict_grace_s)
-        self.flagged = self.incomplete = 0
+        if cfg.rule not in RULES:
+            raise ValueError(f"unknown recording rule {cfg.rule!r}; known: {', '.join(RULES)}")
+        self.flagged = self.alarmed = self.incomplete = 0
         kinds = {KIND_OF[t] for t in self.assembler.inputs()} - (set() if cfg.truth else {"truth"})
         # One subscriber per shard over every kind, as the detector's: an episode's records stay in order.
         if cfg.n_workers == 1:
@@ -100,8 +110,9 @@ class RecorderService:
         if lacks:
             self.incomplete += 1
             logger.debug("episode %s/%s incomplete: %s", ep.begin.run, ep.begin.episode, lacks)
-        if should_record(ep):
-            self.flagged += 1
+        self.flagged += is_flagged(ep)
+        self.alarmed += ep.alarm is not None
+        if should_record(ep, self.cfg.rule):
             self.recorder.record(ep.content(), ep.end, self.info, ep.compromised)
 
     def _reap(self) -> None:
@@ -129,7 +140,8 @@ class RecorderService:
     # -- reports ----------------------------------------------------------------------------------------
     def status_line(self) -> str:
         a = self.assembler
-        line = (f"episodes {a.seen} seen, {len(a.open) + a.unsettled()} open, {self.flagged} flagged, "
+        line = (f"episodes {a.seen} seen, {len(a.open) + a.unsettled()} open, {self.alarmed} alarmed, "
+                f"{self.flagged} flagged, "
                 f"{self.incomplete} incomplete | {self.recorder.line()}")
         if self.sub.rejects:
             line += " | rejected " + ", ".join(f"{r} {n}" for r, n in sorted(self.sub.rejects.items()))
@@ -140,7 +152,8 @@ class RecorderService:
     def summary(self) -> str:
         """The exit summary: every episode seen is accounted for."""
         r = self.recorder
-        line = (f"{self.assembler.seen} episodes seen, {self.flagged} flagged, {r.written} recordings written, "
+        line = (f"{self.assembler.seen} episodes seen, {self.alarmed} alarmed, {self.flagged} flagged, recording "
+                f"{self.cfg.rule} ones: {r.written} recordings written, "
                 f"{r.skipped} skipped over the per-minute cap, {r.over_budget} over the disk budget, "
                 f"{r.failed} failed, {self.incomplete} incomplete episodes; recordings in {self.cfg.folder}")
         if r.budget_reached:

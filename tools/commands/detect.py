@@ -24,10 +24,12 @@ def add_parser(sub) -> None:
     p.add_argument("--shards", type=int, default=1, help="shard count S the generator uses (default 1)")
     p.add_argument("--instance", default=None, help="instance id on liveliness and diagnostics keys")
     p.add_argument("--truth", action="store_true", help="also subscribe to truth; report live precision / recall")
-    p.add_argument("--rerun-dir", metavar="DIR", help="write a Rerun recording of every flagged episode here "
+    p.add_argument("--rerun-dir", metavar="DIR", help="write a Rerun recording of every alarmed episode here "
                    "(by a `marlguard record` process started beside this one, with the same connection flags)")
+    p.add_argument("--record-flagged", action="store_true",
+                   help="with --rerun-dir: record every episode with a flagged step, not only the alarmed ones")
     p.add_argument("--max-recordings", type=int, default=60, metavar="N",
-                   help="at most N recordings a minute; flagged episodes beyond it are counted, not written (default 60)")
+                   help="at most N recordings a minute; episodes beyond it are counted, not written (default 60)")
     p.add_argument("--max-disk", type=float, default=1000.0, metavar="MB",
                    help="disk budget of the recordings in --rerun-dir; once reached, writing stops (default 1000)")
     p.add_argument("--idle-exit", type=float, default=None, metavar="S", help="exit after S seconds without data")
@@ -83,6 +85,7 @@ def recorder_args(args, instance: str) -> list[str]:
            "--parent", str(os.getpid())]
     out += ["--models", args.models] if args.models else []
     out += ["--only", args.only] if args.only else []
+    out += ["--record-flagged"] if getattr(args, "record_flagged", False) else []
     return out + (["--truth"] if args.truth else [])
 
 

@@ -1,4 +1,4 @@
-"""`marlguard record`: Rerun recordings of flagged episodes, written by a subscriber of its own."""
+"""`marlguard record`: Rerun recordings of alarmed episodes, written by a subscriber of its own."""
 
 from __future__ import annotations
 
@@ -12,10 +12,11 @@ def add_parser(sub) -> None:
     from marlguard.tools.commands.execution_flag import add_stream_execution_flag
     from marlguard.tools.commands.zenoh_flags import add_zenoh_flags
 
-    p = sub.add_parser("record", help="write a Rerun recording of every flagged episode (beside a detector)",
+    p = sub.add_parser("record", help="write a Rerun recording of every alarmed episode (beside a detector)",
                        description="Subscribes to the episodes of --env (begin, steps, end; truth with --truth) and "
-                       "to the detector's verdicts on them, assembles each episode and writes a Rerun recording of "
-                       "every episode a verdict flagged to --rerun-dir, whole or not at all, at most --max-recordings "
+                       "to the detector's verdicts and episode alarms on them, assembles each episode and writes a "
+                       "Rerun recording of every episode the detector alarmed (with --record-flagged: every episode "
+                       "a verdict flagged) to --rerun-dir, whole or not at all, at most --max-recordings "
                        "a minute and within --max-disk. `marlguard detect --rerun-dir` starts one beside itself. "
                        "Prints a status line every few seconds and a summary on exit; Ctrl-C stops it after the "
                        "episodes already ended are written.")
@@ -30,8 +31,10 @@ def add_parser(sub) -> None:
     p.add_argument("--shards", type=int, default=1, help="shard count S the generator uses (default 1)")
     p.add_argument("--instance", default=None, help="instance id on liveliness and diagnostics keys")
     p.add_argument("--truth", action="store_true", help="also subscribe to truth: mark the compromised agent")
+    p.add_argument("--record-flagged", action="store_true",
+                   help="record every episode with a flagged step in some verdict, not only the alarmed ones")
     p.add_argument("--max-recordings", type=int, default=60, metavar="N",
-                   help="at most N recordings a minute; flagged episodes beyond it are counted, not written (default 60)")
+                   help="at most N recordings a minute; episodes beyond it are counted, not written (default 60)")
     p.add_argument("--max-disk", type=float, default=1000.0, metavar="MB",
                    help="disk budget of the recordings in --rerun-dir; once reached, writing stops (default 1000)")
     p.add_argument("--episode-timeout", type=float, default=30.0, metavar="S",
@@ -67,14 +70,15 @@ def run(args) -> int:
     cfg = RecorderConfig(folder=args.rerun_dir, env=args.env, worker=worker, n_workers=n_workers,
                          n_shards=args.shards, instance=args.instance or f"r{worker}of{n_workers}", truth=args.truth,
                          per_minute=args.max_recordings, max_disk_mb=args.max_disk,
-                         status_every_s=args.status_every, episode_timeout_s=args.episode_timeout)
+                         status_every_s=args.status_every, episode_timeout_s=args.episode_timeout,
+                         rule="flagged" if args.record_flagged else "alarmed")
     stop = threading.Event()  # a signal asks for a stop; the loop finishes what has ended, then returns
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: stop.set())
     orphaned = (lambda: os.getppid() != args.parent) if args.parent is not None else (lambda: False)
     with session(client_settings(args)) as sess:
         service = RecorderService(sess, info, cfg, out=say)
-        say(f"recording flagged episodes of {args.env} (worker {worker}/{n_workers}, model set {info.id}) to "
+        say(f"recording {cfg.rule} episodes of {args.env} (worker {worker}/{n_workers}, model set {info.id}) to "
             f"{args.rerun_dir}, ready")
         try:
             service.run(should_stop=lambda: stop.is_set() or orphaned())

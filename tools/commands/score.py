@@ -21,7 +21,10 @@ def add_parser(sub) -> None:
                    "and execution mode)")
     p.add_argument("--only", default=None, help="comma-separated subset of the set's models")
     p.add_argument("--out", metavar="FILE.parquet", help="write per-step scores and flags here")
-    p.add_argument("--json", metavar="FILE", help="write the metrics rows as JSON here")
+    p.add_argument("--alarms", metavar="FILE.parquet",
+                   help="write the episode alarms here, one row per alarmed episode: the alarms the live detector "
+                   "raises (the set's sequential detector, first crossing)")
+    p.add_argument("--json", metavar="FILE", help="write the metrics rows (and the alarms) as JSON here")
     p.add_argument("--force", action="store_true",
                    help="score even if the set was made for another team or execution mode")
     p.set_defaults(func=run)
@@ -32,6 +35,7 @@ def run(args) -> int:
 
     from marlguard.detector.modelsets.model_set import load_model_set
     from marlguard.detector.modelsets.shipped import shipped_model_set_dir
+    from marlguard.detector.offline.alarms import alarm_line, offline_alarms, write_alarms
     from marlguard.detector.offline.scoring import score_dataset, truth_report, write_scores
     from marlguard.streams.datasets.dataset import concat_datasets, read_dataset
     from marlguard.streams.errors import MarlguardError, UsageError
@@ -55,13 +59,27 @@ def run(args) -> int:
             scores, flags, attributed, w = score_dataset(ds, ms, bar)
         except ValueError as err:  # e.g. an episode with missing or repeated steps
             raise UsageError(f"{ds.path}: {err}") from None
+    alarms = offline_alarms(ds, w, scores, attributed, ms)
     if args.out:
-        write_scores(args.out, ds, ms, scores, flags, attributed)
+        write_scores(args.out, ds, ms, scores, flags, attributed, alarms)
         print(f"marlguard score: wrote {args.out} ({len(ds)} rows)", file=sys.stderr)
+    if args.alarms:
+        write_alarms(args.alarms, alarms, ms, ds)
+        print(f"marlguard score: wrote {args.alarms} ({len(alarms)} alarms)", file=sys.stderr)
+    rows = seq_rows = []
     if ds.has_truth:
         rows, seq_rows, text = truth_report(ds, w, scores, flags, attributed, ms)
         print(text)
-        if args.json:
-            with open(args.json, "w") as f:
-                json.dump({"steps": rows, "sequential": seq_rows}, f, indent=1)
+    print(alarm_line(alarms, w, ms))
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"steps": rows, "sequential": seq_rows, "alarms": [_alarm_row(a) for a in alarms]}, f, indent=1)
     return 0
+
+
+def _alarm_row(alarm) -> dict:
+    from dataclasses import asdict
+
+    row = asdict(alarm)
+    del row["time_ns"]  # offline alarms have no time of their own
+    return row
