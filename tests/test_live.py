@@ -10,7 +10,8 @@ import pyarrow.parquet as pq
 import pytest
 
 from marlguard.detector.recording.inspect import read_recording
-from marlguard.streams.records import Verdict
+from marlguard.detector.recording.recorder import recording_name
+from marlguard.streams.records import Alarm, Verdict
 from marlguard.streams.transport import keys
 from marlguard.streams.transport.session import SessionSettings, session
 from marlguard.streams.transport.subscribe import RecordSubscriber
@@ -51,19 +52,31 @@ def verdict_sub(router):
         yield sub
 
 
+def drain(sub) -> list:
+    """Every record ``sub`` holds or receives until a second passes without one."""
+    out = []
+    while (got := sub.get(timeout_s=1.0)) is not None:
+        out.append(got.record)
+    return out
+
+
 def test_streaming_verdicts_equal_offline_scores_and_recordings_read_back(router, verdict_sub, tmp_path):
     rrd = tmp_path / "rrd"
     det = start_detector(router, "--truth", "--rerun-dir", str(rrd))
     try:
-        generate(router, tmp_path / "run.parquet")
-        verdicts = collect_verdicts(verdict_sub, 30 * 25)
+        with session(SessionSettings(connect=[router])) as sess, \
+                RecordSubscriber(sess, [keys.env_keyexpr("spread", "alarm")], "test", "a") as alarm_sub:
+            generate(router, tmp_path / "run.parquet")
+            verdicts = collect_verdicts(verdict_sub, 30 * 25)
+            alarms = drain(alarm_sub)
     finally:
         assert stop(det) == 0
     assert all(isinstance(v, Verdict) for v in verdicts)
     counts = Counter((v.run, v.episode, v.t) for v in verdicts)
     assert len(counts) == 30 * 25 and set(counts.values()) == {1} and all(v.gap == 0 for v in verdicts)
     res = subprocess.run(marlguard("score", str(tmp_path / "run.parquet"), "--out", str(tmp_path / "s.parquet"),
-                                   "--models", str(_shipped())), capture_output=True, text=True, timeout=300)
+                                   "--alarms", str(tmp_path / "a.parquet"), "--models", str(_shipped())),
+                         capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr
     offline = pq.read_table(tmp_path / "s.parquet").to_pydict()
     live = {(v.run, v.episode, v.t): v for v in verdicts}
@@ -73,9 +86,9 @@ def test_streaming_verdicts_equal_offline_scores_and_recordings_read_back(router
         for col in score_cols:
             assert abs(v.scores[col.removeprefix("score_")] - offline[col][k]) <= 1e-6
         assert v.flag == offline["flag"][k]
-    flagged = {(v.run, v.episode) for v in verdicts if v.flag}
+    alarmed = assert_live_alarms_equal_offline(alarms, pq.read_table(tmp_path / "a.parquet").to_pylist())
     files = sorted(rrd.glob("*.rrd"))
-    assert flagged and len(files) == len(flagged)
+    assert alarmed and {f.name for f in files} == {recording_name(*key) for key in alarmed}  # alarmed by default
     summary = read_recording(files[0])
     for entity in ("/map/agents", "/map/landmarks", "/scores/ensemble", "/scores/ensemble/threshold", "/log",
                    "/actions/agent_0", "/episode", "/map/trails/agent_0"):
@@ -86,6 +99,21 @@ def test_streaming_verdicts_equal_offline_scores_and_recordings_read_back(router
     assert len({read_recording(f).recording_id for f in files}) == len(files)  # never merged in the viewer
     res = subprocess.run(marlguard("inspect", str(rrd)), capture_output=True, text=True, timeout=120)
     assert res.returncode == 0 and res.stdout.count(".rrd:") == len(files)
+
+
+def assert_live_alarms_equal_offline(live: list, offline: list[dict]) -> set[tuple[str, int]]:
+    """The detector's alarms are `score`'s: one per alarmed episode, the same step, statistic (to the 1e-6 of
+    the scores), threshold, blamed agent and model set; returns the alarmed episodes."""
+    assert all(isinstance(a, Alarm) for a in live)
+    by_episode = {(a.run, a.episode): a for a in live}
+    assert len(by_episode) == len(live), "an episode alarmed twice"
+    assert set(by_episode) == {(o["run"], o["episode"]) for o in offline}
+    for o in offline:
+        a = by_episode[o["run"], o["episode"]]
+        assert (a.t, a.model, a.statistic, a.threshold, a.attributed, a.model_set) == \
+            (o["t"], o["model"], o["statistic"], o["threshold"], o["attributed"], o["model_set"])
+        assert abs(a.value - o["value"]) <= 1e-4 and a.value > a.threshold and a.time_ns > 0
+    return set(by_episode)
 
 
 def test_two_workers_give_exactly_one_verdict_per_step(router, verdict_sub, tmp_path):

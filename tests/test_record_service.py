@@ -2,7 +2,8 @@
 
 One run serves the first tests: two generators (clean and attacked episodes), a detector in this process that
 keeps each episode's steps and scores (so the test can write the recording the detector itself used to write),
-and three recorders beside it: without limits, with a per-minute cap, with a small disk budget.
+and three recorders beside it: without limits (the default rule: alarmed episodes), and with the older rule (any
+flagged step) a per-minute cap and a small disk budget.
 """
 
 from __future__ import annotations
@@ -29,8 +30,9 @@ from tests.conftest import free_port, marlguard, start_router, stop
 
 CLEAN, ATTACKED = 10, 4
 BUDGET_MB = 0.3  # room for two or three recordings of a 25-step episode, not for all flagged ones
-SUMMARY = re.compile(r"(\d+) episodes seen, (\d+) flagged, (\d+) recordings written, (\d+) skipped over the "
-                     r"per-minute cap, (\d+) over the disk budget, (\d+) failed, (\d+) incomplete episodes")
+SUMMARY = re.compile(r"(\d+) episodes seen, (\d+) alarmed, (\d+) flagged, recording \w+ ones: (\d+) recordings "
+                     r"written, (\d+) skipped over the per-minute cap, (\d+) over the disk budget, (\d+) failed, "
+                     r"(\d+) incomplete episodes")
 
 
 def start_recorder(endpoint, folder, *extra):
@@ -51,7 +53,7 @@ def generator(endpoint, run, rate, episodes, *extra):
 def summary_of(stderr: str) -> dict[str, int]:
     found = SUMMARY.search(stderr)
     assert found, stderr[-2000:]
-    names = ("seen", "flagged", "written", "over_cap", "over_budget", "failed", "incomplete")
+    names = ("seen", "alarmed", "flagged", "written", "over_cap", "over_budget", "failed", "incomplete")
     return dict(zip(names, map(int, found.groups()), strict=True))
 
 
@@ -75,8 +77,8 @@ def run(tmp_path_factory):
     router = start_router(endpoint)
     folders = {name: tmp / name for name in ("all", "capped", "budget")}
     recorders = {"all": start_recorder(endpoint, folders["all"]),
-                 "capped": start_recorder(endpoint, folders["capped"], "--max-recordings", "2"),
-                 "budget": start_recorder(endpoint, folders["budget"], "--max-disk", str(BUDGET_MB))}
+                 "capped": start_recorder(endpoint, folders["capped"], "--max-recordings", "2", "--record-flagged"),
+                 "budget": start_recorder(endpoint, folders["budget"], "--max-disk", str(BUDGET_MB), "--record-flagged")}
     models = load_model_set(shipped_model_set_dir("spread", DEFAULT_EXECUTION))
     try:
         with session(SessionSettings(connect=[endpoint])) as sess:
@@ -105,19 +107,25 @@ def flagged_of(run) -> set[tuple[str, int]]:
     return {key for key, (ep, _) in run["closed"].items() if ep.flagged_at}
 
 
-def test_recordings_exist_exactly_for_the_flagged_episodes(run):
-    flagged = flagged_of(run)
-    assert 0 < len(flagged) < CLEAN + ATTACKED  # some flagged, some not: the rule is tested both ways
+def alarmed_of(run) -> set[tuple[str, int]]:
+    return {key for key, (ep, _) in run["closed"].items() if ep.alarm is not None}
+
+
+def test_recordings_exist_exactly_for_the_alarmed_episodes(run):
+    alarmed, flagged = alarmed_of(run), flagged_of(run)
+    assert 0 < len(alarmed) < CLEAN + ATTACKED  # some alarmed, some not: the rule is tested both ways
     files = {p.name for p in run["folders"]["all"].glob("*")}
-    assert files == {recording_name(*key) for key in flagged}  # no temporaries left either
+    assert files == {recording_name(*key) for key in alarmed}  # no temporaries left either
     s = summary_of(run["stderr"]["all"])
-    assert s == {"seen": CLEAN + ATTACKED, "flagged": len(flagged), "written": len(flagged), "over_cap": 0,
-                 "over_budget": 0, "failed": 0, "incomplete": 0}
+    assert s == {"seen": CLEAN + ATTACKED, "alarmed": len(alarmed), "flagged": len(flagged), "written": len(alarmed),
+                 "over_cap": 0, "over_budget": 0, "failed": 0, "incomplete": 0}
+    status = [line for line in run["stderr"]["all"].splitlines() if "marlguard record: episodes " in line]
+    assert status and f"{len(alarmed)} alarmed" in status[-1]
 
 
 def test_a_recording_holds_what_the_detector_itself_wrote(run):
     own = run["tmp"] / "detector"
-    for key in sorted(flagged_of(run)):
+    for key in sorted(alarmed_of(run)):
         ep, end = run["closed"][key]
         name = recording_name(*key)
         theirs = read_recording(write_recording(own / name, ep, end, run["models"], ep.compromised))
@@ -178,6 +186,7 @@ def test_killing_the_recorder_mid_run_leaves_the_verdicts_alone(router, tmp_path
 
 def test_an_episode_is_assembled_in_step_order_and_settles_when_judged():
     from marlguard.detector.recording.assembly import EpisodeAssembler, should_record
+    from marlguard.streams.records import Alarm
     from marlguard.tools.lab.synthetic import synthetic_episode
 
     begin, pairs, end = synthetic_episode("spread", "r", 1, seed=3, steps=5)
@@ -194,8 +203,15 @@ def test_an_episode_is_assembled_in_step_order_and_settles_when_judged():
         asm.add(verdict(t, flag=t == 2), 0.0)
     asm.add(verdict(4, flag=True, model_set="other"), 0.0)  # another set's verdict: not this recording's
     assert asm.settle(1.0) == [] and asm.foreign["other"] == 1  # step 4 still waits for its verdict
+    asm.add(Alarm("r", 1, 2, "m", "cusum", 3.0, 2.0, 1, "other"), 0.0)  # another set's alarm: not this one's
+    assert asm.foreign["other"] == 2
     [ep] = asm.settle(5.0)  # the grace passed: settled with what it has
-    assert should_record(ep) and ep.missing() == "1 steps without a verdict"
+    assert should_record(ep, "flagged") and not should_record(ep) and ep.missing() == "1 steps without a verdict"
+    alarm = Alarm("r", 1, 3, "m", "cusum", 3.0, 2.0, 1, "set")
+    asm.add(alarm, 5.0)  # settled: no longer assembled, counted unmatched
+    assert asm.unmatched["alarm"] == 1 and ep.alarm is None
+    ep.alarm = alarm
+    assert should_record(ep)  # the default rule: alarmed
     content = ep.content()
     assert [s.t for s in content.steps] == [0, 1, 2, 3] and content.scores == [{"m": float(t)} for t in range(4)]
     assert (content.flagged_at, content.blamed) == ([2], [1])
