@@ -1,6 +1,6 @@
 """`marlguard demo`: the whole live path on the embedded default, with the shipped team and model set.
 
-An in-process Zenoh router; a detector child process (shipped model set, recordings of flagged episodes);
+An in-process Zenoh router; a detector child process (shipped model set, recordings of alarmed episodes);
 generator child processes streaming clean and attacked episodes of the shipped team; this process listens
 to verdicts and truth and prints what a user wants to know at the end: episodes, flagged, precision and
 recall against truth, and where the recordings are.
@@ -28,7 +28,7 @@ def add_parser(sub) -> None:
     p = sub.add_parser("demo", help="the live path end to end on the embedded router (about a minute)",
                        description="Starts a Zenoh router in this process, the live detector with the shipped "
                        "model set, and generators streaming clean and attacked episodes of the shipped team; "
-                       "writes a Rerun recording of every flagged episode to --out and prints a summary.")
+                       "writes a Rerun recording of every alarmed episode to --out and prints a summary.")
     p.add_argument("--listen", default=DEFAULT_ENDPOINT, metavar="EP", help=f"router endpoint (default {DEFAULT_ENDPOINT})")
     p.add_argument("--env", default="spread", choices=["spread", "deception"])
     p.add_argument("--episodes", type=int, default=40, help="episodes per run (clean, random 25 %%, random 50 %%)")
@@ -114,5 +114,5 @@ def _summary(t: dict, rec_dir: Path, elapsed: float) -> None:
     print(f"demo: {len(t['attacked_episodes'])} attacked episodes, {caught} of them flagged; "
           f"{clean_flagged} episodes without an override flagged")
     print(f"demo: per step against truth: precision {prec:.1%}, recall {rec:.1%}")
-    print(f"demo: {n_rec} recordings of flagged episodes in {rec_dir}")
+    print(f"demo: {n_rec} recordings of alarmed episodes in {rec_dir}")
     print(f"demo: see them with `marlguard inspect {rec_dir}` (add --view to open the Rerun viewer)")
