@@ -21,8 +21,10 @@ from tests.conftest import marlguard, stop
 def start_detector(router, *extra):
     proc = subprocess.Popen(marlguard("detect", "--connect", router, "--env", "spread", "--status-every", "60", *extra),
                             stderr=subprocess.PIPE, text=True)
-    line = proc.stderr.readline()
-    assert "ready" in line, line + proc.stderr.read()
+    lines = [proc.stderr.readline()]  # with --rerun-dir the recorder's lines come first, in either order
+    while lines[-1] and not ("marlguard detect:" in lines[-1] and "ready" in lines[-1]):
+        lines.append(proc.stderr.readline())
+    assert lines[-1], "".join(lines)  # the detector ended before it was ready
     return proc
 
 

@@ -104,8 +104,9 @@ def recorder_beside(args, sess, instance: str, say):
     with child(*recorder_args(args, instance), stop_timeout_s=30.0, start_new_session=True) as proc:
         what = f"the recorder (marlguard record, pid {proc.pid})"
         wait_for_token(sess, keys.alive_key(COMPONENT, f"rec-{instance}"), proc, what)
-        say(f"recordings of flagged episodes go to {args.rerun_dir}, written by {what}")
-        yield ChildWatch(proc, what, say, then="no more recordings of flagged episodes; verdicts go on")
+        chosen = "flagged" if getattr(args, "record_flagged", False) else "alarmed"
+        say(f"recordings of {chosen} episodes go to {args.rerun_dir}, written by {what}")
+        yield ChildWatch(proc, what, say, then=f"no more recordings of {chosen} episodes; verdicts go on")
 
 
 def run(args) -> int:
