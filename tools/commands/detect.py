@@ -8,6 +8,7 @@ import logging
 
 def add_parser(sub) -> None:
     from marlguard.tools.commands.execution_flag import add_stream_execution_flag
+    from marlguard.tools.commands.record import add_recording_flags
     from marlguard.tools.commands.zenoh_flags import add_zenoh_flags
 
     p = sub.add_parser("detect", help="run the live detector against streamed episodes",
@@ -26,12 +27,7 @@ def add_parser(sub) -> None:
     p.add_argument("--truth", action="store_true", help="also subscribe to truth; report live precision / recall")
     p.add_argument("--rerun-dir", metavar="DIR", help="write a Rerun recording of every alarmed episode here "
                    "(by a `marlguard record` process started beside this one, with the same connection flags)")
-    p.add_argument("--record-flagged", action="store_true",
-                   help="with --rerun-dir: record every episode with a flagged step, not only the alarmed ones")
-    p.add_argument("--max-recordings", type=int, default=60, metavar="N",
-                   help="at most N recordings a minute; episodes beyond it are counted, not written (default 60)")
-    p.add_argument("--max-disk", type=float, default=1000.0, metavar="MB",
-                   help="disk budget of the recordings in --rerun-dir; once reached, writing stops (default 1000)")
+    add_recording_flags(p)  # passed on to the recorder of --rerun-dir
     p.add_argument("--idle-exit", type=float, default=None, metavar="S", help="exit after S seconds without data")
     p.add_argument("--episode-timeout", type=float, default=30.0, metavar="S",
                    help="close an episode as incomplete after S seconds without a step (default 30); one whose "

@@ -8,6 +8,16 @@ import signal
 import threading
 
 
+def add_recording_flags(p) -> None:
+    """What is recorded and how much: the flags `record` takes and `detect --rerun-dir` passes on to it."""
+    p.add_argument("--record-flagged", action="store_true",
+                   help="record every episode with a flagged step in some verdict, not only the alarmed ones")
+    p.add_argument("--max-recordings", type=int, default=60, metavar="N",
+                   help="at most N recordings a minute; episodes beyond it are counted, not written (default 60)")
+    p.add_argument("--max-disk", type=float, default=1000.0, metavar="MB",
+                   help="disk budget of the recordings in --rerun-dir; once reached, writing stops (default 1000)")
+
+
 def add_parser(sub) -> None:
     from marlguard.tools.commands.execution_flag import add_stream_execution_flag
     from marlguard.tools.commands.zenoh_flags import add_zenoh_flags
@@ -31,12 +41,7 @@ def add_parser(sub) -> None:
     p.add_argument("--shards", type=int, default=1, help="shard count S the generator uses (default 1)")
     p.add_argument("--instance", default=None, help="instance id on liveliness and diagnostics keys")
     p.add_argument("--truth", action="store_true", help="also subscribe to truth: mark the compromised agent")
-    p.add_argument("--record-flagged", action="store_true",
-                   help="record every episode with a flagged step in some verdict, not only the alarmed ones")
-    p.add_argument("--max-recordings", type=int, default=60, metavar="N",
-                   help="at most N recordings a minute; episodes beyond it are counted, not written (default 60)")
-    p.add_argument("--max-disk", type=float, default=1000.0, metavar="MB",
-                   help="disk budget of the recordings in --rerun-dir; once reached, writing stops (default 1000)")
+    add_recording_flags(p)
     p.add_argument("--episode-timeout", type=float, default=30.0, metavar="S",
                    help="close an episode as incomplete after S seconds without a record (default 30)")
     p.add_argument("--status-every", type=float, default=5.0, metavar="S")
