@@ -124,13 +124,17 @@ class Team:
         return p, self._execute(p)
 
     @torch.no_grad()
-    def agent_act(self, i: int, obs_i) -> np.ndarray:
-        """Agent i's executed action (5,) for one observation: the per-agent batch-1 call of a plain loop."""
+    def agent_probs(self, i: int, obs_i) -> np.ndarray:
+        """Agent i's pi(.|o) (1, 5) for one observation: the per-agent batch-1 call of a plain loop."""
         members, actor = next((m, a) for m, a in self.groups if i in m)
         o = np.asarray(obs_i, dtype=np.float32).reshape(1, -1)
         if actor.n_ids:
             o = np.concatenate([o, np.eye(actor.n_ids, dtype=np.float32)[members.index(i)][None]], axis=1)
-        return self._execute(self._softmax(actor(torch.from_numpy(o)).numpy()))[0]
+        return self._softmax(actor(torch.from_numpy(o)).numpy())
+
+    def agent_act(self, i: int, obs_i) -> np.ndarray:
+        """Agent i's executed action (5,) under soft execution for one observation (batch-1, as ``agent_probs``)."""
+        return self._execute(self.agent_probs(i, obs_i))[0]
 
     def __call__(self, obs_list) -> np.ndarray:
         return self.act(obs_list)

@@ -11,9 +11,10 @@ def add_parser(sub) -> None:
                        "detector's sustained steps/s and publish-to-verdict latency at several loads (recordings "
                        "on); microseconds per step of every detector model, offline scoring rows/s and "
                        "milliseconds per Rerun recording. `--only dataset` (minutes, never part of the whole "
-                       "table): generating and scoring 200,000 episodes, peak memory beside 220,000 steps.")
+                       "table): generating and scoring 200,000 episodes, peak memory beside 220,000 steps; `--only sweep` (about two "
+                       "minutes): the full sweep's wall time, both envs, every attack x setting x rate.")
     p.add_argument("--quick", action="store_true", help="fewer repetitions (about a minute)")
-    p.add_argument("--only", choices=["streams", "generator", "detector", "models", "dataset"],
+    p.add_argument("--only", choices=["streams", "generator", "detector", "models", "dataset", "sweep"],
                    help="run one part of the table")
     p.add_argument("--listen", default="tcp/127.0.0.1:7460", metavar="EP", help="router endpoint for the benchmark")
     p.set_defaults(func=run)
@@ -32,6 +33,10 @@ def run(args) -> int:
              "models": lambda: run_models_bench(quick=args.quick)}
     if args.only == "dataset":  # minutes of generating and scoring: only when asked for
         run_dataset_bench(quick=args.quick)
+    if args.only == "sweep":  # the full sweep, about two minutes: only when asked for
+        from marlguard.tools.lab.bench.generator import run_sweep_bench
+
+        run_sweep_bench(quick=args.quick)
     for name, part in parts.items():
         if args.only in (None, name):
             part()
