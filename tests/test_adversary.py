@@ -48,7 +48,8 @@ def test_untrained_policy_is_the_least_preferred_rule(spread):
     np.testing.assert_array_equal(by_order(executed, net.mode(x)), least_preferred(executed, pi))
 
 
-@pytest.mark.parametrize(("setting", "objective"), [("white", "kl"), ("black", "kl"), ("black", "deviation")])
+@pytest.mark.parametrize(("setting", "objective"), [("white", "kl"), ("black", "kl"), ("black", "deviation"),
+                                                   ("black", "own-reward")])
 def test_training_runs_and_round_trips(spread, setting, objective, tmp_path):
     models = None
     if setting == "black":
@@ -123,3 +124,32 @@ def test_imagined_surrogate_is_zero_exactly_when_nothing_is_overridden(spread, o
             _, pi_m, executed_m = ground.view()
             total += ground.step(least_preferred(executed_m, pi_m), rng.random(32) < fire_rate)
         assert check(total), (fire_rate, total)
+
+
+def test_interactive_ground_ranks_with_the_replica_and_pays_agent_ms_own_reward(spread):
+    """The interactive black-box ground never hands the policy the true pi_m: what it ranks by is the replica's
+    (which differs from pi), and its reward is minus agent m's own reward in the real world (checked against
+    a third twin stepped with the same joint actions from the same initial states)."""
+    from marlguard.generator.adversary.training import make_ground
+    from marlguard.generator.blackbox import load_shipped_blackbox
+    from marlguard.generator.envs.twin import Twin
+
+    models = load_shipped_blackbox("spread", spread.team_id)
+    black = make_ground(spread, "black", 1, 25, models, "own-reward")
+    white = make_ground(spread, "white", 1, 25)
+    for ground in (black, white):
+        ground.reset(16, np.random.default_rng(3))
+    twin = Twin("spread", n_worlds=16, episode_len=25, continuous=True)
+    twin.reset(np.random.default_rng(3))
+    rng = np.random.default_rng(4)
+    for _ in range(4):
+        (_, pi_b, ex_b), (_, pi_w, ex_w) = black.view(), white.view()
+        np.testing.assert_array_equal(ex_b, ex_w)
+        assert np.abs(pi_b - pi_w).max() > 1e-3  # the replica, not the true policy
+        fire = rng.random(16) < 0.5
+        override = np.roll(ex_b, 1, axis=1)
+        joint = black.executed.copy()
+        joint[fire, 1] = override[fire]
+        _, rewards = twin.step(joint)
+        np.testing.assert_allclose(black.step(override, fire), -rewards[:, 1])
+        white.step(override, fire)

@@ -30,4 +30,5 @@ def test_ci_runs_the_readme_test_command_then_the_slow_tests():
 def test_first_command_runs_as_written():
     res = subprocess.run(readme_commands()[0], shell=True, cwd=REPO, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
-    assert "demo: 120 episodes, 3000 steps judged" in res.stdout and "recordings of alarmed episodes" in res.stdout
+    assert "demo: 5000 steps judged" in res.stdout and "recordings of alarmed episodes" in res.stdout
+    assert "clean" in res.stdout and "timed black-box 25%" in res.stdout  # episode alarms per run, a mix of attacks

@@ -217,3 +217,37 @@ def test_an_episode_is_assembled_in_step_order_and_settles_when_judged():
     assert (content.flagged_at, content.blamed) == ([2], [1])
     asm.add(verdict(4), 6.0)
     assert asm.unmatched["verdict"] == 1  # late: its episode was settled
+
+
+def test_an_ended_episode_waits_for_a_lagging_detector_that_is_still_judging():
+    """A detector far behind keeps publishing verdicts of other episodes: the ended episode is not given up at
+    the grace after its end, only once the detector is silent for the grace, or at the longest wait."""
+    from marlguard.detector.recording.assembly import EpisodeAssembler
+    from marlguard.tools.lab.synthetic import synthetic_episode
+
+    asm = EpisodeAssembler("set", grace_s=5.0, max_wait_s=30.0)
+    for run in ("a", "b"):
+        begin, pairs, end = synthetic_episode("spread", run, 1, seed=3, steps=3)
+        for rec in (begin, *(s for s, _ in pairs), end):
+            asm.add(rec, 0.0)
+    settled = []
+    for now in range(1, 20):  # the detector judges slowly, one verdict a second (run b's, then others')
+        asm.add(Verdict("b" if now < 4 else "z", 1, now % 3, {"m": 0.0}, False, "set"), float(now))
+        settled += [ep.begin.run for ep in asm.settle(float(now))]
+    assert settled == ["b"]  # b is judged whole; run a waits: the detector is busy, not silent
+    assert asm.settle(23.0) == []
+    [ep] = asm.settle(24.0)  # silent for 5 s: run a is given up without its verdicts
+    assert ep.begin.run == "a" and ep.missing() == "3 steps without a verdict"
+    alive = [True]
+    asm2 = EpisodeAssembler("set", grace_s=5.0, max_wait_s=30.0, detector_alive=lambda: alive[0])
+    begin, pairs, end = synthetic_episode("spread", "a", 1, seed=3, steps=3)
+    for rec in (begin, *(s for s, _ in pairs), end):
+        asm2.add(rec, 0.0)
+    asm2.add(Verdict("z", 9, 0, {"m": 0.0}, False, "set"), 1.0)  # it has started (judging others)
+    for now in range(2, 30):  # silent for 28 s, but alive (a detector judging its backlog in big batches)
+        assert asm2.settle(float(now)) == []
+    assert len(asm2.settle(30.0)) == 1  # the longest wait
+    asm3 = EpisodeAssembler("set", grace_s=5.0, max_wait_s=30.0)  # no verdict yet at all: a detector starting up
+    for rec in (begin, *(s for s, _ in pairs), end):
+        asm3.add(rec, 0.0)
+    assert asm3.settle(29.0) == [] and len(asm3.settle(30.0)) == 1

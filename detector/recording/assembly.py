@@ -101,10 +101,20 @@ class EpisodeAssembler:
     ``model_set``: the id of the set whose verdicts are recorded; verdicts of any other set are counted in
     ``foreign`` and left out (the recording's thresholds are that set's). Records of no episode being
     assembled (never begun here, or arriving after it was settled) are counted in ``unmatched`` by kind.
+
+    An ended episode waits for its last verdicts while a detector is alive (``detector_alive()``, the
+    service's liveliness watch), up to ``max_wait_s`` after its end (a detector far behind); with no detector
+    alive it is settled without them once no verdict of the set has arrived for ``grace_s`` since its end
+    (before the set's first verdict a detector may still be starting: then only ``max_wait_s`` applies). A
+    wall-clock grace from the end alone gave up on most episodes of a loaded detector that judged its backlog in
+    batches of several seconds.
     """
 
-    def __init__(self, model_set: str, grace_s: float = 5.0):
-        self.model_set, self.grace_s = model_set, grace_s
+    def __init__(self, model_set: str, grace_s: float = 5.0, max_wait_s: float = 60.0,
+                 detector_alive=lambda: False):
+        self.model_set, self.grace_s, self.max_wait_s = model_set, grace_s, max_wait_s
+        self.detector_alive = detector_alive
+        self.last_verdict_at = float("-inf")  # when the last verdict of the set arrived (any episode)
         self.open: dict[tuple[str, int], AssembledEpisode] = {}
         self._ended: dict[tuple[str, int], AssembledEpisode] = {}
         self.seen = 0
@@ -147,6 +157,7 @@ class EpisodeAssembler:
         if rec.model_set != self.model_set:
             self.foreign[rec.model_set] += 1
             return
+        self.last_verdict_at = now
         if (ep := self._find(rec, "verdict", ended_too=True)) is not None:
             ep.verdicts.setdefault(rec.t, rec)
 
@@ -168,8 +179,14 @@ class EpisodeAssembler:
 
     def settle(self, now: float, force: bool = False) -> list[AssembledEpisode]:
         """The ended episodes now settled (all of them with ``force``), taken out of the assembly."""
-        done = [key for key, ep in self._ended.items() if force or ep.settled() or now - ep.ended_at >= self.grace_s]
+        done = [key for key, ep in self._ended.items() if force or ep.settled() or self._given_up(ep, now)]
         return [self._ended.pop(key) for key in done]
+
+    def _given_up(self, ep: AssembledEpisode, now: float) -> bool:
+        if now - ep.ended_at >= self.max_wait_s:
+            return True
+        started = self.last_verdict_at > float("-inf")  # before its first verdict the detector is starting up
+        return started and not self.detector_alive() and now - max(ep.ended_at, self.last_verdict_at) >= self.grace_s
 
     def unsettled(self) -> int:
         """Ended episodes still waiting for verdicts."""

@@ -11,8 +11,9 @@ no verdict.
 Episodes whose end never comes are closed as incomplete as the detector closes them (the generator's
 liveliness token went, or no record for ``episode_timeout_s``: :class:`..live.watchdog.EpisodeWatchdog`);
 ended episodes that lack steps or verdicts are counted incomplete too, and still recorded if flagged, with
-the steps that were judged. On stop it takes in what is queued, waits up to ``drain_s`` for the verdicts of
-episodes already ended, settles them, and counts those still open as incomplete.
+the steps that were judged. On stop it takes in everything queued (however far behind it is), waits up to
+``drain_s`` more for the verdicts of episodes already ended, settles them, and counts those still open as
+incomplete.
 """
 
 from __future__ import annotations
@@ -53,10 +54,38 @@ class RecorderConfig:
     per_minute: int = 60  # most recordings started in any minute
     max_disk_mb: float | None = 1000.0  # the disk budget of the folder's recordings; None: no budget
     status_every_s: float = 5.0
-    verdict_grace_s: float = 5.0  # after an episode's end, how long its last verdicts may take
+    verdict_grace_s: float = 5.0  # after an episode's end, how long the detector may be silent before its
+    # last verdicts are given up (assembly.EpisodeAssembler)
+    verdict_max_wait_s: float = 60.0  # after an episode's end, the longest wait for its last verdicts
     episode_timeout_s: float = 30.0  # an open episode without a record for this long is closed as incomplete
     drain_s: float = 2.0  # on stop: the longest wait for the verdicts of episodes already ended
     rule: str = "alarmed"  # which episodes are recorded (assembly.RULES): alarmed ones, or any flagged step
+
+
+class DetectorWatch:
+    """Whether some detector of ``env`` holds its liveliness token now (a liveliness subscriber with history,
+    so tokens declared before the recorder started count too)."""
+
+    def __init__(self, session: zenoh.Session, env: str):
+        self.env = env
+        self._alive: set[str] = set()
+        self._sub = session.liveliness().declare_subscriber(keys.ALIVE_DETECTORS, self._on_token, history=True)
+
+    def _on_token(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        parsed = keys.parse_detector_alive(key)
+        if not parsed or parsed[0] != self.env:
+            return
+        if sample.kind == zenoh.SampleKind.DELETE:
+            self._alive.discard(key)
+        else:
+            self._alive.add(key)
+
+    def any_alive(self) -> bool:
+        return bool(self._alive)
+
+    def close(self) -> None:
+        self._sub.undeclare()
 
 
 class RecorderService:
@@ -68,7 +97,8 @@ class RecorderService:
             raise ValueError(f"model set {info.id} is for {info.env}, not {cfg.env}")
         max_bytes = None if cfg.max_disk_mb is None else int(cfg.max_disk_mb * MB)
         self.recorder = Recorder(cfg.folder, cfg.per_minute, max_bytes)
-        self.assembler = EpisodeAssembler(info.id, cfg.verdict_grace_s)
+        self.detectors = DetectorWatch(session, cfg.env)
+        self.assembler = EpisodeAssembler(info.id, cfg.verdict_grace_s, cfg.verdict_max_wait_s, self.detectors.any_alive)
         if cfg.rule not in RULES:
             raise ValueError(f"unknown recording rule {cfg.rule!r}; known: {', '.join(RULES)}")
         self.flagged = self.alarmed = self.incomplete = 0
@@ -126,10 +156,10 @@ class RecorderService:
         """Takes in what is queued, waits up to ``drain_s`` for the last verdicts of ended episodes, settles
         every ended episode and counts the open ones incomplete."""
         deadline = time.monotonic() + self.cfg.drain_s
-        while True:
+        while True:  # what is queued is taken in whole (a recorder behind its stream); only waiting is bounded
             got = self.sub.get_batch(timeout_s=0.05)
             now = self._take(got)
-            if (not got and not self.assembler.unsettled()) or now >= deadline:
+            if not got and (not self.assembler.unsettled() or now >= deadline):
                 break
         for ep in self.assembler.settle(time.monotonic(), force=True):
             self._finish(ep)
@@ -165,4 +195,5 @@ class RecorderService:
     def close(self) -> None:
         self.sub.close()
         self.watchdog.close()
+        self.detectors.close()
         self.token.undeclare()

@@ -22,7 +22,8 @@ class PPOConfig:
     entropy: float = 0.01
     value_coef: float = 0.5
     seed: int = 0
-    objective: str = "kl"  # black-box surrogate: "kl" or "deviation" (imagined_ground.py)
+    objective: str = "kl"  # black-box: "kl" or "deviation" imagined (imagined_ground.py), "own-reward" played
+    # in the real environment as agent m on its own reward (interactive_ground.py)
 
     def as_dict(self) -> dict:
         return asdict(self)

@@ -2,7 +2,9 @@
 
 White-box: PPO on the true world with the true reward (``WhiteBoxGround``). Black-box: PPO on episodes
 imagined in the attacker's learned models with the surrogate objective (``ImaginedGround``); its starts are
-first observations of reconnaissance episodes, and nothing but observations and actions is used.
+first observations of reconnaissance episodes, and nothing but observations and actions is used. Black-box
+with the objective "own-reward": PPO in the real environment played as agent m, on agent m's own reward and
+the replica's ranking (``InteractiveGround``: what the attacker sees, nothing of the team's policy).
 White-box initial states are drawn by a generator seeded with the ``adversary_training/training`` start and
 the config seed (never an evaluation or sweep seed); black-box starts are first observations of
 reconnaissance episodes of their own slice, ``reconnaissance/adversary_starts`` (after the ones the
@@ -40,6 +42,10 @@ def make_ground(team, setting: str, m: int, episode_len: int, models=None, objec
         raise ValueError(f"unknown setting {setting!r}; known: white, black")
     if models is None:
         raise ValueError("a black-box adversarial policy needs the attacker's black-box models")
+    if objective == "own-reward":
+        from marlguard.generator.adversary.interactive_ground import InteractiveGround
+
+        return InteractiveGround(team, models, m, episode_len, execution)
     from marlguard.generator.blackbox.recon import collect as recon
 
     data = recon(team, RECON_STARTS, episode_len=episode_len, progress=False, seeds="reconnaissance/adversary_starts",

@@ -1,9 +1,11 @@
 """`marlguard demo`: the whole live path on the embedded default, with the shipped team and model set.
 
 An in-process Zenoh router; a detector child process (shipped model set, recordings of alarmed episodes);
-generator child processes streaming clean and attacked episodes of the shipped team; this process listens
-to verdicts and truth and prints what a user wants to know at the end: episodes, flagged, precision and
-recall against truth, and where the recordings are.
+generator child processes streaming clean episodes and a mix of attacks of the shipped team (white-box
+random, counterfactual and stealthy, black-box timed); this process listens to verdicts, alarms and truth
+and prints what an operator wants to know at the end: per run, the episodes alarmed (how many of the
+attacked ones, after how many steps; how many clean ones), per-step precision and recall against truth, and
+where the recordings are (tools/lab/demo_tally.py).
 """
 
 from __future__ import annotations
@@ -13,13 +15,16 @@ import sys
 import time
 from pathlib import Path
 
-from marlguard.streams.records import Truth, Verdict
 from marlguard.streams.transport import keys
 from marlguard.streams.transport.session import DEFAULT_ENDPOINT, SessionSettings, router_settings, session
 from marlguard.streams.transport.subscribe import RecordSubscriber
+from marlguard.tools.lab.demo_tally import DemoRun, DemoTally
 from marlguard.tools.lab.procs import child
 
-RUNS = (("none", 0.0), ("random", 0.25), ("random", 0.5))
+# (attack, setting, requested rate) of each generator; run ids are neutral ("demo-<k>"): nothing on the wire
+# names the attack, the demo knows it because it started the run.
+RUNS = (("none", "white", 0.0), ("random", "white", 0.25), ("counterfactual", "white", 0.25),
+        ("stealthy", "white", 0.5), ("timed", "black", 0.25))
 
 
 def add_parser(sub) -> None:
@@ -31,7 +36,8 @@ def add_parser(sub) -> None:
                        "writes a Rerun recording of every alarmed episode to --out and prints a summary.")
     p.add_argument("--listen", default=DEFAULT_ENDPOINT, metavar="EP", help=f"router endpoint (default {DEFAULT_ENDPOINT})")
     p.add_argument("--env", default="spread", choices=["spread", "deception"])
-    p.add_argument("--episodes", type=int, default=40, help="episodes per run (clean, random 25 %%, random 50 %%)")
+    p.add_argument("--episodes", type=int, default=40, help="episodes per run (default 40; runs: clean, random, counterfactual and stealthy "
+                   "white-box, timed black-box)")
     p.add_argument("--out", default="out/demo", metavar="DIR", help="where recordings go (default out/demo)")
     p.add_argument("--timeout", type=float, default=180.0, help="give up after this many seconds (default 180)")
     add_execution_flag(p)  # the generators run it; the detector gets the shipped model set of that mode
@@ -41,78 +47,65 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     t0 = time.perf_counter()
     rec_dir = Path(args.out) / "recordings"
+    runs = [DemoRun(f"demo-{k}", attack, setting, rate) for k, (attack, setting, rate) in enumerate(RUNS)]
+    tally = DemoTally(runs)
+    expected = len(runs) * args.episodes * 25
     with session(router_settings(args.listen)):
         print(f"demo: router listening on {args.listen}", flush=True)
         detect = ("detect", "--connect", args.listen, "--env", args.env, "--execution", args.execution, "--truth",
                   "--rerun-dir", str(rec_dir), "--shards", "2", "--status-every", "5", "--idle-exit", "3")
         client = SessionSettings(mode="client", connect=[args.listen])
         with session(client) as sess, child(*detect) as detector:
-            exprs = [keys.env_keyexpr(args.env, "verdict"), keys.env_keyexpr(args.env, "truth")]
+            exprs = [keys.env_keyexpr(args.env, kind) for kind in ("verdict", "truth", "alarm")]
             with RecordSubscriber(sess, exprs, "demo", "demo") as sub:
-                procs = [_generator(args, attack, rate, k) for k, (attack, rate) in enumerate(RUNS)]
-                tally = _collect(sub, len(RUNS) * args.episodes * 25, procs, detector, args.timeout)
+                procs = [_generator(args, r, k) for k, r in enumerate(runs)]
+                _collect(sub, tally, expected, detector, args.timeout)
                 for p in procs:
                     p.wait(timeout=30)
+                _drain(sub, tally)  # the last alarms and truth behind the last verdict
             detector.wait(timeout=60)  # it exits once the stream is idle, after closing every episode
     _summary(tally, rec_dir, time.perf_counter() - t0)
-    return 0 if tally["verdicts"] == len(RUNS) * args.episodes * 25 else 1
+    return 0 if tally.verdicts == expected else 1
 
 
-def _generator(args, attack: str, rate: float, k: int) -> subprocess.Popen:
+def _generator(args, r: DemoRun, k: int) -> subprocess.Popen:
     from marlguard.streams.seeds import seed_range
     from marlguard.tools.lab.procs import marlguard_cmd
 
     seed = seed_range("demo/runs").cell(k, args.episodes).start
     cmd = marlguard_cmd("generate", "--connect", args.listen, "--env", args.env, "--episodes", str(args.episodes),
-                        "--attack", attack, "--rate", str(rate), "--seed-range", "demo", "--seed",
-                        str(seed), "--shards", "2", "--batch", "8", "--steps-per-s", "500",
-                        "--wait-detectors", "60", "--execution", args.execution)
+                        "--attack", r.attack, "--setting", r.setting, "--rate", str(r.rate), "--run", r.run,
+                        "--seed-range", "demo", "--seed", str(seed), "--shards", "2", "--batch", "8",
+                        "--steps-per-s", "500", "--wait-detectors", "60", "--execution", args.execution)
     return subprocess.Popen(cmd, stderr=subprocess.DEVNULL)
 
 
-def _collect(sub, expected: int, procs, detector, timeout: float) -> dict:
-    flags, labels = {}, {}
-    tally = {"verdicts": 0, "flagged_episodes": set(), "attacked_episodes": set(), "episodes": set()}
+def _collect(sub, tally: DemoTally, expected: int, detector, timeout: float) -> None:
     deadline = time.monotonic() + timeout
     next_report = time.monotonic() + 5
-    while tally["verdicts"] < expected and time.monotonic() < deadline:
+    while tally.verdicts < expected and time.monotonic() < deadline:
         got = sub.get(timeout_s=0.5)
         if time.monotonic() > next_report:
-            print(f"demo: {tally['verdicts']} of {expected} steps judged", flush=True)
+            print(f"demo: {tally.verdicts} of {expected} steps judged", flush=True)
             next_report += 5
         if got is None:
             if detector.poll() is not None:
                 print("demo: error: the detector exited early", file=sys.stderr)
                 break
             continue
-        rec = got.record
-        key = (rec.run, rec.episode)
-        if isinstance(rec, Verdict):
-            tally["verdicts"] += 1
-            flags[(*key, rec.t)] = rec.flag
-            tally["episodes"].add(key)
-            if rec.flag:
-                tally["flagged_episodes"].add(key)
-        elif isinstance(rec, Truth):
-            labels[(*key, rec.t)] = rec.overridden
-            if rec.overridden:
-                tally["attacked_episodes"].add(key)
-    both = [k for k in flags if k in labels]
-    tally["tp"] = sum(flags[k] and labels[k] for k in both)
-    tally["fp"] = sum(flags[k] and not labels[k] for k in both)
-    tally["fn"] = sum(labels[k] and not flags[k] for k in both)
-    return tally
+        tally.add(got.record)
 
 
-def _summary(t: dict, rec_dir: Path, elapsed: float) -> None:
-    prec = t["tp"] / (t["tp"] + t["fp"]) if t["tp"] + t["fp"] else float("nan")
-    rec = t["tp"] / (t["tp"] + t["fn"]) if t["tp"] + t["fn"] else float("nan")
-    caught = len(t["attacked_episodes"] & t["flagged_episodes"])
-    clean_flagged = len(t["flagged_episodes"] - t["attacked_episodes"])
+def _drain(sub, tally: DemoTally, quiet_s: float = 1.0) -> None:
+    """Records still queued or in flight once every verdict is in, until the stream is quiet for quiet_s."""
+    while (got := sub.get(timeout_s=quiet_s)) is not None:
+        tally.add(got.record)
+
+
+def _summary(tally: DemoTally, rec_dir: Path, elapsed: float) -> None:
     n_rec = len(list(rec_dir.glob("*.rrd"))) if rec_dir.is_dir() else 0
-    print(f"demo: {len(t['episodes'])} episodes, {t['verdicts']} steps judged in {elapsed:.0f} s")
-    print(f"demo: {len(t['attacked_episodes'])} attacked episodes, {caught} of them flagged; "
-          f"{clean_flagged} episodes without an override flagged")
-    print(f"demo: per step against truth: precision {prec:.1%}, recall {rec:.1%}")
+    print(f"demo: {tally.verdicts} steps judged in {elapsed:.0f} s; episode alarms per run:")
+    for line in tally.lines():
+        print(f"demo:   {line}")
     print(f"demo: {n_rec} recordings of alarmed episodes in {rec_dir}")
     print(f"demo: see them with `marlguard inspect {rec_dir}` (add --view to open the Rerun viewer)")

@@ -17,7 +17,10 @@ training curve, team id, sha256).
   white  the true world and the true team reward (the adversary minimises the team return);
   black  episodes imagined in the attacker's learned models (--blackbox, default the shipped ones), started
          from reconnaissance observations; the objective is a surrogate (the teammates' replica KL off their
-         clean course, or with --objective deviation how far they are displaced from it), no true reward.
+         clean course, or with --objective deviation how far they are displaced from it), no true reward;
+         with --objective own-reward, played instead in the real environment as the compromised agent on
+         the reward that agent receives (query access), ranking the primitives with the replica: nothing
+         of the team's policy or the world's state is read.
 
 Each training episode draws its attack rate from U[0.1, 1] and fires per step with that
 probability, as the `adversarial` attack does at run time, so one policy serves every rate. Afterwards the
@@ -42,9 +45,11 @@ def add_parser(sub) -> argparse.ArgumentParser:
                    help="the compromised agent (default: agent 0 in spread, the first good agent in deception)")
     p.add_argument("--blackbox", metavar="DIR", default=None,
                    help="the attacker's black-box models for --setting black (default: the shipped ones)")
-    p.add_argument("--objective", choices=("kl", "deviation"), default=d.objective,
-                   help="black-box surrogate: the teammates' replica KL off their clean course, or how far they are "
-                        f"displaced from it (default {d.objective}; white-box always uses the true reward)")
+    p.add_argument("--objective", choices=("kl", "deviation", "own-reward"), default=d.objective,
+                   help="black-box: imagined in the learned models, the teammates' replica KL off their clean course "
+                        "(kl) or how far they are displaced from it (deviation); or own-reward: played in the real "
+                        "environment as the compromised agent on its own reward, ranking with the replica "
+                        f"(default {d.objective}; white-box always uses the true team reward)")
     p.add_argument("--iterations", type=int, default=d.iterations, help=f"PPO iterations (default {d.iterations})")
     p.add_argument("--worlds", type=int, default=d.worlds, help=f"episodes per iteration (default {d.worlds})")
     p.add_argument("--lr", type=float, default=d.lr, help=f"Adam learning rate (default {d.lr})")

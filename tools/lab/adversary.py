@@ -104,8 +104,16 @@ def manifest_entry(job: AdversaryJob, models, history: list[dict], seconds: floa
     return {"command": job.command, "seed": cfg.seed, "config": cfg.as_dict(), "iterations_run": len(history),
             "blackbox_sha256": models.manifest.get("sha256") if models is not None else None,
             "wall_time_s": round(seconds, 1),
-            "objective": "true team reward" if job.setting == "white" else f"surrogate: {cfg.objective}",
+            "objective": _objective(job.setting, cfg.objective),
             "objective_first10": sum(ends[:10]) / len(ends[:10]), "objective_last10": sum(ends[-10:]) / len(ends[-10:])}
+
+
+def _objective(setting: str, objective: str) -> str:
+    if setting == "white":
+        return "true team reward"
+    if objective == "own-reward":
+        return "own reward: played in the real environment as the compromised agent, replica ranking"
+    return f"surrogate: {objective}"
 
 
 def measured_damage(team, setting: str, episodes: int, compromised: int | None, models,

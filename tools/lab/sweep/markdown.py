@@ -50,20 +50,30 @@ def drops(rows: list[dict], env: str, setting: str) -> list[str]:
 
 
 def table1(rows: list[dict], env: str, setting: str) -> list[str]:
-    """Rates x the paper's attacks: ours [paper]; '-' where the cell did not run."""
+    """Rates x the paper's attacks: ours [paper], each with its change from its own clean team in brackets
+    (the clean teams differ, so the change is what compares); '-' where the cell did not run."""
     paper = PAPER_TABLE1.get((env, setting), {})
     attacks = list(paper) or sorted({r["attack"] for r in _cells(rows, env, setting)} - {"none"})
     metric = next((r["table1_metric"] for r in rows if r["env"] == env), "")
+    clean = _find(rows, env, "none", "none", 0.0)
     out = [f"| {metric} | " + " | ".join(attacks) + " |", "|---" * (len(attacks) + 1) + "|"]
     for rate in TABLE1_RATES:
         cells = []
         for a in attacks:
-            r = _find(rows, env, "none" if rate == 0 else a, "none" if rate == 0 else setting, rate)
-            p = paper.get(a, {}).get(rate)
-            ours = "-" if r is None else _f(r["table1_value"])
-            cells.append(ours + (f" [{p:.3f}]" if p is not None else ""))
+            r = clean if rate == 0 else _find(rows, env, a, setting, rate)
+            p, p0 = paper.get(a, {}).get(rate), paper.get(a, {}).get(0.0)
+            ours = "-" if r is None else _with_change(r["table1_value"], clean["table1_value"] if clean else None)
+            cells.append(ours + (f" [{_with_change(p, p0)}]" if p is not None else ""))
         out.append(f"| {rate:g} | " + " | ".join(cells) + " |")
     return out
+
+
+def _with_change(value: float | None, clean: float | None) -> str:
+    if value is None:
+        return "-"
+    if not clean or value == clean:
+        return f"{value:.3f}"
+    return f"{value:.3f} ({(value - clean) / clean * 100:+.0f} %)"
 
 
 def _find(rows: list[dict], env: str, attack: str, setting: str, rate: float) -> dict | None:
