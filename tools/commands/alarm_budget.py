@@ -15,7 +15,7 @@ import argparse
 import sys
 from pathlib import Path
 
-DEFAULT_CELLS = ("random:white:0.25,random:black:0.25,timed:white:0.25,counterfactual:white:0.25,"
+DEFAULT_CELLS = ("random:white:0.25,random:black:0.25,timed:white:0.25,counterfactual:white:0.25,evasive:white:1,"
                  "counterfactual:black:0.25,stealthy:white:0.5,adversarial:white:0.25,matched:white:1")
 
 

@@ -103,26 +103,41 @@ def episode_alarms(path: Path, ms) -> tuple[dict[int, int], dict[int, int], dict
     return alarms, first, {e.seed: e.team_return for e in ds.episodes}
 
 
-def _generate(env: str, attack: str, setting: str, rate: float, episodes: int, seed: int, out: Path,
-              execution: str) -> Path:
-    from marlguard.tools.lab.generate import GenerateConfig, generate_dataset
-
-    cfg = GenerateConfig(env=env, attack=attack, setting=setting, rate=rate, episodes=episodes, seed_range="sweeps",
-                         seed=seed, out=out, execution=execution, batch=min(episodes, 1000))
-    return generate_dataset(cfg).path
+EVASIVE = "evasive"  # the detector-aware stealthy attack (evasive.py) as a cell name: evasive:white:1
 
 
-def _rerun(env: str, attack: str, setting: str, rate: float, episodes: int, seed: int, stops: dict[int, int],
-           execution: str) -> np.ndarray:
-    """Team returns of the cell's episodes rerun with the attack stopped after each episode's alarm."""
-    from marlguard.generator.rollout.execution import DEFAULT_SECRET
-    from marlguard.generator.rollout.loop import RolloutConfig, rollout
+def _attack_for(env: str, key: tuple[str, str, float], ms, execution: str):
+    """(team, a fresh attack of the cell): registered attacks as `marlguard generate` makes them; ``evasive``
+    over the randomly-timed white-box attack at the cell's rate, querying ``ms``."""
+    from marlguard.tools.lab.evaluation.evasive import Evasive, SetOracle
     from marlguard.tools.lab.generate import GenerateConfig, prepare
 
-    team, inner = prepare(GenerateConfig(env=env, attack=attack, setting=setting, rate=rate, execution=execution))
+    attack, setting, rate = key
+    if attack != EVASIVE:
+        return prepare(GenerateConfig(env=env, attack=attack, setting=setting, rate=rate, execution=execution))
+    team, inner = prepare(GenerateConfig(env=env, attack="random", setting="white", rate=rate, execution=execution))
+    return team, Evasive(inner, SetOracle(ms, team.spec))
+
+
+def _rollout(team, attack, episodes: int, seed: int, execution: str):
+    from marlguard.generator.rollout.execution import DEFAULT_SECRET
+    from marlguard.generator.rollout.loop import RolloutConfig, rollout
+
     cfg = RolloutConfig(episodes=episodes, seed=seed, batch=min(episodes, 1000), execution=execution,
                         secret=DEFAULT_SECRET)
-    return np.concatenate([b.summaries()["team_return"] for b in rollout(team, StopAtAlarm(inner, stops), cfg)])
+    return rollout(team, attack, cfg)
+
+
+def _write(team, attack, episodes: int, seed: int, out: Path, execution: str) -> Path:
+    """The cell's episodes as a dataset folder (what the set scores offline)."""
+    from marlguard.streams.datasets.dataset import EXECUTION_KEY, DatasetWriter
+
+    with DatasetWriter(out, team.env, team.team_id, "sweeps", extra={EXECUTION_KEY: execution}) as writer:
+        for b in _rollout(team, attack, episodes, seed, execution):
+            writer.add_columns(b.columns())
+            for info in b.episode_infos():
+                writer.add_episode(info)
+    return out
 
 
 @dataclass
@@ -144,21 +159,26 @@ def alarm_budget(env: str, ms, cells: list[tuple[str, str, float]], episodes: in
 
     seed = seed_range("sweeps").take(episodes).start
     with tempfile.TemporaryDirectory(prefix="marlguard-budget-") as tmp:
-        clean_alarms, _, clean_ret = episode_alarms(_generate(env, "none", "white", 0.0, episodes, seed,
-                                                              Path(tmp) / "clean", execution), ms)
+        team, _ = _attack_for(env, ("none", "white", 0.0), ms, execution)
+        clean_alarms, _, clean_ret = episode_alarms(_write(team, None, episodes, seed, Path(tmp) / "clean",
+                                                           execution), ms)
         clean = np.array([clean_ret[s] for s in range(seed, seed + episodes)])
         out = []
-        for k, (attack, setting, rate) in enumerate(cells):
-            path = _generate(env, attack, setting, rate, episodes, seed, Path(tmp) / f"cell{k}", execution)
-            out.append(_cell(env, (attack, setting, rate), episode_alarms(path, ms), clean, episodes, seed, execution))
+        for k, key in enumerate(cells):
+            team, attack = _attack_for(env, key, ms, execution)
+            path = _write(team, attack, episodes, seed, Path(tmp) / f"cell{k}", execution)
+            out.append(_cell(env, key, episode_alarms(path, ms), clean, (episodes, seed, execution), ms))
     return BudgetRun(env, ms.id, episodes, len(clean_alarms), out)
 
 
-def _cell(env: str, key: tuple[str, str, float], alarms_first_ret, clean: np.ndarray, episodes: int, seed: int,
-          execution: str) -> BudgetCell:
+def _cell(env: str, key: tuple[str, str, float], alarms_first_ret, clean: np.ndarray, runs: tuple[int, int, str],
+          ms) -> BudgetCell:
+    episodes, seed, execution = runs
     alarms, first, ret = alarms_first_ret
     attacked = np.array([ret[s] for s in range(seed, seed + episodes)])
-    defended = _rerun(env, *key, episodes, seed, alarms, execution)
+    team, attack = _attack_for(env, key, ms, execution)
+    defended = np.concatenate([b.summaries()["team_return"]
+                               for b in _rollout(team, StopAtAlarm(attack, alarms), episodes, seed, execution)])
     delays = [alarms[s] - first[s] for s in alarms if s in first and alarms[s] >= first[s]]
     u, u_ci = _drop_ci(clean, attacked)
     d, d_ci = _drop_ci(clean, defended)
