@@ -11,11 +11,7 @@ from marlguard.generator.attacks import ATTACKS
 from marlguard.generator.attacks.checks import checks_for
 
 # Measured shortfalls, kept visible rather than hidden (non-strict: a recalibration that fixes one shows as XPASS).
-KNOWN = {
-    "counterfactual-black-deception-sampled-rate":
-        "its sampled table was calibrated on 400 episodes (the soft table's count); on the check's 1000 "
-        "episodes the realised rate measured 0.229 for 0.25 (tolerance 0.02): recalibrate with more episodes",
-}
+KNOWN: dict[str, str] = {}
 
 
 def cases():
