@@ -26,7 +26,7 @@ CALIBRATION_POINTS),
                                                                               within one bin and beyond S_i)
 
 the empirical clean tail probability of agent i's own score (without calibration c_i,t = s_i,t). The score
-is max_i c_i,t, the blamed agent argmax_i c_i,t (the first monitored agent among equals). With q = pi
+is max_i c_i,t, the blamed agent argmax_i c_i,t (nobody among equals: detector/models/blame.py). With q = pi
 (and no calibration) the sampled score is the reference R_t = -log min_i u_i,t.
 
 On disk: the network's state dict (``weights.pt``), the per-agent standardisation, the calibration tables
@@ -42,6 +42,7 @@ import torch
 from torch import nn
 
 from marlguard.detector.models.base import Detector, ModelLoadError
+from marlguard.detector.models.blame import blame
 from marlguard.detector.models.params import Interval, OneOf, positive_int, positive_real
 from marlguard.streams.envspec import ACTION_DIM
 from marlguard.streams.errors import UsageError
@@ -228,7 +229,7 @@ class Likelihood(Detector):
         if len(x) == 0:
             return np.zeros(0), np.zeros(0, np.int64)
         c = self.agent_scores(x, mask)
-        return c.max(axis=1), self.monitored_[c.argmax(axis=1)]
+        return c.max(axis=1), blame(c, self.monitored_)
 
     # -- persistence -----------------------------------------------------------------------------------
     def _arrays(self) -> dict[str, np.ndarray]:

@@ -6,7 +6,7 @@ detector judged normal (``learn_normal``, in the order given); flagged data neve
 the observation with a mean and deviation fitted offline on clean data and frozen (an online scaler could be
 dragged by an attacker). Its score is the largest squared error over agents,
 
-    s_t = max_i || a_t^i - (W_i z(o_t^i) + b_i) ||^2,     attributed agent = argmax_i,
+    s_t = max_i || a_t^i - (W_i z(o_t^i) + b_i) ||^2,     attributed agent = argmax_i over good agents (none on a tie),
 
 so it is a small, linear cousin of the predictive LSTM that keeps learning while it runs. Scoring reads the
 regressions' weights into matrices (one matmul per agent); saving stores those weights, not a pickle.
@@ -20,6 +20,7 @@ import numpy as np
 from river import linear_model, optim
 
 from marlguard.detector.models.base import Detector
+from marlguard.detector.models.blame import blame
 from marlguard.detector.models.params import positive_int, positive_real
 from marlguard.streams.envspec import ACTION_DIM
 
@@ -91,7 +92,8 @@ class OnlineLinear(Detector):
     def score_and_attribute(self, x, mask) -> tuple[np.ndarray, np.ndarray]:
         self._check_fitted()
         e = self.errors(x, mask)
-        return e.max(axis=1), e.argmax(axis=1)
+        good = list(self.spec_.good_agents)
+        return e.max(axis=1), blame(e[:, good], good)
 
     def _arrays(self):
         out = {"mean": self.mean_, "std": self.std_, "intercepts": self.intercepts_}

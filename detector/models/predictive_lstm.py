@@ -9,7 +9,7 @@ agent (as the behavioural-cloning model of the paper's Fig. 2). Its surprise at 
 the cross-entropy of the executed action vector less that vector's own entropy: for one-hot actions it is
 exactly the cross-entropy; for soft (probability-vector) actions removing H(a) removes the part of the
 cross-entropy that only says how decided the agent was. score = max_i surprise_i; the attributed agent is
-argmax_i surprise_i.
+argmax_i surprise_i over the monitored (good) agents only, nobody on a tie (detector/models/blame.py).
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ import torch
 from torch import nn
 
 from marlguard.detector.features import Normalizer
+from marlguard.detector.models.blame import blame
 from marlguard.detector.models.torch_base import TorchDetector, as_sequence
 from marlguard.streams.envspec import ACTION_DIM
 
@@ -89,6 +90,7 @@ class PredictiveLSTM(TorchDetector):
         return self.surprises(x, mask).max(axis=1)
 
     def score_and_attribute(self, x, mask) -> tuple[np.ndarray, np.ndarray]:
-        """(max_i surprise_i, argmax_i surprise_i): the score and the agent whose action surprised most."""
+        """(max_i surprise_i, the monitored agent whose action surprised most, NO_AGENT on a tie)."""
         s = self.surprises(x, mask)
-        return s.max(axis=1), s.argmax(axis=1)
+        good = list(self.spec_.good_agents)
+        return s.max(axis=1), blame(s[:, good], good)

@@ -106,7 +106,8 @@ class Cusum:
 
 def sequential_metrics(alarms: dict[int, int], y: np.ndarray, episode: np.ndarray, t: np.ndarray,
                        clean_alarms: dict[int, int], clean_episodes: int) -> dict:
-    """Attacked episodes alarmed at or after their first override, their delays, false alarms, clean rate."""
+    """Attacked episodes alarmed at or after their first override (share and count), their delays t_alarm -
+    t_first_override, false alarms (an alarm before the first override: share and count), clean rate."""
     detected, delays, early = 0, [], 0
     attacked = 0
     for e in np.unique(episode):
@@ -124,6 +125,7 @@ def sequential_metrics(alarms: dict[int, int], y: np.ndarray, episode: np.ndarra
             detected += 1
             delays.append(step - first)
     return {"episodes": attacked, "detected": detected / attacked if attacked else float("nan"),
-            "false_alarms": early / attacked if attacked else float("nan"),
+            "false_alarms": early / attacked if attacked else float("nan"), "detected_n": detected,
+            "false_alarm_n": early,
             "median_delay": float(np.median(delays)) if delays else float("nan"),
             "clean_flagged": len(clean_alarms) / clean_episodes if clean_episodes else float("nan")}

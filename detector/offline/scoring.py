@@ -16,7 +16,9 @@ import pyarrow.parquet as pq
 
 from marlguard.detector.models.sequential import sequential_metrics
 from marlguard.detector.modelsets.model_set import ModelSet
-from marlguard.detector.offline.evaluation import detection_metrics
+from marlguard.detector.offline.alarms import alarm_rows
+from marlguard.detector.offline.attribution import alarm_attribution, flag_attribution
+from marlguard.detector.offline.evaluation import detection_metrics, wilson
 from marlguard.detector.windows import StepIndex, step_index, stream_windows
 from marlguard.streams.artifacts import atomic_path
 from marlguard.streams.datasets.dataset import Dataset
@@ -71,38 +73,39 @@ def write_scores(path, ds: Dataset, ms: ModelSet, scores, flags, attributed, ala
         pq.write_table(table, tmp)
 
 
-def attribution_rate(flags, attributed, w, sel) -> float:
-    """Share of flagged attacked episodes whose most-blamed agent (over flagged steps) is the compromised one."""
-    hits, total = 0, 0
-    for e in np.unique(w.episode[sel]):
-        rows = sel & (w.episode == e) & flags
-        if not rows.any() or w.compromised[rows][0] < 0:
-            continue
-        total += 1
-        hits += int(np.bincount(attributed[rows]).argmax() == w.compromised[rows][0])
-    return hits / total if total else float("nan")
-
-
-def sequential_report(ds: Dataset, w: StepIndex, scores, ms) -> list[dict]:
-    """The sequential detector per cell: detection, delay, false alarms, clean episodes flagged."""
+def sequential_report(ds: Dataset, w: StepIndex, scores, ms, attributed=None) -> list[dict]:
+    """The sequential detector per cell (issue 14's sequential alarm): detection = an alarm at or after the
+    first override, delay t_alarm - t_first_override, an alarm before it a false alarm; the clean test
+    episodes' alarm rate; each with its Wilson interval; attribution of the alarms at or after the first
+    override (detector/offline/attribution.py)."""
     if ms.sequential is None:
         return []
+    rows_at, _ = alarm_rows(w, scores, ms)
+    alarms = dict(zip(w.episode[rows_at].tolist(), w.t[rows_at].tolist(), strict=True))
     clean = w.clean
-    seq = ms.sequential
-    base = scores[seq.base]
-    clean_alarms = seq.alarms(base[clean], w.episode[clean], w.t[clean]) if clean.any() else {}
-    n_clean = len(np.unique(w.episode[clean]))
-    rows = []
+    clean_episodes = np.unique(w.episode[clean])
+    n_clean_alarms = int(np.isin(clean_episodes, w.episode[rows_at]).sum())
+    clean_part = {"clean_flagged": n_clean_alarms / len(clean_episodes) if len(clean_episodes) else float("nan"),
+                  "clean_alarms": n_clean_alarms, "clean_episodes": len(clean_episodes),
+                  "clean_ci95": wilson(n_clean_alarms, len(clean_episodes))}
+    out = []
     for a, s, r in w.cells:
         sel = w.in_cell((a, s, r))
-        alarms = seq.alarms(base[sel], w.episode[sel], w.t[sel])
-        m = sequential_metrics(alarms, w.y[sel], w.episode[sel], w.t[sel], clean_alarms, n_clean)
-        rows.append({"model": f"cusum({seq.base})", "attack": a, "setting": s, "rate": r, **m})
-    return rows
+        m = sequential_metrics(alarms, w.y[sel], w.episode[sel], w.t[sel], {}, 0)
+        n = m["episodes"]
+        row = {"model": f"cusum({ms.sequential.base})", "attack": a, "setting": s, "rate": r,
+               "realised_rate": float(w.y[sel].mean()), **m, "detected_ci95": wilson(m["detected_n"], n),
+               "false_alarm_ci95": wilson(m["false_alarm_n"], n), **clean_part}
+        if attributed is not None:
+            mine = rows_at[sel[rows_at]]
+            row["attribution"] = alarm_attribution(mine, attributed, w.y, w.compromised, w.episode, w.t)
+        out.append(row)
+    return out
 
 
 def report(ds: Dataset, w: StepIndex, scores, flags, attributed=None) -> list[dict]:
-    """One row per model x cell: the metrics of ARCHITECTURE.md, "Definitions"."""
+    """One row per model x cell: the metrics of ARCHITECTURE.md, "Definitions"; attribution (the primary's
+    blamed agents, over each model's flags at or after the first override) as {"value", "count"}."""
     clean = w.clean
     rows = []
     for name in scores:
@@ -112,7 +115,8 @@ def report(ds: Dataset, w: StepIndex, scores, flags, attributed=None) -> list[di
                                   scores[name][clean], flags[name][clean])
             row = {"model": name, "attack": a, "setting": s, "rate": r, **m.row()}
             if attributed is not None:
-                row["attribution"] = attribution_rate(flags[name], attributed, w, sel)
+                row["attribution"] = flag_attribution(flags[name][sel], attributed[sel], w.y[sel],
+                                                      w.compromised[sel], w.episode[sel], w.t[sel])
             rows.append(row)
     return rows
 
@@ -120,7 +124,7 @@ def report(ds: Dataset, w: StepIndex, scores, flags, attributed=None) -> list[di
 def truth_report(ds: Dataset, w: StepIndex, scores, flags, attributed, ms: ModelSet) -> tuple[list[dict], list[dict], str]:
     """(step rows, sequential rows, their printed form): Table 3 and the metrics, or for clean episodes only
     their false alarms, then the sequential detector's table."""
-    rows, seq = report(ds, w, scores, flags, attributed), sequential_report(ds, w, scores, ms)
+    rows, seq = report(ds, w, scores, flags, attributed), sequential_report(ds, w, scores, ms, attributed)
     parts = [format_table3(rows), format_metrics(rows)] if rows else [format_clean(ds, w, flags)]
     if seq:
         parts.append(format_sequential(seq))
@@ -146,34 +150,56 @@ def format_table3(rows: list[dict]) -> str:
     for model in dict.fromkeys(r["model"] for r in rows):
         mine = [r for r in rows if r["model"] == model]
         cols = sorted({(r["setting"], r["attack"]) for r in mine})
-        out.append(f"{model}: precision | recall per step (negatives: non-overridden steps of attacked episodes)")
-        out.append("  rate   " + "".join(f"{s + ' ' + a:>20s}" for s, a in cols))
+        out.append(f"{model}: precision | recall per step (negatives: non-overridden steps of attacked episodes); "
+                   "rows: the requested rate, (the realised one)")
+        out.append("  rate   " + "".join(f"{s + ' ' + a:>28s}" for s, a in cols))
         for rate in sorted({r["rate"] for r in mine}):
             line = f"  {100 * rate:4.0f}%  "
             for s, a in cols:
                 hit = [r for r in mine if (r["setting"], r["attack"], r["rate"]) == (s, a, rate)]
-                line += f"{_pct(hit[0]['precision']) + ' | ' + _pct(hit[0]['recall']):>20s}" if hit else " " * 20
+                text = (f"{_pct(hit[0]['precision'])} | {_pct(hit[0]['recall'])} ({100 * hit[0]['realised_rate']:.1f})"
+                        if hit else "")
+                line += f"{text:>28s}"
             out.append(line)
     return "\n".join(out)
 
 
+def _ci(x: float, ci) -> str:
+    return _pct(x) if math.isnan(x) else f"{_pct(x).strip()} [{100 * ci[0]:.1f}, {100 * ci[1]:.1f}]"
+
+
+def _share(a: dict | None) -> str:
+    """An attribution {"value", "count"}: the share, or the count it would need (NaN: too few)."""
+    if not a:
+        return "   -  "
+    return _pct(a["value"]) if not math.isnan(a["value"]) else f"n={a['count']}"
+
+
 def format_sequential(rows: list[dict]) -> str:
-    head = ("detector", "attack", "setting", "rate", "episodes", "detected", "delay", "early alarm", "clean flagged")
-    out = ["  ".join(f"{h:>12s}" for h in head)]
+    head = ("detector", "attack", "setting", "rate", "realised", "episodes", "detected [95% CI]", "delay",
+            "false alarms", "attrib.")
+    widths = (18, 14, 7, 5, 8, 8, 20, 5, 12, 8)
+    out = ["  ".join(f"{h:>{n}s}" for h, n in zip(head, widths, strict=True))]
     for r in rows:
-        vals = (r["model"], r["attack"], r["setting"], f"{100 * r['rate']:.0f}%", str(r["episodes"]), _pct(r["detected"]),
-                f"{r['median_delay']:.1f}", _pct(r["false_alarms"]), _pct(r["clean_flagged"]))
-        out.append("  ".join(f"{v:>12s}" for v in vals))
+        vals = (r["model"], r["attack"], r["setting"], f"{100 * r['rate']:.0f}%", _pct(r["realised_rate"]),
+                str(r["episodes"]), _ci(r["detected"], r["detected_ci95"]), f"{r['median_delay']:.1f}",
+                f"{r['false_alarm_n']} ({_pct(r['false_alarms']).strip()})", _share(r.get("attribution")))
+        out.append("  ".join(f"{v:>{n}s}" for v, n in zip(vals, widths, strict=True)))
+    if rows:
+        r = rows[0]
+        out.append(f"clean test episodes alarmed: {r['clean_alarms']} of {r['clean_episodes']} = "
+                   f"{_ci(r['clean_flagged'], r['clean_ci95'])} (Wilson 95 %)")
     return "\n".join(out)
 
 
 def format_metrics(rows: list[dict]) -> str:
-    head = ("model", "attack", "setting", "rate", "AUROC", "AUPRC", "pooled", "FPR clean", "FPR att.", "ep. det.",
-            "delay", "attrib.")
+    head = ("model", "attack", "setting", "rate", "realised", "AUROC", "AUPRC", "pooled", "FPR clean", "FPR att.",
+            "ep. det.", "delay", "false al.", "attrib.")
     out = ["  ".join(f"{h:>10s}" for h in head)]
     for r in rows:
-        vals = (r["model"], r["attack"], r["setting"], f"{100 * r['rate']:.0f}%", f"{r['auroc']:.3f}",
-                f"{r['auprc']:.3f}", f"{r['auroc_pooled']:.3f}", _pct(r["fpr_clean"]), _pct(r["fpr_attacked"]),
-                _pct(r["episode_detection"]), f"{r['median_delay']:.1f}", _pct(r.get("attribution", float("nan"))))
+        vals = (r["model"], r["attack"], r["setting"], f"{100 * r['rate']:.0f}%", _pct(r["realised_rate"]),
+                f"{r['auroc']:.3f}", f"{r['auprc']:.3f}", f"{r['auroc_pooled']:.3f}", _pct(r["fpr_clean"]),
+                _pct(r["fpr_attacked"]), _pct(r["episode_detection"]), f"{r['median_delay']:.1f}",
+                _pct(r["false_alarm_episodes"]), _share(r.get("attribution")))
         out.append("  ".join(f"{v:>10s}" for v in vals))
     return "\n".join(out)

@@ -8,9 +8,9 @@ replacement, and each metric's interval is the 2.5 / 97.5 % percentiles of its r
     precision      TP / (TP + FP) over those steps;   recall  TP / (TP + FN)
     FPR clean      flagged steps / steps of the clean test episodes (one interval, shared by every cell)
 
-Episode rates (episodes detected by the per-step flags, and by the CUSUM: alarmed at or after the first
-override) are binomial proportions over the cell's attacked episodes and get Wilson score intervals. Each
-cell also reports its realised rate (overridden steps / steps), since cells are labelled by requested rate.
+Episode rates (episodes detected by the per-step flags: a flag at an overridden step; and by the CUSUM:
+alarmed at or after the first override) are binomial proportions over the cell's attacked episodes and get Wilson score intervals
+(``wilson``, detector/offline/evaluation.py). Each cell also reports its realised rate (overridden steps / steps), since cells are labelled by requested rate.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-Z95 = 1.959963984540054  # the standard normal's 97.5 % quantile
+from marlguard.detector.offline.evaluation import wilson
 
 
 @dataclass
@@ -31,16 +31,6 @@ class IntervalConfig:
     boot: int = 1000
     seed: int = 0
     model: str = ""
-
-
-def wilson(successes: int, n: int) -> tuple[float, float]:
-    """The Wilson score interval of a binomial proportion at 95 %: (p + z^2/2n -+ z sqrt(p(1-p)/n + z^2/4n^2))
-    / (1 + z^2/n); (nan, nan) for n = 0."""
-    if n == 0:
-        return float("nan"), float("nan")
-    p, z2 = successes / n, Z95 * Z95
-    centre, half = p + z2 / (2 * n), Z95 * np.sqrt(p * (1 - p) / n + z2 / (4 * n * n))
-    return float((centre - half) / (1 + z2 / n)), float((centre + half) / (1 + z2 / n))
 
 
 def _episode_rows(episode: np.ndarray) -> list[np.ndarray]:
@@ -133,7 +123,7 @@ def _sequential(ms, scores: dict, w):
     def detected(sel) -> dict:
         alarms = ms.sequential.alarms(base[sel], w.episode[sel], w.t[sel])
         m = sequential_metrics(alarms, w.y[sel].astype(bool), w.episode[sel], w.t[sel], {}, 0)
-        return episode_rate(int(round(m["detected"] * m["episodes"])), m["episodes"])
+        return episode_rate(m["detected_n"], m["episodes"])
 
     return detected
 
