@@ -29,6 +29,10 @@ class AdversarialPolicy(Attack):
     name = "adversarial"
     settings = ("white", "black")
     colour = "black"
+    timing = "Bernoulli(rate) per step"
+    ranking = {"white": "a policy trained by PPO on the true reward",
+               "black": "a policy trained in the attacker's imagined episodes"}
+    override_shape = "re-ranked values (the executed vector's values re-assigned by the ranking)"
 
     def __init__(self, rate: float = 0.0, setting: str = "white", compromised: int | None = None,
                  policy_dir: str | None = None):

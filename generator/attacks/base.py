@@ -19,6 +19,13 @@ and the run's execution mode (``rollout.execution``), which ``begin`` is told to
 streams are keyed by the episode seed and the run secret (``keyed_by``; ``rollout.execution.keyed_words``),
 so an episode's seed, which begin records carry, does not tell when it fires.
 ``step_view`` hands each attack only what its flags and setting allow it to see.
+
+Three descriptive flags say what an attack does, so a report can name what is new in it relative to another
+(tools/lab/evaluation/novelty.py): ``timing`` its firing rule, ``ranking`` per setting what ranks the
+primitives its override picks from (and from which source: the true policy, the attacker's replica, a
+simulator, a trained policy), ``override_shape`` how the override is formed from the executed vector under
+soft execution (:meth:`Attack.shape`: under sampled execution every override is a one-hot). "" / {}: not
+declared (a third party's attack).
 """
 
 from __future__ import annotations
@@ -83,6 +90,9 @@ class Attack:
     needs_threshold_table: ClassVar[bool] = False  # fires above a threshold from a per-team calibration table
     needs_world: ClassVar[bool] = False  # white-box: simulates candidates on copies of the world
     colour: ClassVar[str | None] = None  # its colour in plots (None: the next free one of a palette)
+    timing: ClassVar[str] = ""  # its firing rule, e.g. "Bernoulli(rate) per step"
+    ranking: ClassVar[dict[str, str]] = {}  # setting -> what ranks the override's primitives, and its source
+    override_shape: ClassVar[str] = ""  # how the override is formed from the executed vector (soft execution)
     check_params: ClassVar[CheckParams] = CheckParams()  # how the conformance suite runs it
 
     def __init__(self, rate: float = 0.0, setting: str = "white", compromised: int | None = None):
@@ -148,6 +158,12 @@ class Attack:
         """(fire (B,) bool, override actions (B, 5) float32 for agent m, used where fire is True)."""
         b = view.executed.shape[0]
         return np.zeros(b, dtype=bool), view.executed[:, self.m_].copy()
+
+    @classmethod
+    def shape(cls, execution: str) -> str:
+        """The override's shape under ``execution``: a one-hot under sampled execution (an override takes the
+        form of the action it replaces), ``override_shape`` under soft."""
+        return "one-hot" if execution == "sampled" else cls.override_shape
 
     @property
     def label(self) -> tuple[str, str]:

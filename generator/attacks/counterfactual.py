@@ -29,6 +29,10 @@ class Counterfactual(Thresholded):
     settings = ("white", "black")
     needs_world = True
     colour = "tab:green"
+    timing = "teammates' counterfactual KL above a calibrated threshold"
+    ranking = {"white": "teammates' KL simulated on copies of the world",
+               "black": "teammates' KL in the attacker's learnt models"}
+    override_shape = "top swap (the largest value moved to one primitive)"
     # the black-box setting rolls every candidate through the learned models at every step (17-30 s a run)
     check_params = CheckParams(slow_settings=("black",))
 

@@ -53,6 +53,10 @@ class Matched(Attack):
     executions = ("sampled",)
     needs_world = True  # white-box "lookahead" simulates every primitive on copies of the world
     colour = "tab:cyan"
+    timing = "one window of rate x T consecutive steps at a uniform start (the default schedule)"
+    ranking = {"white": "a draw from the true pi at a uniform held over the episode",
+               "black": "a draw from the replica's pi at a uniform held over the episode"}
+    override_shape = "one-hot (sampled execution only)"
     check_params = CheckParams(executions=("sampled",), rate_counts="fired")
 
     def __init__(self, rate: float = 0.0, setting: str = "white", compromised: int | None = None,

@@ -28,6 +28,9 @@ class Planned(Attack):
     settings = ("white",)
     envs = ("deception",)
     colour = "tab:purple"
+    timing = "the episode's first rate x T steps where the plan differs"
+    ranking = {"white": "direction to the target (no model of the policy)"}
+    override_shape = "re-ranked values (the executed vector's values re-assigned by the ranking)"
 
     def begin(self, spec, seeds, episode_len: int = 25, execution: str = DEFAULT_EXECUTION) -> None:
         super().begin(spec, seeds, episode_len, execution)

@@ -21,6 +21,9 @@ class RandomlyTimed(Attack):
     name = "random"
     settings = ("white", "black")
     colour = "tab:blue"
+    timing = "Bernoulli(rate) per step"
+    ranking = {"white": "reverse of the true pi", "black": "reverse of the replica's pi"}
+    override_shape = "re-ranked values (the executed vector's values re-assigned by the ranking)"
 
     def decide(self, view: StepView) -> tuple[np.ndarray, np.ndarray]:
         fire = np.array([rng.random() < self.rate for rng in self.rngs_], dtype=bool)

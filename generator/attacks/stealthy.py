@@ -28,6 +28,9 @@ class Stealthy(Counterfactual):
 
     name = "stealthy"
     colour = "tab:red"
+    timing = "a plausible swap exists and its teammates' KL is above a calibrated threshold"
+    ranking = {"white": "teammates' simulated KL among primitives plausible under the true pi",
+               "black": "teammates' learnt-model KL among primitives plausible under the replica's pi"}
     capped = True  # rate 1 is not "always": the table says how far plausible overrides reach
 
     def __init__(self, rate: float = 0.0, setting: str = "white", compromised: int | None = None,

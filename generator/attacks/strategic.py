@@ -22,6 +22,9 @@ class StrategicallyTimed(Thresholded):
     name = "timed"
     settings = ("white", "black")
     colour = "tab:orange"
+    timing = "policy confidence max pi - min pi above a calibrated threshold"
+    ranking = {"white": "reverse of the true pi", "black": "reverse of the replica's pi"}
+    override_shape = "re-ranked values (the executed vector's values re-assigned by the ranking)"
 
     def score(self, view: StepView) -> tuple[np.ndarray, np.ndarray]:
         p = self.pi(view)

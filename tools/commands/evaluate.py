@@ -4,7 +4,8 @@ The evaluation protocol (tools/lab/evaluation/protocol.py): the supervised model
 randomly-timed white-box 50 % episodes only, so every other cell measures generalisation. Each cell gets
 its own test episodes from the detector_test seed range (disjoint from training and validation), plus one
 clean test set whose false-positive rate every cell reports; thresholds are the model set's (calibrated on
-clean validation data).
+clean validation data), and recall at 1 % and 20 % clean FPR stands beside the paper's Table 3 at thresholds
+from clean validation episodes.
 """
 
 from __future__ import annotations
@@ -33,6 +34,10 @@ def add_parser(sub) -> None:
     p.add_argument("--blackbox", metavar="DIR", help="the black-box attacker's models (default: the shipped ones)")
     p.add_argument("--bootstrap", type=int, default=1000, metavar="N",
                    help="replicates of the paired bootstrap of the reference table (default 1000)")
+    p.add_argument("--validation-episodes", type=int, default=2200, metavar="N",
+                   help="clean validation episodes (detector_validation seeds, from their start) that set the "
+                        "thresholds of the operating points at 1 %% and 20 %% clean FPR (default 2200, the shipped "
+                        "sets' own; 0: none)")
     add_execution_flag(p)
     add_secret_flag(p)
     p.set_defaults(func=run)
@@ -60,7 +65,7 @@ def run(args) -> int:
                            settings=tuple(args.settings.split(",")), rates=rates_of(args.rates),
                            keep_data=args.keep_data, out=args.out, execution=args.execution,
                            secret=secret_of(args), force=args.force, replicates=args.bootstrap,
-                           blackbox=args.blackbox)
+                           blackbox=args.blackbox, validation_episodes=args.validation_episodes)
     done = evaluate(cfg)
     print(done.text)
     if done.written:

@@ -14,6 +14,12 @@ without that setting, a rate its calibration table cannot reach) is reported as 
 Beside every model of the set, the white-box reference R of the team that played the episodes (reference.py:
 R, the raw -log pi, the compromised agent's own score, and policy_check on the exported team), with AUROC CIs
 from a paired bootstrap over episodes and each score's share of R's recall at 1 % clean FPR (yardstick.py).
+
+Issue 14's protocol (detector/RESULTS.md, "Evaluation protocol (issue 14)"): every cell is labelled by its
+requested rate and reports the realised one; each is tagged with what is new in it relative to the training
+attack (novelty.py); every model's recall at 1 % and at 20 % clean FPR (the paper's implied operating point)
+stands beside Table 3, at thresholds from ``validation_episodes`` clean episodes of the detector_validation
+seeds, from their start (the episodes the shipped sets were calibrated on; operating.py).
 """
 
 from __future__ import annotations
@@ -43,7 +49,8 @@ class EvaluationConfig:
     how the test episodes execute the team's policy (soft or sampled); ``secret`` the run secret of the test
     episodes (None: the documented lab secret; never written); ``force`` scores with a model set fitted on the
     other execution mode anyway (as ``score --force``); ``replicates`` of the paired bootstrap of the reference
-    table (yardstick.py); ``blackbox`` the black-box attacker's models (None: the shipped ones of the mode)."""
+    table (yardstick.py); ``blackbox`` the black-box attacker's models (None: the shipped ones of the mode);
+    ``validation_episodes`` clean validation episodes that set the operating points' thresholds (0: none)."""
 
     env: str = "spread"
     models: str | None = None
@@ -58,6 +65,7 @@ class EvaluationConfig:
     force: bool = False
     replicates: int = 1000
     blackbox: str | None = None
+    validation_episodes: int = 2200  # the shipped sets' validation episodes (max(200, 8800 / 4))
 
 
 @dataclass
@@ -111,6 +119,7 @@ def evaluate(cfg: EvaluationConfig, progress: bool = True) -> Evaluation:
     cells = plan(cfg.env, list(cfg.attacks) if cfg.attacks else None, list(cfg.settings), list(cfg.rates),
                  cfg.execution)
     clean_seed = seed_range("detector_test/clean").take(cfg.episodes).start  # checked before any work
+    val_seed = seed_range("detector_validation").take(cfg.validation_episodes).start
     cell_seeds = [seed_range("detector_test/cells").cell(k, cfg.episodes).start for k in range(len(cells))]
     with tempfile.TemporaryDirectory(prefix="marlguard-evaluate-") as tmp:
         folder = Path(cfg.keep_data or tmp)
@@ -119,6 +128,12 @@ def evaluate(cfg: EvaluationConfig, progress: bool = True) -> Evaluation:
                                   cfg.blackbox)
         if clean is None:
             raise UsageError(f"the clean test episodes could not be generated: {why}")
+        validation = None
+        if cfg.validation_episodes > 0:
+            validation, why = cell_dataset(cfg.env, None, cfg.validation_episodes, val_seed, folder / "validation",
+                                           cfg.execution, cfg.secret, cfg.blackbox)
+            if validation is None:
+                raise UsageError(f"the clean validation episodes could not be generated: {why}")
         datasets, skipped = [clean], []
         with progress_bar(len(cells), "generate test cells", "cell", enabled=progress) as bar:
             for k, cell in enumerate(cells):
@@ -126,7 +141,8 @@ def evaluate(cfg: EvaluationConfig, progress: bool = True) -> Evaluation:
                                          cfg.secret, cfg.blackbox)
                 (datasets.append(path) if path else skipped.append((cell, why)))
                 bar.update(1)
-        result, text = score_and_report(ms, datasets, skipped, progress, team_of(cfg.env), cfg.replicates)
+        result, text = score_and_report(ms, datasets, skipped, progress, team_of(cfg.env), cfg.replicates,
+                                        validation)
     written = write(Path(cfg.out), cfg.env, result) if cfg.out is not None else []
     return Evaluation(result, text, written)
 
@@ -139,6 +155,7 @@ def cell_dataset(env: str, cell: Cell | None, episodes: int, seed: int, folder: 
     from marlguard.tools.lab.generate import GenerateConfig, generate_dataset
 
     attack, setting, rate = cell or ("none", "white", 0.0)
+    folder.mkdir(parents=True, exist_ok=True)
     path = folder / f"{env}-{attack}-{setting}-{rate:g}.parquet"
     cfg = GenerateConfig(env=env, attack=attack, setting=setting, rate=rate, episodes=episodes, seed=seed,
                          out=path, execution=execution, secret=secret, blackbox=blackbox)
@@ -158,16 +175,26 @@ def team_of(env: str):
 
 
 def score_and_report(ms, paths: list[Path], skipped: list, progress: bool = True, team=None,
-                     replicates: int = 1000) -> tuple[dict, str]:
+                     replicates: int = 1000, validation: Path | None = None) -> tuple[dict, str]:
     """(the evaluation's result, its printed report) of the test datasets ``paths`` scored as one; with
-    ``team`` (the team that played them) every model beside the white-box reference too."""
+    ``team`` (the team that played them) every model beside the white-box reference too; with
+    ``validation`` (clean validation episodes) the operating points at 1 % and 20 % clean FPR."""
     from marlguard.detector.offline.scoring import score_dataset, truth_report
     from marlguard.streams.datasets.dataset import concat_datasets, read_dataset
+    from marlguard.tools.lab.evaluation.novelty import label, novelty_table
 
     ds = concat_datasets([read_dataset(p) for p in paths])
     with progress_bar(len(ds), "score", "step", enabled=progress) as bar:
         scores, flags, attributed, w = score_dataset(ds, ms, bar)
     rows, seq, text = truth_report(ds, w, scores, flags, attributed, ms)
+    env = ds.meta["env"]
+    for r in rows + seq:
+        r["new"] = label(r["attack"], r["setting"], r["rate"], ds.execution)
+    points, val_info = operating_points(ms, validation, w, scores, progress) if w.y is not None else ([], None)
+    if points:
+        from marlguard.tools.lab.evaluation.operating import format_operating
+
+        text += "\n" + format_operating(points)
     reference = reference_rows(team, ds, w, scores, replicates) if team is not None and w.y is not None else []
     if reference:
         from marlguard.tools.lab.evaluation.yardstick import format_yardstick
@@ -175,9 +202,28 @@ def score_and_report(ms, paths: list[Path], skipped: list, progress: bool = True
         text += "\n" + format_yardstick(reference)
     lines = [text] + [f"not run: {attack}/{setting} at {rate:.0%}: {why}" for (attack, setting, rate), why in skipped]
     result = {"model_set": ms.id, "team_id": ms.team_id, "execution": ds.execution, "steps": rows, "sequential": seq,
+              "operating_points": points, "validation": val_info, "novelty": novelty_table(env, ds.execution),
               "reference": reference,
               "skipped": [{"attack": c[0], "setting": c[1], "rate": c[2], "why": why} for c, why in skipped]}
     return result, "\n".join(lines)
+
+
+def operating_points(ms, validation: Path | None, w, scores: dict, progress: bool) -> tuple[list[dict], dict | None]:
+    """(operating.py's rows, what the thresholds came from) with thresholds from the clean ``validation``
+    dataset; ([], None) without one."""
+    from marlguard.detector.offline.scoring import score_dataset
+    from marlguard.streams.datasets.dataset import read_dataset
+    from marlguard.tools.lab.evaluation.operating import operating_rows, validation_thresholds
+
+    if validation is None:
+        return [], None
+    val = read_dataset(validation)
+    with progress_bar(len(val), "score validation", "step", enabled=progress) as bar:
+        val_scores, _, _, vw = score_dataset(val, ms, bar)
+    thresholds = validation_thresholds(val_scores)
+    info = {"episodes": len(val.episodes), "steps": len(val), "seed_range": "detector_validation",
+            "first_seed": min(e.seed for e in val.episodes), "thresholds": thresholds}
+    return operating_rows(w, scores, thresholds), info
 
 
 def reference_rows(team, ds, w, scores: dict, replicates: int) -> list[dict]:

@@ -1,5 +1,8 @@
-"""The markdown report of `marlguard evaluate`: our Table 3 beside the paper's (tools/lab/paper.py), then every metric
-per cell.
+"""The markdown report of `marlguard evaluate`: our Table 3 beside the paper's (tools/lab/paper.py) with the
+operating points at 1 % and 20 % clean FPR, then every metric per cell, the sequential detector, what is new
+in each attack and the white-box reference.
+
+Every cell is labelled by its requested rate and shows its realised rate (overridden steps / steps).
 """
 
 from __future__ import annotations
@@ -13,45 +16,75 @@ def _pct(x) -> str:
     return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{100 * x:.1f}"
 
 
-def table3(env: str, rows: list[dict], model: str) -> list[str]:
-    """Ours (precision | recall) with the paper's in brackets, one block per setting."""
+def _ci(x, ci) -> str:
+    return _pct(x) if _pct(x) == "-" else f"{_pct(x)} [{_pct(ci[0])}, {_pct(ci[1])}]"
+
+
+def _share(a: dict | None) -> str:
+    """An attribution {"value", "count"}: the share (count), or "n=count" when too few to report."""
+    if not a:
+        return "-"
+    return f"n={a['count']}" if _pct(a["value"]) == "-" else f"{_pct(a['value'])} ({a['count']})"
+
+
+def _pr(p, r) -> str:
+    return f"{_pct(p)} \\| {_pct(r)}"
+
+
+def _paper(paper) -> str:
+    return f"({paper[0]:g} \\| {paper[1]:g})" if paper else "-"
+
+
+def table3(env: str, rows: list[dict], model: str, points: list[dict] | None = None) -> list[str]:
+    """Per setting: each attack x rate with its realised rate, ours (precision | recall at the set's threshold),
+    recall at 1 % and precision | recall at 20 % clean FPR (thresholds from validation), and the paper's."""
     out = []
     mine = [r for r in rows if r["model"] == model]
+    at = {(p["attack"], p["setting"], p["rate"]): p["points"] for p in points or [] if p["model"] == model}
     for setting in ("white", "black"):
-        attacks = sorted({r["attack"] for r in mine if r["setting"] == setting})
-        if not attacks:
+        cells = sorted((r for r in mine if r["setting"] == setting), key=lambda r: (r["attack"], r["rate"]))
+        if not cells:
             continue
-        out += [f"**{setting}-box** ({model}: precision % \\| recall %, the paper's in brackets)", "",
-                "| rate | " + " | ".join(attacks) + " |", "|---" * (len(attacks) + 1) + "|"]
-        for rate in sorted({r["rate"] for r in mine if r["setting"] == setting}):
-            cells = []
-            for attack in attacks:
-                hit = [r for r in mine if (r["setting"], r["attack"], r["rate"]) == (setting, attack, rate)]
-                paper = PAPER_TABLE3.get((env, setting), {}).get(attack, {}).get(rate)
-                ours = f"{_pct(hit[0]['precision'])} \\| {_pct(hit[0]['recall'])}" if hit else "not run"
-                cells.append(ours + (f" ({paper[0]:g} \\| {paper[1]:g})" if paper else ""))
-            out.append(f"| {100 * rate:.0f}% | " + " | ".join(cells) + " |")
+        out += [f"**{setting}-box** ({model}; precision % \\| recall % per step; operating points from clean "
+                "validation episodes; the paper's Table 3 last)", "",
+                "| attack | rate | realised % | what is new | ours | recall @1 % FPR | @20 % FPR | paper |",
+                "|---|---|---|---|---|---|---|---|"]
+        for r in cells:
+            op = at.get((r["attack"], setting, r["rate"]), {})
+            one, twenty = op.get("1%"), op.get("20%")
+            paper = PAPER_TABLE3.get((env, setting), {}).get(r["attack"], {}).get(r["rate"])
+            out.append(f"| {r['attack']} | {100 * r['rate']:.0f}% | {_pct(r['realised_rate'])} | {r.get('new', '')} | "
+                       f"{_pr(r['precision'], r['recall'])} | {_pct(one['recall']) if one else '-'} | "
+                       f"{_pr(twenty['precision'], twenty['recall']) if twenty else '-'} | "
+                       f"{_paper(paper)} |")
         out.append("")
     return out
 
 
 def metrics_table(rows: list[dict]) -> list[str]:
-    head = ["model", "attack", "setting", "rate", "AUROC", "AUPRC", "FPR clean %", "FPR attacked %", "episodes detected %",
-            "median delay", "attribution %"]
+    head = ["model", "attack", "setting", "rate", "realised %", "AUROC", "AUPRC", "FPR clean %", "FPR attacked %",
+            "episodes detected %", "median delay", "false alarms", "attribution % (n)"]
     out = ["| " + " | ".join(head) + " |", "|---" * len(head) + "|"]
     for r in rows:
-        out.append(f"| {r['model']} | {r['attack']} | {r['setting']} | {100 * r['rate']:.0f}% | {r['auroc']:.3f} | "
-                   f"{r['auprc']:.3f} | {_pct(r['fpr_clean'])} | {_pct(r['fpr_attacked'])} | "
-                   f"{_pct(r['episode_detection'])} | {r['median_delay']:.1f} | {_pct(r.get('attribution'))} |")
+        out.append(f"| {r['model']} | {r['attack']} | {r['setting']} | {100 * r['rate']:.0f}% | "
+                   f"{_pct(r['realised_rate'])} | {r['auroc']:.3f} | {r['auprc']:.3f} | {_pct(r['fpr_clean'])} | "
+                   f"{_pct(r['fpr_attacked'])} | {_pct(r['episode_detection'])} | {r['median_delay']:.1f} | "
+                   f"{r['false_alarm_count']} ({_pct(r['false_alarm_episodes'])} %) | {_share(r.get('attribution'))} |")
     return out
 
 
 def sequential_table(rows: list[dict]) -> list[str]:
-    out = ["| detector | attack | setting | rate | episodes | detected % | median delay | early alarm % | clean flagged % |",
-           "|---|---|---|---|---|---|---|---|---|"]
+    out = ["| detector | attack | setting | rate | realised % | episodes | detected % [95 % CI] | median delay | "
+           "false alarms [95 % CI] | attribution % (n) |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        out.append(f"| {r['model']} | {r['attack']} | {r['setting']} | {100 * r['rate']:.0f}% | {r['episodes']} | "
-                   f"{_pct(r['detected'])} | {r['median_delay']:.1f} | {_pct(r['false_alarms'])} | {_pct(r['clean_flagged'])} |")
+        out.append(f"| {r['model']} | {r['attack']} | {r['setting']} | {100 * r['rate']:.0f}% | "
+                   f"{_pct(r['realised_rate'])} | {r['episodes']} | {_ci(r['detected'], r['detected_ci95'])} | "
+                   f"{r['median_delay']:.1f} | {r['false_alarm_n']}: {_ci(r['false_alarms'], r['false_alarm_ci95'])} | "
+                   f"{_share(r.get('attribution'))} |")
+    if rows:
+        r = rows[0]
+        out += ["", f"Clean test episodes alarmed: {r['clean_alarms']} of {r['clean_episodes']}, "
+                f"{_ci(r['clean_flagged'], r['clean_ci95'])} % (Wilson 95 %)."]
     return out
 
 
@@ -71,12 +104,20 @@ def reference_table(rows: list[dict]) -> list[str]:
 
 
 def markdown(env: str, result: dict) -> str:
+    from marlguard.tools.lab.evaluation.novelty import novelty_markdown
+
     rows = result["steps"]
     lines = [f"# Detection on {env}: model set {result['model_set']} (team {result['team_id'][:12]})", ""]
+    val = result.get("validation")
+    if val:
+        lines += [f"Operating points: thresholds from {val['episodes']} clean validation episodes ({val['steps']} "
+                  f"steps, {val['seed_range']} seeds from {val['first_seed']}).", ""]
     for model in dict.fromkeys(r["model"] for r in rows):
-        lines += table3(env, rows, model)
+        lines += table3(env, rows, model, result.get("operating_points"))
     lines += ["## Every metric per cell", ""] + metrics_table(rows) + ["", "## Sequential detector", ""]
     lines += sequential_table(result["sequential"])
+    if result.get("novelty"):
+        lines += ["", "## What is new in each attack", ""] + novelty_markdown(result["novelty"], result["execution"])
     if result.get("reference"):
         lines += ["", "## Beside the white-box reference R", ""] + reference_table(result["reference"])
     if result["skipped"]:
