@@ -27,3 +27,50 @@ def test_precision_recall_delay_and_false_alarms():
 def test_undefined_cells_are_nan_not_errors():
     m = detection_metrics(np.zeros(4), np.zeros(4, bool), np.ones(4, bool), np.zeros(4), np.arange(4))
     assert m.recall == 0.0 and math.isnan(m.precision) and math.isnan(m.auroc)
+
+
+def test_a_flag_on_a_normal_step_after_the_first_override_is_no_detection():
+    # one attacked episode, overridden at t=1 only; flagged at t=3 (a normal step): not detected
+    y, flags = np.array([0, 1, 0, 0, 0], bool), np.array([0, 0, 0, 1, 0], bool)
+    m = detection_metrics(flags.astype(float), flags, y, np.zeros(5, int), np.arange(5))
+    assert m.episode_detection == 0.0 and m.detected_episodes == 0 and math.isnan(m.median_delay)
+    assert m.false_alarm_count == 0 and m.realised_rate == 0.2
+    # flagged at the override itself: detected, delay 0 (t_alarm - t_first_override)
+    m = detection_metrics(y.astype(float), y, y, np.zeros(5, int), np.arange(5))
+    assert m.episode_detection == 1.0 and m.median_delay == 0.0
+
+
+def test_a_tie_blames_nobody_and_the_adversary_is_never_blamed():
+    from marlguard.detector.models.blame import blame
+    from marlguard.streams.records import NO_AGENT
+
+    # deception: agent 0 is the adversary, monitored agents 1 and 2; its surprise is the largest in row 0
+    per_agent = np.array([[9.0, 1.0, 2.0], [0.0, 3.0, 3.0], [0.0, 4.0, 1.0]])
+    good = [1, 2]
+    assert blame(per_agent[:, good], good).tolist() == [2, NO_AGENT, 1]
+
+
+def test_attribution_shares_ties_counts_only_from_the_first_override_and_needs_50():
+    from marlguard.detector.offline.attribution import (
+        MIN_ATTRIBUTED,
+        alarm_attribution,
+        episode_credit,
+        flag_attribution,
+    )
+
+    assert episode_credit(np.array([0, 1]), 0) == 0.5  # a tie: shared, not given to agent 0
+    assert episode_credit(np.array([1, 1, 0]), 0) == 0.0 and episode_credit(np.array([-1, -1]), 1) == 0.0
+    n, T = MIN_ATTRIBUTED, 4
+    episode, t = np.repeat(np.arange(n), T), np.tile(np.arange(T), n)
+    y = t == 2  # first override at t=2
+    compromised = np.ones(n * T, int)
+    blamed = np.where(t < 2, 0, 1)  # blames agent 0 before the override, the compromised agent 1 after
+    flags = np.ones(n * T, bool)
+    got = flag_attribution(flags, blamed, y, compromised, episode, t)
+    assert got == {"value": 1.0, "count": n}  # the flags before t=2 never count
+    few = episode < n - 1
+    assert np.isnan(flag_attribution(flags[few], blamed[few], y[few], compromised[few], episode[few], t[few])["value"])
+    early = np.flatnonzero(t == 0)  # alarms before the first override: false alarms, not attributed
+    assert alarm_attribution(early, blamed, y, compromised, episode, t)["count"] == 0
+    late = np.flatnonzero(t == 3)
+    assert alarm_attribution(late, blamed, y, compromised, episode, t) == {"value": 1.0, "count": n}
