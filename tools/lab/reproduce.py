@@ -144,7 +144,8 @@ def _evaluation_parts(out: Path, env: str, quick: bool, execution: str = DEFAULT
     for attacks, where, shipped in ((first, folder, _shipped("detector", "results", env)),
                                     (("adversarial",), folder / "adversarial",
                                      _shipped("detector", "results", env, "adversarial"))):
-        ev = EvaluationConfig(env=env, episodes=n, attacks=attacks, rates=rates, out=where, execution=execution)
+        ev = EvaluationConfig(env=env, episodes=n, attacks=attacks, rates=rates, out=where, execution=execution,
+                              validation_episodes=40 if quick else EvaluationConfig.validation_episodes)
         cells = [(a, s, r, n, 25, True) for a, s, r in [("none", "white", 0.0), *plan(env, list(attacks),
                                                                                        list(ev.settings), list(rates),
                                                                                        execution)]]

@@ -35,6 +35,14 @@ def _paper(paper) -> str:
     return f"({paper[0]:g} \\| {paper[1]:g})" if paper else "-"
 
 
+def _test_fpr(at: dict) -> str:
+    """What the operating points' thresholds flag of the clean test steps (the same for every cell)."""
+    if not at:
+        return ""
+    points = next(iter(at.values()))
+    return ", flagging " + " / ".join(f"{_pct(p['fpr_clean_test'])} %" for p in points.values()) + " of clean test steps"
+
+
 def table3(env: str, rows: list[dict], model: str, points: list[dict] | None = None) -> list[str]:
     """Per setting: each attack x rate with its realised rate, ours (precision | recall at the set's threshold),
     recall at 1 % and precision | recall at 20 % clean FPR (thresholds from validation), and the paper's."""
@@ -46,7 +54,7 @@ def table3(env: str, rows: list[dict], model: str, points: list[dict] | None = N
         if not cells:
             continue
         out += [f"**{setting}-box** ({model}; precision % \\| recall % per step; operating points from clean "
-                "validation episodes; the paper's Table 3 last)", "",
+                f"validation episodes{_test_fpr(at)}; the paper's Table 3 last)", "",
                 "| attack | rate | realised % | what is new | ours | recall @1 % FPR | @20 % FPR | paper |",
                 "|---|---|---|---|---|---|---|---|"]
         for r in cells:
