@@ -69,7 +69,11 @@ def test_scores_are_the_docstring_equations(env, data, fitted):
     np.testing.assert_allclose(model.raw_scores(attacked.x, attacked.mask), s, rtol=0, atol=1e-12)
     calibrated, blamed = model.score_and_attribute(attacked.x, attacked.mask)
     np.testing.assert_allclose(calibrated, tail_scores(model.table_, s).max(axis=1), rtol=0, atol=1e-12)
-    assert set(np.unique(blamed)) <= set(model.monitored_.tolist())
+    assert set(np.unique(blamed)) <= set(model.monitored_.tolist()) | {-1}  # deception's adversary never
+    c = tail_scores(model.table_, s)
+    tied = (c == c.max(axis=1, keepdims=True)).sum(axis=1) > 1
+    np.testing.assert_array_equal(blamed == -1, tied)  # nobody is blamed exactly where the top is a tie
+    np.testing.assert_array_equal(blamed[~tied], model.monitored_[c.argmax(axis=1)][~tied])
     # the most likely action under q scores u = 1 exactly: -log u = 0
     top = np.eye(ACTION_DIM)[log_q.argmax(-1)]
     assert (conditional_p_values(log_q, top) == 1.0).all()
