@@ -69,7 +69,7 @@ def test_attribution_shares_ties_counts_only_from_the_first_override_and_needs_5
     got = flag_attribution(flags, blamed, y, compromised, episode, t)
     assert got == {"value": 1.0, "count": n}  # the flags before t=2 never count
     few = episode < n - 1
-    assert np.isnan(flag_attribution(flags[few], blamed[few], y[few], compromised[few], episode[few], t[few])["value"])
+    assert flag_attribution(flags[few], blamed[few], y[few], compromised[few], episode[few], t[few])["value"] is None
     early = np.flatnonzero(t == 0)  # alarms before the first override: false alarms, not attributed
     assert alarm_attribution(early, blamed, y, compromised, episode, t)["count"] == 0
     late = np.flatnonzero(t == 3)

@@ -62,7 +62,7 @@ def test_policy_check_reproduces_the_reference(env, mode, teams, policies, datas
     ref = reference_scores(teams[env], ds)
     np.testing.assert_allclose(scores, ref.reference, atol=ATOL, rtol=0)
     monitored = np.array(ds.spec.good_agents)
-    assert set(np.unique(blamed)) <= set(monitored)  # deception's adversary is never blamed
+    assert set(np.unique(blamed)) <= set(monitored) | {-1}  # deception's adversary is never blamed; a tie: nobody
     top = np.sort(ref.per_agent, axis=1)
     clear = top[:, -1] - top[:, -2] > 1e-4  # steps whose most anomalous agent is not a near-tie
     np.testing.assert_array_equal(blamed[clear], monitored[ref.per_agent[clear].argmax(axis=1)])

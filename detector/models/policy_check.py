@@ -29,6 +29,7 @@ import numpy as np
 
 from marlguard.detector.features import feature_size
 from marlguard.detector.models.base import Detector
+from marlguard.detector.models.blame import blame
 from marlguard.detector.models.params import OneOf
 from marlguard.detector.models.policy_file import PolicyFile, load_policy_file, policy_from_bytes
 from marlguard.streams.artifacts import read_json, write_json
@@ -132,7 +133,7 @@ class PolicyCheck(Detector):
         if len(x) == 0:
             return np.zeros(0), np.zeros(0, np.int64)
         s = self.agent_scores(np.asarray(x, np.float32))
-        return s.max(axis=1), self.monitored_[s.argmax(axis=1)]
+        return s.max(axis=1), blame(s, self.monitored_)
 
     # -- persistence -----------------------------------------------------------------------------------
     def _arrays(self) -> dict[str, np.ndarray]:

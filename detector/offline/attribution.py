@@ -10,8 +10,8 @@ is nothing to attribute. Two readings, each a share of its own count:
                      credits 0). Ties are shared, never given to the lowest index.
     alarms           per alarm at t >= t0 (one per episode): 1 if it blames c, else 0 (NO_AGENT: 0).
 
-A share is reported only over at least MIN_ATTRIBUTED such episodes / alarms (fewer: NaN, the count is
-kept), so a cell with a handful of late flags does not print a confident percentage.
+A share is reported only over at least MIN_ATTRIBUTED such episodes / alarms (fewer: value None, the count
+is kept), so a cell with a handful of late flags does not print a confident percentage.
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ def episode_credit(blamed: np.ndarray, compromised: int) -> float:
 
 
 def flag_attribution(flags, blamed, y, compromised, episode, t) -> dict:
-    """{"value", "count"}: the mean credit over attacked episodes with a flag at or after t0 (value NaN when
+    """{"value", "count"}: the mean credit over attacked episodes with a flag at or after t0 (value None when
     fewer than MIN_ATTRIBUTED)."""
     flags, blamed, y = np.asarray(flags, bool), np.asarray(blamed), np.asarray(y, bool)
     compromised, t = np.asarray(compromised), np.asarray(t)
@@ -81,4 +81,5 @@ def first_override(y: np.ndarray, episode: np.ndarray, t: np.ndarray) -> dict[in
 
 
 def share(hits: float, n: int) -> dict:
-    return {"value": hits / n if n >= MIN_ATTRIBUTED else float("nan"), "count": n}
+    """{"value": hits / n, "count": n}; value None (not reported) below MIN_ATTRIBUTED."""
+    return {"value": hits / n if n >= MIN_ATTRIBUTED else None, "count": n}

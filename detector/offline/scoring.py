@@ -169,10 +169,10 @@ def _ci(x: float, ci) -> str:
 
 
 def _share(a: dict | None) -> str:
-    """An attribution {"value", "count"}: the share, or the count it would need (NaN: too few)."""
+    """An attribution {"value", "count"}: the share, or its count when too few to report (value None)."""
     if not a:
         return "   -  "
-    return _pct(a["value"]) if not math.isnan(a["value"]) else f"n={a['count']}"
+    return f"n={a['count']}" if a["value"] is None else _pct(a["value"])
 
 
 def format_sequential(rows: list[dict]) -> str:
