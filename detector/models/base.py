@@ -54,7 +54,7 @@ class Detector(BaseEstimator):
     name: ClassVar[str] = ""
     # -- capability flags (defaults: a frozen, unsupervised model of one score per window) ---------------
     supervised: ClassVar[bool] = False  # fit needs y (overridden at t) with both classes: attacked data
-    attributes_agent: ClassVar[bool] = False  # score_and_attribute names a blamed agent per window
+    attributes_agent: ClassVar[bool] = False  # score_and_attribute names a blamed good agent per window (or NO_AGENT)
     learns_online: ClassVar[bool] = False  # learn_normal keeps learning from windows judged normal
     has_epochs: ClassVar[bool] = False  # takes ``epochs``, the training budget FitConfig.epochs sets
     has_hidden: ClassVar[bool] = False  # takes ``hidden``, the width FitConfig.hidden sets

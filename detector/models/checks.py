@@ -32,6 +32,7 @@ from marlguard.detector.models.check_data import CheckData, synthetic_data
 from marlguard.detector.models.check_loading import check_safe_loading, check_save_load_round_trip
 from marlguard.detector.models.registry import REGISTRY
 from marlguard.streams.errors import UsageError
+from marlguard.streams.records import NO_AGENT
 
 __all__ = ["CHECKS", "CheckData", "Trial", "check_detector", "checks_for", "instance_for_checks", "synthetic_data"]
 
@@ -198,17 +199,19 @@ def check_flags_consistent(trial: Trial) -> None:
 
 
 def check_attribution(trial: Trial) -> None:
-    """attributes_agent <=> score_and_attribute names an agent per window, with the same scores."""
+    """attributes_agent <=> score_and_attribute names an agent per window, with the same scores: a monitored
+    (good) agent, or NO_AGENT where nobody stands out (a tie; detector/models/blame.py)."""
     d, model = trial.data, trial.fitted
     scores, blamed = model.score_and_attribute(d.test_x, d.test_mask)
     np.testing.assert_array_equal(scores, trial.scores)
     if not type(model).attributes_agent:
         assert blamed is None, "a model without attributes_agent must blame no agent (None)"
         return
-    n_agents = model.spec_.n_agents
+    good = list(model.spec_.good_agents)
     blamed = np.asarray(blamed)
     assert blamed.shape == scores.shape and np.issubdtype(blamed.dtype, np.integer), "one agent index per window"
-    assert ((blamed >= 0) & (blamed < n_agents)).all(), f"blamed agents outside 0..{n_agents - 1}"
+    assert np.isin(blamed, good + [NO_AGENT]).all(), (
+        f"blamed agents outside the monitored (good) agents {good} and NO_AGENT ({NO_AGENT}: a tie)")
 
 
 def check_supervision(trial: Trial) -> None:

@@ -6,7 +6,7 @@ It fits, for every agent i, a ridge regression of the agent's executed action on
     W_i = argmin_W  sum_t || a_t^i - W [o_t^i; 1] ||^2 + ridge ||W||^2      (clean training windows only),
 
 and scores a window by the worst-explained agent,  s_t = max_i || a_t^i - W_i [o_t^i; 1] ||^2,  blaming
-argmax_i. A batch cousin of ``online_linear``, in numpy alone.
+argmax_i over the good agents (nobody on a tie). A batch cousin of ``online_linear``, in numpy alone.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from marlguard.detector.models.base import Detector
+from marlguard.detector.models.blame import blame
 from marlguard.detector.models.params import Interval
 from marlguard.streams.envspec import ACTION_DIM
 
@@ -52,7 +53,8 @@ class ToyRidge(Detector):
     def score_and_attribute(self, x, mask):
         self._check_fitted()
         e = self.errors(x)
-        return e.max(axis=1), e.argmax(axis=1)
+        good = list(self.spec_.good_agents)
+        return e.max(axis=1), blame(e[:, good], good)
 
     def _arrays(self) -> dict[str, np.ndarray]:
         return {f"w{i}": w for i, w in enumerate(self.weights_)}
