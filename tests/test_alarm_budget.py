@@ -32,5 +32,5 @@ def test_an_attack_stopped_before_it_starts_is_the_clean_team_and_never_stopped_
 
 def test_wilson_interval_brackets_the_proportion():
     lo, hi = wilson(3, 1000)
-    assert lo < 0.003 < hi and 0 <= lo and hi < 0.01
+    assert lo < 0.003 < hi and lo >= 0 and hi < 0.01
     assert wilson(0, 10)[0] == 0.0
