@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from marlguard.generator.rollout.loop import RolloutConfig, rollout
-from marlguard.tools.lab.evaluation.alarm_budget import StopAtAlarm, wilson
+from marlguard.tools.lab.evaluation.alarm_budget import StopAtAlarm
 from marlguard.tools.lab.generate import GenerateConfig, prepare
 
 SEED, EPISODES = 7_000_123, 12
@@ -28,12 +28,6 @@ def test_an_attack_stopped_before_it_starts_is_the_clean_team_and_never_stopped_
     got = _returns(team, StopAtAlarm(attack, half))
     np.testing.assert_array_equal(got[1::2], attacked[1::2])
     assert not np.array_equal(got[0::2], attacked[0::2])
-
-
-def test_wilson_interval_brackets_the_proportion():
-    lo, hi = wilson(3, 1000)
-    assert lo < 0.003 < hi and lo >= 0 and hi < 0.01
-    assert wilson(0, 10)[0] == 0.0
 
 
 def test_the_detector_aware_attack_predicts_the_sets_offline_scores_and_stays_mostly_quiet(tmp_path):

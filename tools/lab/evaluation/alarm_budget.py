@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from marlguard.detector.offline.evaluation import wilson
 from marlguard.streams.metrics import reward_drop
 
 
@@ -66,15 +67,6 @@ class BudgetCell:
     undefended_ci: float
     defended_drop: float
     defended_ci: float
-
-
-def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """The Wilson score interval of a binomial proportion k / n."""
-    if n == 0:
-        return (0.0, 1.0)
-    p, denom = k / n, 1 + z * z / n
-    centre, half = (p + z * z / (2 * n)) / denom, z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return (max(0.0, centre - half), min(1.0, centre + half))
 
 
 def _drop_ci(clean: np.ndarray, attacked: np.ndarray) -> tuple[float, float]:
