@@ -13,8 +13,9 @@ writes the shipped sweep.csv and evaluation.json byte for byte (each is compared
 the episode counts, at per-episode costs measured on the shared 2-core machine (SECONDS_PER_EPISODE): it is
 an estimate, not a promise. Trained artifacts (teams, black-box models, adversarial policies, model sets,
 calibration tables) are used as shipped, never retrained. ``execution`` sampled runs every part under
-sampled execution: the shipped results are soft, so nothing is compared, and cells whose artifacts exist
-only for soft execution are reported as not run.
+sampled execution: the sweep is compared with its shipped sampled copy (generator/results/sampled), the other
+results are soft and are not compared, and cells whose artifacts exist only for soft execution are reported as
+not run.
 """
 
 from __future__ import annotations
@@ -111,7 +112,7 @@ def _sweep_parts(out: Path, quick: bool, execution: str = DEFAULT_EXECUTION) -> 
     planned = SweepConfig(out=out / "generator" / "planned50", env="deception", attacks=("planned",),
                           settings=("white",), rates=(0.0, 1.0), episode_len=50, episodes=n, execution=execution)
     return [Part("the sweep (generator/RESULTS.md)", Path(sweep.out), _sweep_cells(sweep), lambda progress: run_sweep(sweep, progress),
-                 _shipped("generator", "results")),
+                 _shipped("generator", "results", *(("sampled",) if execution == "sampled" else ()))),
             Part("Table 2 at T = 50", Path(planned.out), _sweep_cells(planned),
                  lambda progress: run_sweep(planned, progress))]
 
@@ -198,7 +199,10 @@ def reproduce(cfg: ReproduceConfig, progress: bool = True) -> Reproduction:
         entry = {"name": part.name, "folder": str(part.folder), "episodes": part.episodes(),
                  "seconds": round(time.perf_counter() - t_part, 1), "expected_s": round(part.expected_s(), 1),
                  "files": sorted(str(p.relative_to(part.folder)) for p in part.folder.iterdir() if p.is_file())}
-        if not cfg.quick and cfg.execution == "soft" and (part.shipped is not None or part.compare is not None):
+        # The shipped results are soft, and the sweep also sampled (generator/results/sampled): what exists is
+        # compared; a part with no shipped copy of this mode has no shipped figure to equal.
+        comparable = cfg.execution == "soft" or part.shipped is not None and part.shipped.name == cfg.execution
+        if not cfg.quick and comparable and (part.shipped is not None or part.compare is not None):
             entry["same_as_shipped"] = part.compare() if part.compare else _compare(part.folder, part.shipped)
         done.parts.append(entry)
     done.seconds = round(time.perf_counter() - t0, 1)
