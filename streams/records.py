@@ -1,7 +1,8 @@
 """The record types of the streams contract (ARCHITECTURE.md, "Contracts"; the streams contract is SCHEMA.md).
 
 A generator publishes ``Begin``, one ``Step`` per environment step, ``Truth`` labels (evaluation only) and
-``End``; a detector publishes one ``Verdict`` per step it scored and at most one ``Alarm`` per episode; every component publishes ``Diagnostic``
+``End``; a detector publishes one ``Verdict`` per step it scored, at most one ``Alarm`` per episode and, from its
+full lane, ``Scores`` blocks (every other model's score of every step); every component publishes ``Diagnostic``
 records for rejected payloads and status. Records are immutable values; arrays are read-only.
 
 Equality is exact (bit for bit on arrays), which is what reproducibility tests need.
@@ -241,5 +242,41 @@ class Alarm(_Record):
     time_ns: int = 0
 
 
-RECORD_TYPES = (Begin, Step, Truth, End, Verdict, Alarm, Diagnostic)
-Record = Begin | Step | Truth | End | Verdict | Alarm | Diagnostic
+@dataclass(frozen=True, eq=False)
+class Scores(_Record):
+    """The detector's full lane on a block of steps of one run: ``scores[m][k]`` is model m's score of step
+    ``t[k]`` of episode ``episode[k]`` (a model of the set that is not in the verdicts).
+
+    Rows are (episode, t) pairs, each at most once per record; ``model_set`` the set's id; ``time_ns`` when
+    the detector scored them (nanoseconds since the Unix epoch; 0 offline). Arrays are read-only: episode
+    and t int64, every model's scores float64, one value per row.
+    """
+
+    run: str
+    model_set: str
+    episode: np.ndarray
+    t: np.ndarray
+    scores: dict[str, np.ndarray]
+    time_ns: int = 0
+
+    def __post_init__(self):
+        object.__setattr__(self, "episode", _frozen(self.episode, np.int64, (-1,)))
+        object.__setattr__(self, "t", _frozen(self.t, np.int64, (-1,)))
+        object.__setattr__(self, "scores", {name: _frozen(v, np.float64, (-1,)) for name, v in self.scores.items()})
+
+    @property
+    def n_rows(self) -> int:
+        return len(self.episode)
+
+    def __eq__(self, other):
+        if type(other) is not type(self):
+            return NotImplemented
+        return (self.run, self.model_set, self.time_ns) == (other.run, other.model_set, other.time_ns) and \
+            _same(self.episode, other.episode) and _same(self.t, other.t) and \
+            list(self.scores) == list(other.scores) and all(_same(v, other.scores[n]) for n, v in self.scores.items())
+
+    __hash__ = None
+
+
+RECORD_TYPES = (Begin, Step, Truth, End, Verdict, Alarm, Scores, Diagnostic)
+Record = Begin | Step | Truth | End | Verdict | Alarm | Scores | Diagnostic

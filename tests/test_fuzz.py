@@ -34,7 +34,7 @@ def test_random_bodies_behind_a_valid_header_raise_only_codec_errors(body):
     import struct
     import zlib
 
-    for kind in range(1, 8):
+    for kind in range(1, 9):
         head = struct.pack("<2sBBI", MAGIC, 1, kind, len(body))
         decode_or_codec_error(head + body + struct.pack("<I", zlib.crc32(body, zlib.crc32(head))))
 

@@ -35,8 +35,8 @@ def test_golden_vector(vector):
 @pytest.mark.parametrize("version", [1, 2])
 def test_vectors_cover_every_kind(version):
     of = [v for v in VECTORS if v.get("version", 1) == version]
-    kinds = {"begin", "step", "truth", "end", "verdict", "diag"} | ({"alarm"} if version == 2 else set())
-    assert {v["kind"] for v in of} == kinds  # the alarm came later, in version-2 frames only
+    kinds = {"begin", "step", "truth", "end", "verdict", "diag"} | ({"alarm", "scores"} if version == 2 else set())
+    assert {v["kind"] for v in of} == kinds  # the alarm and the scores came later, in version-2 frames only
     assert {v["fields"].get("env") for v in of if v["kind"] == "step"} == {"spread", "deception"}
     executions = {v["fields"].get("execution") for v in of if v["kind"] == "begin"}
     assert executions == ({None} if version == 1 else {"soft", "sampled"})
@@ -95,3 +95,20 @@ def test_golden_files_are_what_their_generators_write():
 
     assert [m["hex"] for m in MESSAGES] == [b.hex() for _, b, _ in wire.messages()]
     assert [r["hex"] for r in REJECTS] == [b.hex() for _, _, b, _ in wire.rejects()]
+
+
+@pytest.mark.parametrize("added", [7, 8])
+def test_a_reader_that_predates_a_kind_rejects_it_as_kind_and_the_rest_of_its_message(added, monkeypatch):
+    """Rule 3: such a reader is this codec with the kind (and every later one) unknown; it refuses the frame
+    with reason ``kind`` before reading its body, and the rest of the message with it."""
+    from marlguard.streams.codec import frame
+
+    name = {7: "alarm_v2", 8: "scores_v2"}[added]
+    data = bytes.fromhex(next(v["hex"] for v in VECTORS if v["name"] == name))
+    assert decode(data) == build(*RECORDS[name])  # today's reader reads it
+    monkeypatch.setattr(frame, "KIND_NAMES", {k: n for k, n in frame.KIND_NAMES.items() if k < added})
+    with pytest.raises(CodecError) as err:
+        decode(data)
+    assert err.value.reason == "kind"
+    got = list(iter_message(data + data))
+    assert [e.reason for e in got] == ["kind"] and "unread" in str(got[0])

@@ -13,10 +13,11 @@ import struct
 import zlib
 
 from marlguard.streams.codec import validate as v
+from marlguard.streams.codec.scores import read_scores, write_scores
 from marlguard.streams.codec.step import read_step, write_step
 from marlguard.streams.codec.wire import Reader, Writer
 from marlguard.streams.errors import CodecError
-from marlguard.streams.records import EXECUTIONS, Alarm, Begin, Diagnostic, End, Record, Step, Truth, Verdict
+from marlguard.streams.records import EXECUTIONS, Alarm, Begin, Diagnostic, End, Record, Scores, Step, Truth, Verdict
 
 MAGIC = b"MG"
 SCHEMA_VERSION = 2
@@ -28,9 +29,10 @@ HEADER = struct.Struct("<2sBBI")
 CRC = struct.Struct("<I")
 OVERHEAD = HEADER.size + CRC.size
 
-KIND_BEGIN, KIND_STEP, KIND_TRUTH, KIND_END, KIND_VERDICT, KIND_DIAG, KIND_ALARM = 1, 2, 3, 4, 5, 6, 7
-KIND_NAMES = {1: "begin", 2: "step", 3: "truth", 4: "end", 5: "verdict", 6: "diag", 7: "alarm"}
-"""Kind 7 (alarm) came after version 2 without changing it (SCHEMA.md, "Versioning rules", rule 3)."""
+KIND_BEGIN, KIND_STEP, KIND_TRUTH, KIND_END, KIND_VERDICT, KIND_DIAG, KIND_ALARM, KIND_SCORES = 1, 2, 3, 4, 5, 6, 7, 8
+KIND_NAMES = {1: "begin", 2: "step", 3: "truth", 4: "end", 5: "verdict", 6: "diag", 7: "alarm", 8: "scores"}
+"""Kinds 7 (alarm) and 8 (scores) came after version 2 without changing it (SCHEMA.md, "Versioning rules",
+rule 3)."""
 _F32, _F64 = "<f4", "<f8"
 
 
@@ -223,9 +225,9 @@ def _read_bool(rd: Reader, field: str) -> bool:
 
 _WRITERS = {Begin: (KIND_BEGIN, _write_begin), Step: (KIND_STEP, write_step), Truth: (KIND_TRUTH, _write_truth),
             End: (KIND_END, _write_end), Verdict: (KIND_VERDICT, _write_verdict), Diagnostic: (KIND_DIAG, _write_diag),
-            Alarm: (KIND_ALARM, _write_alarm)}
+            Alarm: (KIND_ALARM, _write_alarm), Scores: (KIND_SCORES, write_scores)}
 _READERS = {KIND_BEGIN: _read_begin, KIND_STEP: read_step, KIND_TRUTH: _read_truth, KIND_END: _read_end,
-            KIND_VERDICT: _read_verdict, KIND_DIAG: _read_diag, KIND_ALARM: _read_alarm}
+            KIND_VERDICT: _read_verdict, KIND_DIAG: _read_diag, KIND_ALARM: _read_alarm, KIND_SCORES: read_scores}
 
 
 def encode(record: Record, version: int = SCHEMA_VERSION) -> bytes:

@@ -11,7 +11,7 @@ import numpy as np
 
 from marlguard.streams.envspec import ACTION_DIM, ENVS, ENVS_BY_CODE, EnvSpec
 from marlguard.streams.errors import CodecError
-from marlguard.streams.records import EXECUTIONS, NO_AGENT, SETTINGS, Alarm, Begin, End, Step, Truth, Verdict
+from marlguard.streams.records import EXECUTIONS, NO_AGENT, SETTINGS, Alarm, Begin, End, Scores, Step, Truth, Verdict
 
 RUN_ID = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
 """Run ids become key-expression chunks, so they are restricted to characters Zenoh keys allow."""
@@ -128,6 +128,24 @@ def check_alarm(rec: Alarm) -> None:
     _check_finite(np.asarray([rec.value, rec.threshold], dtype=np.float64), "alarm")
     if not NO_AGENT <= rec.attributed < MAX_AGENTS:
         raise CodecError("field", f"alarm.attributed {rec.attributed} outside -1..{MAX_AGENTS - 1}")
+
+
+def check_scores(rec: Scores) -> None:
+    """A run id, 1-255 distinct models, 1-65535 rows, each (episode, t) once, every model a finite score a row."""
+    check_run(rec.run, "scores")
+    n = rec.n_rows
+    if not 1 <= len(rec.scores) <= 255:
+        raise CodecError("field", f"scores names {len(rec.scores)} models, a record holds 1..255")
+    if not 1 <= n <= 65535 or rec.t.shape != (n,):
+        raise CodecError("field", f"scores holds {n} rows and {rec.t.shape[0]} steps; a record holds 1..65535 rows")
+    if rec.episode.min() < 0 or rec.t.min() < 0 or rec.t.max() >= 2**32:
+        raise CodecError("field", "scores.episode or scores.t outside its unsigned range")
+    for name, values in rec.scores.items():
+        if values.shape != (n,):
+            raise CodecError("field", f"scores[{name}] holds {values.shape[0]} values for {n} rows")
+        _check_finite(values, f"scores[{name}]")
+    if len(np.unique(rec.episode * 2**32 + rec.t)) != n:
+        raise CodecError("field", "scores holds a step (episode, t) twice")
 
 
 def _check_target(target: int, spec: EnvSpec, what: str) -> None:

@@ -70,7 +70,7 @@ class Tap:
 
     def add(self, record: Record) -> None:
         kind = type(record).__name__.lower()
-        if kind in ("verdict", "alarm", "diagnostic"):  # what detectors and components publish
+        if kind in ("verdict", "alarm", "scores", "diagnostic"):  # what detectors and components publish
             self.report.ignored[kind] += 1
             return
         if isinstance(record, Truth) and not self.with_truth:

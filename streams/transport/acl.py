@@ -5,7 +5,7 @@ Rule (default deny, checked by the router on every message it routes):
 * everyone listed (generators, detectors, readers) may subscribe, query and hold liveliness tokens under
   ``marlguard/**``, may receive puts (egress) there and may put diagnostics (``marlguard/v1/diag/**``);
 * only generators may put ``begin``, ``step``, ``end`` and ``truth``;
-* only detectors may put ``verdict`` and ``alarm``.
+* only detectors may put ``verdict``, ``alarm`` and ``scores``.
 
 A user not listed, or one without credentials, gets nothing through. Zenoh delivers a put to subscribers of
 the *same* session without asking the router, so a denied put is invisible only to other processes.

@@ -2,7 +2,7 @@
 
 ::
 
-    marlguard/v1/<env>/<shard>/<run>/begin|step|end|truth|verdict|alarm
+    marlguard/v1/<env>/<shard>/<run>/begin|step|end|truth|verdict|alarm|scores
     marlguard/v1/diag/<component>/<id>
     marlguard/v1/alive/<component>/<id>[/<env>/<n_shards>/<shard>.<shard>...]
 
@@ -19,9 +19,10 @@ from dataclasses import dataclass
 from marlguard.streams.envspec import ENVS
 
 ROOT = "marlguard/v1"
-STREAM_KINDS = ("begin", "step", "end", "truth", "verdict", "alarm")
-DETECTOR_KINDS = ("verdict", "alarm")
-"""What a detector puts: a verdict per step, an alarm per alarmed episode (each on a key of its own)."""
+STREAM_KINDS = ("begin", "step", "end", "truth", "verdict", "alarm", "scores")
+DETECTOR_KINDS = ("verdict", "alarm", "scores")
+"""What a detector puts: a verdict per step, an alarm per alarmed episode, its full lane's scores blocks (each
+on a key of its own)."""
 GENERATOR_KINDS = ("begin", "step", "end", "truth")
 _CHUNK = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
 
@@ -48,7 +49,7 @@ def shard_of(episode: int, n_shards: int) -> int:
 
 
 def stream_key(env: str, shard: int, run: str, kind: str) -> str:
-    """The key a generator (or, for verdicts and alarms, a detector) publishes one kind of record on."""
+    """The key a generator (or, for verdicts, alarms and scores, a detector) publishes one kind of record on."""
     if env not in ENVS:
         raise ValueError(f"unknown environment {env!r}; known: {', '.join(ENVS)}")
     if kind not in STREAM_KINDS:

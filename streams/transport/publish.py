@@ -16,13 +16,14 @@ import zenoh
 from marlguard.streams.codec.block import encode_step_frames
 from marlguard.streams.codec.frame import encode
 from marlguard.streams.codec.message import MESSAGE_TARGET, encode_messages
-from marlguard.streams.records import Alarm, Begin, End, Record, Step, Truth, Verdict
+from marlguard.streams.records import Alarm, Begin, End, Record, Scores, Step, Truth, Verdict
 from marlguard.streams.transport import keys
 from marlguard.streams.transport.source import SourcedPublisher, read_stamp, stamp
 
 __all__ = ["KIND_OF", "RecordPublisher", "read_stamp", "stamp"]  # the attachment's helpers, where they were
 
-KIND_OF = {Begin: "begin", Step: "step", Truth: "truth", End: "end", Verdict: "verdict", Alarm: "alarm"}
+KIND_OF = {Begin: "begin", Step: "step", Truth: "truth", End: "end", Verdict: "verdict", Alarm: "alarm",
+           Scores: "scores"}
 
 
 class RecordPublisher:

@@ -4,7 +4,8 @@
 still produces exactly the committed bytes. Change the bytes only with a new schema version: ``VECTORS`` are
 version 1 (their entries carry no "version" key, and never change), ``VECTORS_V2`` version 2 (entries with
 "version": 2): every kind again, the begins with their execution mode; ``ADDED_V2`` the kinds that came
-later without a new version (SCHEMA.md rule 3: the alarm), in version-2 frames, after them.
+later without a new version (SCHEMA.md rule 3: the alarm, then the scores block), in version-2 frames, after
+them.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from marlguard.streams.codec.frame import encode
-from marlguard.streams.records import Alarm, Begin, Diagnostic, End, Step, Truth, Verdict
+from marlguard.streams.records import Alarm, Begin, Diagnostic, End, Scores, Step, Truth, Verdict
 
 HERE = Path(__file__).resolve().parent
 TEAM = "9f86d081884c7d659a2feaa0c55ad015a3bf4f1b2b0b822cd15d6c15b0f00a08"
@@ -67,12 +68,17 @@ ADDED_V2 = {
     "alarm_unattributed_v2": ("alarm", dict(run="run-1", episode=43, t=0, model="predictive_lstm", statistic="cusum",
                                             value=0.5, threshold=0.25, attributed=-1, model_set="deception-ms-0002",
                                             time_ns=0)),
+    "scores_v2": ("scores", dict(run="run-1", model_set="spread-ms-0001", episode=[42, 42, 43], t=[3, 4, 0],
+                                 scores={"random_forest": [0.125, 0.875, 0.0], "knn": [1.5, 2.25, 0.75]},
+                                 time_ns=1765000000000000000)),
+    "scores_one_row_v2": ("scores", dict(run="run-2", model_set="deception-ms-0002", episode=[7], t=[49],
+                                         scores={"svm": [-0.5]}, time_ns=0)),
 }
 ALL_VECTORS = {**VECTORS, **VECTORS_V2, **ADDED_V2}
 VERSION_OF = {**dict.fromkeys(VECTORS, 1), **dict.fromkeys(VECTORS_V2, 2), **dict.fromkeys(ADDED_V2, 2)}
 
 TYPES = {"begin": Begin, "step": Step, "truth": Truth, "end": End, "verdict": Verdict, "diag": Diagnostic,
-         "alarm": Alarm}
+         "alarm": Alarm, "scores": Scores}
 
 
 def build(kind: str, fields: dict):

@@ -65,9 +65,26 @@ EXECUTION_FROM_END = 1
 ALARM_ATTRIBUTED = 7 + 8 + 4 + 10 + 7 + 8 + 8
 
 
+# Offsets in the body of scores_v2: run str (2 + 5), model_set str (2 + 14), n_models u8, models str (2 + 13,
+# 2 + 3), n_rows u16, episode 3 x u64, t 3 x u32, then the scores, model 0's column first (SCHEMA.md, "Bodies").
+SCORES_T = 7 + 16 + 1 + 15 + 5 + 2 + 3 * 8
+SCORES_VALUES = SCORES_T + 3 * 4
+
+
+def rejects_scores() -> list[tuple[str, str, bytes, str]]:
+    """What a reader of version 2 refuses in a scores record (a kind added to version 2 after the alarm)."""
+    body = record_bytes("scores_v2")[8:-4]
+    twice = body[:SCORES_T + 4] + struct.pack("<I", 3) + body[SCORES_T + 8:]  # rows 0 and 1 both (42, 3)
+    nan = body[:SCORES_VALUES] + struct.pack("<d", float("nan")) + body[SCORES_VALUES + 8:]
+    return [
+        ("v2_scores_step_twice", "field", frame(8, twice, 2), "a scores record holding step 3 of episode 42 twice"),
+        ("v2_scores_nonfinite", "nonfinite", frame(8, nan, 2), "a scores record whose first score is NaN"),
+    ]
+
+
 def rejects_v2() -> list[tuple[str, str, bytes, str]]:
     """What a reader of version 2 refuses in version-2 begins (and the next version, unknown), then in the
-    alarm (a kind added to version 2)."""
+    alarm and the scores record (kinds added to version 2)."""
     begin_v2, begin_v1 = record_bytes("begin_deception_v2"), record_bytes("begin_deception")
     alarm = record_bytes("alarm_v2")[8:-4]
     blames_minus_2 = alarm[:ALARM_ATTRIBUTED] + b"\xfe" + alarm[ALARM_ATTRIBUTED + 1:]  # neither an agent nor -1
@@ -83,6 +100,7 @@ def rejects_v2() -> list[tuple[str, str, bytes, str]]:
          "a version-2 begin body in a version-1 frame: one byte after its last field"),
         ("v2_alarm_attributed", "field", frame(7, blames_minus_2, 2), "an alarm blaming agent -2"),
         ("v2_alarm_nonfinite", "nonfinite", frame(7, inf_threshold, 2), "an alarm whose threshold is inf"),
+        *rejects_scores(),
     ]
 
 
@@ -97,6 +115,7 @@ def messages_v2() -> list[tuple[str, bytes, list]]:
          ["begin_spread", "begin_deception_v2"]),
         ("v2_alarms", record_bytes("alarm_v2") + record_bytes("alarm_unattributed_v2"),
          ["alarm_v2", "alarm_unattributed_v2"]),
+        ("v2_scores", record_bytes("scores_v2") + record_bytes("scores_one_row_v2"), ["scores_v2", "scores_one_row_v2"]),
     ]
 
 
