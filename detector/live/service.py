@@ -12,10 +12,16 @@ rejected ``execution_mismatch``, a version-1 begin (no mode) where the set is no
 Episode alarms: the model set's sequential detector runs over the scored steps (alarms.py); an episode's
 first crossing is published as an Alarm on the episode's alarm key, before the verdicts of its micro-batch
 (so a reader that has every verdict of an episode has its alarm too). Verdicts, flags included, are unchanged.
+
+Two lanes (full_lane.py): a verdict carries the fast lane's scores (the set's primary, and the model of its
+sequential statistic); with ``lanes`` "full" (the default when the set has other models) every other model
+scores the same windows on a thread of its own and its scores go out as scores records on the step's
+scores key, every step, lagging rather than dropping when that thread falls behind.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from dataclasses import dataclass
@@ -25,6 +31,7 @@ import zenoh
 
 from marlguard.detector.live.alarms import EpisodeAlarms
 from marlguard.detector.live.episodes import EpisodeTracker, StepRejected
+from marlguard.detector.live.full_lane import LANES, Block, FullLane, default_lanes, lanes_of
 from marlguard.detector.live.stats import LiveStats
 from marlguard.detector.live.watchdog import EpisodeWatchdog, reap_abandoned, report_open_at_exit
 from marlguard.detector.modelsets.model_set import ModelSet
@@ -50,6 +57,8 @@ class ServiceConfig:
     truth: bool = False  # also subscribe to truth and keep live precision / recall
     keep_steps: bool = False  # keep each episode's steps and scores (recordings are `marlguard record`'s job)
     episode_timeout_s: float = 30.0  # an open episode without a step for this long is closed as incomplete
+    lanes: str | None = None  # "fast" (the verdict's models only) or "full" (all); None: full_lane.default_lanes
+    full_lane_max_lag: int = 1_000_000  # steps the full lane may lag before the fast lane waits for it
 
 
 class DetectorService:
@@ -68,15 +77,24 @@ class DetectorService:
         else:
             exprs = keys.worker_keyexprs(cfg.env, cfg.worker, cfg.n_workers, cfg.n_shards)
         self.tracker = EpisodeTracker(self.spec, models.window, keep_steps=cfg.keep_steps)
+        self._pubs: dict[str, RecordPublisher] = {}
         self.stats = LiveStats(with_truth=cfg.truth)
         self.alarms = EpisodeAlarms(models)
+        self.lanes = cfg.lanes or default_lanes(models)
+        if self.lanes not in LANES:
+            raise ValueError(f"unknown lanes {self.lanes!r}; known: {', '.join(LANES)}")
+        fast, full = lanes_of(models)
+        self.fast = dataclasses.replace(models, models={n: models.models[n] for n in fast})  # the verdict's
+        self.full = None
+        if self.lanes == "full" and full:
+            self.full = FullLane({n: models.models[n] for n in full}, models.id, self._pubs.__getitem__,
+                                 cfg.full_lane_max_lag)
         if not self.alarms.active:
             logger.warning("model set %s has no sequential detector: no episode alarms", models.id)
         self.warned_teams: set[str] = set()
         # REMOTE: the subscription covers this detector's own verdict keys; they need not loop back into it.
         self.sub = RecordSubscriber(session, exprs, "detector", cfg.instance, kinds=kinds,
                                     allowed_origin=zenoh.Locality.REMOTE)
-        self._pubs: dict[str, RecordPublisher] = {}
         shards = keys.shards_of_worker(cfg.worker, cfg.n_workers, cfg.n_shards)
         self.token = alive.declare_detector(session, cfg.instance, cfg.env, cfg.n_shards, shards)
         self._pending: list = []
@@ -117,8 +135,8 @@ class DetectorService:
                            rec.team_id[:12], self.models.id, self.models.team_id[:12])
         self.tracker.begin(rec, source)
         if rec.run not in self._pubs:
-            self._pubs[rec.run] = RecordPublisher(self.session, self.cfg.env, rec.run, rec.n_shards,
-                                                  kinds=keys.DETECTOR_KINDS)
+            kinds = keys.DETECTOR_KINDS if self.full is not None else ("verdict", "alarm")
+            self._pubs[rec.run] = RecordPublisher(self.session, self.cfg.env, rec.run, rec.n_shards, kinds=kinds)
 
     def _end(self, rec: End, key: str, source: str | None) -> None:
         """Queues the end: it is closed after the next flush, so the episode's last verdicts go out first
@@ -152,7 +170,7 @@ class DetectorService:
 
     def _score(self, batch: list) -> None:
         x, mask = self.tracker.windows([(b[0], b[1].t) for b in batch])
-        scores, blamed = self.models.score_all(x, mask)
+        scores, blamed = self.fast.score_all(x, mask)
         flags = self.models.flags(scores)[self.models.primary]
         attributed = np.where(flags, -1 if blamed is None else blamed, -1)
         self._remember(batch, scores, flags, attributed)
@@ -160,6 +178,9 @@ class DetectorService:
             self._pubs[alarm.run].publish(alarm)
         self._publish_verdicts(batch, scores, flags, attributed)
         self.stats.verdicts([b[1] for b in batch], flags, [b[3] for b in batch])
+        if self.full is not None:  # after the verdicts are out: the full lane never delays them
+            self.full.submit(Block(x, mask, [b[1].run for b in batch], np.array([b[1].episode for b in batch], np.int64),
+                                   np.array([b[1].t for b in batch], np.int64), [b[3] for b in batch]))
 
     def _remember(self, batch: list, scores: dict, flags: np.ndarray, attributed: np.ndarray) -> None:
         """What each episode keeps of its verdicts: flagged steps and whom they blamed; every score with
@@ -220,11 +241,14 @@ class DetectorService:
         self.flush()
 
     def status_line(self) -> str:
-        return self.stats.line(len(self.tracker.open), self.sub.rejects, self.sub.pending(),
+        line = self.stats.line(len(self.tracker.open), self.sub.rejects, self.sub.pending(),
                                self.sub.take_peak_pending())
+        return line if self.full is None else f"{line} | {self.full.line()}"
 
     def close(self) -> None:
         self.flush()
+        if self.full is not None:
+            self.full.close()  # its last scores out before the publishers go
         report_open_at_exit(self)
         for pub in self._pubs.values():
             pub.close()

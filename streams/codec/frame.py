@@ -17,7 +17,18 @@ from marlguard.streams.codec.scores import read_scores, write_scores
 from marlguard.streams.codec.step import read_step, write_step
 from marlguard.streams.codec.wire import Reader, Writer
 from marlguard.streams.errors import CodecError
-from marlguard.streams.records import EXECUTIONS, Alarm, Begin, Diagnostic, End, Record, Scores, Step, Truth, Verdict
+from marlguard.streams.records import (
+    EXECUTIONS,
+    Alarm,
+    Begin,
+    Diagnostic,
+    End,
+    Record,
+    Scores,
+    Step,
+    Truth,
+    Verdict,
+)
 
 MAGIC = b"MG"
 SCHEMA_VERSION = 2

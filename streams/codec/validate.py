@@ -11,7 +11,18 @@ import numpy as np
 
 from marlguard.streams.envspec import ACTION_DIM, ENVS, ENVS_BY_CODE, EnvSpec
 from marlguard.streams.errors import CodecError
-from marlguard.streams.records import EXECUTIONS, NO_AGENT, SETTINGS, Alarm, Begin, End, Scores, Step, Truth, Verdict
+from marlguard.streams.records import (
+    EXECUTIONS,
+    NO_AGENT,
+    SETTINGS,
+    Alarm,
+    Begin,
+    End,
+    Scores,
+    Step,
+    Truth,
+    Verdict,
+)
 
 RUN_ID = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
 """Run ids become key-expression chunks, so they are restricted to characters Zenoh keys allow."""
