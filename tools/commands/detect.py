@@ -25,6 +25,11 @@ def add_parser(sub) -> None:
     p.add_argument("--shards", type=int, default=1, help="shard count S the generator uses (default 1)")
     p.add_argument("--instance", default=None, help="instance id on liveliness and diagnostics keys")
     p.add_argument("--truth", action="store_true", help="also subscribe to truth; report live precision / recall")
+    p.add_argument("--lanes", choices=["fast", "full"], default=None,
+                   help="fast: verdicts only, from the set's primary and its sequential statistic's model (the "
+                   "other models are not scored); full: also every other model of the set, scored on a thread of "
+                   "its own and published as scores records on the scores keys (default: full when the set has "
+                   "other models)")
     p.add_argument("--rerun-dir", metavar="DIR", help="write a Rerun recording of every alarmed episode here "
                    "(by a `marlguard record` process started beside this one, with the same connection flags)")
     add_recording_flags(p)  # passed on to the recorder of --rerun-dir
@@ -105,6 +110,13 @@ def recorder_beside(args, sess, instance: str, say):
         yield ChildWatch(proc, what, say, then=f"no more recordings of {chosen} episodes; verdicts go on")
 
 
+def _lanes_text(service) -> str:
+    fast = ", ".join(service.fast.models)
+    if service.full is None:
+        return fast
+    return f"fast lane {fast}; full lane {', '.join(service.full.models)}"
+
+
 def run(args) -> int:
     from marlguard.detector.live.service import DetectorService, ServiceConfig
     from marlguard.streams.errors import UsageError
@@ -124,11 +136,12 @@ def run(args) -> int:
     models = load_models(args)
     instance = args.instance or f"w{worker}of{n_workers}"
     cfg = ServiceConfig(env=args.env, worker=worker, n_workers=n_workers, n_shards=args.shards, instance=instance,
-                        status_every_s=args.status_every, episode_timeout_s=args.episode_timeout, truth=args.truth)
+                        status_every_s=args.status_every, episode_timeout_s=args.episode_timeout, truth=args.truth,
+                        lanes=getattr(args, "lanes", None))
     with session(client_settings(args)) as sess, recorder_beside(args, sess, instance, say) as recorder:
         service = DetectorService(sess, models, cfg, out=say)
         say(f"worker {worker}/{n_workers} of {args.env} with model set {models.id} "
-            f"({', '.join(models.models)}), ready")
+            f"({_lanes_text(service)}), ready")
 
         def should_stop() -> bool:
             recorder.check()  # a recorder that exits is reported; the detector goes on without it
