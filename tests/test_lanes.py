@@ -1,7 +1,7 @@
 """The live detector's two lanes, with a real router, a real generator and a small set fitted here.
 
-The set holds three models: online_linear (primary), knn (its sequential statistic's model) and random_forest;
-the fast lane is the first two, in every verdict; the full lane random_forest, in scores records.
+The set holds three models: random_forest (primary), knn (its sequential statistic's model) and online_linear;
+the fast lane is the first two, in every verdict; the full lane online_linear, in scores records.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from marlguard.streams.transport import keys
 from marlguard.streams.transport.session import SessionSettings, session
 from marlguard.streams.transport.subscribe import RecordSubscriber
 
-MODELS = ("online_linear", "knn", "random_forest")
+MODELS = ("random_forest", "knn", "online_linear")
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +35,7 @@ def three_models(tmp_path_factory):
         paths.append(folder / name)
         generate_dataset(GenerateConfig(episodes=10, attack=attack, rate=rate, out=paths[-1],
                                         seed=3000 if rate else 2000))
-    cfg = FitConfig(models=MODELS, primary="online_linear", sequential_base="knn")
+    cfg = FitConfig(models=MODELS, primary="random_forest", sequential_base="knn")
     return fit_model_set([read_dataset(p) for p in paths], None, cfg).save(folder / "set")
 
 
@@ -43,9 +43,9 @@ def test_the_fast_lane_is_the_primary_and_the_sequential_base(three_models):
     from marlguard.detector.modelsets.model_set import load_model_set
 
     ms = load_model_set(three_models)
-    assert lanes_of(ms) == (["online_linear", "knn"], ["random_forest"]) and default_lanes(ms) == "full"
-    alone = load_model_set(three_models, ["online_linear"])
-    assert lanes_of(alone) == (["online_linear"], []) and default_lanes(alone) == "fast"
+    assert lanes_of(ms) == (["random_forest", "knn"], ["online_linear"]) and default_lanes(ms) == "full"
+    alone = load_model_set(three_models, ["random_forest"])
+    assert lanes_of(alone) == (["random_forest"], []) and default_lanes(alone) == "fast"
 
 
 def test_a_block_is_split_into_records_under_the_limit_and_reads_back_whole():
@@ -70,22 +70,29 @@ def _collect(sub, want, timeout_s: float = 20.0) -> list:
     return out
 
 
-def _live_run(router, models, out, episodes: int) -> tuple[list, list, str]:
+def _live_run(router, models, out, episodes: int, rrd) -> tuple[list, list, str]:
     """(verdicts, scores records, the final status line) of a detector (in-process, its own thread and
-    session) judging ``episodes`` episodes of a real generator run (in-process too, written to ``out``)."""
+    session) judging ``episodes`` episodes of a real generator run (in-process too, written to ``out``), with
+    a recorder beside it (its own session and thread) writing every flagged episode to ``rrd``."""
     import threading
 
     from marlguard.detector.live.service import DetectorService, ServiceConfig
+    from marlguard.detector.recording.recorder import RecordingInfo
+    from marlguard.detector.recording.service import RecorderConfig, RecorderService
     from marlguard.tools.lab.generate import GenerateConfig, generate_dataset
 
     steps, stop_now = episodes * 25, threading.Event()
     settings = SessionSettings(connect=[router])
-    with session(settings) as sess, session(settings) as own, \
+    with session(settings) as sess, session(settings) as own, session(settings) as rec_sess, \
             RecordSubscriber(sess, [keys.env_keyexpr("spread", "verdict")], "test", "v") as vsub, \
             RecordSubscriber(sess, [keys.env_keyexpr("spread", "scores")], "test", "s") as ssub:
         service = DetectorService(own, models, ServiceConfig(env="spread", status_every_s=60))
-        worker = threading.Thread(target=service.run, args=(stop_now.is_set,))
-        worker.start()
+        recorder = RecorderService(rec_sess, RecordingInfo.of(models), RecorderConfig(
+            folder=str(rrd), rule="flagged", full_lane=("online_linear",), status_every_s=60, per_minute=2))
+        threads = [threading.Thread(target=service.run, args=(stop_now.is_set,)),
+                   threading.Thread(target=recorder.run, args=(stop_now.is_set,))]
+        for thread in threads:
+            thread.start()
         try:
             generate_dataset(GenerateConfig(episodes=episodes, attack="random", rate=0.5, seed_range="detector_test",
                                             batch=3, out=out, publish=settings, wait_detectors=30))
@@ -93,8 +100,10 @@ def _live_run(router, models, out, episodes: int) -> tuple[list, list, str]:
             blocks = _collect(ssub, lambda got: sum(b.n_rows for b in got) >= steps)
         finally:
             stop_now.set()
-            worker.join()
+            for thread in threads:
+                thread.join()
             service.close()
+            recorder.close()
         assert vsub.get(timeout_s=0.3) is None and ssub.get(timeout_s=0.3) is None, "more than one a step"
         return verdicts, blocks, service.status_line()
 
@@ -105,17 +114,18 @@ def test_every_step_has_a_verdict_and_a_full_lane_score_equal_to_offline(router,
     from marlguard.streams.datasets.dataset import read_dataset
 
     ms = load_model_set(three_models)
+    ms.models["random_forest"].threshold_ = -1.0  # every step flagged, so the recorder has episodes to record
     steps = 6 * 25
-    verdicts, blocks, status = _live_run(router, ms, tmp_path / "run", 6)
+    verdicts, blocks, status = _live_run(router, ms, tmp_path / "run", 6, tmp_path / "rrd")
     assert "full lane (1 models) lag 0 steps" in status and f"{steps} steps scored" in status
-    assert all(isinstance(v, Verdict) and set(v.scores) == {"online_linear", "knn"} for v in verdicts)
-    assert all(isinstance(b, Scores) and list(b.scores) == ["random_forest"] for b in blocks)
+    assert all(isinstance(v, Verdict) and set(v.scores) == {"random_forest", "knn"} for v in verdicts)
+    assert all(isinstance(b, Scores) and list(b.scores) == ["online_linear"] for b in blocks)
     live = {(v.run, v.episode, v.t): dict(v.scores) for v in verdicts}
     rows = Counter()
     for b in blocks:
         for k, (episode, t) in enumerate(zip(b.episode.tolist(), b.t.tolist(), strict=True)):
             rows[b.run, episode, t] += 1
-            live[b.run, episode, t]["random_forest"] = float(b.scores["random_forest"][k])
+            live[b.run, episode, t]["online_linear"] = float(b.scores["online_linear"][k])
     assert len(live) == steps and set(rows) == set(live) and set(rows.values()) == {1}
     ds = read_dataset(tmp_path / "run")
     offline = score_dataset(ds, ms)[0]
@@ -123,6 +133,7 @@ def test_every_step_has_a_verdict_and_a_full_lane_score_equal_to_offline(router,
                                 strict=True)):
         for name in MODELS:
             assert abs(live[key][name] - offline[name][k]) <= 1e-6, (key, name)
+    _recordings_hold_the_full_lane(tmp_path / "rrd", live, ms)
 
 
 def test_lanes_fast_scores_the_verdicts_models_only(router, three_models):
@@ -136,10 +147,26 @@ def test_lanes_fast_scores_the_verdicts_models_only(router, three_models):
         both = DetectorService(sess, ms, ServiceConfig(env="spread", instance="b"))
         try:
             assert fast.full is None and "full lane" not in fast.status_line()
-            assert list(fast.fast.models) == ["online_linear", "knn"]
-            assert list(both.full.models) == ["random_forest"] and "full lane (1 models) lag 0" in both.status_line()
-            assert _lanes_text(both) == "fast lane online_linear, knn; full lane random_forest"
-            assert _lanes_text(fast) == "online_linear, knn"
+            assert list(fast.fast.models) == ["random_forest", "knn"]
+            assert list(both.full.models) == ["online_linear"] and "full lane (1 models) lag 0" in both.status_line()
+            assert _lanes_text(both) == "fast lane random_forest, knn; full lane online_linear"
+            assert _lanes_text(fast) == "random_forest, knn"
         finally:
             fast.close()
             both.close()
+
+
+def _recordings_hold_the_full_lane(rrd, live: dict, ms) -> None:
+    """Every recording has one series per model, the full lane's included, whose highest point is the
+    episode's highest live score of that model."""
+    from marlguard.detector.recording.inspect import read_recording
+
+    files = sorted(rrd.glob("*.rrd"))
+    assert len(files) == 2, files  # the per-minute cap
+    for path in files:
+        summary = read_recording(path)
+        run, episode = summary.properties.run, summary.properties.episode
+        assert "/scores/online_linear" in summary.entities and set(summary.scores) == set(MODELS)
+        for name in MODELS:
+            top = max(s[name] for (r, e, _), s in live.items() if (r, e) == (run, episode))
+            assert summary.scores[name] == (top, ms.models[name].threshold_)

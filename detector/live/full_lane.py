@@ -45,6 +45,16 @@ def default_lanes(models) -> str:
     return "full" if lanes_of(models)[1] else "fast"
 
 
+def scored_lanes(models, lanes: str | None = None) -> tuple[list[str], list[str]]:
+    """(fast, full) as a detector run with ``lanes`` scores them (None: :func:`default_lanes`): with "fast"
+    the full lane is empty (its models are not scored at all)."""
+    lanes = lanes or default_lanes(models)
+    if lanes not in LANES:
+        raise ValueError(f"unknown lanes {lanes!r}; known: {', '.join(LANES)}")
+    fast, full = lanes_of(models)
+    return fast, full if lanes == "full" else []
+
+
 @dataclass
 class Block:
     """One micro-batch handed to the full lane: the windows and who each row is."""

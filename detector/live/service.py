@@ -31,7 +31,7 @@ import zenoh
 
 from marlguard.detector.live.alarms import EpisodeAlarms
 from marlguard.detector.live.episodes import EpisodeTracker, StepRejected
-from marlguard.detector.live.full_lane import LANES, Block, FullLane, default_lanes, lanes_of
+from marlguard.detector.live.full_lane import Block, FullLane, scored_lanes
 from marlguard.detector.live.stats import LiveStats
 from marlguard.detector.live.watchdog import EpisodeWatchdog, reap_abandoned, report_open_at_exit
 from marlguard.detector.modelsets.model_set import ModelSet
@@ -80,13 +80,10 @@ class DetectorService:
         self._pubs: dict[str, RecordPublisher] = {}
         self.stats = LiveStats(with_truth=cfg.truth)
         self.alarms = EpisodeAlarms(models)
-        self.lanes = cfg.lanes or default_lanes(models)
-        if self.lanes not in LANES:
-            raise ValueError(f"unknown lanes {self.lanes!r}; known: {', '.join(LANES)}")
-        fast, full = lanes_of(models)
+        fast, full = scored_lanes(models, cfg.lanes)
         self.fast = dataclasses.replace(models, models={n: models.models[n] for n in fast})  # the verdict's
         self.full = None
-        if self.lanes == "full" and full:
+        if full:
             self.full = FullLane({n: models.models[n] for n in full}, models.id, self._pubs.__getitem__,
                                  cfg.full_lane_max_lag)
         if not self.alarms.active:

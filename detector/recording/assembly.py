@@ -14,6 +14,12 @@ steps the detector scored, so it holds what the detector itself would have drawn
 
 Inputs are a table from record type to handler (:meth:`EpisodeAssembler.inputs`); the detector's alarm is
 the episode-level one (:attr:`AssembledEpisode.alarm`).
+
+With ``full_lane`` (the names of the models the detector scores in its full lane, full_lane.py), the
+detector's scores records are an input too: a step's scores are its verdict's and its full-lane scores, and an
+episode is settled once every judged step has both (the full lane may lag behind the verdicts; one that is
+still missing scores ``grace_s`` after the end is settled with what it has, and those models are left out of
+its recording, :meth:`AssembledEpisode.complete_models`).
 """
 
 from __future__ import annotations
@@ -21,7 +27,7 @@ from __future__ import annotations
 from collections import Counter
 from dataclasses import dataclass, field
 
-from marlguard.streams.records import NO_AGENT, Alarm, Begin, End, Step, Truth, Verdict
+from marlguard.streams.records import NO_AGENT, Alarm, Begin, End, Scores, Step, Truth, Verdict
 
 
 @dataclass
@@ -46,6 +52,8 @@ class AssembledEpisode:
     compromised: int = NO_AGENT  # from truth, when subscribed
     ended_at: float | None = None  # when its end arrived (monotonic seconds)
     received: int = 0  # its records so far
+    full_lane: tuple[str, ...] = ()  # the models expected in scores records
+    full: dict[int, dict[str, float]] = field(default_factory=dict)  # t -> the full lane's scores of step t
 
     @property
     def next_t(self) -> int:
@@ -57,7 +65,14 @@ class AssembledEpisode:
         return sorted(t for t in self.steps if t in self.verdicts)
 
     def settled(self) -> bool:
-        return self.end is not None and all(t in self.verdicts for t in self.steps)
+        return self.end is not None and all(t in self.verdicts for t in self.steps) and \
+            (not self.full_lane or all(len(self.full.get(t, ())) == len(self.full_lane) for t in self.steps))
+
+    def complete_models(self) -> set[str]:
+        """The models with a score at every judged step (every verdict's; the full lane's that caught up)."""
+        judged = self.judged()
+        names = set.intersection(*(set(self.verdicts[t].scores) for t in judged)) if judged else set()
+        return names | {n for n in self.full_lane if all(n in self.full.get(t, ()) for t in judged)}
 
     def missing(self) -> str:
         """What this ended episode lacks ("" when complete): steps never received, steps never judged."""
@@ -68,12 +83,16 @@ class AssembledEpisode:
         unjudged = len(self.steps) - len(self.judged())
         if unjudged:
             lacks.append(f"{unjudged} steps without a verdict")
+        unscored = sum(len(self.full.get(t, ())) < len(self.full_lane) for t in self.judged())
+        if unscored:
+            lacks.append(f"{unscored} steps without their full-lane scores")
         return "; ".join(lacks)
 
     def content(self) -> EpisodeContent:
         steps = self.judged()
         flagged = [t for t in steps if self.verdicts[t].flag]
-        return EpisodeContent(self.begin, [self.steps[t] for t in steps], [dict(self.verdicts[t].scores) for t in steps],
+        return EpisodeContent(self.begin, [self.steps[t] for t in steps],
+                              [{**self.verdicts[t].scores, **self.full.get(t, {})} for t in steps],
                               flagged, [int(self.verdicts[t].attributed) for t in flagged], self.compromised)
 
 
@@ -103,8 +122,8 @@ class EpisodeAssembler:
     assembled (never begun here, or arriving after it was settled) are counted in ``unmatched`` by kind.
     """
 
-    def __init__(self, model_set: str, grace_s: float = 5.0):
-        self.model_set, self.grace_s = model_set, grace_s
+    def __init__(self, model_set: str, grace_s: float = 5.0, full_lane: tuple[str, ...] = ()):
+        self.model_set, self.grace_s, self.full_lane = model_set, grace_s, tuple(full_lane)
         self.open: dict[tuple[str, int], AssembledEpisode] = {}
         self._ended: dict[tuple[str, int], AssembledEpisode] = {}
         self.seen = 0
@@ -114,8 +133,9 @@ class EpisodeAssembler:
 
     def inputs(self) -> dict[type, object]:
         """Record type -> its handler: the inputs the recorder subscribes to."""
-        return {Begin: self._begin, Step: self._step, Verdict: self._verdict, Alarm: self._alarm, Truth: self._truth,
-                End: self._end}
+        out = {Begin: self._begin, Step: self._step, Verdict: self._verdict, Alarm: self._alarm, Truth: self._truth,
+               End: self._end}
+        return {**out, Scores: self._scores} if self.full_lane else out
 
     def add(self, rec, now: float) -> None:
         handler = self._handlers.get(type(rec))
@@ -136,7 +156,7 @@ class EpisodeAssembler:
         if key in self.open or key in self._ended:
             self.unmatched["begin"] += 1  # a repeated begin: the first one stands
             return
-        self.open[key] = AssembledEpisode(rec)
+        self.open[key] = AssembledEpisode(rec, full_lane=self.full_lane)
         self.seen += 1
 
     def _step(self, rec: Step, now: float) -> None:
@@ -156,6 +176,22 @@ class EpisodeAssembler:
             return
         if (ep := self._find(rec, "alarm", ended_too=True)) is not None and ep.alarm is None:
             ep.alarm = rec
+
+    def _scores(self, rec: Scores, now: float) -> None:
+        """Each row's scores join its step (the first scores of a model on a step stand)."""
+        if rec.model_set != self.model_set:
+            self.foreign[rec.model_set] += 1
+            return
+        columns = {n: v.tolist() for n, v in rec.scores.items() if n in self.full_lane}
+        for k, (episode, t) in enumerate(zip(rec.episode.tolist(), rec.t.tolist(), strict=True)):
+            ep = self.open.get((rec.run, episode)) or self._ended.get((rec.run, episode))
+            if ep is None:
+                self.unmatched["scores"] += 1
+                continue
+            ep.received += 1
+            got = ep.full.setdefault(t, {})
+            for name, values in columns.items():
+                got.setdefault(name, values[k])
 
     def _truth(self, rec: Truth, now: float) -> None:
         if (ep := self._find(rec, "truth", ended_too=True)) is not None:

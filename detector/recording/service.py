@@ -1,7 +1,8 @@
 """The recorder service (`marlguard record`): Rerun recordings of alarmed episodes, out of the detector's path.
 
 A process of its own that subscribes, like any other reader, to the episodes of the shards it covers
-(begin, steps, end; truth with ``truth``) and to the detector's verdicts and alarms on them; it assembles each
+(begin, steps, end; truth with ``truth``) and to the detector's verdicts and alarms on them (and, with
+``full_lane``, to its scores records: one more series per full-lane model in a recording); it assembles each
 episode (:mod:`.assembly`), and when the episode is settled and :func:`.assembly.should_record` picks it
 (``rule``: alarmed by default, or any flagged step), writes its
 recording (:mod:`.recorder`: whole or not at all, a per-minute cap, a disk budget). Nothing passes from the
@@ -19,7 +20,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import zenoh
 
@@ -57,6 +58,7 @@ class RecorderConfig:
     episode_timeout_s: float = 30.0  # an open episode without a record for this long is closed as incomplete
     drain_s: float = 2.0  # on stop: the longest wait for the verdicts of episodes already ended
     rule: str = "alarmed"  # which episodes are recorded (assembly.RULES): alarmed ones, or any flagged step
+    full_lane: tuple[str, ...] = ()  # the models the detector publishes in scores records (its full lane)
 
 
 class RecorderService:
@@ -68,7 +70,7 @@ class RecorderService:
             raise ValueError(f"model set {info.id} is for {info.env}, not {cfg.env}")
         max_bytes = None if cfg.max_disk_mb is None else int(cfg.max_disk_mb * MB)
         self.recorder = Recorder(cfg.folder, cfg.per_minute, max_bytes)
-        self.assembler = EpisodeAssembler(info.id, cfg.verdict_grace_s)
+        self.assembler = EpisodeAssembler(info.id, cfg.verdict_grace_s, cfg.full_lane)
         if cfg.rule not in RULES:
             raise ValueError(f"unknown recording rule {cfg.rule!r}; known: {', '.join(RULES)}")
         self.flagged = self.alarmed = self.incomplete = 0
@@ -113,7 +115,11 @@ class RecorderService:
         self.flagged += is_flagged(ep)
         self.alarmed += ep.alarm is not None
         if should_record(ep, self.cfg.rule):
-            self.recorder.record(ep.content(), ep.end, self.info, ep.compromised)
+            info = self.info
+            if ep.full_lane:  # a model whose full-lane scores did not all come in time is left out, not half drawn
+                complete = ep.complete_models()
+                info = replace(info, thresholds={n: v for n, v in info.thresholds.items() if n in complete})
+            self.recorder.record(ep.content(), ep.end, info, ep.compromised)
 
     def _reap(self) -> None:
         """Closes the open episodes whose end will not come (the watchdog's rule, as in the detector)."""

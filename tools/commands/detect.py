@@ -87,6 +87,7 @@ def recorder_args(args, instance: str) -> list[str]:
     out += ["--models", args.models] if args.models else []
     out += ["--only", args.only] if args.only else []
     out += ["--record-flagged"] if getattr(args, "record_flagged", False) else []
+    out += ["--lanes", args.lanes] if getattr(args, "lanes", None) else []
     return out + (["--truth"] if args.truth else [])
 
 

@@ -41,6 +41,9 @@ def add_parser(sub) -> None:
     p.add_argument("--shards", type=int, default=1, help="shard count S the generator uses (default 1)")
     p.add_argument("--instance", default=None, help="instance id on liveliness and diagnostics keys")
     p.add_argument("--truth", action="store_true", help="also subscribe to truth: mark the compromised agent")
+    p.add_argument("--lanes", choices=["fast", "full"], default=None,
+                   help="the detector's --lanes: with full (the default when the set has models beyond the "
+                   "verdict's), its scores records are recorded too, one more series per model")
     add_recording_flags(p)
     p.add_argument("--episode-timeout", type=float, default=30.0, metavar="S",
                    help="close an episode as incomplete after S seconds without a record (default 30)")
@@ -58,6 +61,9 @@ def check_limits(args) -> None:
 
 
 def run(args) -> int:
+    from dataclasses import replace
+
+    from marlguard.detector.live.full_lane import scored_lanes
     from marlguard.detector.recording.recorder import RecordingInfo
     from marlguard.detector.recording.service import RecorderConfig, RecorderService
     from marlguard.streams.errors import UsageError
@@ -71,12 +77,18 @@ def run(args) -> int:
         worker, n_workers = parse_worker(args.worker)
     except ValueError as err:
         raise UsageError(str(err)) from None
-    info = RecordingInfo.of(load_models(args))
+    models = load_models(args)
+    try:
+        fast, full = scored_lanes(models, args.lanes)
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    info = RecordingInfo.of(models)  # the models the detector scores: the fast lane's, and the full lane's if on
+    info = replace(info, thresholds={n: v for n, v in info.thresholds.items() if n in fast or n in full})
     cfg = RecorderConfig(folder=args.rerun_dir, env=args.env, worker=worker, n_workers=n_workers,
                          n_shards=args.shards, instance=args.instance or f"r{worker}of{n_workers}", truth=args.truth,
                          per_minute=args.max_recordings, max_disk_mb=args.max_disk,
                          status_every_s=args.status_every, episode_timeout_s=args.episode_timeout,
-                         rule="flagged" if args.record_flagged else "alarmed")
+                         rule="flagged" if args.record_flagged else "alarmed", full_lane=tuple(full))
     stop = threading.Event()  # a signal asks for a stop; the loop finishes what has ended, then returns
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: stop.set())
