@@ -9,11 +9,12 @@ def add_parser(sub) -> None:
                        "processes beside raw Zenoh with the same payload size (the ceiling); generating "
                        "episodes to Parquet beside a plain mpe2 loop with per-agent batch-1 policy calls; the live "
                        "detector's sustained steps/s and publish-to-verdict latency at several loads (recordings "
-                       "on); microseconds per step of every detector model, offline scoring rows/s and "
-                       "milliseconds per Rerun recording. `--only dataset` (minutes, never part of the whole "
+                       "on); its two lanes with a set of every model (verdicts and full-lane scores timed "
+                       "together); microseconds per step and steps/s of every detector model, offline scoring "
+                       "rows/s and milliseconds per Rerun recording. `--only dataset` (minutes, never part of the whole "
                        "table): generating and scoring 200,000 episodes, peak memory beside 220,000 steps.")
     p.add_argument("--quick", action="store_true", help="fewer repetitions (about a minute)")
-    p.add_argument("--only", choices=["streams", "generator", "detector", "models", "dataset"],
+    p.add_argument("--only", choices=["streams", "generator", "detector", "lanes", "models", "dataset"],
                    help="run one part of the table")
     p.add_argument("--listen", default="tcp/127.0.0.1:7460", metavar="EP", help="router endpoint for the benchmark")
     p.set_defaults(func=run)
@@ -23,12 +24,14 @@ def run(args) -> int:
     from marlguard.tools.lab.bench.dataset import run_dataset_bench
     from marlguard.tools.lab.bench.detector import run_detector_bench
     from marlguard.tools.lab.bench.generator import run_generator_bench
+    from marlguard.tools.lab.bench.lanes import run_lanes_bench
     from marlguard.tools.lab.bench.models import run_models_bench
     from marlguard.tools.lab.bench.streams import run_streams_bench
 
     parts = {"streams": lambda: run_streams_bench(args.listen, quick=args.quick),
              "generator": lambda: run_generator_bench(quick=args.quick),
              "detector": lambda: run_detector_bench(args.listen, quick=args.quick),
+             "lanes": lambda: run_lanes_bench(args.listen, quick=args.quick),
              "models": lambda: run_models_bench(quick=args.quick)}
     if args.only == "dataset":  # minutes of generating and scoring: only when asked for
         run_dataset_bench(quick=args.quick)

@@ -14,7 +14,7 @@ import sys
 import tempfile
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +35,8 @@ class LiveResult:
     steps_per_s: float
     p50_ms: float
     p99_ms: float
+    sent: dict = field(default_factory=dict, repr=False)  # (run, episode, t) -> when its step was sent (ns)
+    t0_ns: int = 0  # when publishing began
 
 
 def bench_records(env: str, concurrent: int, rounds: int, seed: int) -> list:
@@ -108,6 +110,7 @@ def publish_paced(pub: RecordPublisher, records: list, steps_per_s: float) -> di
 
 
 def run_live(sess, env: str, records: list, steps_per_s: float, run_tag: str, timeout_s: float = 120.0) -> LiveResult:
+    """Publishes ``records`` (their runs tagged ``run_tag``) at ``steps_per_s`` and times every verdict."""
     records = [_retag(r, run_tag) for r in records]
     sink = VerdictSink(sess, env)
     pub = RecordPublisher(sess, env, "bench0" + run_tag, 1)
@@ -133,7 +136,7 @@ def run_live(sess, env: str, records: list, steps_per_s: float, run_tag: str, ti
     end = max(got.values()) if got else t0
     rate = len(got) / max((end - t0) / 1e9, 1e-9)
     p50, p99 = (np.percentile(lat, 50), np.percentile(lat, 99)) if len(lat) else (float("nan"),) * 2
-    return LiveResult(len(sent), len(got), rate, float(p50), float(p99))
+    return LiveResult(len(sent), len(got), rate, float(p50), float(p99), sent, t0)
 
 
 class _Both:

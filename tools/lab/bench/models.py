@@ -3,7 +3,10 @@ shipped set, and milliseconds per Rerun recording.
 
 Per-model speed does not depend on how long a model trained, so each model is fitted here on a small set
 (clean + randomly-timed 50 % episodes of the shipped team, one epoch) and timed on windows of a clean
-dataset in two batch sizes: a live micro-batch (128 windows) and offline chunks (4,096).
+dataset in two batch sizes: a live micro-batch (128 windows) and offline chunks (4,096); and steps/s over
+one pass of 220,000 windows (the clean windows repeated; 8,192 with ``quick``) scored in chunks of 4,096,
+as offline scoring and a busy full lane score them. A model's steps/s is what the detector's full lane can
+sustain for it alone on one core; the full lane's rate is that of the sum of its models' times.
 """
 
 from __future__ import annotations
@@ -51,7 +54,17 @@ def _policy(folder: Path, env: str) -> Path:
     return path
 
 
-def model_speeds(env: str, folder: Path, quick: bool) -> list[tuple[str, float, float]]:
+def _steps_per_s(model, x: np.ndarray, mask: np.ndarray, rows: int, chunk: int = 4096) -> float:
+    """Steps/s of one pass over ``rows`` windows (``x`` repeated), scored ``chunk`` at a time."""
+    idx = np.arange(rows) % len(x)
+    t0 = time.perf_counter()
+    for k in range(0, rows, chunk):
+        part = idx[k : k + chunk]
+        model.score(x[part], mask[part])
+    return rows / (time.perf_counter() - t0)
+
+
+def model_speeds(env: str, folder: Path, quick: bool) -> list[tuple[str, float, float, float]]:
     from marlguard.detector.models.registry import REGISTRY
     from marlguard.detector.windows import windows_of
 
@@ -71,7 +84,7 @@ def model_speeds(env: str, folder: Path, quick: bool) -> list[tuple[str, float, 
         model = cls(env=env, **params).fit(x, mask, y, is_clean)
         live = _time(lambda m=model: m.score(clean.x[:128], clean.mask[:128]), 128)
         offline = _time(lambda m=model: m.score(clean.x[:big], clean.mask[:big]), big)
-        rows.append((name, live, offline))
+        rows.append((name, live, offline, _steps_per_s(model, clean.x, clean.mask, 8_192 if quick else 220_000)))
     return rows
 
 
@@ -125,9 +138,10 @@ def run_models_bench(quick: bool = False, env: str = "spread") -> None:
         rows, seconds = offline_scoring(env, folder, quick)
         rec_ms = recording_cost(env, folder)
     print(f"detector models ({env}): microseconds per step, one thread (fitted on a small set for timing only)")
-    print(f"  {'model':18s} {'live batch 128':>15s} {'offline 4096':>13s}")
-    for name, live, offline in speeds:
-        print(f"  {name:18s} {live:15.1f} {offline:13.1f}")
+    print(f"  {'model':18s} {'live batch 128':>15s} {'offline 4096':>13s} {'steps/s':>10s}  (one pass of "
+          f"{8_192 if quick else 220_000:,} steps)")
+    for name, live, offline, rate in speeds:
+        print(f"  {name:18s} {live:15.1f} {offline:13.1f} {rate:10,.0f}")
     per_220k = seconds / rows * 220_000
     print(f"offline scoring, shipped {env} model set: {rows} rows in {seconds:.2f} s = {rows / seconds:,.0f} rows/s "
           f"(220,000 steps in {per_220k:.1f} s; target < 60 s)")
