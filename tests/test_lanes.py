@@ -170,3 +170,17 @@ def _recordings_hold_the_full_lane(rrd, live: dict, ms) -> None:
         for name in MODELS:
             top = max(s[name] for (r, e, _), s in live.items() if (r, e) == (run, episode))
             assert summary.scores[name] == (top, ms.models[name].threshold_)
+
+
+def test_an_alarmed_episode_without_a_flagged_step_is_recorded(tmp_path):
+    """With the sequential statistic on another model than the primary, an episode may alarm with no step
+    flagged: its recording is written and reads back (no flag, no first flag)."""
+    from marlguard.detector.recording.inspect import read_recording
+    from marlguard.detector.recording.recorder import write_recording
+    from tests.test_recording import INFO, flagged_episode
+
+    ep, end = flagged_episode()
+    ep.flagged_at, ep.blamed = [], []
+    summary = read_recording(write_recording(tmp_path / "a.rrd", ep, end, INFO, 0))
+    assert summary.first_flag is None and summary.flags == [] and summary.steps == 25
+    assert summary.properties.flagged_steps == () and "flagged at 0 of 25 steps\n" in summary.summary

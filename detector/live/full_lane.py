@@ -73,7 +73,7 @@ class FullLane:
     ``publisher_of(run)`` gives the run's RecordPublisher (its ``scores`` keys). ``lag`` counts the steps
     submitted and not yet published."""
 
-    def __init__(self, models: dict, model_set: str, publisher_of, max_lag_steps: int = 1_000_000,
+    def __init__(self, models: dict, model_set: str, publisher_of, max_lag_steps: int = 500_000,
                  latency_window: int = 20_000):
         self.models, self.model_set, self.publisher_of = models, model_set, publisher_of
         self.max_lag_steps = max_lag_steps

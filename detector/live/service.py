@@ -58,7 +58,7 @@ class ServiceConfig:
     keep_steps: bool = False  # keep each episode's steps and scores (recordings are `marlguard record`'s job)
     episode_timeout_s: float = 30.0  # an open episode without a step for this long is closed as incomplete
     lanes: str | None = None  # "fast" (the verdict's models only) or "full" (all); None: full_lane.default_lanes
-    full_lane_max_lag: int = 1_000_000  # steps the full lane may lag before the fast lane waits for it
+    full_lane_max_lag: int = 500_000  # steps the full lane may lag before the fast lane waits (~1.1 KB each, spread)
 
 
 class DetectorService:

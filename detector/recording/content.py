@@ -153,9 +153,9 @@ def properties(ep, end, models: RecordingInfo, blamed: int, compromised: int) ->
 
 
 def summary_markdown(ep, end, models: RecordingInfo, blamed: int) -> str:
-    first = ep.flagged_at[0]
+    first = f", first at step {ep.flagged_at[0]}" if ep.flagged_at else ""  # an alarm needs no flagged step
     return (f"# episode {end.run}/{end.episode}\n\n"
-            f"- flagged at {len(ep.flagged_at)} of {len(ep.steps)} steps, first at step {first}\n"
+            f"- flagged at {len(ep.flagged_at)} of {len(ep.steps)} steps{first}\n"
             f"- flagged by: {models.primary} (threshold {models.thresholds[models.primary]:.4g}, "
             f"model set {models.id})\n"
             f"- team {ep.begin.team_id}\n- {'compromised (truth)' if ep.compromised >= 0 else 'blamed'} agent: {blamed}\n"

@@ -46,6 +46,8 @@ class EpisodeProperties:
         """From the property's columns as read back (every column a list; scalars are lists of one)."""
         kwargs = {}
         for f in fields(cls):
-            got = values[f.name]
-            kwargs[f.name] = tuple(got) if str(f.type).startswith("tuple") else got[0]
+            if str(f.type).startswith("tuple"):  # an empty sequence (no flagged step) may come back as no column
+                kwargs[f.name] = tuple(values.get(f.name, ()))
+            else:
+                kwargs[f.name] = values[f.name][0]
         return cls(**kwargs)
