@@ -6,11 +6,13 @@ epoch for the networks): speed does not depend on how long a model trained. Its 
 primary and its sequential statistic's model (chosen by rank, as a shipped set's), the full lane every
 other model. This process publishes the same step-major episodes as the detector benchmark and records when
 each verdict and each scores row arrives: latency = arrival here - step sent from here. A full-lane row
-counts once its step's scores record arrived; "of steps" says whether any was lost.
+counts once its step's scores record arrived; "of steps" says whether any was lost. The same loads through
+the same detector with ``--lanes fast`` (the full lane off) come first, as the baseline of the fast lane.
 """
 
 from __future__ import annotations
 
+import shutil
 import sys
 import tempfile
 import time
@@ -94,12 +96,15 @@ def run_lanes_bench(endpoint: str, quick: bool = False, env: str = "spread") -> 
         recordings = folder / "rrd"
         detector = ("detect", "--connect", endpoint, "--env", env, "--models", str(models), "--status-every", "3600",
                     "--rerun-dir", str(recordings))
+        alone, _ = _measure(endpoint, env, (*detector, "--lanes", "fast"), records, warm, full=False)
+        shutil.rmtree(recordings, ignore_errors=True)
         rows, ceiling = _measure(endpoint, env, detector, records, warm)
         n_rrd = len(list(recordings.glob("*.rrd")))
-    _print(env, rows, ceiling, n_rrd)
+    _print(env, alone, rows, ceiling, n_rrd)
 
 
-def _measure(endpoint: str, env: str, detector: tuple, records: list, warm: list):
+def _measure(endpoint: str, env: str, detector: tuple, records: list, warm: list, full: bool = True):
+    """[(load, verdicts' LiveResult, the full lane's figures or None)], raw Zenoh's messages/s."""
     from marlguard.streams.codec.frame import encode
     from marlguard.streams.records import Step
 
@@ -110,25 +115,27 @@ def _measure(endpoint: str, env: str, detector: tuple, records: list, warm: list
         if alive.wait_for_detectors(sess, env, 1, 120.0):
             raise RuntimeError("bench: the detector did not come up")
         ceiling = raw_ceiling(sess, encode(step), 100_000)
-        warm_sink = ScoresSink(sess, env)
-        _full_lane(warm_sink, run_live(sess, env, warm, 0, "w"))  # torch's and Zenoh's warm-up, both lanes
-        warm_sink.close()
         rows = []
-        for name, load in (("flat out", 0), ("paced 5,000/s", 5_000)):
-            sink = ScoresSink(sess, env)
-            result = run_live(sess, env, records, load, f"l{load}")
-            rows.append((name, result, _full_lane(sink, result)))
-            sink.close()
+        for name, load, what in (("warm-up", 0, warm), ("flat out", 0, records), ("paced 5,000/s", 5_000, records)):
+            sink = ScoresSink(sess, env) if full else None  # the warm-up: torch's and Zenoh's, both lanes
+            result = run_live(sess, env, what, load, f"l{load}{len(rows)}")
+            rows.append((name, result, _full_lane(sink, result) if full else None))
+            if sink is not None:
+                sink.close()
+        rows = rows[1:]
     return rows, ceiling
 
 
-def _print(env: str, rows: list, ceiling: float, n_rrd: int) -> None:
+def _print(env: str, alone: list, rows: list, ceiling: float, n_rrd: int) -> None:
     n_models = rows[0][2][4] if rows else 0
     print(f"detector, two lanes: one `marlguard detect` process, a {env} set of every model (fast lane: primary + "
           f"sequential base; full lane: the {n_models} others), recordings on ({n_rrd} written), "
           f"{rows[0][1].steps} steps per row, router on loopback")
     print(f"  {'load':16s} {'lane':5s} {'steps/s':>10s} {'of steps':>9s} {'p50 ms':>9s} {'p99 ms':>9s}")
     print(f"  {'raw Zenoh, 1 step/msg':22s} {ceiling:10,.0f}   (the ceiling: messages/s, this process to itself)")
+    for name, fast, _ in alone:
+        print(f"  {name:16s} {'fast':5s} {fast.steps_per_s:10,.0f} {fast.verdicts / fast.steps:9.0%} "
+              f"{fast.p50_ms:9.1f} {fast.p99_ms:9.1f}  (--lanes fast: the full lane off)")
     for name, fast, (n_full, rate, p50, p99, _) in rows:
         print(f"  {name:16s} {'fast':5s} {fast.steps_per_s:10,.0f} {fast.verdicts / fast.steps:9.0%} "
               f"{fast.p50_ms:9.1f} {fast.p99_ms:9.1f}")
