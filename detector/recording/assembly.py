@@ -17,9 +17,10 @@ the episode-level one (:attr:`AssembledEpisode.alarm`).
 
 With ``full_lane`` (the names of the models the detector scores in its full lane, full_lane.py), the
 detector's scores records are an input too: a step's scores are its verdict's and its full-lane scores, and an
-episode is settled once every judged step has both (the full lane may lag behind the verdicts; one that is
-still missing scores ``grace_s`` after the end is settled with what it has, and those models are left out of
-its recording, :meth:`AssembledEpisode.complete_models`).
+episode is settled once every judged step has both. The full lane may lag behind the verdicts: an episode
+with every verdict in waits ``full_lane_grace_s`` after its end for its scores, then is settled with what it
+has; the models whose scores did not all come are left out of its recording
+(:meth:`AssembledEpisode.complete_models`) and the episode is counted in ``late_scores``, not as incomplete.
 """
 
 from __future__ import annotations
@@ -65,8 +66,15 @@ class AssembledEpisode:
         return sorted(t for t in self.steps if t in self.verdicts)
 
     def settled(self) -> bool:
-        return self.end is not None and all(t in self.verdicts for t in self.steps) and \
-            (not self.full_lane or all(len(self.full.get(t, ())) == len(self.full_lane) for t in self.steps))
+        return self.end is not None and self.all_judged() and not self.late_scores()
+
+    def all_judged(self) -> bool:
+        """Every step received has its verdict."""
+        return all(t in self.verdicts for t in self.steps)
+
+    def late_scores(self) -> int:
+        """Judged steps still without every full-lane model's score."""
+        return sum(len(self.full.get(t, ())) < len(self.full_lane) for t in self.judged()) if self.full_lane else 0
 
     def complete_models(self) -> set[str]:
         """The models with a score at every judged step (every verdict's; the full lane's that caught up)."""
@@ -83,9 +91,6 @@ class AssembledEpisode:
         unjudged = len(self.steps) - len(self.judged())
         if unjudged:
             lacks.append(f"{unjudged} steps without a verdict")
-        unscored = sum(len(self.full.get(t, ())) < len(self.full_lane) for t in self.judged())
-        if unscored:
-            lacks.append(f"{unscored} steps without their full-lane scores")
         return "; ".join(lacks)
 
     def content(self) -> EpisodeContent:
@@ -122,8 +127,10 @@ class EpisodeAssembler:
     assembled (never begun here, or arriving after it was settled) are counted in ``unmatched`` by kind.
     """
 
-    def __init__(self, model_set: str, grace_s: float = 5.0, full_lane: tuple[str, ...] = ()):
+    def __init__(self, model_set: str, grace_s: float = 5.0, full_lane: tuple[str, ...] = (),
+                 full_lane_grace_s: float = 15.0):
         self.model_set, self.grace_s, self.full_lane = model_set, grace_s, tuple(full_lane)
+        self.full_lane_grace_s = full_lane_grace_s
         self.open: dict[tuple[str, int], AssembledEpisode] = {}
         self._ended: dict[tuple[str, int], AssembledEpisode] = {}
         self.seen = 0
@@ -204,8 +211,12 @@ class EpisodeAssembler:
 
     def settle(self, now: float, force: bool = False) -> list[AssembledEpisode]:
         """The ended episodes now settled (all of them with ``force``), taken out of the assembly."""
-        done = [key for key, ep in self._ended.items() if force or ep.settled() or now - ep.ended_at >= self.grace_s]
+        done = [key for key, ep in self._ended.items() if force or ep.settled() or now - ep.ended_at >= self._grace(ep)]
         return [self._ended.pop(key) for key in done]
+
+    def _grace(self, ep: AssembledEpisode) -> float:
+        """How long after its end an unsettled episode waits: longer for full-lane scores alone."""
+        return max(self.grace_s, self.full_lane_grace_s) if ep.all_judged() else self.grace_s
 
     def unsettled(self) -> int:
         """Ended episodes still waiting for verdicts."""

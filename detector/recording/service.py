@@ -59,6 +59,7 @@ class RecorderConfig:
     drain_s: float = 2.0  # on stop: the longest wait for the verdicts of episodes already ended
     rule: str = "alarmed"  # which episodes are recorded (assembly.RULES): alarmed ones, or any flagged step
     full_lane: tuple[str, ...] = ()  # the models the detector publishes in scores records (its full lane)
+    full_lane_grace_s: float = 15.0  # after an episode's end, how long its full-lane scores may take
 
 
 class RecorderService:
@@ -70,10 +71,10 @@ class RecorderService:
             raise ValueError(f"model set {info.id} is for {info.env}, not {cfg.env}")
         max_bytes = None if cfg.max_disk_mb is None else int(cfg.max_disk_mb * MB)
         self.recorder = Recorder(cfg.folder, cfg.per_minute, max_bytes)
-        self.assembler = EpisodeAssembler(info.id, cfg.verdict_grace_s, cfg.full_lane)
+        self.assembler = EpisodeAssembler(info.id, cfg.verdict_grace_s, cfg.full_lane, cfg.full_lane_grace_s)
         if cfg.rule not in RULES:
             raise ValueError(f"unknown recording rule {cfg.rule!r}; known: {', '.join(RULES)}")
-        self.flagged = self.alarmed = self.incomplete = 0
+        self.flagged = self.alarmed = self.incomplete = self.late_scores = 0
         kinds = {KIND_OF[t] for t in self.assembler.inputs()} - (set() if cfg.truth else {"truth"})
         # One subscriber per shard over every kind, as the detector's: an episode's records stay in order.
         if cfg.n_workers == 1:
@@ -112,6 +113,7 @@ class RecorderService:
         if lacks:
             self.incomplete += 1
             logger.debug("episode %s/%s incomplete: %s", ep.begin.run, ep.begin.episode, lacks)
+        self.late_scores += ep.late_scores() > 0
         self.flagged += is_flagged(ep)
         self.alarmed += ep.alarm is not None
         if should_record(ep, self.cfg.rule):
@@ -149,6 +151,8 @@ class RecorderService:
         line = (f"episodes {a.seen} seen, {len(a.open) + a.unsettled()} open, {self.alarmed} alarmed, "
                 f"{self.flagged} flagged, "
                 f"{self.incomplete} incomplete | {self.recorder.line()}")
+        if self.late_scores:
+            line += f" | {self.late_scores} settled before all their full-lane scores came"
         if self.sub.rejects:
             line += " | rejected " + ", ".join(f"{r} {n}" for r, n in sorted(self.sub.rejects.items()))
         if a.foreign:
@@ -162,6 +166,9 @@ class RecorderService:
                 f"{self.cfg.rule} ones: {r.written} recordings written, "
                 f"{r.skipped} skipped over the per-minute cap, {r.over_budget} over the disk budget, "
                 f"{r.failed} failed, {self.incomplete} incomplete episodes; recordings in {self.cfg.folder}")
+        if self.late_scores:
+            line += (f"; {self.late_scores} episodes settled before all their full-lane scores came (those models "
+                     f"left out of their recordings)")
         if r.budget_reached:
             line += f"; the disk budget of {r.max_bytes / MB:g} MB was reached: writing stopped"
         if r.failed:
