@@ -184,3 +184,19 @@ def test_an_alarmed_episode_without_a_flagged_step_is_recorded(tmp_path):
     summary = read_recording(write_recording(tmp_path / "a.rrd", ep, end, INFO, 0))
     assert summary.first_flag is None and summary.flags == [] and summary.steps == 25
     assert summary.properties.flagged_steps == () and "flagged at 0 of 25 steps\n" in summary.summary
+
+
+def test_a_failed_full_lane_says_so_and_counts_what_it_leaves_unscored():
+    from marlguard.detector.live.full_lane import Block, FullLane
+
+    class Broken:
+        def score(self, x, mask):
+            raise RuntimeError("no scores today")
+
+    lane = FullLane({"broken": Broken()}, "ms", publisher_of=None)
+    block = Block(np.zeros((3, 4, 2), np.float32), np.ones((3, 4), np.float32), ["r"] * 3, np.arange(3), np.zeros(3), [None] * 3)
+    lane.submit(block)
+    assert not lane.drain(5.0)  # the first block's steps stay counted in the lag
+    lane.submit(block)
+    lane.close(0.1)
+    assert "FAILED: RuntimeError: no scores today; 3 steps since left unscored" in lane.line() and lane.lag == 3

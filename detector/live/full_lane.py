@@ -78,6 +78,7 @@ class FullLane:
         self.models, self.model_set, self.publisher_of = models, model_set, publisher_of
         self.max_lag_steps = max_lag_steps
         self.lag = self.peak_lag = self.published = self.held = self.records = 0
+        self.unscored = 0  # steps handed over after the lane failed: counted, not queued
         self.latency_ms: collections.deque[float] = collections.deque(maxlen=latency_window)
         self.failed: str | None = None
         self._queue: collections.deque[Block] = collections.deque()
@@ -91,6 +92,9 @@ class FullLane:
         """Queues a micro-batch; waits while the lane lags ``max_lag_steps`` or more (never drops it)."""
         n = len(block.t)
         with self._cond:
+            if self.failed is not None:
+                self.unscored += n
+                return
             if self.lag + n > self.max_lag_steps and self.lag:
                 self.held += 1
                 while self.lag + n > self.max_lag_steps and self.lag and self.failed is None:
@@ -135,7 +139,7 @@ class FullLane:
         if self.held:
             part += f", verdicts held {self.held} times at its lag limit"
         if self.failed:
-            part += f", FAILED: {self.failed}"
+            part += f", FAILED: {self.failed}; {self.unscored} steps since left unscored"
         return part
 
     # -- the lane's thread ------------------------------------------------------------------------------
