@@ -200,3 +200,40 @@ def test_a_failed_full_lane_says_so_and_counts_what_it_leaves_unscored():
     lane.submit(block)
     lane.close(0.1)
     assert "FAILED: RuntimeError: no scores today; 3 steps since left unscored" in lane.line() and lane.lag == 3
+
+
+def test_a_lagging_full_lane_scores_the_waiting_micro_batches_together_and_loses_none():
+    import threading
+
+    from marlguard.detector.live.full_lane import Block, FullLane
+    from marlguard.streams.codec.message import decode_message
+
+    gate, calls, sent = threading.Event(), [], []
+
+    class Slow:  # the first call waits for the gate: the blocks behind it queue up
+        def score(self, x, mask):
+            calls.append(len(x))
+            started.set()
+            gate.wait(10)
+            return x[:, 0, 0].astype(np.float64)
+
+    class Publisher:  # what the lane needs of a RecordPublisher: shards and a put
+        n_shards = 2
+
+        def publish_bytes(self, episode, kind, payload):
+            sent.extend(decode_message(payload))
+
+    lane = FullLane({"slow": Slow()}, "ms", lambda run: Publisher(), max_rows=10)
+    started = threading.Event()
+    for k in range(4):  # 4 micro-batches of 3 steps: episodes 0..2 at steps 0..3
+        x = np.full((3, 4, 2), k, np.float32) + np.arange(3, dtype=np.float32)[:, None, None] * 10
+        lane.submit(Block(x, np.ones((3, 4), np.float32), ["r"] * 3, np.arange(3), np.full(3, k), [None] * 3))
+        if k == 0:  # the lane is inside its first call before the others are queued
+            assert started.wait(10)
+    gate.set()
+    assert lane.drain(10.0) and lane.lag == 0
+    lane.close()
+    assert calls == [3, 9]  # the first alone; the three waiting behind it in one call (9 <= max_rows 10)
+    rows = {(e, t): float(s) for rec in sent for e, t, s in zip(rec.episode, rec.t, rec.scores["slow"], strict=True)}
+    assert rows == {(e, t): float(t + 10 * e) for e in range(3) for t in range(4)}
+    assert all(set((rec.episode % 2).tolist()) in ({0}, {1}) for rec in sent)  # a record holds one shard

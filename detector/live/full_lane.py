@@ -8,7 +8,9 @@ so the slowest model never delays a verdict.
 
 Nothing is dropped: when the full lane falls behind, its queue grows (``lag``, in steps, shown on the status
 line with its peak); past ``max_lag_steps`` the fast lane waits for it (``held``) rather than lose a step or
-grow without bound. Each scores row is model m's ``score(x, mask)`` of the same window the verdict was
+grow without bound. A lane that is behind scores the micro-batches waiting for it together, up to
+``max_rows`` windows a call: most models cost less per window in larger batches, so the lane catches up
+faster the further behind it is, while one that keeps up scores each micro-batch as it comes. Each scores row is model m's ``score(x, mask)`` of the same window the verdict was
 scored on, so it equals `marlguard score`'s of that model offline.
 """
 
@@ -74,9 +76,9 @@ class FullLane:
     submitted and not yet published."""
 
     def __init__(self, models: dict, model_set: str, publisher_of, max_lag_steps: int = 500_000,
-                 latency_window: int = 20_000):
+                 latency_window: int = 20_000, max_rows: int = 4096):
         self.models, self.model_set, self.publisher_of = models, model_set, publisher_of
-        self.max_lag_steps = max_lag_steps
+        self.max_lag_steps, self.max_rows = max_lag_steps, max_rows
         self.lag = self.peak_lag = self.published = self.held = self.records = 0
         self.unscored = 0  # steps handed over after the lane failed: counted, not queued
         self.latency_ms: collections.deque[float] = collections.deque(maxlen=latency_window)
@@ -150,7 +152,7 @@ class FullLane:
                     self._cond.wait()
                 if not self._queue:
                     return
-                block = self._queue.popleft()
+                block = self._take()
             try:
                 self._score(block)
             except Exception as err:  # the verdicts go on; the status line says the full lane stopped
@@ -162,6 +164,19 @@ class FullLane:
             with self._cond:
                 self.lag -= len(block.t)
                 self._cond.notify_all()
+
+    def _take(self) -> Block:
+        """The next micro-batch, joined with those queued behind it up to ``max_rows`` windows (under the lock)."""
+        blocks = [self._queue.popleft()]
+        rows = len(blocks[0].t)
+        while self._queue and rows + len(self._queue[0].t) <= self.max_rows:
+            blocks.append(self._queue.popleft())
+            rows += len(blocks[-1].t)
+        if len(blocks) == 1:
+            return blocks[0]
+        return Block(np.concatenate([b.x for b in blocks]), np.concatenate([b.mask for b in blocks]),
+                     [r for b in blocks for r in b.runs], np.concatenate([b.episode for b in blocks]),
+                     np.concatenate([b.t for b in blocks]), [s for b in blocks for s in b.sent_ns])
 
     def _score(self, block: Block) -> None:
         scores = {name: np.asarray(m.score(block.x, block.mask), np.float64) for name, m in self.models.items()}
