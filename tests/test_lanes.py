@@ -237,3 +237,24 @@ def test_a_lagging_full_lane_scores_the_waiting_micro_batches_together_and_loses
     rows = {(e, t): float(s) for rec in sent for e, t, s in zip(rec.episode, rec.t, rec.scores["slow"], strict=True)}
     assert rows == {(e, t): float(t + 10 * e) for e in range(3) for t in range(4)}
     assert all(set((rec.episode % 2).tolist()) in ({0}, {1}) for rec in sent)  # a record holds one shard
+
+
+def test_the_recorder_waits_for_full_lane_scores_then_leaves_out_a_model_whose_scores_came_late():
+    from marlguard.detector.recording.assembly import EpisodeAssembler
+    from marlguard.tools.lab.synthetic import synthetic_episode
+
+    begin, pairs, end = synthetic_episode("spread", "r", 1, seed=3, steps=3)
+    asm = EpisodeAssembler("set", grace_s=1.0, full_lane=("knn", "svm"), full_lane_grace_s=10.0)
+    asm.add(begin, 0.0)
+    for step, _ in pairs:
+        asm.add(step, 0.0)
+        asm.add(Verdict("r", 1, step.t, {"ensemble": 0.5}, False, "set"), 0.0)
+    asm.add(end, 0.0)
+    asm.add(Scores("r", "set", [1, 1, 1], [0, 1, 2], {"knn": [0.1, 0.2, 0.3]}), 0.0)
+    asm.add(Scores("r", "set", [1, 1], [0, 1], {"svm": [1.0, 2.0]}), 0.0)  # svm's step 2 has not come
+    asm.add(Scores("r", "other", [1], [2], {"svm": [9.0]}), 0.0)  # another set's: not this recording's
+    assert asm.settle(5.0) == [] and asm.foreign["other"] == 1  # past the verdicts' grace, within the scores'
+    [ep] = asm.settle(10.0)
+    assert ep.late_scores() == 1 and ep.missing() == "" and ep.complete_models() == {"ensemble", "knn"}
+    assert ep.content().scores[2] == {"ensemble": 0.5, "knn": 0.3}
+    assert ep.content().scores[0] == {"ensemble": 0.5, "knn": 0.1, "svm": 1.0}

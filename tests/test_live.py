@@ -9,6 +9,8 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
+from marlguard.detector.live.full_lane import lanes_of
+from marlguard.detector.modelsets.model_set import load_model_set
 from marlguard.detector.recording.inspect import read_recording
 from marlguard.detector.recording.recorder import recording_name
 from marlguard.streams.records import Alarm, Verdict
@@ -82,11 +84,12 @@ def test_streaming_verdicts_equal_offline_scores_and_recordings_read_back(router
     assert res.returncode == 0, res.stderr
     offline = pq.read_table(tmp_path / "s.parquet").to_pydict()
     live = {(v.run, v.episode, v.t): v for v in verdicts}
-    score_cols = [c for c in offline if c.startswith("score_")]
+    fast = lanes_of(load_model_set(_shipped()))[0]  # the verdicts' models; the full lane's: tests/test_lanes.py
+    assert all(set(v.scores) == set(fast) for v in verdicts)
     for k, key in enumerate(zip(offline["run"], offline["episode"], offline["t"], strict=True)):
         v = live[key]
-        for col in score_cols:
-            assert abs(v.scores[col.removeprefix("score_")] - offline[col][k]) <= 1e-6
+        for name in fast:
+            assert abs(v.scores[name] - offline[f"score_{name}"][k]) <= 1e-6
         assert v.flag == offline["flag"][k]
     alarmed = assert_live_alarms_equal_offline(alarms, pq.read_table(tmp_path / "a.parquet").to_pylist())
     files = sorted(rrd.glob("*.rrd"))

@@ -37,7 +37,7 @@ SUMMARY = re.compile(r"(\d+) episodes seen, (\d+) alarmed, (\d+) flagged, record
 
 def start_recorder(endpoint, folder, *extra):
     proc = subprocess.Popen(marlguard("record", "--connect", endpoint, "--rerun-dir", str(folder), "--truth",
-                                      "--status-every", "0.5", *extra), stderr=subprocess.PIPE, text=True)
+                                      "--lanes", "fast", "--status-every", "0.5", *extra), stderr=subprocess.PIPE, text=True)
     line = proc.stderr.readline()
     assert "ready" in line, line + proc.stderr.read()
     return proc
@@ -82,7 +82,9 @@ def run(tmp_path_factory):
     models = load_model_set(shipped_model_set_dir("spread", DEFAULT_EXECUTION))
     try:
         with session(SessionSettings(connect=[endpoint])) as sess:
-            service = DetectorService(sess, models, ServiceConfig(truth=True, keep_steps=True, status_every_s=60))
+            # the fast lane only (the verdicts' models): what the detector keeps of an episode is its verdicts'
+            service = DetectorService(sess, models, ServiceConfig(truth=True, keep_steps=True, status_every_s=60,
+                                                                  lanes="fast"))
             closed = capture_closed(service)
             gens = [generator(endpoint, "clean", 0.0, CLEAN), generator(endpoint, "attacked", 0.5, ATTACKED)]
             deadline = time.monotonic() + 180
@@ -100,7 +102,7 @@ def run(tmp_path_factory):
                 proc.kill()
         stop(router)
     assert len(closed) == CLEAN + ATTACKED
-    return {"tmp": tmp, "folders": folders, "stderr": errors, "closed": closed, "models": models}
+    return {"tmp": tmp, "folders": folders, "stderr": errors, "closed": closed, "models": service.fast}
 
 
 def flagged_of(run) -> set[tuple[str, int]]:
