@@ -8,6 +8,8 @@ other model. This process publishes the same step-major episodes as the detector
 each verdict and each scores row arrives: latency = arrival here - step sent from here. A full-lane row
 counts once its step's scores record arrived; "of steps" says whether any was lost. The same loads through
 the same detector with ``--lanes fast`` (the full lane off) come first, as the baseline of the fast lane.
+Last, in this process and without Zenoh, how fast a lagging full lane catches up: 6,400 steps queued as
+micro-batches of 128, scored as they are and joined up to 4,096 windows a call (full_lane.py).
 """
 
 from __future__ import annotations
@@ -100,7 +102,43 @@ def run_lanes_bench(endpoint: str, quick: bool = False, env: str = "spread") -> 
         shutil.rmtree(recordings, ignore_errors=True)
         rows, ceiling = _measure(endpoint, env, detector, records, warm)
         n_rrd = len(list(recordings.glob("*.rrd")))
+        catch_up = catch_up_rates(models, folder / f"{env}-lanes-clean.parquet")
     _print(env, alone, rows, ceiling, n_rrd)
+    print("  full lane catching up, in this process (scoring + encoding, no Zenoh): "
+          + ", ".join(f"micro-batches joined up to {rows:,} windows {rate:,.0f} steps/s" for rows, rate in catch_up))
+
+
+class _NoPublisher:
+    """Stands in for a RecordPublisher: the records are encoded, then dropped (no Zenoh)."""
+
+    n_shards = 1
+
+    def publish_bytes(self, episode, kind, payload) -> None:
+        pass
+
+
+def catch_up_rates(models_dir: Path, dataset: Path, n: int = 6400, batch: int = 128) -> list[tuple[int, float]]:
+    """[(max_rows, steps/s)] of a full lane handed ``n`` steps at once in micro-batches of ``batch``."""
+    from marlguard.detector.live.full_lane import Block, FullLane, lanes_of
+    from marlguard.detector.modelsets.model_set import load_model_set
+    from marlguard.detector.windows import windows_of
+    from marlguard.streams.datasets.dataset import read_dataset
+
+    ms = load_model_set(models_dir)
+    w = windows_of(read_dataset(dataset))
+    idx = np.arange(n) % len(w.x)
+    x, mask, out = w.x[idx], w.mask[idx], []
+    for max_rows in (batch, 4096):
+        lane = FullLane({k: ms.models[k] for k in lanes_of(ms)[1]}, ms.id, lambda run: _NoPublisher(),
+                        max_rows=max_rows)
+        t0 = time.perf_counter()
+        for k in range(0, n, batch):
+            lane.submit(Block(x[k : k + batch], mask[k : k + batch], ["r"] * batch, np.arange(batch),
+                              np.full(batch, k // batch), [None] * batch))
+        lane.drain(600.0)
+        out.append((max_rows, n / (time.perf_counter() - t0)))
+        lane.close()
+    return out
 
 
 def _measure(endpoint: str, env: str, detector: tuple, records: list, warm: list, full: bool = True):
