@@ -14,6 +14,13 @@ steps the detector scored, so it holds what the detector itself would have drawn
 
 Inputs are a table from record type to handler (:meth:`EpisodeAssembler.inputs`); the detector's alarm is
 the episode-level one (:attr:`AssembledEpisode.alarm`).
+
+With ``full_lane`` (the names of the models the detector scores in its full lane, full_lane.py), the
+detector's scores records are an input too: a step's scores are its verdict's and its full-lane scores, and an
+episode is settled once every judged step has both. The full lane may lag behind the verdicts: an episode
+with every verdict in waits ``full_lane_grace_s`` after its end for its scores, then is settled with what it
+has; the models whose scores did not all come are left out of its recording
+(:meth:`AssembledEpisode.complete_models`) and the episode is counted in ``late_scores``, not as incomplete.
 """
 
 from __future__ import annotations
@@ -21,7 +28,7 @@ from __future__ import annotations
 from collections import Counter
 from dataclasses import dataclass, field
 
-from marlguard.streams.records import NO_AGENT, Alarm, Begin, End, Step, Truth, Verdict
+from marlguard.streams.records import NO_AGENT, Alarm, Begin, End, Scores, Step, Truth, Verdict
 
 
 @dataclass
@@ -46,6 +53,8 @@ class AssembledEpisode:
     compromised: int = NO_AGENT  # from truth, when subscribed
     ended_at: float | None = None  # when its end arrived (monotonic seconds)
     received: int = 0  # its records so far
+    full_lane: tuple[str, ...] = ()  # the models expected in scores records
+    full: dict[int, dict[str, float]] = field(default_factory=dict)  # t -> the full lane's scores of step t
 
     @property
     def next_t(self) -> int:
@@ -57,7 +66,21 @@ class AssembledEpisode:
         return sorted(t for t in self.steps if t in self.verdicts)
 
     def settled(self) -> bool:
-        return self.end is not None and all(t in self.verdicts for t in self.steps)
+        return self.end is not None and self.all_judged() and not self.late_scores()
+
+    def all_judged(self) -> bool:
+        """Every step received has its verdict."""
+        return all(t in self.verdicts for t in self.steps)
+
+    def late_scores(self) -> int:
+        """Judged steps still without every full-lane model's score."""
+        return sum(len(self.full.get(t, ())) < len(self.full_lane) for t in self.judged()) if self.full_lane else 0
+
+    def complete_models(self) -> set[str]:
+        """The models with a score at every judged step (every verdict's; the full lane's that caught up)."""
+        judged = self.judged()
+        names = set.intersection(*(set(self.verdicts[t].scores) for t in judged)) if judged else set()
+        return names | {n for n in self.full_lane if all(n in self.full.get(t, ()) for t in judged)}
 
     def missing(self) -> str:
         """What this ended episode lacks ("" when complete): steps never received, steps never judged."""
@@ -73,7 +96,8 @@ class AssembledEpisode:
     def content(self) -> EpisodeContent:
         steps = self.judged()
         flagged = [t for t in steps if self.verdicts[t].flag]
-        return EpisodeContent(self.begin, [self.steps[t] for t in steps], [dict(self.verdicts[t].scores) for t in steps],
+        return EpisodeContent(self.begin, [self.steps[t] for t in steps],
+                              [{**self.verdicts[t].scores, **self.full.get(t, {})} for t in steps],
                               flagged, [int(self.verdicts[t].attributed) for t in flagged], self.compromised)
 
 
@@ -111,10 +135,11 @@ class EpisodeAssembler:
     """
 
     def __init__(self, model_set: str, grace_s: float = 5.0, max_wait_s: float = 60.0,
-                 detector_alive=lambda: False):
+                 detector_alive=lambda: False, full_lane: tuple[str, ...] = (), full_lane_grace_s: float = 15.0):
         self.model_set, self.grace_s, self.max_wait_s = model_set, grace_s, max_wait_s
         self.detector_alive = detector_alive
         self.last_verdict_at = float("-inf")  # when the last verdict of the set arrived (any episode)
+        self.full_lane, self.full_lane_grace_s = tuple(full_lane), full_lane_grace_s
         self.open: dict[tuple[str, int], AssembledEpisode] = {}
         self._ended: dict[tuple[str, int], AssembledEpisode] = {}
         self.seen = 0
@@ -124,8 +149,9 @@ class EpisodeAssembler:
 
     def inputs(self) -> dict[type, object]:
         """Record type -> its handler: the inputs the recorder subscribes to."""
-        return {Begin: self._begin, Step: self._step, Verdict: self._verdict, Alarm: self._alarm, Truth: self._truth,
-                End: self._end}
+        out = {Begin: self._begin, Step: self._step, Verdict: self._verdict, Alarm: self._alarm, Truth: self._truth,
+               End: self._end}
+        return {**out, Scores: self._scores} if self.full_lane else out
 
     def add(self, rec, now: float) -> None:
         handler = self._handlers.get(type(rec))
@@ -146,7 +172,7 @@ class EpisodeAssembler:
         if key in self.open or key in self._ended:
             self.unmatched["begin"] += 1  # a repeated begin: the first one stands
             return
-        self.open[key] = AssembledEpisode(rec)
+        self.open[key] = AssembledEpisode(rec, full_lane=self.full_lane)
         self.seen += 1
 
     def _step(self, rec: Step, now: float) -> None:
@@ -168,6 +194,22 @@ class EpisodeAssembler:
         if (ep := self._find(rec, "alarm", ended_too=True)) is not None and ep.alarm is None:
             ep.alarm = rec
 
+    def _scores(self, rec: Scores, now: float) -> None:
+        """Each row's scores join its step (the first scores of a model on a step stand)."""
+        if rec.model_set != self.model_set:
+            self.foreign[rec.model_set] += 1
+            return
+        columns = {n: v.tolist() for n, v in rec.scores.items() if n in self.full_lane}
+        for k, (episode, t) in enumerate(zip(rec.episode.tolist(), rec.t.tolist(), strict=True)):
+            ep = self.open.get((rec.run, episode)) or self._ended.get((rec.run, episode))
+            if ep is None:
+                self.unmatched["scores"] += 1
+                continue
+            ep.received += 1
+            got = ep.full.setdefault(t, {})
+            for name, values in columns.items():
+                got.setdefault(name, values[k])
+
     def _truth(self, rec: Truth, now: float) -> None:
         if (ep := self._find(rec, "truth", ended_too=True)) is not None:
             ep.compromised = rec.compromised
@@ -183,8 +225,11 @@ class EpisodeAssembler:
         return [self._ended.pop(key) for key in done]
 
     def _given_up(self, ep: AssembledEpisode, now: float) -> bool:
-        if now - ep.ended_at >= self.max_wait_s:
+        waited = now - ep.ended_at
+        if waited >= self.max_wait_s:
             return True
+        if ep.all_judged():  # only full-lane scores missing: they get their own grace
+            return waited >= max(self.grace_s, self.full_lane_grace_s)
         started = self.last_verdict_at > float("-inf")  # before its first verdict the detector is starting up
         return started and not self.detector_alive() and now - max(ep.ended_at, self.last_verdict_at) >= self.grace_s
 

@@ -1,7 +1,8 @@
 """The recorder service (`marlguard record`): Rerun recordings of alarmed episodes, out of the detector's path.
 
 A process of its own that subscribes, like any other reader, to the episodes of the shards it covers
-(begin, steps, end; truth with ``truth``) and to the detector's verdicts and alarms on them; it assembles each
+(begin, steps, end; truth with ``truth``) and to the detector's verdicts and alarms on them (and, with
+``full_lane``, to its scores records: one more series per full-lane model in a recording); it assembles each
 episode (:mod:`.assembly`), and when the episode is settled and :func:`.assembly.should_record` picks it
 (``rule``: alarmed by default, or any flagged step), writes its
 recording (:mod:`.recorder`: whole or not at all, a per-minute cap, a disk budget). Nothing passes from the
@@ -20,7 +21,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import zenoh
 
@@ -60,6 +61,8 @@ class RecorderConfig:
     episode_timeout_s: float = 30.0  # an open episode without a record for this long is closed as incomplete
     drain_s: float = 2.0  # on stop: the longest wait for the verdicts of episodes already ended
     rule: str = "alarmed"  # which episodes are recorded (assembly.RULES): alarmed ones, or any flagged step
+    full_lane: tuple[str, ...] = ()  # the models the detector publishes in scores records (its full lane)
+    full_lane_grace_s: float = 15.0  # after an episode's end, how long its full-lane scores may take
 
 
 class DetectorWatch:
@@ -98,10 +101,11 @@ class RecorderService:
         max_bytes = None if cfg.max_disk_mb is None else int(cfg.max_disk_mb * MB)
         self.recorder = Recorder(cfg.folder, cfg.per_minute, max_bytes)
         self.detectors = DetectorWatch(session, cfg.env)
-        self.assembler = EpisodeAssembler(info.id, cfg.verdict_grace_s, cfg.verdict_max_wait_s, self.detectors.any_alive)
+        self.assembler = EpisodeAssembler(info.id, cfg.verdict_grace_s, cfg.verdict_max_wait_s, self.detectors.any_alive,
+                                          cfg.full_lane, cfg.full_lane_grace_s)
         if cfg.rule not in RULES:
             raise ValueError(f"unknown recording rule {cfg.rule!r}; known: {', '.join(RULES)}")
-        self.flagged = self.alarmed = self.incomplete = 0
+        self.flagged = self.alarmed = self.incomplete = self.late_scores = 0
         kinds = {KIND_OF[t] for t in self.assembler.inputs()} - (set() if cfg.truth else {"truth"})
         # One subscriber per shard over every kind, as the detector's: an episode's records stay in order.
         if cfg.n_workers == 1:
@@ -140,10 +144,15 @@ class RecorderService:
         if lacks:
             self.incomplete += 1
             logger.debug("episode %s/%s incomplete: %s", ep.begin.run, ep.begin.episode, lacks)
+        self.late_scores += ep.late_scores() > 0
         self.flagged += is_flagged(ep)
         self.alarmed += ep.alarm is not None
         if should_record(ep, self.cfg.rule):
-            self.recorder.record(ep.content(), ep.end, self.info, ep.compromised)
+            info = self.info
+            if ep.full_lane:  # a model whose full-lane scores did not all come in time is left out, not half drawn
+                complete = ep.complete_models()
+                info = replace(info, thresholds={n: v for n, v in info.thresholds.items() if n in complete})
+            self.recorder.record(ep.content(), ep.end, info, ep.compromised)
 
     def _reap(self) -> None:
         """Closes the open episodes whose end will not come (the watchdog's rule, as in the detector)."""
@@ -173,6 +182,8 @@ class RecorderService:
         line = (f"episodes {a.seen} seen, {len(a.open) + a.unsettled()} open, {self.alarmed} alarmed, "
                 f"{self.flagged} flagged, "
                 f"{self.incomplete} incomplete | {self.recorder.line()}")
+        if self.late_scores:
+            line += f" | {self.late_scores} settled before all their full-lane scores came"
         if self.sub.rejects:
             line += " | rejected " + ", ".join(f"{r} {n}" for r, n in sorted(self.sub.rejects.items()))
         if a.foreign:
@@ -186,6 +197,9 @@ class RecorderService:
                 f"{self.cfg.rule} ones: {r.written} recordings written, "
                 f"{r.skipped} skipped over the per-minute cap, {r.over_budget} over the disk budget, "
                 f"{r.failed} failed, {self.incomplete} incomplete episodes; recordings in {self.cfg.folder}")
+        if self.late_scores:
+            line += (f"; {self.late_scores} episodes settled before all their full-lane scores came (those models "
+                     f"left out of their recordings)")
         if r.budget_reached:
             line += f"; the disk budget of {r.max_bytes / MB:g} MB was reached: writing stopped"
         if r.failed:
