@@ -24,9 +24,10 @@ import numpy as np
 
 from marlguard.detector.offline.evaluation import wilson
 from marlguard.streams.metrics import reward_drop
+from marlguard.tools.lab.evaluation.attack_proxy import AttackProxy
 
 
-class StopAtAlarm:
+class StopAtAlarm(AttackProxy):
     """An attack that behaves as ``inner`` until the alarm step of its episode, then never fires again.
 
     ``stop_after`` maps an episode seed to its alarm step t (the override of step t still executes: the alarm
@@ -35,18 +36,11 @@ class StopAtAlarm:
     """
 
     def __init__(self, inner, stop_after: dict[int, int]):
-        self._inner, self._stop_after = inner, dict(stop_after)
+        super().__init__(inner)
+        self._stop_after = dict(stop_after)
         self._last = np.zeros(0, np.int64)
 
-    def __getattr__(self, name: str):
-        return getattr(self._inner, name)
-
-    def keyed_by(self, secret: int) -> StopAtAlarm:
-        self._inner.keyed_by(secret)
-        return self
-
-    def begin(self, spec, seeds: np.ndarray, episode_len: int = 25, execution: str | None = None) -> None:
-        self._inner.begin(spec, seeds, episode_len, execution=execution)
+    def on_begin(self, seeds: np.ndarray, episode_len: int) -> None:
         self._last = np.array([self._stop_after.get(int(s), episode_len) for s in seeds], np.int64)
 
     def decide(self, view) -> tuple[np.ndarray, np.ndarray]:

@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from marlguard.detector.features import feature_size, step_features
+from marlguard.tools.lab.evaluation.attack_proxy import AttackProxy
 
 
 class SetOracle:
@@ -60,24 +61,17 @@ class SetOracle:
         self.rows[:, t + self.ms.window - 1] = step_features(obs, joint)
 
 
-class Evasive:
+class Evasive(AttackProxy):
     """The detector-aware stealthy attack over ``inner`` (an attack of the white-box setting that fires at rate
     1, e.g. the randomly-timed one: its streams, truth and label are inner's; only the override changes)."""
 
     def __init__(self, inner, oracle: SetOracle):
         if inner.setting != "white":
             raise ValueError("the detector-aware attack ranks primitives with the true pi: white-box only")
-        self._inner, self.oracle = inner, oracle
+        super().__init__(inner)
+        self.oracle = oracle
 
-    def __getattr__(self, name: str):
-        return getattr(self._inner, name)
-
-    def keyed_by(self, secret: int) -> Evasive:
-        self._inner.keyed_by(secret)
-        return self
-
-    def begin(self, spec, seeds: np.ndarray, episode_len: int = 25, execution: str | None = None) -> None:
-        self._inner.begin(spec, seeds, episode_len, execution=execution)
+    def on_begin(self, seeds: np.ndarray, episode_len: int) -> None:
         self.oracle.begin(len(seeds))
 
     def decide(self, view) -> tuple[np.ndarray, np.ndarray]:
