@@ -12,7 +12,10 @@ parts first, then the others' in index order):
 
 relax is the Gumbel-softmax sample of Lowe et al. ("gumbel") or the plain softmax ("softmax"), executed as
 x(y) = min(1, k y) with the action gain k (k = 1: the vector itself; k = 2 lets two primitives at 0.5 each push
-at full force, e.g. diagonally); buffered actions are the executed x. The actor may be
+at full force, e.g. diagonally); buffered actions are the executed x. For a team trained under sampled
+execution (buffered actions are one-hot draws e_K, K ~ softmax(z)) it is the straight-through Gumbel sample
+("gumbel_hard"): x = e_K + y - stop_gradient(y), K = argmax(z + g), y = softmax(z + g): the critic sees the
+one-hot it was trained on, the gradient is the Gumbel-softmax one (the gain does not apply: min(1, k e_K) = e_K). The actor may be
 updated only every ``policy_delay`` critic updates (TD3). Gradients are clipped to ``grad_clip`` in norm. Each
 group's batch stacks its members, so one forward pass updates a whole group.
 """
@@ -46,8 +49,8 @@ class LearnerConfig:
     reward_scale: float = 1.0
     twin_critic: bool = False  # TD3 clipped double Q
     policy_delay: int = 1  # TD3 delayed actor updates
-    actor_relax: str = "gumbel"  # "gumbel" (Lowe et al.) or "softmax" (deterministic, DDPG-like)
-    target_relax: str = "gumbel"  # next actions in the target: "gumbel" (smoothing) or "softmax"
+    actor_relax: str = "gumbel"  # "gumbel" (Lowe et al.), "softmax" (deterministic, DDPG-like) or "gumbel_hard"
+    target_relax: str = "gumbel"  # next actions in the target: "gumbel" (smoothing), "softmax" or "gumbel_hard"
     agent_id: bool = False  # append a one-hot id of the agent within its group to the actor's input
     action_gain: float = 1.0  # executed action x = min(1, gain * y) of a relaxed sample / softmax y
 
@@ -111,8 +114,18 @@ class Group:
         return torch.cat([o, own_act, oth], dim=-1)
 
 
+RELAXATIONS = ("gumbel", "softmax", "gumbel_hard")
+
+
 def relax(z: torch.Tensor, how: str, gain: float = 1.0) -> torch.Tensor:
-    """The executed action min(1, gain * y) of y = Gumbel-softmax sample or softmax of logits z."""
+    """The executed action min(1, gain * y) of y = Gumbel-softmax sample or softmax of logits z; "gumbel_hard":
+    the straight-through one-hot e_K + y - stop_gradient(y), K = argmax(z + g) (a draw of softmax(z))."""
+    if how == "gumbel_hard":
+        y = gumbel_softmax(z)
+        hard = torch.nn.functional.one_hot(y.argmax(-1), z.shape[-1]).to(y.dtype)
+        return hard + y - y.detach()
+    if how not in RELAXATIONS:
+        raise ValueError(f"unknown relaxation {how!r}; known: {', '.join(RELAXATIONS)}")
     y = gumbel_softmax(z) if how == "gumbel" else torch.softmax(z, dim=-1)
     return y if gain == 1.0 else torch.clamp(gain * y, max=1.0)
 
@@ -126,6 +139,7 @@ class Maddpg:
         self.n_agents = len(obs_sizes)
         self.groups = [Group(m, self.obs_sizes, cfg) for m in agent_groups(roles, share)]
         self.n_updates = 0
+        self.actors_frozen_until = 0  # updates before which only the critics learn (``update``)
 
     # -- acting ---------------------------------------------------------------------------------------
     @torch.no_grad()
@@ -141,13 +155,15 @@ class Maddpg:
 
     # -- learning -------------------------------------------------------------------------------------
     def update(self, obs, act, rew, next_obs, disc) -> dict[str, float]:
-        """One MADDPG update of every group from a sampled batch (numpy arrays); returns losses."""
+        """One MADDPG update of every group from a sampled batch (numpy arrays); returns losses. The first
+        ``actors_frozen_until`` updates move the critics only (a critic warm-up under frozen actors, whose
+        targets stay as they are)."""
         cfg = self.cfg
         obs, act, rew, next_obs, disc = (torch.as_tensor(x) for x in (obs, act, rew, next_obs, disc))
         b = obs.shape[0]
         with torch.no_grad():
             next_act = relax(self.logits(next_obs, target=True), cfg.target_relax, cfg.action_gain).reshape(b, -1)
-        do_actor = self.n_updates % cfg.policy_delay == 0
+        do_actor = self.n_updates >= self.actors_frozen_until and self.n_updates % cfg.policy_delay == 0
         stats = {}
         for k, g in enumerate(self.groups):
             m = list(g.members)

@@ -2,17 +2,27 @@
 
 Loop (B worlds step together; all reset every ``episode_len`` steps):
 
+    soft execution (``execution="soft"``, how the shipped teams were trained):
     y_t   = GumbelSoftmax(mu(o_t), explore_tau);  a_t = min(1, action_gain * y_t)   executed continuous action
+    sampled execution (``execution="sampled"``, as ``rollout.execution`` runs a team):
+    a_t   = e_K,  K ~ Categorical(softmax(mu(o_t)))  (= argmax(mu(o_t) + g), g ~ Gumbel)  executed one-hot,
+            at the training temperature 1, which is the team's temperature: no sharpening anywhere
     o_t+1, r_t = twin.step(a_t);  at the episode's end every step becomes an n-step row
     (o_t, a_t, sum_{j<k} gamma^j r_t+j, o_t+k, gamma^k), k = min(n_step, T - t)       B rows per step
     after ``warmup_episodes``: one MADDPG update (maddpg_learner) per ``transitions_per_update`` rows, each
     sampled batch randomly rotated / reflected / landmark-relabelled when ``augment`` (maddpg_symmetry)
     every ``eval_every`` episodes: evaluate pi(a|o) = softmax(mu(o)/T) for each T in ``eval_temperatures`` on
-    the ``team_training/validation`` seeds, keep the best (team, T) by
-    ``evaluate.selection_score``, checkpoint the latest and the best
+    the ``team_training/validation`` seeds under the run's execution (sampled: T = 1 only), keep the best
+    (team, T) by ``evaluate.selection_score``, checkpoint the latest and the best
 
-At the end the best team is evaluated on 1000 episodes of the team_evaluation seed range and written as
-``out_dir/team.pt`` + ``out_dir/manifest.json``; ``history.jsonl`` holds every periodic evaluation.
+The objective is MADDPG's either way (``learner``); under sampled execution the relaxations default to the
+straight-through one-hot ("gumbel_hard", set by ``marlguard train --execution sampled``). ``init``: start from a
+trained team (``finetune``: its actors, its critics where it saved them, a critic warm-up under frozen actors
+where not); the init team is validated first, so the best checkpoint is never worse on validation than it.
+
+At the end the best team is evaluated on 1000 episodes of the team_evaluation seed range under both execution
+modes and written as ``out_dir/team.pt`` + ``out_dir/manifest.json`` (+ ``critics.pt``); ``history.jsonl``
+holds every periodic evaluation.
 Progress goes to a ``marlguard.streams.progress`` bar, the periodic evaluations to this module's logger.
 """
 
@@ -21,6 +31,7 @@ from __future__ import annotations
 import copy
 import json
 import logging
+import shutil
 import time
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
@@ -29,6 +40,7 @@ import numpy as np
 import torch
 
 from marlguard.generator.envs.twin import Twin
+from marlguard.generator.maddpg.finetune import CRITICS_FILE, init_learner, save_critics
 from marlguard.generator.maddpg.gumbel import gumbel_softmax_np
 from marlguard.generator.maddpg.learner import LearnerConfig, Maddpg
 from marlguard.generator.maddpg.replay import ReplayBuffer
@@ -81,6 +93,10 @@ class TrainConfig:
     eval_temperatures: tuple[float, ...] = (1.0, 0.5, 0.25)
     final_eval_episodes: int = 1000
     threads: int = 1  # torch threads (one measured fastest here)
+    execution: str = "soft"  # how rollouts execute pi while training and validating: "soft" or "sampled"
+    init: str | None = None  # a trained team's directory to start from (fine-tuning); None: from scratch
+    critic_warmup_updates: int = 4000  # with ``init`` and no saved critics: critic-only updates first
+    validate_init: bool = True  # with ``init``: the init team is the first candidate for the best checkpoint
 
     def learner_config(self) -> LearnerConfig:
         names = {f.name for f in fields(LearnerConfig)}
@@ -88,7 +104,13 @@ class TrainConfig:
 
     def __post_init__(self):
         env_spec(self.env)
-        self.eval_temperatures = tuple(float(t) for t in self.eval_temperatures)
+        if self.execution not in ("soft", "sampled"):
+            raise ValueError(f"unknown execution {self.execution!r}; known: soft, sampled")
+        # sampled: validated at the training temperature only (no sharpening at execution)
+        temps = (1.0,) if self.execution == "sampled" else self.eval_temperatures
+        self.eval_temperatures = tuple(float(t) for t in temps)
+        if self.init is not None:
+            self.init = str(self.init)
         if self.episodes < 1 or self.n_worlds < 1 or self.transitions_per_update <= 0:
             raise ValueError("episodes, n_worlds and transitions_per_update must be positive")
 
@@ -121,13 +143,21 @@ def _validate(learner: Maddpg, cfg: TrainConfig, seeds) -> tuple[float, float, d
     best = (-np.inf, 1.0, {})
     for temp in cfg.eval_temperatures:
         team = team_of(learner, cfg.env, temp)
-        # soft, as before the default became sampled: team.act is the soft vector (min(1, 2 pi) in deception),
-        # not a distribution to draw from; selecting under sampled would take ev.policy_of(team, "sampled")
-        m = ev.evaluate_on(team.act, cfg.env, seeds, cfg.episode_len, execution="soft")
+        m = ev.evaluate_on(ev.policy_of(team, cfg.execution), cfg.env, seeds, cfg.episode_len,
+                           execution=cfg.execution)
         s = ev.selection_score(cfg.env, m)
         if s > best[0]:
             best = (s, temp, m)
     return best
+
+
+def _explore(z: np.ndarray, rng: np.random.Generator, cfg: TrainConfig) -> np.ndarray:
+    """The executed exploration actions of logits z (B, N, 5): soft min(1, k GumbelSoftmax(z, tau)); sampled
+    the one-hot e_K, K = argmax(z + g) ~ softmax(z)."""
+    if cfg.execution == "sampled":
+        k = gumbel_softmax_np(z, rng, 1.0).argmax(-1)  # the argmax of softmax(z + g) is that of z + g
+        return (k[..., None] == np.arange(z.shape[-1])).astype(np.float32)
+    return np.minimum(1.0, cfg.action_gain * gumbel_softmax_np(z, rng, cfg.explore_tau)).astype(np.float32)
 
 
 def _play_episode(twin: Twin, learner: Maddpg, buf: ReplayBuffer, cfg: TrainConfig, rngs, steps: int,
@@ -139,9 +169,7 @@ def _play_episode(twin: Twin, learner: Maddpg, buf: ReplayBuffer, cfg: TrainConf
     jo = np.concatenate(twin.reset(reset_rng), axis=1)
     ep_obs, ep_act, ep_rew = [jo], [], []
     for _ in range(cfg.episode_len):
-        z = learner.logits(torch.from_numpy(jo)).numpy()
-        a = gumbel_softmax_np(z, act_rng, cfg.explore_tau)
-        a = np.minimum(1.0, cfg.action_gain * a).astype(np.float32)  # executed: min(1, k y)
+        a = _explore(learner.logits(torch.from_numpy(jo)).numpy(), act_rng, cfg)
         obs2, r = twin.step(a)
         jo = np.concatenate(obs2, axis=1)
         ep_obs.append(jo), ep_act.append(a), ep_rew.append(r)
@@ -177,7 +205,8 @@ def _checkpoint(learner: Maddpg, cfg: TrainConfig, out: Path, episodes: int, wal
     if score > best["score"]:
         best = {"score": score, "temperature": temp, "episodes": episodes, "wall_s": wall,
                 "updates": learner.n_updates, "metrics": m}
-        team.save(out / "best", {"validation": m, "episodes": episodes})
+        critics = save_critics(learner, out / "best")
+        team.save(out / "best", {"validation": m, "episodes": episodes, "critics_sha256": critics})
     key = "occupied_landmarks" if cfg.env == "spread" else "coop_dist"
     extra = "" if cfg.env == "spread" else f" deceive {m['deceive_frac']:.2f} adv/coop {m['adv_over_coop']:.2f}"
     say(f"[{wall:7.1f}s] ep {episodes:8d} upd {learner.n_updates:7d} T={temp:g} {key} {m[key]:.3f}{extra} "
@@ -203,10 +232,10 @@ def train(config: TrainConfig, out_dir: str | Path, progress: Progress | bool | 
             np.random.default_rng([cfg.seed, 1]), np.random.default_rng([cfg.seed, 2]))
     val_seeds = seed_range("team_training/validation").seeds(cfg.eval_episodes)
     twin = Twin(cfg.env, n_worlds=cfg.n_worlds, episode_len=cfg.episode_len, continuous=True)
-    learner = Maddpg(spec.obs_sizes, spec.roles, cfg.share, cfg.learner_config())
+    say = logger.debug if progress is False else logger.info
+    learner, init = _learner(cfg, say)
     buf = ReplayBuffer(cfg.buffer_size, sum(spec.obs_sizes), spec.n_agents)
     aug = Symmetry(cfg.env, spec.obs_sizes) if cfg.augment else None
-    say = logger.debug if progress is False else logger.info
     bar, own_bar = as_progress(progress, cfg.episodes, f"train {cfg.env}", "ep")
     hist_f = open(out / "history.jsonl", "w")  # noqa: SIM115 - closed in the finally below
     t0 = time.perf_counter()
@@ -215,8 +244,11 @@ def train(config: TrainConfig, out_dir: str | Path, progress: Progress | bool | 
     best = {"score": -np.inf}
     first_target_s = None
     say(f"training {cfg.env}: {cfg.episodes} episodes in {cfg.n_worlds} worlds, seed {cfg.seed}, "
-        f"groups {[g.members for g in learner.groups]}, 1 update / {cfg.transitions_per_update:g} steps")
+        f"groups {[g.members for g in learner.groups]}, 1 update / {cfg.transitions_per_update:g} steps, "
+        f"{cfg.execution} execution")
     try:
+        if init and cfg.validate_init:  # the init team itself is the first candidate
+            best, _ = _checkpoint(learner, cfg, out, 0, 0.0, val_seeds, best, hist_f, say)
         while episodes < cfg.episodes:
             if cfg.max_minutes is not None and time.perf_counter() - t0 > 60 * cfg.max_minutes:
                 say(f"time limit of {cfg.max_minutes} min reached")
@@ -238,28 +270,57 @@ def train(config: TrainConfig, out_dir: str | Path, progress: Progress | bool | 
         if own_bar:
             bar.close()
     wall = time.perf_counter() - t0
-    return _finish(cfg, out, command, best, episodes, learner.n_updates, wall, first_target_s, say)
+    return _finish(cfg, out, command, best, episodes, learner.n_updates, wall, first_target_s, init, say)
+
+
+def _learner(cfg: TrainConfig, say) -> tuple[Maddpg, dict]:
+    """The learner, started from ``cfg.init`` when given (``finetune``); what the manifest records of it."""
+    spec = env_spec(cfg.env)
+    learner = Maddpg(spec.obs_sizes, spec.roles, cfg.share, cfg.learner_config())
+    if cfg.init is None:
+        return learner, {}
+    init = init_learner(learner, cfg.init, cfg.env, cfg.action_gain)
+    if init["critics"] == "warm-up":
+        learner.actors_frozen_until = cfg.critic_warmup_updates
+        init["critic_warmup_updates"] = cfg.critic_warmup_updates
+        say(f"init team {init['init_team_id'][:12]} saved no critics: {cfg.critic_warmup_updates} critic-only "
+            "updates under its frozen actors first")
+    else:
+        say(f"init team {init['init_team_id'][:12]}: actors and critics loaded")
+    return learner, init
+
+
+def _final_metrics(team: Team, cfg: TrainConfig) -> dict:
+    """The best team on the team_evaluation seeds: soft (``metrics``, as every team records) and sampled."""
+    soft = ev.evaluate(team.act, cfg.env, cfg.final_eval_episodes, "team_evaluation", execution="soft")
+    sampled = ev.evaluate(team.probs, cfg.env, cfg.final_eval_episodes, "team_evaluation", execution="sampled")
+    return {"metrics": soft, "metrics_seed_range": "team_evaluation",
+            "metrics_first50": ev.evaluate(team.act, cfg.env, 50, "team_evaluation", execution="soft"),
+            "targets_met": ev.targets_met(cfg.env, soft), "metrics_sampled": sampled,
+            "targets_met_sampled": ev.targets_met(cfg.env, sampled)}
 
 
 def _finish(cfg: TrainConfig, out: Path, command: str | None, best: dict, episodes: int, updates: int,
-            wall: float, first_target_s: float | None, say) -> dict:
-    """Evaluates the best checkpoint on the team_evaluation seeds and writes it as out/team.pt + manifest."""
+            wall: float, first_target_s: float | None, init: dict, say) -> dict:
+    """Evaluates the best checkpoint on the team_evaluation seeds and writes it as out/team.pt + manifest
+    (+ its critics.pt)."""
     from marlguard.generator.maddpg.team import load_team
     team = load_team(out / "best")
-    final = ev.evaluate(team.act, cfg.env, cfg.final_eval_episodes, "team_evaluation", execution="soft")
+    shutil.copyfile(out / "best" / CRITICS_FILE, out / CRITICS_FILE)
+    final = _final_metrics(team, cfg)
     manifest = {
         "env": cfg.env, "command": command, "seed": cfg.seed, "episodes": best["episodes"],
         "episodes_run": episodes, "updates": best["updates"], "updates_run": updates,
         "wall_time_s": round(best["wall_s"], 1), "wall_time_run_s": round(wall, 1),
         "first_target_wall_s": None if first_target_s is None else round(first_target_s, 1),
-        "metrics": final, "metrics_seed_range": "team_evaluation",
-        "metrics_first50": ev.evaluate(team.act, cfg.env, 50, "team_evaluation", execution="soft"),
-        "targets_met": ev.targets_met(cfg.env, final), "validation": best["metrics"],
+        **final, "validation": best["metrics"], "validation_execution": cfg.execution,
+        "trained_execution": cfg.execution, **init, "critics_sha256": team.manifest["critics_sha256"],
         "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(cfg).items()},
         "torch": torch.__version__,
     }
     team.save(out, manifest)
     say(f"done in {wall:.0f}s: best at episode {best['episodes']} (T={best['temperature']:g}); "
         f"clean metrics over {cfg.final_eval_episodes} evaluation episodes: "
-        + ", ".join(f"{k} {v:.4g}" for k, v in final.items()))
+        + "; ".join(f"{mode}: " + ", ".join(f"{k} {v:.4g}" for k, v in final[key].items())
+                    for mode, key in (("soft", "metrics"), ("sampled", "metrics_sampled"))))
     return team.manifest

@@ -30,6 +30,13 @@ diagonally at full force). Agents of one role share an actor and a centralised c
 validation metrics; the best checkpoint (by validation) is kept, evaluated on 1000 episodes of the
 team_evaluation seed range, and written to OUT/team.pt with OUT/manifest.json (command, seed, episodes,
 updates, wall time, metrics, sha256 = the team id). Uses one torch thread.
+
+Fine-tuning: --init TEAM_DIR starts from a trained team (its actors; its critics where it saved critics.pt,
+otherwise a critic warm-up of --set critic_warmup_updates=N critic-only updates under the frozen actors; the
+shipped teams have none). --execution sampled trains, validates and selects with the one-hot draws
+e_K, K ~ pi(.|o), that a sampled run executes, at the training temperature 1 (no sharpening), with the
+straight-through one-hot relaxation in the MADDPG update; the final report gives both modes. The manifest
+records the mode (trained_execution) and the init team (init_team_id).
 """
 
 
@@ -48,6 +55,11 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--batch", type=int, default=None, help="replay rows per update")
     p.add_argument("--lr", type=float, default=None, help="Adam learning rate of actors and critics")
     p.add_argument("--eval-every", type=int, default=None, help="episodes between validation evaluations")
+    p.add_argument("--init", metavar="TEAM_DIR", default=None,
+                   help="fine-tune: start from this trained team's directory (e.g. generator/teams/deception)")
+    p.add_argument("--execution", choices=("soft", "sampled"), default="soft",
+                   help="how rollouts execute pi while training and validating: soft (the team's own vector, how "
+                        "the shipped teams were trained; the default) or sampled (one-hot draws from pi)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="any other TrainConfig field, e.g. --set twin_critic=true --set gamma=0.9 (repeatable)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
@@ -84,6 +96,10 @@ def build_config(args):
             kw[field] = v
     if getattr(args, "lr", None) is not None:
         kw["lr_actor"] = kw["lr_critic"] = args.lr
+    kw["init"] = getattr(args, "init", None)
+    kw["execution"] = getattr(args, "execution", None) or "soft"
+    if kw["execution"] == "sampled":  # the critic is trained on one-hot actions: it is shown one-hots
+        kw["actor_relax"] = kw["target_relax"] = "gumbel_hard"
     base = TrainConfig(env=args.env)
     known = {f.name for f in fields(TrainConfig)}
     for item in args.set:
@@ -107,8 +123,11 @@ def run(args) -> int:
     command = "marlguard " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:] else None
     if command is None or "train" not in sys.argv[1:]:
         command = "marlguard train " + " ".join(
-            f"--{k} {shlex.quote(str(v))}" for k, v in (("env", args.env), ("seed", args.seed), ("out", args.out)))
+            f"--{k} {shlex.quote(str(v))}" for k, v in (("env", args.env), ("seed", args.seed), ("out", args.out),
+                                                         ("init", args.init), ("execution", args.execution))
+            if v is not None)
     manifest = train(cfg, args.out, progress=not args.quiet, command=command)
     if not args.quiet:
-        print(f"team {manifest['sha256'][:16]} written to {args.out}; targets met: {manifest['targets_met']}")
+        print(f"team {manifest['sha256'][:16]} written to {args.out}; targets met: soft {manifest['targets_met']}, "
+              f"sampled {manifest['targets_met_sampled']}")
     return 0
