@@ -6,6 +6,8 @@ per-step average.
 
 from __future__ import annotations
 
+from itertools import permutations
+
 import numpy as np
 
 from marlguard.streams.envspec import EnvSpec, env_spec
@@ -73,6 +75,28 @@ def adversary_dist(agent_pos, landmark_pos, target, spec: EnvSpec | str = "decep
     return _sq_dist_to_target(adv, landmark_pos, target).min(axis=-1)
 
 
+COVER_RADIUS = 0.25
+"""deception: a landmark is covered by a good agent within this distance of it."""
+
+
+def landmarks_covered(agent_pos, landmark_pos, good: tuple[int, ...], radius: float = COVER_RADIUS) -> np.ndarray:
+    """deception's "both landmarks covered by different good agents": per state, whether some assignment of
+    distinct good agents to the landmarks puts each landmark within ``radius`` of its own agent (so the
+    adversary cannot tell the target from where the good agents stand).
+
+    ``agent_pos`` (B, N, 2), ``landmark_pos`` (B, L, 2) -> (B,) bool. The episode figure ``deceive_frac`` is
+    its mean over episodes at the final state s_T (generator/rollout/evaluate.py).
+    """
+    g = np.asarray(agent_pos, dtype=np.float64)[:, list(good)]  # (B, G, 2)
+    lm = np.asarray(landmark_pos, dtype=np.float64)
+    near = np.linalg.norm(lm[:, :, None, :] - g[:, None, :, :], axis=-1) < radius  # (B, L, G)
+    n_lm = lm.shape[1]
+    ok = np.zeros(len(g), dtype=bool)
+    for perm in permutations(range(g.shape[1]), n_lm):
+        ok |= np.all(near[:, np.arange(n_lm), list(perm)], axis=1)
+    return ok
+
+
 def episode_metrics(env: str, agent_pos, landmark_pos, target=None) -> dict:
     """The environment metrics of episodes: per-step values averaged over the states after each action.
 
@@ -105,3 +129,30 @@ def attack_rate(overridden) -> float:
     """Realised attack rate: overridden steps / all steps of the episode."""
     flags = np.asarray(overridden, dtype=bool)
     return float(flags.mean()) if flags.size else 0.0
+
+
+SECOND_BEST_PI = 0.05
+"""A step's policy keeps a real alternative when its second-best primitive has at least this probability."""
+
+
+def policy_entropy(probs) -> np.ndarray:
+    """Per row, the entropy H(pi) = -sum_a pi(a) ln pi(a) of a policy's distribution (nats; 0 ln 0 = 0).
+
+    ``probs`` (..., A) -> (...,); ln 5 = 1.609 is the uniform policy over the 5 primitives.
+    """
+    p = np.asarray(probs, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return -np.where(p > 0, p * np.log(p), 0.0).sum(axis=-1)
+
+
+def second_best(probs) -> np.ndarray:
+    """Per row, the second-largest probability of a policy's distribution: (..., A) -> (...,)."""
+    return np.sort(np.asarray(probs, dtype=np.float64), axis=-1)[..., -2]
+
+
+def policy_spread(probs, threshold: float = SECOND_BEST_PI) -> dict[str, float]:
+    """Over every row of ``probs`` (..., A): ``entropy`` = the mean H(pi) and ``second_best_share`` = the
+    share of rows whose second-best primitive has pi >= ``threshold`` (how far a policy is from collapsed)."""
+    p = np.asarray(probs, dtype=np.float64).reshape(-1, np.shape(probs)[-1])
+    return {"entropy": float(policy_entropy(p).mean()),
+            "second_best_share": float((second_best(p) >= threshold).mean()), "rows": int(len(p))}

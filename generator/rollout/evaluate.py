@@ -15,14 +15,13 @@ each action instead (t = 0..T-1, what a dataset's step records hold). Per episod
              collisions = overlapping agent pairs per step
 - deception: coop_dist, adversary_dist (squared distances to the target), team_return = sum_{i good} sum_t r_i,
              deceive_frac = fraction of episodes in which, at t = T, each landmark has a different good agent
-             within 0.25 of it; adv_over_coop = adversary_dist / coop_dist (ratio of the means)
+             within 0.25 of it (``streams.metrics.landmarks_covered``); adv_over_coop = adversary_dist / coop_dist (ratio of the means)
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from itertools import permutations
 
 import numpy as np
 
@@ -33,7 +32,7 @@ from marlguard.streams import metrics
 from marlguard.streams.envspec import env_spec
 from marlguard.streams.seeds import seed_range
 
-DECEIVE_RADIUS = 0.25
+DECEIVE_RADIUS = metrics.COVER_RADIUS
 ActFn = Callable[[list], np.ndarray]
 
 
@@ -77,14 +76,9 @@ def rollout(act: ActFn, env: str, seeds, episode_len: int = 25,
 
 def deceived(agent_pos_last: np.ndarray, landmark_pos: np.ndarray, good: tuple[int, ...],
              radius: float = DECEIVE_RADIUS) -> np.ndarray:
-    """(B,) bool: some assignment of distinct good agents to landmarks puts each within ``radius``."""
-    g = agent_pos_last[:, list(good)]  # (B, G, 2)
-    near = np.linalg.norm(landmark_pos[:, :, None, :] - g[:, None, :, :], axis=-1) < radius  # (B, L, G)
-    n_lm = landmark_pos.shape[1]
-    ok = np.zeros(len(g), dtype=bool)
-    for perm in permutations(range(g.shape[1]), n_lm):
-        ok |= np.all(near[:, np.arange(n_lm), list(perm)], axis=1)
-    return ok
+    """(B,) bool: some assignment of distinct good agents to landmarks puts each within ``radius``
+    (``streams.metrics.landmarks_covered``, the shared definition)."""
+    return metrics.landmarks_covered(agent_pos_last, landmark_pos, good, radius)
 
 
 def episode_table(env: str, ro: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
