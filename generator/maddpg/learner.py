@@ -123,7 +123,7 @@ def relax(z: torch.Tensor, how: str, gain: float = 1.0) -> torch.Tensor:
     if how == "gumbel_hard":
         y = gumbel_softmax(z)
         hard = torch.nn.functional.one_hot(y.argmax(-1), z.shape[-1]).to(y.dtype)
-        return hard + y - y.detach()
+        return hard + (y - y.detach())  # exactly e_K forward (y - y = 0), the gradient of y
     if how not in RELAXATIONS:
         raise ValueError(f"unknown relaxation {how!r}; known: {', '.join(RELAXATIONS)}")
     y = gumbel_softmax(z) if how == "gumbel" else torch.softmax(z, dim=-1)
