@@ -252,6 +252,9 @@ def train(config: TrainConfig, out_dir: str | Path, progress: Progress | bool | 
         while episodes < cfg.episodes:
             if cfg.max_minutes is not None and time.perf_counter() - t0 > 60 * cfg.max_minutes:
                 say(f"time limit of {cfg.max_minutes} min reached")
+                if episodes > next_eval - cfg.eval_every:  # the actors since the last evaluation are candidates too
+                    best, _ = _checkpoint(learner, cfg, out, episodes, time.perf_counter() - t0, val_seeds, best,
+                                          hist_f, say)
                 break
             steps = _play_episode(twin, learner, buf, cfg, rngs, steps, aug)
             episodes += cfg.n_worlds
