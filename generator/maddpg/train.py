@@ -196,8 +196,8 @@ def _checkpoint(learner: Maddpg, cfg: TrainConfig, out: Path, episodes: int, wal
     """Validates the current actors, appends to history.jsonl, writes last.pt and (if better) best/;
     returns (the best so far, these metrics)."""
     score, temp, m = _validate(learner, cfg, val_seeds)
-    hist_f.write(json.dumps({"episodes": episodes, "updates": learner.n_updates, "wall_s": round(wall, 1),
-                             "temperature": temp, "score": score, **m}) + "\n")
+    hist_f.write(json.dumps({**m, "eval_episodes": m["episodes"], "episodes": episodes, "updates": learner.n_updates,
+                             "wall_s": round(wall, 1), "temperature": temp, "score": score}) + "\n")
     hist_f.flush()
     team = team_of(learner, cfg.env, temp)
     with atomic_path(out / "last.pt") as tmp:
