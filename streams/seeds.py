@@ -114,6 +114,10 @@ _LAYOUT: dict[str, tuple[tuple[str, int, int, int], ...]] = {
         ("clean", 0, 100_000, 0),  # the shipped model sets' clean training episodes
         ("attacked", 100_000, 900_000, 100_000),  # cell k: attacked episodes with compromised agent k
     ),
+    "detector_validation": (
+        ("clean", 0, 100_000, 0),  # the shipped model sets' clean validation episodes (thresholds)
+        ("attacked", 100_000, 900_000, 100_000),  # cell k: attacked episodes that choose a set's primary
+    ),
     "detector_test": (
         ("clean", 0, 10_000, 0),  # `marlguard evaluate`: the clean test set every cell reports against
         ("cells", 10_000, 490_000, 10_000),  # `marlguard evaluate`: cell k of its attack x setting x rate grid

@@ -1,8 +1,11 @@
-"""Where the shipped model sets live: ``detector/model_sets/<execution>/<env>/``.
+"""Where the shipped model sets live: ``detector/model_sets/<execution>/<env>/`` (the default sets: a defender
+who sees only the streams) and ``detector/model_sets/owner/<execution>/<env>/`` (the owner's sets:
+``policy_check`` on the team's exported policy, which only a defender who owns the team holds).
 
 A set is made for one execution mode of the team (the mode of the data it was fitted on, recorded in its
 manifest: ``ModelSet.execution``), so the shipped sets are keyed by (mode, env): a command picks the set of
-the mode its data was generated under, never the other one.
+the mode its data was generated under, never the other one. ``--models owner`` names the owner's set of
+that mode and env (:func:`model_set_dir`); a folder called ``owner`` is given as ``./owner``.
 """
 
 from __future__ import annotations
@@ -13,13 +16,25 @@ from marlguard.streams.errors import UsageError
 
 MODEL_SETS_DIR = Path(__file__).resolve().parent.parent / "model_sets"
 SHIPPED_EXECUTIONS = ("soft", "sampled")  # the generator's modes (generator/rollout/execution.py EXECUTIONS)
+OWNER = "owner"  # the folder of the owner's sets, and the --models word that names the shipped one
 
 
-def shipped_model_set_dir(env: str, execution: str) -> Path:
-    """The folder of the shipped set for ``env`` data executed ``execution``; UsageError for an unknown mode."""
+def shipped_model_set_dir(env: str, execution: str, owner: bool = False) -> Path:
+    """The folder of the shipped set for ``env`` data executed ``execution`` (``owner``: the owner's set, with
+    ``policy_check``); UsageError for an unknown mode."""
     if execution not in SHIPPED_EXECUTIONS:
         raise UsageError(f"no shipped model sets for {execution!r} execution; known: {', '.join(SHIPPED_EXECUTIONS)}")
-    return MODEL_SETS_DIR / execution / env
+    return (MODEL_SETS_DIR / OWNER if owner else MODEL_SETS_DIR) / execution / env
+
+
+def model_set_dir(models: str | Path | None, env: str, execution: str) -> Path:
+    """The folder a ``--models`` value names: None, the shipped default set of ``env`` and ``execution``;
+    ``owner``, the shipped owner's set; anything else, that folder."""
+    if models is None or str(models) == "":
+        return shipped_model_set_dir(env, execution)
+    if str(models) == OWNER:
+        return shipped_model_set_dir(env, execution, owner=True)
+    return Path(models)
 
 
 def check_set_execution(ms, folder, execution: str) -> None:

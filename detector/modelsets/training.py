@@ -17,7 +17,9 @@ import numpy as np
 from marlguard.detector.models.base import REGISTRY
 from marlguard.detector.models.registry import DEFAULT_MODELS
 from marlguard.detector.models.sequential import Cusum
+from marlguard.detector.modelsets.budget import ModelBudget, clean_rows_within
 from marlguard.detector.modelsets.model_set import ModelSet, highest_rank
+from marlguard.detector.modelsets.primary import choose_primary
 from marlguard.detector.windows import Windows, windows_of
 from marlguard.streams.datasets.dataset import Dataset
 from marlguard.streams.errors import UsageError
@@ -39,7 +41,11 @@ class FitConfig:
     rule_choice_fraction: float = 0.1  # attacked training episodes held out for post-fit choices (rule, drift)
     episode_alpha: float = 0.01  # sequential detector: fraction of clean validation episodes that may alarm
     policy: str | None = None  # FILE.onnx, an exported team policy, for models with needs_policy (policy_check)
+    budgets: dict[str, ModelBudget] = field(default_factory=dict)  # per-model budgets (budget.py); none: the above
     extra: dict = field(default_factory=dict)
+
+    def budget(self, name: str) -> ModelBudget:
+        return self.budgets.get(name) or ModelBudget()
 
 
 def _check(datasets: list[Dataset]) -> tuple[str, str, str]:
@@ -85,10 +91,18 @@ def _check_models(cfg: FitConfig) -> None:
     for role, name in (("primary", cfg.primary), ("sequential base", cfg.sequential_base)):
         if name is not None and name not in cfg.models:
             raise UsageError(f"the {role} model {name} is not one of the models fitted ({', '.join(cfg.models)})")
+    for name, budget in cfg.budgets.items():
+        if name not in cfg.models:
+            raise UsageError(f"a budget names {name}, not one of the models fitted ({', '.join(cfg.models)})")
+        budget.check(name)
 
 
-def fit_model_set(train: list[Dataset], validation: Dataset | None, cfg: FitConfig) -> ModelSet:
-    env, team, execution = _check(train + ([validation] if validation else []))
+def fit_model_set(train: list[Dataset], validation: Dataset | None, cfg: FitConfig,
+                  choice: list[Dataset] | None = None) -> ModelSet:
+    """The set of ``cfg.models`` fitted on ``train``, thresholds on ``validation``; its primary is
+    ``cfg.primary``, else the model ranking first on the attacked validation episodes ``choice`` (primary.py),
+    else the highest primary_rank."""
+    env, team, execution = _check(train + ([validation] if validation else []) + list(choice or []))
     _check_models(cfg)
     _check_policies(env, team, execution, cfg)
     w = _concat([windows_of(d, cfg.window) for d in train])
@@ -109,11 +123,28 @@ def fit_model_set(train: list[Dataset], validation: Dataset | None, cfg: FitConf
     if not fit_clean.any():
         raise UsageError("no clean episodes to learn normal behaviour from")
     held = w.subset(np.flatnonzero(choose_rows))
-    models = {name: _fit_one(name, env, fit, fit_clean, held, val, cfg, (team, execution)) for name in cfg.models}
+    models = {name: _fit_budgeted(name, env, fit, fit_clean, held, val, cfg, (team, execution)) for name in cfg.models}
     info = {"train": [str(d.path) for d in train], "validation": str(validation.path) if validation else "held out",
             "validation_steps": len(val), "execution": execution, **cfg.extra}
+    if cfg.budgets:
+        info["budgets"] = {name: cfg.budget(name).record() for name in cfg.models}
+    primary = cfg.primary or ""
+    if not primary and choice:
+        described = ", ".join(str(d.path) for d in choice)
+        primary, info["primary_choice"] = choose_primary(models, _concat([windows_of(d, cfg.window) for d in choice]),
+                                                         described)
     sequential = _fit_sequential(models, val, held, cfg)
-    return ModelSet(env, team, models, cfg.fpr, cfg.window, info, sequential=sequential, primary=cfg.primary or "")
+    return ModelSet(env, team, models, cfg.fpr, cfg.window, info, sequential=sequential, primary=primary)
+
+
+def _fit_budgeted(name: str, env: str, fit: Windows, fit_clean: np.ndarray, held: Windows, val: Windows,
+                  cfg: FitConfig, data: tuple[str, str]):
+    """:func:`_fit_one` on the rows ``name``'s budget gives it (budget.py: its first clean episodes)."""
+    rows = clean_rows_within(fit.episode, fit_clean, cfg.budget(name))
+    if rows.all():
+        return _fit_one(name, env, fit, fit_clean, held, val, cfg, data)
+    picked = np.flatnonzero(rows)
+    return _fit_one(name, env, fit.subset(picked), fit_clean[picked], held, val, cfg, data)
 
 
 def _check_policies(env: str, team: str, execution: str, cfg: FitConfig) -> None:
@@ -130,15 +161,17 @@ def _check_policies(env: str, team: str, execution: str, cfg: FitConfig) -> None
 
 def model_params(cls, cfg: FitConfig, team: str = "", execution: str = "soft") -> dict:
     """The training budget ``cfg`` sets for a model of class ``cls``, by its capability flags; a model with
-    needs_policy gets ``cfg.policy`` and the data's team and execution mode."""
-    params = {"epochs": cfg.epochs} if cls.has_epochs else {}
+    needs_policy gets ``cfg.policy`` and the data's team and execution mode; its budget (``cfg.budgets``) may
+    set its epochs and further parameters."""
+    budget = cfg.budget(cls.name)
+    params = {"epochs": budget.epochs or cfg.epochs} if cls.has_epochs else {}
     if cls.needs_policy:
         if cfg.policy is None:
             raise UsageError(f"{cls.name} reads an exported team policy: give it (--policy FILE.onnx)")
         params.update(policy=str(cfg.policy), team_id=team, execution=execution)
     if cfg.hidden is not None and cls.has_hidden:
         params["hidden"] = cfg.hidden
-    return params
+    return {**params, **budget.params}
 
 
 def _fit_one(name: str, env: str, fit: Windows, fit_clean: np.ndarray, held: Windows, val: Windows, cfg: FitConfig,

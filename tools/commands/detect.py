@@ -17,8 +17,8 @@ def add_parser(sub) -> None:
                        "line every few seconds; Ctrl-C stops it after the verdicts in flight are out.")
     add_zenoh_flags(p)
     p.add_argument("--env", default="spread", choices=["spread", "deception"])
-    p.add_argument("--models", metavar="DIR", help="model set folder (default: the shipped set of --env and "
-                   "--execution)")
+    p.add_argument("--models", metavar="DIR", help="model set folder, or owner: the shipped owner's set (policy_check) "
+                   "(default: the shipped set of --env and --execution)")
     p.add_argument("--only", default=None, help="comma-separated subset of the set's models")
     add_stream_execution_flag(p)
     p.add_argument("--worker", default="0/1", metavar="i/n", help="this worker's index of n (default 0/1)")
@@ -50,11 +50,11 @@ def load_models(args):
     """The model set of ``--models``/``--only`` (default: the shipped set of ``--env`` and ``--execution``);
     UsageError (before connecting) when it does not fit the env or the execution mode."""
     from marlguard.detector.modelsets.model_set import load_model_set
-    from marlguard.detector.modelsets.shipped import check_set_execution, shipped_model_set_dir
+    from marlguard.detector.modelsets.shipped import check_set_execution, model_set_dir
     from marlguard.streams.errors import MarlguardError, UsageError
 
     try:
-        folder = args.models or shipped_model_set_dir(args.env, args.execution)
+        folder = model_set_dir(args.models, args.env, args.execution)
         models = load_model_set(folder, args.only.split(",") if args.only else None)
         if models.env != args.env:
             raise ValueError(f"{folder}: model set {models.id} is for {models.env}, not --env {args.env}")

@@ -20,8 +20,8 @@ def add_parser(sub) -> None:
     p = sub.add_parser("evaluate", help="test a model set on every attack x setting x rate (the paper's Table 3)",
                        description=__doc__.split("\n\n")[1].replace("\n", " "))
     p.add_argument("--env", default="spread", choices=["spread", "deception"])
-    p.add_argument("--models", metavar="DIR", help="model set folder (default: the shipped set of --env and "
-                   "--execution; one fitted on the other mode is refused)")
+    p.add_argument("--models", metavar="DIR", help="model set folder, or owner: the shipped owner's set (default: the "
+                   "shipped set of --env and --execution; one fitted on the other mode is refused)")
     p.add_argument("--episodes", type=int, default=400, help="test episodes per cell (default 400)")
     p.add_argument("--attacks", default=None, help="comma-separated (default: every registered attack)")
     p.add_argument("--settings", default="white,black", help="comma-separated (default white,black)")

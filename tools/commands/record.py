@@ -33,8 +33,8 @@ def add_parser(sub) -> None:
     add_zenoh_flags(p)
     p.add_argument("--rerun-dir", metavar="DIR", required=True, help="where the recordings go")
     p.add_argument("--env", default="spread", choices=["spread", "deception"])
-    p.add_argument("--models", metavar="DIR", help="the detector's model set folder, for the thresholds the "
-                   "recordings show (default: the shipped set of --env and --execution)")
+    p.add_argument("--models", metavar="DIR", help="the detector's model set folder (or owner), for the thresholds "
+                   "the recordings show (default: the shipped set of --env and --execution)")
     p.add_argument("--only", default=None, help="comma-separated subset of the set's models (as the detector's)")
     add_stream_execution_flag(p)
     p.add_argument("--worker", default="0/1", metavar="i/n", help="record the shards of detector worker i of n")

@@ -17,8 +17,8 @@ def add_parser(sub) -> None:
     p.add_argument("dataset", metavar="DATASET", nargs="+",
                    help="dataset folder(s) (or single-file datasets of version 1); several (e.g. clean and attacked test sets) are scored as one")
     p.add_argument("--models", metavar="DIR", default=None,
-                   help="model set folder (from `marlguard fit`; default: the shipped set of the dataset's env "
-                   "and execution mode)")
+                   help="model set folder (from `marlguard fit`), or owner: the shipped owner's set (default: "
+                   "the shipped set of the dataset's env and execution mode)")
     p.add_argument("--only", default=None, help="comma-separated subset of the set's models")
     p.add_argument("--out", metavar="FILE.parquet", help="write per-step scores and flags here")
     p.add_argument("--alarms", metavar="FILE.parquet",
@@ -34,7 +34,7 @@ def run(args) -> int:
     import torch
 
     from marlguard.detector.modelsets.model_set import load_model_set
-    from marlguard.detector.modelsets.shipped import shipped_model_set_dir
+    from marlguard.detector.modelsets.shipped import model_set_dir
     from marlguard.detector.offline.alarms import alarm_line, offline_alarms, write_alarms
     from marlguard.detector.offline.scoring import score_dataset, truth_report, write_scores
     from marlguard.streams.datasets.dataset import concat_datasets, read_dataset
@@ -43,7 +43,7 @@ def run(args) -> int:
     torch.set_num_threads(1)
     ds = concat_datasets([read_dataset(p) for p in args.dataset])
     try:
-        folder = args.models or shipped_model_set_dir(ds.meta["env"], ds.execution)
+        folder = model_set_dir(args.models, ds.meta["env"], ds.execution)
         ms = load_model_set(folder, args.only.split(",") if args.only else None)
     except MarlguardError:
         raise

@@ -21,13 +21,15 @@ logger = logging.getLogger(__name__)
 class FitJob:
     """Training datasets ``data`` (clean, and attacked ones for supervised models), an optional clean
     ``validation`` dataset for the thresholds (None: clean episodes held out by episode), the fit settings,
-    and the folder the set is saved to."""
+    the folder the set is saved to, and attacked validation datasets ``choice`` that choose the primary when
+    the settings name none (empty: by primary_rank)."""
 
     env: str
     data: tuple[str | Path, ...]
     out: str | Path
     config: FitConfig
     validation: str | Path | None = None
+    choice: tuple[str | Path, ...] = ()
 
 
 def fit_datasets(job: FitJob):
@@ -38,11 +40,12 @@ def fit_datasets(job: FitJob):
 
     train = [read_dataset(p) for p in job.data]
     validation = read_dataset(job.validation) if job.validation else None
-    for d in train + ([validation] if validation else []):
+    choice = [read_dataset(p) for p in job.choice]
+    for d in train + ([validation] if validation else []) + choice:
         if d.meta["env"] != job.env:
             raise UsageError(f"{d.path} is a {d.meta['env']} dataset, not {job.env}")
     try:
-        ms = fit_model_set(train, validation, job.config)
+        ms = fit_model_set(train, validation, job.config, choice)
     except MarlguardError:
         raise
     except ValueError as err:

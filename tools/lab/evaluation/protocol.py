@@ -96,10 +96,10 @@ def evaluate(cfg: EvaluationConfig, progress: bool = True) -> Evaluation:
     ``progress_bar`` (``progress`` False: nowhere). UsageError: a model set fitted on the other execution mode,
     no clean test set, or more episodes than a seed slice holds."""
     from marlguard.detector.modelsets.model_set import load_model_set
-    from marlguard.detector.modelsets.shipped import check_set_execution, shipped_model_set_dir
+    from marlguard.detector.modelsets.shipped import check_set_execution, model_set_dir
     from marlguard.streams.seeds import seed_range
 
-    folder = cfg.models or shipped_model_set_dir(cfg.env, cfg.execution)
+    folder = model_set_dir(cfg.models, cfg.env, cfg.execution)
     ms = load_model_set(folder)
     if ms.execution != cfg.execution and cfg.force:
         logger.warning("model set %s was fitted on %s execution; scoring %s execution anyway (--force)", ms.id,
