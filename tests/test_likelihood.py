@@ -119,14 +119,14 @@ def test_soft_data_is_read_as_soft(tmp_path):
 
 
 def test_ship_model_sets_takes_a_models_list(tmp_path):
-    """The option a set with the likelihood model would be rebuilt with (the shipped sets are not)."""
+    """A set of the likelihood alone, its primary named (the manifest says so)."""
     import json
 
     from marlguard.detector.modelsets.model_set import load_model_set
     from marlguard.tools.lab.ship_model_sets import ShipConfig, ship_model_sets
 
     cfg = ShipConfig(envs=("spread",), epochs=1, episodes=12, out=tmp_path, execution="sampled",
-                     models=("likelihood",), primary="likelihood")
+                     models=("likelihood",), primary="likelihood", budgets={}, sets=("default",))
     (folder,) = ship_model_sets(cfg)
     ms = load_model_set(folder)
     assert list(ms.models) == ["likelihood"] and ms.primary == "likelihood"

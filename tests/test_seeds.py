@@ -27,6 +27,8 @@ OLD_FIRST_SEEDS = {
     "reconnaissance/bench": SEED_RANGES["reconnaissance"].seed(900_000),  # bench collect(first=900_000)
     "detector_train/clean": _old("detector_train"),  # ship_model_sets: train
     "detector_train/attacked": _old("detector_train") + 100_000,  # ship_model_sets: train + 100_000 (k + 1)
+    "detector_validation/clean": _old("detector_validation"),  # ship_model_sets: validation (the range's start)
+    "detector_validation/attacked": _old("detector_validation") + 100_000,  # ship_model_sets: primary choice (new)
     "detector_test/clean": _old("detector_test"),  # evaluate: base
     "detector_test/cells": _old("detector_test") + 10_000,  # evaluate: base + (k + 1) CELL_SEED_STRIDE
     "detector_test/tests": _old("detector_test") + 500_000,  # tests/test_attack_conformance.py's SEED
