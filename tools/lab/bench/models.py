@@ -75,17 +75,25 @@ def model_speeds(env: str, folder: Path, quick: bool) -> list[tuple[str, float, 
     return rows
 
 
-def offline_scoring(env: str, folder: Path, quick: bool) -> tuple[int, float]:
-    """(rows, seconds) of scoring a clean dataset with the shipped set, windows built from the file."""
+def offline_scoring(env: str, folder: Path, quick: bool) -> list[tuple[str, int, float]]:
+    """(what, rows, seconds) of scoring a clean dataset with the shipped set, windows built from the file:
+    the whole set, then its primary alone (when the set holds more than it)."""
     from marlguard.detector.modelsets.model_set import load_model_set
     from marlguard.detector.modelsets.shipped import shipped_model_set_dir
     from marlguard.detector.offline.scoring import score_dataset
 
     ds = _dataset(folder, env, "offline", 880 if quick else 8800, "none", 0.0, seed_range("demo/bench_offline").start)
-    ms = load_model_set(shipped_model_set_dir(env, DEFAULT_EXECUTION))
-    t0 = time.perf_counter()
-    score_dataset(ds, ms)
-    return len(ds), time.perf_counter() - t0
+    whole = load_model_set(shipped_model_set_dir(env, DEFAULT_EXECUTION))
+    sets = [(f"shipped {env} model set ({len(whole.models)} models)", whole)]
+    if len(whole.models) > 1:
+        primary = load_model_set(shipped_model_set_dir(env, DEFAULT_EXECUTION), [whole.primary])
+        sets.append((f"its primary {whole.primary} alone", primary))
+    out = []
+    for what, ms in sets:
+        t0 = time.perf_counter()
+        score_dataset(ds, ms)
+        out.append((what, len(ds), time.perf_counter() - t0))
+    return out
 
 
 def recording_cost(env: str, folder: Path, episodes: int = 20) -> float:
@@ -122,13 +130,14 @@ def run_models_bench(quick: bool = False, env: str = "spread") -> None:
     with tempfile.TemporaryDirectory(prefix="marlguard-bench-") as tmp:
         folder = Path(tmp)
         speeds = model_speeds(env, folder, quick)
-        rows, seconds = offline_scoring(env, folder, quick)
+        offline = offline_scoring(env, folder, quick)
         rec_ms = recording_cost(env, folder)
     print(f"detector models ({env}): microseconds per step, one thread (fitted on a small set for timing only)")
     print(f"  {'model':18s} {'live batch 128':>15s} {'offline 4096':>13s}")
     for name, live, offline in speeds:
         print(f"  {name:18s} {live:15.1f} {offline:13.1f}")
-    per_220k = seconds / rows * 220_000
-    print(f"offline scoring, shipped {env} model set: {rows} rows in {seconds:.2f} s = {rows / seconds:,.0f} rows/s "
-          f"(220,000 steps in {per_220k:.1f} s; target < 60 s)")
+    for k, (what, rows, seconds) in enumerate(offline):
+        target = "target < 60 s" if k == 0 else "target >= 200,000 rows/s"
+        print(f"offline scoring, {what}: {rows} rows in {seconds:.2f} s = {rows / seconds:,.0f} rows/s "
+              f"(220,000 steps in {seconds / rows * 220_000:.1f} s; {target})")
     print(f"rerun recording of a flagged 25-step episode: {rec_ms:.1f} ms")
