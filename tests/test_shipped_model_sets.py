@@ -114,6 +114,7 @@ def test_ship_model_sets_writes_the_sets_of_a_mode_under_their_folders(tmp_path)
     assert all("sampled execution" in line for line in manifest["train"])
     assert "clean: 16 clean episodes" in manifest["train"][0]  # the likelihood's budget asked for more
     assert manifest["budgets"]["likelihood"] == {"epochs": 1, "clean_episodes": 16, "params": {}}
+    assert manifest["budgets"]["dense"]["clean_episodes"] == 12  # the others keep the common budget
     assert json.loads((default / "dense" / "model.json").read_text())["params"]["epochs"] == 2
     choice = manifest["primary_choice"]
     assert manifest["primary"] == choice["chosen"] == max(choice["auroc"], key=choice["auroc"].get)

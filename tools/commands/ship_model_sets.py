@@ -5,13 +5,15 @@
                                                       [--models M1,M2] [--primary M] [--sets default,owner]
                                                       [--budget MODEL:KEY=VALUE,...]... [--no-budgets]
                                                       [--choice ATTACK:SETTING:RATE,...] [--choice-episodes N]
-                                                      [--data DIR]
+                                                      [--data DIR] [--merge PART...]
 
 into DIR/<mode>/<env> (the default set) and DIR/owner/<mode>/<env> (the owner's policy_check set), default
 out/model_sets under the working directory, fitted on data generated under that execution mode (default: the
 generator's default). `make refresh-shipped` names detector/model_sets, the shipped folder, and so replaces
 the shipped sets. A --budget replaces the shipped budget of its model (keys: epochs, clean_episodes, or any
-parameter of the model's class, e.g. random_forest:trees=20,depth=10).
+parameter of the model's class, e.g. random_forest:trees=20,depth=10). With --merge PART... nothing is fitted:
+the default set is merged from the sets PART/<mode>/<env>, fitted apart on the same data (each PART made by
+this command with --models and --sets default), and its primary chosen as a set fitted whole chooses it.
 """
 
 from __future__ import annotations
@@ -48,6 +50,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--choice-episodes", type=int, default=None,
                    help="episodes of each --choice cell (default max(50, episodes / 20))")
     p.add_argument("--data", default=None, help="keep the datasets in DATA and reuse them (default: a temporary folder)")
+    p.add_argument("--merge", nargs="+", default=[], metavar="PART",
+                   help="no fit: the default set merges the sets PART/<mode>/<env> fitted apart on the same data "
+                        "(e.g. the likelihood in one process, the other models in another)")
     return p
 
 
@@ -105,7 +110,7 @@ def run(args) -> int:
     cfg = ShipConfig(tuple(args.env), args.epochs, args.episodes, args.out, args.execution, models, args.primary,
                      parse_budgets(args.budget, shipped_budgets(), args.no_budgets),
                      parse_choice(args.choice, ShipConfig.choice), args.choice_episodes,
-                     tuple(s.strip() for s in args.sets.split(",") if s.strip()), args.data)
+                     tuple(s.strip() for s in args.sets.split(",") if s.strip()), args.data, tuple(args.merge))
     for folder in ship_model_sets(cfg):
         print(folder)
     return 0

@@ -25,7 +25,7 @@ import json
 import logging
 import shutil
 import tempfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from marlguard.detector.modelsets.budget import ModelBudget
@@ -80,12 +80,19 @@ class ShipConfig:
     choice_episodes: int | None = None
     sets: tuple[str, ...] = SETS
     data: str | Path | None = None
+    merge: tuple[str | Path, ...] = ()  # folders OUT of parts fitted apart: the default set merges theirs (ship_merge.py)
 
     def set_models(self) -> tuple[str, ...]:
         return tuple(self.models) if self.models else SET_MODELS[self.execution]
 
     def set_budgets(self) -> dict[str, ModelBudget]:
-        return {m: b for m, b in self.budgets.items() if m in self.set_models()}
+        """Every model's budget in the set: its own, and ``episodes`` clean episodes where that names none
+        (so a model's larger clean budget never enlarges the others' training data)."""
+        out = {}
+        for m in self.set_models():
+            b = self.budgets.get(m) or ModelBudget()
+            out[m] = b if b.clean_episodes is not None else replace(b, clean_episodes=self.episodes)
+        return out
 
     def clean_episodes(self) -> int:
         """Clean training episodes to generate: ``episodes``, or more when a model's budget asks for more."""
@@ -109,7 +116,7 @@ def ship_model_sets(cfg: ShipConfig) -> list[Path]:
         data.mkdir(parents=True, exist_ok=True)
         for env in cfg.envs:
             if "default" in cfg.sets:
-                folders.append(build(env, cfg, data))
+                folders.append(merge(env, cfg, data) if cfg.merge else build(env, cfg, data))
             if "owner" in cfg.sets:
                 from marlguard.tools.lab.ship_owner import build_owner
 
@@ -203,6 +210,23 @@ def build(env: str, cfg: ShipConfig, data: Path) -> Path:
     return out
 
 
+def merge(env: str, cfg: ShipConfig, data: Path) -> Path:
+    """The default set of ``env`` merged from the parts' sets ``<part>/<mode>/<env>`` (fitted apart on the
+    same data, ship_merge.py), its primary chosen on the ``choice`` validation episodes; OUT/<mode>/<env>."""
+    from marlguard.tools.lab.ship_merge import merge_sets
+
+    out = Path(cfg.out) / cfg.execution / env
+    choosing = cfg.primary is None and bool(cfg.choice)
+    choice = generate_runs(env, choice_runs(cfg), data, cfg.execution) if choosing else {}
+    stage = out.with_name(out.name + ".partial")
+    shutil.rmtree(stage, ignore_errors=True)
+    parts = [Path(p) / cfg.execution / env for p in cfg.merge]
+    merge_sets(parts, stage, list(choice.values()), ", ".join(str(p) for p in choice.values()), cfg.primary)
+    replace_folder(stage, out)
+    describe(out, env, cfg, training_runs(env, cfg.episodes, cfg.clean_episodes()), choice_runs(cfg) if choosing else {})
+    return out
+
+
 def replace_folder(stage: Path, out: Path) -> None:
     """``out`` becomes the set fitted into ``stage`` (the old set's files gone: a set's checksums cover
     every file of its folder, so no stale model may stay beside the new ones)."""
@@ -216,6 +240,8 @@ def made_by(env: str, cfg: ShipConfig, sets: str) -> str:
             f"--epochs {cfg.epochs} --execution {cfg.execution} --out {cfg.out} --sets {sets}")
     if sets != "default":
         return line
+    if cfg.merge:
+        line += " --merge " + " ".join(str(p) for p in cfg.merge)
     if cfg.models:
         line += f" --models {','.join(cfg.models)}"
     if cfg.primary:
