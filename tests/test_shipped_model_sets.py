@@ -124,6 +124,32 @@ def test_ship_model_sets_writes_the_sets_of_a_mode_under_their_folders(tmp_path)
     assert ms.models["policy_check"].policy == "policy/policy.onnx" and (owner / "policy" / "policy.json").is_file()
 
 
+def test_a_set_merged_from_parts_fitted_apart_holds_them_all_and_chooses_its_primary(tmp_path):
+    from marlguard.tools.lab.ship_model_sets import ShipConfig, ship_model_sets
+
+    def part(name, models, **kw):
+        cfg = ShipConfig(envs=("spread",), epochs=1, episodes=12, out=tmp_path / name, execution="sampled",
+                         models=models, budgets={}, sets=("default",), data=tmp_path / "data", **kw)
+        return ship_model_sets(cfg)[0]
+
+    part("a", ("dense",), choice=())
+    part("b", ("online_linear", "predictive_lstm"), choice=())
+    (merged,) = ship_model_sets(ShipConfig(envs=("spread",), epochs=1, episodes=12, out=tmp_path / "m",
+                                           execution="sampled", models=("dense", "online_linear", "predictive_lstm"),
+                                           budgets={}, sets=("default",), data=tmp_path / "data",
+                                           choice=(("timed", "white", 0.25),), choice_episodes=6,
+                                           merge=(tmp_path / "a", tmp_path / "b")))
+    ms = load_model_set(merged)
+    manifest = json.loads((merged / "manifest.json").read_text())
+    assert sorted(ms.models) == ["dense", "online_linear", "predictive_lstm"]
+    assert ms.primary == manifest["primary_choice"]["chosen"] and ms.sequential.base == "predictive_lstm"
+    assert [p["models"] for p in manifest["parts"]] == [["dense"], ["online_linear", "predictive_lstm"]]
+    with pytest.raises(UsageError, match="dense is in both"):
+        ship_model_sets(ShipConfig(envs=("spread",), episodes=12, out=tmp_path / "n", execution="sampled",
+                                   sets=("default",), data=tmp_path / "data", choice=(),
+                                   merge=(tmp_path / "a", tmp_path / "a")))
+
+
 def test_a_budget_that_no_fit_can_honour_is_refused_in_one_line():
     from marlguard.detector.modelsets.budget import ModelBudget
 
