@@ -170,7 +170,7 @@ def test_the_default_sampled_set_holds_every_model_and_records_its_primary_choic
     assert PAPER_MODELS | {"likelihood", "online_hst", "online_linear"} <= set(manifest["models"])
     choice = manifest["primary_choice"]
     assert manifest["primary"] == choice["chosen"] == max(choice["auroc"], key=choice["auroc"].get)
-    families = {line.split(": ")[1].split()[2] for line in choice["data"]}  # "<name>: N <attack> ..."
+    families = {line.split(": ")[1].split()[1] for line in choice["data"]}  # "<name>: N <attack> ..."
     assert families and families <= set(manifest["held_out_families"])
     assert {"timed", "counterfactual", "stealthy", "matched", "adversarial", "planned"} <= set(manifest["held_out_families"])
     assert all("random" in line or "clean" in line for line in manifest["train"])  # nothing else trained on
