@@ -75,7 +75,7 @@ def test_scores_flags_and_reports_do_not_depend_on_the_chunk_size(real):
     for chunk_rows in (37, 4 * SCORE_BATCH):
         scores, flags, attributed, index = score_dataset(ds, ms, chunk_rows=chunk_rows)
         for name in ms.models:
-            np.testing.assert_allclose(scores[name], want_scores[name], rtol=0, atol=1e-6)
+            np.testing.assert_allclose(scores[name], want_scores[name], rtol=1e-6, atol=1e-6)  # float32 models: 1e-6 is a few ulp at |s| ~ 8
             assert np.array_equal(flags[name], want_flags[name])
         reports.append(truth_report(ds, index, scores, flags, attributed, ms))
     assert reports[0][2] == reports[1][2] and "white random" in reports[0][2] and "white timed" in reports[0][2]
