@@ -25,7 +25,11 @@ def test_evaluate_reports_every_cell_and_says_which_it_could_not_run(tmp_path):
     assert all(0.0 <= r["fpr_clean"] <= 1.0 for r in result["steps"])
     # the white-box reference beside every model (rate 1.0 has no negative step: no AUROC there)
     ref = {r["score"]: r for r in result["reference"] if (r["attack"], r["rate"]) == ("random", 0.5)}
-    assert set(ref) == {"R", "raw -log pi", "own (needs the truth)", "policy_check", "ensemble"}
+    from marlguard.detector.modelsets.model_set import load_model_set
+    from marlguard.detector.modelsets.shipped import shipped_model_set_dir
+
+    shipped = load_model_set(shipped_model_set_dir("deception", result["execution"])).models
+    assert set(ref) == {"R", "raw -log pi", "own (needs the truth)", "policy_check", *shipped}
     assert abs(ref["policy_check"]["auroc"] - ref["R"]["auroc"]) < 1e-3 and ref["R"]["share_of_R"] == 1.0
     assert all(r["low"] <= r["auroc"] <= r["high"] for r in result["reference"])
     assert "Beside the white-box reference R" in md
