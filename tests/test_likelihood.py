@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 from sklearn.metrics import roc_auc_score
 
-from marlguard.detector.models.likelihood import Likelihood, conditional_p_values, tail_scores
+from marlguard.detector.models.likelihood import Likelihood, tail_scores
+from marlguard.detector.models.p_values import conditional_p_values, surprisal
 from marlguard.detector.windows import windows_of
 from marlguard.generator.maddpg.team import load_shipped
 from marlguard.streams.datasets.dataset import read_dataset
@@ -135,3 +136,15 @@ def test_ship_model_sets_takes_a_models_list(tmp_path):
     ms = load_model_set(folder)
     assert list(ms.models) == ["likelihood"] and ms.primary == "likelihood"
     assert "--models likelihood --primary likelihood" in json.loads((folder / "manifest.json").read_text())["made_by"]
+
+
+def test_the_surprisal_is_finite_where_the_p_value_underflows():
+    """An executed primitive the model finds absurdly unlikely (log q < -745) has u = 0 in float64; its
+    surprisal, computed in log space, stays finite, and equals -log u wherever u does not underflow."""
+    log_q = np.log(np.array([[[0.7, 0.2, 0.05, 0.04, 0.01]]]))
+    acts = np.eye(5)[[3]][None]
+    np.testing.assert_allclose(surprisal(log_q, acts), -np.log(conditional_p_values(log_q, acts)), rtol=1e-12)
+    absurd = np.array([[[0.0, -800.0, -900.0, -1.0, -2.0]]])
+    s = surprisal(absurd, np.eye(5)[[2]][None])
+    assert np.isfinite(s).all() and s[0, 0] > 800 and conditional_p_values(absurd, np.eye(5)[[2]][None])[0, 0] == 0.0
+    assert surprisal(absurd, np.eye(5)[[0]][None])[0, 0] == 0.0  # the most likely primitive: exactly 0

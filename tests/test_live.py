@@ -148,7 +148,8 @@ def test_verdict_scores_are_finite_and_named(router, verdict_sub, tmp_path):
         verdicts = collect_verdicts(verdict_sub, 4 * 25)
     finally:
         stop(det)
-    assert all(np.isfinite(list(v.scores.values())).all() and "ensemble" in v.scores for v in verdicts)
+    primary = load_model_set(_shipped()).primary
+    assert all(np.isfinite(list(v.scores.values())).all() and primary in v.scores for v in verdicts)
 
 
 def test_a_begin_is_judged_by_its_execution_mode(router):

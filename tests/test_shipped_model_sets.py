@@ -213,7 +213,7 @@ def test_the_owner_set_loads_and_reproduces_the_reference(env, mode, tmp_path):
     w = windows_of(ds)
     scores, blamed = ms.score_all(w.x, w.mask)
     np.testing.assert_allclose(scores["policy_check"], reference_scores(team, ds).reference, atol=1e-5, rtol=0)
-    assert set(np.unique(blamed)) <= set(ds.spec.good_agents)
+    assert set(np.unique(blamed)) <= set(ds.spec.good_agents) | {-1}  # a monitored agent, or nobody on a tie
 
 
 def test_models_owner_names_the_shipped_owner_set(tmp_path):

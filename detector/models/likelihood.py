@@ -43,6 +43,7 @@ from torch import nn
 
 from marlguard.detector.models.base import Detector, ModelLoadError
 from marlguard.detector.models.blame import blame
+from marlguard.detector.models.p_values import surprisal
 from marlguard.detector.models.params import Interval, OneOf, positive_int, positive_real
 from marlguard.streams.envspec import ACTION_DIM
 from marlguard.streams.errors import UsageError
@@ -60,16 +61,6 @@ def _mlp(n_in: int, hidden: int, layers: int) -> nn.Module:
         parts += [nn.Linear(width, hidden), nn.ReLU()]
         width = hidden
     return nn.Sequential(*parts, nn.Linear(width, ACTION_DIM))
-
-
-def conditional_p_values(log_q: np.ndarray, actions: np.ndarray) -> np.ndarray:
-    """(R, M) u_i = sum_k q_i(k) 1[q_i(k) <= q_i(a_i)] for one-hot ``actions`` (R, M, 5), normalised so the
-    most likely action gets u = 1 exactly."""
-    lq = np.asarray(log_q, np.float64)
-    k = np.asarray(actions).argmax(axis=-1)
-    lq_a = np.take_along_axis(lq, k[..., None], axis=-1)
-    q = np.exp(lq)
-    return np.where(lq <= lq_a, q, 0.0).sum(axis=-1) / q.sum(axis=-1)
 
 
 def tail_scores(table: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -214,7 +205,7 @@ class Likelihood(Detector):
         if self.execution_ == "soft":
             share = acts / np.maximum(acts.sum(axis=-1, keepdims=True), EPS)
             return np.abs(share - np.exp(log_q)).sum(axis=-1)
-        return np.maximum(0.0, -np.log(conditional_p_values(log_q, acts)))
+        return surprisal(log_q, acts)
 
     def agent_scores(self, x: np.ndarray, mask: np.ndarray) -> np.ndarray:
         """(R, M) c_i,t: calibrated per agent, or s_i,t without ``agent_calibration``."""

@@ -30,6 +30,7 @@ import numpy as np
 from marlguard.detector.features import feature_size
 from marlguard.detector.models.base import Detector
 from marlguard.detector.models.blame import blame
+from marlguard.detector.models.p_values import surprisal
 from marlguard.detector.models.params import OneOf
 from marlguard.detector.models.policy_file import PolicyFile, load_policy_file, policy_from_bytes
 from marlguard.streams.artifacts import read_json, write_json
@@ -61,18 +62,6 @@ class TeamId:
 
     def invalid(self):
         return "not a team id"
-
-
-def conditional_p_values(log_pi: np.ndarray, actions: np.ndarray) -> np.ndarray:
-    """(B, n) u_i = sum_k pi_i(k) 1[pi_i(k) <= pi_i(a_i)], with a_i the one-hot ``actions`` (B, n, 5).
-
-    Divided by sum_k pi_i(k) (1 up to rounding): the policy's most likely action then gets u = 1 exactly, so
-    those steps tie at score 0 whatever runtime computed pi."""
-    lp = np.asarray(log_pi, np.float64)
-    k = np.asarray(actions).argmax(axis=-1)
-    lp_a = np.take_along_axis(lp, k[..., None], axis=-1)
-    p = np.exp(lp)
-    return np.where(lp <= lp_a, p, 0.0).sum(axis=-1) / p.sum(axis=-1)
 
 
 class PolicyCheck(Detector):
@@ -123,7 +112,7 @@ class PolicyCheck(Detector):
         if self.execution == "soft":
             executed = np.clip(np.minimum(1.0, self.policy_.action_gain * np.exp(log_pi.astype(np.float64))), 0.0, 1.0)
             return np.abs(acts.astype(np.float64) - executed.astype(np.float32)).sum(axis=-1)
-        return np.maximum(0.0, -np.log(conditional_p_values(log_pi, acts)))
+        return surprisal(log_pi, acts)
 
     def _score(self, x, mask) -> np.ndarray:
         return self.agent_scores(x).max(axis=1)
