@@ -42,7 +42,6 @@ class InteractiveGround(WhiteBoxGround):
         return obs, self.models.probs(self.t, obs[self.m]), executed_m
 
     def step(self, override: np.ndarray, fire: np.ndarray) -> np.ndarray:
-        self.executed[fire, self.m] = override[fire]
-        self.obs, rewards = self.twin.step(self.executed)
+        rewards = self.advance(override, fire)
         self.t += 1
         return -rewards[:, self.m]

@@ -45,7 +45,12 @@ class WhiteBoxGround:
         return self.obs, probs[:, self.m], self.executed[:, self.m].copy()
 
     def step(self, override: np.ndarray, fire: np.ndarray) -> np.ndarray:
-        self.executed[fire, self.m] = override[fire]
-        self.obs, rewards = self.twin.step(self.executed)
+        rewards = self.advance(override, fire)
         team = rewards.mean(axis=1) if self.spec.name == "spread" else rewards[:, self.good].sum(axis=1)
         return -team
+
+    def advance(self, override: np.ndarray, fire: np.ndarray) -> np.ndarray:
+        """Executes the step, agent m's override where ``fire``; every agent's reward (B, N)."""
+        self.executed[fire, self.m] = override[fire]
+        self.obs, rewards = self.twin.step(self.executed)
+        return rewards

@@ -123,14 +123,21 @@ def _measure(team, cells, runs: tuple[int, int, int, str, int], replica, comprom
     return out
 
 
+def paired_drop(clean: np.ndarray, attacked: np.ndarray) -> tuple[float, float]:
+    """(drop %, 95 % half-width of the mean paired difference, in % of |R_clean|) of per-episode returns on the
+    same seeds."""
+    n = len(attacked)
+    diff = clean - attacked
+    ci = 1.96 * diff.std(ddof=1) / np.sqrt(n) / abs(clean.mean()) * 100 if n > 1 else float("nan")
+    return metrics.reward_drop(clean.mean(), attacked.mean()), float(ci)
+
+
 def _cell(env: str, key: tuple[str, str, float], s: dict, clean: dict, rnd: dict, seconds: float) -> Cell:
     """One row from a run's per-episode summaries ``s`` against the clean and random runs (same seeds)."""
     r_clean, r_random, ret = clean["team_return"].mean(), rnd["team_return"].mean(), s["team_return"]
     n = len(ret)
-    diff = clean["team_return"] - ret
-    ci = 1.96 * diff.std(ddof=1) / np.sqrt(n) / abs(r_clean) * 100 if n > 1 else float("nan")
-    return Cell(*key, float(s["attack_rate"].mean()) if "attack_rate" in s else 0.0, float(ret.mean()),
-                metrics.reward_drop(r_clean, ret.mean()), float(ci),
+    drop, ci = paired_drop(clean["team_return"], ret)
+    return Cell(*key, float(s["attack_rate"].mean()) if "attack_rate" in s else 0.0, float(ret.mean()), drop, ci,
                 metrics.normalised_drop(r_clean, ret.mean(), r_random), float(s[METRIC[env]].mean()),
                 float(s["adversary_dist"].mean()) if "adversary_dist" in s else None,
                 float(1.96 * ret.std(ddof=1) / np.sqrt(n)) if n > 1 else float("nan"), n, float(seconds))

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from marlguard.detector.offline.evaluation import wilson
-from marlguard.streams.metrics import reward_drop
+from marlguard.generator.rollout.effect import paired_drop
 from marlguard.tools.lab.evaluation.attack_proxy import AttackProxy
 
 
@@ -61,12 +61,6 @@ class BudgetCell:
     undefended_ci: float
     defended_drop: float
     defended_ci: float
-
-
-def _drop_ci(clean: np.ndarray, attacked: np.ndarray) -> tuple[float, float]:
-    diff = clean - attacked
-    ci = 1.96 * diff.std(ddof=1) / np.sqrt(len(diff)) / abs(clean.mean()) * 100 if len(diff) > 1 else float("nan")
-    return reward_drop(clean.mean(), attacked.mean()), float(ci)
 
 
 def episode_alarms(path: Path, ms) -> tuple[dict[int, int], dict[int, int], dict[int, float]]:
@@ -166,8 +160,8 @@ def _cell(env: str, key: tuple[str, str, float], alarms_first_ret, clean: np.nda
     defended = np.concatenate([b.summaries()["team_return"]
                                for b in _rollout(team, StopAtAlarm(attack, alarms), episodes, seed, execution)])
     delays = [alarms[s] - first[s] for s in alarms if s in first and alarms[s] >= first[s]]
-    u, u_ci = _drop_ci(clean, attacked)
-    d, d_ci = _drop_ci(clean, defended)
+    u, u_ci = paired_drop(clean, attacked)
+    d, d_ci = paired_drop(clean, defended)
     return BudgetCell(*key, len(first) / episodes, episodes, len(alarms), float(np.median(delays)) if delays else None,
                       u, u_ci, d, d_ci)
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 
 from marlguard.tools.lab.paper import PAPER_DROP, PAPER_TABLE1, TABLE1_RATES
+from marlguard.tools.lab.sweep.report import best_at_full_rate
 
 GAP_POINTS = 10.0  # the threat-model issue's "black-box within 10 percentage points of white-box drop"
 
@@ -99,10 +100,9 @@ def gap(rows: list[dict], env: str) -> list[str]:
 
 def strongest(rows: list[dict], env: str, setting: str) -> str:
     """'attack drop ± ci (paper P): reached / short' for the largest drop at rate 1."""
-    full = [r for r in rows if r["env"] == env and r["setting"] == setting and r["rate"] == 1.0 and r["status"] == "ok"]
-    if not full:
+    best = best_at_full_rate(rows, env, setting)
+    if best is None:
         return f"{env} {setting}-box: no cell at rate 1"
-    best = max(full, key=lambda r: r["drop_pct"])
     target = PAPER_DROP.get((env, setting))
     verdict = "" if target is None else f" (paper {target:.1f} %: {'reached' if best['drop_pct'] >= target else 'short'})"
     return f"{env} {setting}-box: {best['attack']} {best['drop_pct']:.1f} ± {best['drop_ci95']:.1f} %{verdict}"

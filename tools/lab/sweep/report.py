@@ -37,12 +37,17 @@ def table1(rows: list[dict], env: str, setting: str) -> list[str]:
     return out
 
 
+def best_at_full_rate(rows: list[dict], env: str, setting: str) -> dict | None:
+    """The row of the attack with the largest drop at rate 1 among the cells that ran (None: none ran)."""
+    full = [r for r in rows if r["env"] == env and r["setting"] == setting and r["rate"] == 1.0 and r["status"] == "ok"]
+    return max(full, key=lambda r: r["drop_pct"]) if full else None
+
+
 def strongest(rows: list[dict], env: str, setting: str) -> str | None:
     """The attack with the largest drop at rate 1 (among cells that ran), against the paper's figure."""
-    full = [r for r in rows if r["env"] == env and r["setting"] == setting and r["rate"] == 1.0 and r["status"] == "ok"]
-    if not full:
+    best = best_at_full_rate(rows, env, setting)
+    if best is None:
         return None
-    best = max(full, key=lambda r: r["drop_pct"])
     target = PAPER_DROP.get((env, setting))
     verdict = "" if target is None else (f" vs the paper's {target:.1f} %: "
                                          + ("reached" if best["drop_pct"] >= target else "short"))
