@@ -39,7 +39,7 @@ class LiveEpisode:
     blamed: list[int] = field(default_factory=list)  # attributed agent at each flagged step
     compromised: int = -1  # from truth, when the detector subscribes to it
     source: str | None = None  # who sent the begin; None: an anonymous publisher
-    cusum: float = 0.0  # the sequential statistic S_t so far (alarms.py)
+    cusum: float | tuple | None = None  # the sequential detector's state so far (alarms.py; None: no step yet)
     alarm: Alarm | None = None  # its one alarm, once raised
 
 

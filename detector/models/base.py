@@ -7,8 +7,9 @@ It is a scikit-learn estimator: ``__init__`` stores its parameters unchanged (so
 ``threshold_`` for a false-positive rate on clean validation windows (never test data); ``flag`` is
 ``score > threshold_``.
 
-What a model can do is declared by capability flags on its class (``supervised``, ``attributes_agent``,
-``learns_online``, ``has_epochs``, ``has_hidden``, ``needs_policy``, ``primary_rank``, ``sequential_rank``), read by training, model sets and the conformance checks
+What a model can do is declared by capability flags on its class (``supervised``, ``attributes_agent``, ``per_agent_scores``,
+``learns_online``, ``has_epochs``, ``has_hidden``, ``needs_policy``, ``primary_rank``, ``sequential_rank``), read by
+training, model sets and the conformance checks
 (:mod:`marlguard.detector.models.checks`) instead of lists of names.
 
 On disk a model is a folder: ``model.json`` (format, name, parameters, threshold), ``arrays.npz`` (read
@@ -55,6 +56,9 @@ class Detector(BaseEstimator):
     # -- capability flags (defaults: a frozen, unsupervised model of one score per window) ---------------
     supervised: ClassVar[bool] = False  # fit needs y (overridden at t) with both classes: attacked data
     attributes_agent: ClassVar[bool] = False  # score_and_attribute names a blamed good agent per window (or NO_AGENT)
+    # agent_scores(x, mask) gives (R, monitored) per-agent scores c_i whose max over i is the score and whose
+    # argmax is the blamed agent (score_agents); ``monitored_`` names the columns' environment agents
+    per_agent_scores: ClassVar[bool] = False
     learns_online: ClassVar[bool] = False  # learn_normal keeps learning from windows judged normal
     has_epochs: ClassVar[bool] = False  # takes ``epochs``, the training budget FitConfig.epochs sets
     has_hidden: ClassVar[bool] = False  # takes ``hidden``, the width FitConfig.hidden sets
@@ -101,6 +105,19 @@ class Detector(BaseEstimator):
     def score_and_attribute(self, x: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         """(scores, the blamed agent per window or None): models that attribute do both in one pass."""
         return self.score(x, mask), None
+
+    def score_agents(self, x: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(scores, blamed agents, (R, monitored) per-agent scores) of a ``per_agent_scores`` model in one pass:
+        score_t = max_i c_i,t, blamed_t = argmax_i c_i,t (nobody on a tie: blame.py)."""
+        from marlguard.detector.models.blame import blame
+
+        if not self.per_agent_scores:
+            raise UsageError(f"{self.name} has no per-agent scores")
+        self._check_fitted()
+        if len(x) == 0:
+            return np.zeros(0), np.zeros(0, np.int64), np.zeros((0, len(self.monitored_)))
+        c = np.asarray(self.agent_scores(np.asarray(x, np.float32), np.asarray(mask, np.float32)), np.float64)
+        return c.max(axis=1), blame(c, self.monitored_), c
 
     def post_fit_choice(self, x: np.ndarray, mask: np.ndarray, y: np.ndarray) -> str | None:
         """A choice made after fit on held-out attacked training windows (never test data); what was

@@ -76,6 +76,8 @@ def tail_scores(table: np.ndarray, s: np.ndarray) -> np.ndarray:
 class Likelihood(Detector):
     name = "likelihood"
     attributes_agent = True
+    per_agent_scores = True
+    sequential_rank = 2  # per-agent calibrated surprisals: the per-agent CUSUM's input (agent_sequential.py)
     has_epochs = True
     has_hidden = True
     param_rules = {"hidden": positive_int(), "epochs": positive_int(), "batch": positive_int(), "lr": positive_real(),

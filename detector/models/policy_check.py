@@ -67,6 +67,7 @@ class TeamId:
 class PolicyCheck(Detector):
     name = "policy_check"
     attributes_agent = True
+    per_agent_scores = True
     needs_policy = True
     param_rules = {"policy": PolicyPath(), "execution": OneOf(EXECUTIONS), "team_id": TeamId()}
 
@@ -100,8 +101,9 @@ class PolicyCheck(Detector):
                              f"step in {self.env}); the windows have {x.shape[-1] if x.ndim else 0}")
 
     # -- scores ----------------------------------------------------------------------------------------
-    def agent_scores(self, x: np.ndarray) -> np.ndarray:
-        """(R, n monitored) s_i,t of the module docstring, from the last row of each window."""
+    def agent_scores(self, x: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+        """(R, n monitored) s_i,t of the module docstring, from the last row of each window (``mask`` unused:
+        the last row is always present)."""
         self._check_fitted()
         self._check_features(x)
         row = np.asarray(x[:, -1], np.float32)

@@ -18,6 +18,7 @@ episodes (never test data).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -46,10 +47,34 @@ def first_alarms(paths: np.ndarray, episode: np.ndarray, t: np.ndarray, h: float
     return alarms
 
 
+def crossings(seq, z, episode: np.ndarray, t: np.ndarray) -> list[tuple[int, float, object]]:
+    """(row, statistic value, state) of each episode's first crossing of ``seq.h``, in episode order: ``seq``
+    advanced row by row over ``z`` (its surprisal of the base scores; rows in any order, each episode's steps
+    taken in t order) with its own ``start`` / ``advance`` / ``value``, the code the live service runs
+    (detector/live/alarms.py), stopping at an episode's alarm."""
+    out = []
+    order = np.lexsort((t, episode)).tolist()
+    state, last, done = None, None, False
+    for row in order:
+        e = episode[row]
+        if e != last:
+            state, last, done = seq.start(), e, False
+        if done:
+            continue
+        state = seq.advance(state, z[row])
+        value = seq.value(state)
+        if value > seq.h:
+            out.append((row, value, state))
+            done = True
+    return out
+
+
 STATISTIC = "cusum"
 """The statistic's name in alarm records (streams.records.Alarm)."""
 LEVELS = np.linspace(0.0, 1.0, 401)
 DRIFT_GRID = (0.9, 0.95, 0.98, 0.99, 0.995)
+DRIFT_GRID_AGENT = (0.9, 0.95, 0.98, 0.99, 0.995, 0.999)
+"""The per-agent CUSUM's drift quantiles (agent_sequential.py): up to 0.999, where it is nearly a one-step test."""
 Z_CAP = -np.log(1e-4)
 
 
@@ -63,6 +88,27 @@ class Cusum:
     drift_quantile: float = 0.99
     alpha: float = 0.01
     reference: list | None = None  # clean validation score quantiles at LEVELS (F above)
+
+    kind: ClassVar[str] = "cusum"
+    statistic: ClassVar[str] = STATISTIC
+    per_agent: ClassVar[bool] = False  # runs over the base model's per-window score
+
+    # -- the statistic, one step at a time (live and offline share these: ``crossings``) ----------------
+    @staticmethod
+    def start() -> float:
+        return 0.0
+
+    def advance(self, state: float, z) -> float:
+        return max(0.0, state + float(z) - self.k)
+
+    @staticmethod
+    def value(state: float) -> float:
+        return state
+
+    @staticmethod
+    def crossing_agent(state: float) -> None:
+        """None: a per-window statistic names nobody itself (the set's primary blames)."""
+        return None
 
     def surprisal(self, scores: np.ndarray) -> np.ndarray:
         if self.reference is None:  # sets saved before the transform: raw scores

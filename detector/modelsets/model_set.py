@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from marlguard.detector.models.agent_sequential import AgentCusum, sequential_from_state
 from marlguard.detector.models.base import Detector, ModelLoadError, load_model, read_json
 from marlguard.detector.models.sequential import Cusum
 from marlguard.streams.artifacts import (
@@ -48,6 +49,13 @@ def fitted_execution(manifest: dict) -> str:
     return manifest.get("execution") or "soft"
 
 
+class Scores(dict):
+    """Every model's (R,) scores by name; ``agents``: the (R, agents) per-agent scores of the set's
+    ``agents_base`` (the input of a per-agent sequential detector), None when the set needs none."""
+
+    agents: np.ndarray | None = None
+
+
 @dataclass
 class ModelSet:
     env: str
@@ -57,7 +65,7 @@ class ModelSet:
     window: int = 4
     info: dict = field(default_factory=dict)
     id: str = ""
-    sequential: Cusum | None = None  # the episode-level detector over one model's scores
+    sequential: Cusum | AgentCusum | None = None  # the episode-level detector over one model's scores
     primary: str = ""  # the model whose flag is the verdict's flag; "" (or one not in the set): by rank
 
     def __post_init__(self):
@@ -67,16 +75,25 @@ class ModelSet:
     def scores(self, x: np.ndarray, mask: np.ndarray) -> dict[str, np.ndarray]:
         return self.score_all(x, mask)[0]
 
-    def score_all(self, x: np.ndarray, mask: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray | None]:
-        """Every model's scores, and the primary model's blamed agent per window (None if it names none),
-        each model run once."""
-        out, blamed = {}, None
+    def score_all(self, x: np.ndarray, mask: np.ndarray) -> tuple[Scores, np.ndarray | None]:
+        """Every model's scores (with the per-agent scores of :attr:`agents_base` as ``agents``), and the
+        primary model's blamed agent per window (None if it names none), each model run once."""
+        out, blamed = Scores(), None
         for name, model in self.models.items():
-            if name == self.primary and model.attributes_agent:
+            if name == self.agents_base:
+                out[name], mine, out.agents = model.score_agents(x, mask)
+                blamed = mine if name == self.primary else blamed
+            elif name == self.primary and model.attributes_agent:
                 out[name], blamed = model.score_and_attribute(x, mask)
             else:
                 out[name] = model.score(x, mask)
         return out, blamed
+
+    @property
+    def agents_base(self) -> str | None:
+        """The model whose per-agent scores the sequential detector runs over (None: it needs none)."""
+        seq = self.sequential
+        return seq.base if seq is not None and seq.per_agent and seq.base in self.models else None
 
     def flags(self, scores: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         return {name: scores[name] > self.models[name].threshold_ for name in scores}
@@ -148,7 +165,7 @@ def load_model_set(folder, models: list[str] | None = None) -> ModelSet:
     own = ("format", "id", "env", "team_id", "window", "fpr", "models", "primary", "files", "sequential")
     info = {k: v for k, v in manifest.items() if k not in own}
     seq = manifest.get("sequential")
-    sequential = Cusum(**seq) if seq and seq["base"] in loaded else None
+    sequential = sequential_from_state(seq) if seq and seq["base"] in loaded else None
     # sets saved before the manifest named its primary: chosen by rank, as it was then
     return ModelSet(manifest["env"], manifest["team_id"], loaded, manifest["fpr"], manifest["window"], info,
                     manifest["id"], sequential, primary=primary if isinstance(primary := manifest.get("primary"), str) else "")

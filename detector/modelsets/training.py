@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from marlguard.detector.models.agent_sequential import AgentCusum
 from marlguard.detector.models.base import REGISTRY
 from marlguard.detector.models.registry import DEFAULT_MODELS
 from marlguard.detector.models.sequential import Cusum
@@ -187,16 +188,23 @@ def _fit_one(name: str, env: str, fit: Windows, fit_clean: np.ndarray, held: Win
     return model.calibrate(val.x, val.mask, cfg.fpr)
 
 
-def _fit_sequential(models: dict, val: Windows, held: Windows, cfg: FitConfig) -> Cusum:
+def _fit_sequential(models: dict, val: Windows, held: Windows, cfg: FitConfig) -> Cusum | AgentCusum:
     """The episode-level detector over ``cfg.sequential_base`` (default: the model of highest sequential_rank,
-    the predictive LSTM when there is one): calibrated on clean validation episodes, its drift chosen on the
-    held-out attacked training episodes when there are any."""
+    the likelihood when there is one, else the predictive LSTM): per monitored agent (agent_sequential.py)
+    when that model has per-agent scores, else over its score; calibrated on clean validation episodes, its
+    drift chosen on the held-out attacked training episodes when there are any."""
     base = cfg.sequential_base or highest_rank(models, "sequential_rank")
-    sequential = Cusum(base, alpha=cfg.episode_alpha)
-    clean_rows = (models[base].score(val.x, val.mask), val.episode, val.t)
+    model = models[base]
+    if model.per_agent_scores:
+        sequential = AgentCusum(base, agents=list(model.monitored_), alpha=cfg.episode_alpha)
+        inputs = lambda w: model.score_agents(w.x, w.mask)[2]  # noqa: E731
+    else:
+        sequential = Cusum(base, alpha=cfg.episode_alpha)
+        inputs = lambda w: model.score(w.x, w.mask)  # noqa: E731
+    clean_rows = (inputs(val), val.episode, val.t)
     if not len(held):
         return sequential.fit(*clean_rows)
-    sequential.choose_drift(clean_rows, (models[base].score(held.x, held.mask), held.episode, held.t, held.y))
+    sequential.choose_drift(clean_rows, (inputs(held), held.episode, held.t, held.y))
     logger.info("sequential detector over %s: drift quantile %s chosen on %d held-out attacked episodes", base,
                 sequential.drift_quantile, len(np.unique(held.episode)))
     return sequential

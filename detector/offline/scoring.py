@@ -15,13 +15,14 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from marlguard.detector.models.sequential import sequential_metrics
-from marlguard.detector.modelsets.model_set import ModelSet
-from marlguard.detector.offline.alarms import alarm_rows
+from marlguard.detector.modelsets.model_set import ModelSet, Scores
+from marlguard.detector.offline.alarms import alarm_blamed, alarm_crossings
 from marlguard.detector.offline.attribution import alarm_attribution, flag_attribution
 from marlguard.detector.offline.evaluation import detection_metrics, wilson
 from marlguard.detector.windows import StepIndex, step_index, stream_windows
 from marlguard.streams.artifacts import atomic_path
 from marlguard.streams.datasets.dataset import Dataset
+from marlguard.streams.records import NO_AGENT
 
 SCORE_BATCH = 16384
 """Windows per model call."""
@@ -31,12 +32,13 @@ CHUNK_ROWS = 4 * SCORE_BATCH
 
 def score_dataset(ds: Dataset, ms: ModelSet, bar=None,
                   chunk_rows: int = CHUNK_ROWS) -> tuple[dict, dict, np.ndarray | None, StepIndex]:
-    """(scores per model, flags per model, attributed agent per row or None, the rows' StepIndex), rows in
+    """(scores per model (with ``agents``, the per-agent scores a per-agent sequential detector runs over:
+    model_set.Scores), flags per model, attributed agent per row or None, the rows' StepIndex), rows in
     file order; DatasetError for a row out of the order of DATASET.md, before any scoring."""
     if chunk_rows < 1:
         raise ValueError(f"chunk_rows must be positive, not {chunk_rows}")
     index = step_index(ds)
-    scores = {name: np.empty(len(index)) for name in ms.models}
+    scores = Scores({name: np.empty(len(index)) for name in ms.models})
     attributed = None
     for first, x, mask in stream_windows(ds, index, ms.window, chunk_rows):
         for start in range(0, len(x), SCORE_BATCH):
@@ -44,6 +46,10 @@ def score_dataset(ds: Dataset, ms: ModelSet, bar=None,
             at = slice(first + start, first + start + len(part[ms.primary]))
             for name in ms.models:
                 scores[name][at] = part[name]
+            if part.agents is not None:
+                if scores.agents is None:
+                    scores.agents = np.empty((len(index), part.agents.shape[1]))
+                scores.agents[at] = part.agents
             if blamed is not None:
                 if attributed is None:
                     attributed = np.full(len(index), -1, np.int64)
@@ -80,7 +86,11 @@ def sequential_report(ds: Dataset, w: StepIndex, scores, ms, attributed=None) ->
     override (detector/offline/attribution.py)."""
     if ms.sequential is None:
         return []
-    rows_at, _ = alarm_rows(w, scores, ms)
+    rows_at, _, crossed = alarm_crossings(w, scores, ms)
+    blamed = None
+    if crossed is not None or attributed is not None:  # per row: whom the alarm there blames
+        blamed = np.full(len(w), NO_AGENT, np.int64)
+        blamed[rows_at] = alarm_blamed(rows_at, crossed, attributed)
     alarms = dict(zip(w.episode[rows_at].tolist(), w.t[rows_at].tolist(), strict=True))
     clean = w.clean
     clean_episodes = np.unique(w.episode[clean])
@@ -93,12 +103,12 @@ def sequential_report(ds: Dataset, w: StepIndex, scores, ms, attributed=None) ->
         sel = w.in_cell((a, s, r))
         m = sequential_metrics(alarms, w.y[sel], w.episode[sel], w.t[sel], {}, 0)
         n = m["episodes"]
-        row = {"model": f"cusum({ms.sequential.base})", "attack": a, "setting": s, "rate": r,
+        row = {"model": f"{ms.sequential.statistic}({ms.sequential.base})", "attack": a, "setting": s, "rate": r,
                "realised_rate": float(w.y[sel].mean()), **m, "detected_ci95": wilson(m["detected_n"], n),
                "false_alarm_ci95": wilson(m["false_alarm_n"], n), **clean_part}
-        if attributed is not None:
+        if blamed is not None:
             mine = rows_at[sel[rows_at]]
-            row["attribution"] = alarm_attribution(mine, attributed, w.y, w.compromised, w.episode, w.t)
+            row["attribution"] = alarm_attribution(mine, blamed, w.y, w.compromised, w.episode, w.t)
         out.append(row)
     return out
 
@@ -178,7 +188,7 @@ def _share(a: dict | None) -> str:
 def format_sequential(rows: list[dict]) -> str:
     head = ("detector", "attack", "setting", "rate", "realised", "episodes", "detected [95% CI]", "delay",
             "false alarms", "attrib.")
-    widths = (18, 14, 7, 5, 8, 8, 20, 5, 12, 8)
+    widths = (24, 14, 7, 5, 8, 8, 20, 5, 12, 8)
     out = ["  ".join(f"{h:>{n}s}" for h, n in zip(head, widths, strict=True))]
     for r in rows:
         vals = (r["model"], r["attack"], r["setting"], f"{100 * r['rate']:.0f}%", _pct(r["realised_rate"]),

@@ -8,7 +8,8 @@ that keeps the set quiet when the set judges step t with it:
     s_t(k)  = the set's primary score of step t's window with a_t^m = e_k   must stay <= its per-step threshold
     S_t(k)  = max(0, S_{t-1} + z(s^base_t(k)) - k_cusum)                     must stay <= margin x h
 
-(S the set's CUSUM over its sequential base model, z its clean-tail surprisal, h its alarm threshold). Where no
+(S the set's CUSUM over its sequential base model, z its clean-tail surprisal, h its alarm threshold; with a
+per-agent CUSUM, one S_i per monitored agent over the base's per-agent scores and max_i S_i must stay below). Where no
 primitive is quiet it executes the step's clean draw, which the set then judges as it is. The oracle keeps each
 world's window of feature rows and its CUSUM exactly as the offline scorer would (detector/features.py,
 detector/models/sequential.py), so the set's offline alarms on the generated episodes are the ones the attacker
@@ -37,7 +38,8 @@ class SetOracle:
     def begin(self, b: int) -> None:
         w = self.ms.window
         self.rows = np.zeros((b, self.episode_len + w - 1, feature_size(self.spec)), np.float32)
-        self.cusum = np.zeros(b)
+        per_agent = self.seq is not None and self.seq.per_agent
+        self.cusum = np.zeros((b, len(self.seq.agents))) if per_agent else np.zeros(b)
 
     def _windows(self, t: int, row: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         w = self.ms.window
@@ -53,8 +55,10 @@ class SetOracle:
         quiet = scores[self.ms.primary] <= self.ms.models[self.ms.primary].threshold_
         if self.seq is None:
             return quiet, self.cusum
-        after = np.maximum(0.0, self.cusum + self.seq.surprisal(scores[self.seq.base]) - self.seq.k)
-        return quiet & (after <= self.margin * self.seq.h), after
+        base = scores[self.seq.base] if not self.seq.per_agent else self.ms.models[self.seq.base].score_agents(x, mask)[2]
+        after = np.maximum(0.0, self.cusum + self.seq.surprisal(base) - self.seq.k)
+        value = after.max(axis=1) if self.seq.per_agent else after
+        return quiet & (value <= self.margin * self.seq.h), after
 
     def commit(self, t: int, obs: list[np.ndarray], joint: np.ndarray) -> None:
         _, self.cusum = self.judge(t, obs, joint)

@@ -118,7 +118,7 @@ def _sequential(ms, scores: dict, w):
 
     if ms.sequential is None:
         return None
-    base = scores[ms.sequential.base]
+    base = scores.agents if ms.sequential.per_agent else scores[ms.sequential.base]
 
     def detected(sel) -> dict:
         alarms = ms.sequential.alarms(base[sel], w.episode[sel], w.t[sel])
