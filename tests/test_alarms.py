@@ -52,6 +52,44 @@ def test_live_alarms_equal_offline_ones_whatever_the_micro_batches():
         assert (a.model, a.statistic, a.model_set) == ("m", "cusum", "set-1") and a.value > a.threshold
 
 
+def test_per_agent_live_alarms_equal_offline_ones_and_blame_the_crossing_agent():
+    """The per-agent CUSUM (one statistic per monitored agent, detector/models/agent_sequential.py): the same
+    alarms live and offline, each blaming the agent whose statistic crossed, not the primary's agent."""
+    from marlguard.detector.models.agent_sequential import AgentCusum
+    from marlguard.detector.modelsets.model_set import Scores
+    from marlguard.detector.offline.alarms import alarm_crossings
+
+    agents = [1, 2]
+    rng = np.random.default_rng(5)
+    episode, t = np.repeat(np.arange(EPISODES), STEPS), np.tile(np.arange(STEPS), EPISODES)
+    clean = rng.exponential(1.0, (len(t), 2))
+    seq = AgentCusum("m", agents=agents, alpha=0.05, drift_quantile=0.95).fit(clean, episode, t)
+    c = rng.exponential(1.0, (len(t), 2))
+    hit = (episode >= EPISODES // 2) & (t >= 10)
+    c[hit, episode[hit] % 2] += 2.5  # even episodes: agent 1 drifts, odd ones: agent 2
+    scores = Scores({"m": c.max(axis=1)})
+    scores.agents = c
+    ms = SimpleNamespace(sequential=seq, id="set-2")
+    rows, values, crossed = alarm_crossings(SimpleNamespace(episode=episode, t=t), scores, ms)
+    assert 0 < len(rows) < EPISODES
+    live = EpisodeAlarms(ms)
+    episodes = [SimpleNamespace(cusum=None, alarm=None) for _ in range(EPISODES)]
+    order = np.argsort(t * EPISODES + rng.permutation(EPISODES)[episode], kind="stable")
+    raised = []
+    for part in np.array_split(order, 29):
+        batch = [(episodes[episode[k]], SimpleNamespace(run="r", episode=int(episode[k]), t=int(t[k]))) for k in part]
+        part_scores = Scores({"m": scores["m"][part]})
+        part_scores.agents = c[part]
+        raised += live.update(batch, part_scores, np.full(len(part), 9))  # the primary's agent: never used
+    by_episode = {a.episode: a for a in raised}
+    assert len(by_episode) == len(raised) == len(rows)
+    for row, value, agent in zip(rows.tolist(), values.tolist(), crossed.tolist(), strict=True):
+        a = by_episode[int(episode[row])]
+        assert (a.t, a.value, a.threshold, a.attributed, a.statistic) == (t[row], value, seq.h, agent, "agent_cusum")
+    late = [a for a in raised if a.episode >= EPISODES // 2 and a.t >= 10]
+    assert late and all(a.attributed == agents[a.episode % 2] for a in late)
+
+
 def test_a_set_without_a_sequential_detector_raises_no_alarm():
     live = EpisodeAlarms(SimpleNamespace(sequential=None, id="x"))
     ep = SimpleNamespace(cusum=0.0, alarm=None)
