@@ -76,3 +76,24 @@ def test_the_shipped_sampled_sets_run_it_over_their_likelihood_primary(env):
     assert seq.clean_episodes >= MIN_EPISODES and seq.alpha <= 0.01 and seq.h > 0
     calibration = manifest["sequential_calibration"]
     assert all("seeds from 6" in line for line in calibration["clean"] + calibration["attacked"])  # validation
+
+
+def test_a_per_agent_set_scores_each_model_once_and_hands_the_alarms_its_per_agent_scores():
+    """ModelSet.score_all over the shipped spread set's likelihood: the score, the blamed agent and the
+    per-agent scores (``agents``) are the model's own, from one pass."""
+    from marlguard.detector.features import feature_size
+    from marlguard.detector.modelsets.model_set import load_model_set
+    from marlguard.detector.modelsets.shipped import shipped_model_set_dir
+    from marlguard.streams.envspec import env_spec
+
+    ms = load_model_set(shipped_model_set_dir("spread", "sampled"), models=["likelihood"])
+    assert ms.agents_base == "likelihood"
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(64, ms.window, feature_size(env_spec("spread")))).astype(np.float32)
+    mask = np.ones((64, ms.window), np.float32)
+    scores, blamed = ms.score_all(x, mask)
+    model = ms.models["likelihood"]
+    own, own_blamed = model.score_and_attribute(x, mask)
+    assert np.array_equal(scores["likelihood"], own) and np.array_equal(blamed, own_blamed)
+    assert np.array_equal(scores.agents, model.agent_scores(x, mask))
+    assert np.array_equal(scores.agents.max(axis=1), own)
