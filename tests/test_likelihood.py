@@ -135,6 +135,7 @@ def test_ship_model_sets_takes_a_models_list(tmp_path):
     (folder,) = ship_model_sets(cfg)
     ms = load_model_set(folder)
     assert list(ms.models) == ["likelihood"] and ms.primary == "likelihood"
+    assert (ms.sequential.statistic, ms.sequential.base, ms.sequential.agents) == ("agent_cusum", "likelihood", [0, 1, 2])
     assert "--models likelihood --primary likelihood" in json.loads((folder / "manifest.json").read_text())["made_by"]
 
 

@@ -197,10 +197,12 @@ def _fit_sequential(models: dict, val: Windows, held: Windows, cfg: FitConfig) -
     model = models[base]
     if model.per_agent_scores:
         sequential = AgentCusum(base, agents=list(model.monitored_), alpha=cfg.episode_alpha)
-        inputs = lambda w: model.score_agents(w.x, w.mask)[2]  # noqa: E731
     else:
         sequential = Cusum(base, alpha=cfg.episode_alpha)
-        inputs = lambda w: model.score(w.x, w.mask)  # noqa: E731
+
+    def inputs(w: Windows) -> np.ndarray:
+        return model.score_agents(w.x, w.mask)[2] if model.per_agent_scores else model.score(w.x, w.mask)
+
     clean_rows = (inputs(val), val.episode, val.t)
     if not len(held):
         return sequential.fit(*clean_rows)
