@@ -100,9 +100,9 @@ def test_a_stopped_detector_reports_its_open_episodes(router):
     sess, sub = watch(router)
     gen = start_synth(router, "stopped")
     try:
-        time.sleep(3.0)
+        judging = drain(sub, lambda rs: any(isinstance(r, Verdict) for r in rs), timeout_s=60)
         assert stop(det) == 0  # Ctrl-C while episodes are open
-        records = drain(sub, lambda rs: bool(incomplete(rs)), timeout_s=5)
+        records = judging + drain(sub, lambda rs: bool(incomplete(rs)), timeout_s=5)
         missing, closed = accounted(records, "stopped")
         assert closed and not missing
         assert all("the detector stopped" in r.message for r in incomplete(records))

@@ -48,6 +48,22 @@ def test_the_fast_lane_is_the_primary_and_the_sequential_base(three_models):
     assert lanes_of(alone) == (["random_forest"], []) and default_lanes(alone) == "fast"
 
 
+def test_detect_with_the_fast_lane_only_loads_just_its_models(three_models):
+    """`detect --lanes fast` loads the fast lane named by the manifest, nothing else, and scores as the whole
+    set's fast lane does."""
+    from marlguard.detector.modelsets.model_set import fast_lane_names, load_model_set
+    from marlguard.tools.cli import build_parser
+    from marlguard.tools.commands.detect import load_models
+
+    assert fast_lane_names(three_models) == lanes_of(load_model_set(three_models))[0]
+    args = build_parser().parse_args(["detect", "--env", "spread", "--models", str(three_models), "--lanes", "fast",
+                                      "--execution", load_model_set(three_models).execution])
+    fast = load_models(args)
+    assert list(fast.models) == ["random_forest", "knn"] and fast.sequential.base == "knn"
+    whole = load_model_set(three_models)
+    assert (fast.primary, fast.id, fast.sequential) == (whole.primary, whole.id, whole.sequential)
+
+
 def test_a_block_is_split_into_records_under_the_limit_and_reads_back_whole():
     n = 5000
     rng = np.random.default_rng(0)

@@ -9,8 +9,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from marlguard.detector.live.full_lane import lanes_of
-from marlguard.detector.modelsets.model_set import load_model_set
+from marlguard.detector.modelsets.model_set import fast_lane_names, load_model_set
 from marlguard.detector.recording.inspect import read_recording
 from marlguard.detector.recording.recorder import recording_name
 from marlguard.streams.records import Alarm, Verdict
@@ -21,7 +20,12 @@ from tests.conftest import marlguard, stop
 
 
 def start_detector(router, *extra):
-    proc = subprocess.Popen(marlguard("detect", "--connect", router, "--env", "spread", "--status-every", "60", *extra),
+    """A `marlguard detect` child, ready. Fast lane only unless ``extra`` names ``--lanes``: these tests judge
+    verdicts, and loading and scoring the set's other models is most of a detector's cost (the full lane has
+    its own tests, test_lanes.py)."""
+    lanes = () if "--lanes" in extra else ("--lanes", "fast")
+    proc = subprocess.Popen(marlguard("detect", "--connect", router, "--env", "spread", "--status-every", "60",
+                                      *lanes, *extra),
                             stderr=subprocess.PIPE, text=True)
     lines = [proc.stderr.readline()]  # with --rerun-dir the recorder's lines come first, in either order
     while lines[-1] and not ("marlguard detect:" in lines[-1] and "ready" in lines[-1]):
@@ -78,13 +82,14 @@ def test_streaming_verdicts_equal_offline_scores_and_recordings_read_back(router
     assert all(isinstance(v, Verdict) for v in verdicts)
     counts = Counter((v.run, v.episode, v.t) for v in verdicts)
     assert len(counts) == 30 * 25 and set(counts.values()) == {1} and all(v.gap == 0 for v in verdicts)
+    fast = fast_lane_names(_shipped())  # the verdicts' models; the full lane's: tests/test_lanes.py
     res = subprocess.run(marlguard("score", str(tmp_path / "run.parquet"), "--out", str(tmp_path / "s.parquet"),
-                                   "--alarms", str(tmp_path / "a.parquet"), "--models", str(_shipped())),
+                                   "--alarms", str(tmp_path / "a.parquet"), "--models", str(_shipped()),
+                                   "--only", ",".join(fast)),
                          capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr
     offline = pq.read_table(tmp_path / "s.parquet").to_pydict()
     live = {(v.run, v.episode, v.t): v for v in verdicts}
-    fast = lanes_of(load_model_set(_shipped()))[0]  # the verdicts' models; the full lane's: tests/test_lanes.py
     assert all(set(v.scores) == set(fast) for v in verdicts)
     for k, key in enumerate(zip(offline["run"], offline["episode"], offline["t"], strict=True)):
         v = live[key]
@@ -95,7 +100,7 @@ def test_streaming_verdicts_equal_offline_scores_and_recordings_read_back(router
     files = sorted(rrd.glob("*.rrd"))
     assert alarmed and {f.name for f in files} == {recording_name(*key) for key in alarmed}  # alarmed by default
     summary = read_recording(files[0])
-    for entity in ("/map/agents", "/map/landmarks", "/scores/ensemble", "/scores/ensemble/threshold", "/log",
+    for entity in ("/map/agents", "/map/landmarks", f"/scores/{fast[0]}", f"/scores/{fast[0]}/threshold", "/log",
                    "/actions/agent_0", "/episode", "/map/trails/agent_0"):
         assert entity in summary.entities
     assert summary.first_flag is not None and "compromised (truth) agent: 0" in summary.summary

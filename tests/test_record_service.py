@@ -17,7 +17,7 @@ from dataclasses import replace
 import pytest
 
 from marlguard.detector.live.service import DetectorService, ServiceConfig
-from marlguard.detector.modelsets.model_set import load_model_set
+from marlguard.detector.modelsets.model_set import fast_lane_names, load_model_set
 from marlguard.detector.modelsets.shipped import shipped_model_set_dir
 from marlguard.detector.recording.inspect import read_recording
 from marlguard.detector.recording.recorder import MB, recording_name, write_recording
@@ -79,7 +79,8 @@ def run(tmp_path_factory):
     recorders = {"all": start_recorder(endpoint, folders["all"]),
                  "capped": start_recorder(endpoint, folders["capped"], "--max-recordings", "2", "--record-flagged"),
                  "budget": start_recorder(endpoint, folders["budget"], "--max-disk", str(BUDGET_MB), "--record-flagged")}
-    models = load_model_set(shipped_model_set_dir("spread", DEFAULT_EXECUTION))
+    folder = shipped_model_set_dir("spread", DEFAULT_EXECUTION)
+    models = load_model_set(folder, fast_lane_names(folder))
     try:
         with session(SessionSettings(connect=[endpoint])) as sess:
             # the fast lane only (the verdicts' models): what the detector keeps of an episode is its verdicts'
@@ -161,7 +162,7 @@ def test_the_disk_budget_is_honoured_and_said(run):
 
 def test_killing_the_recorder_mid_run_leaves_the_verdicts_alone(router, tmp_path):
     det = subprocess.Popen(marlguard("detect", "--connect", router, "--env", "spread", "--rerun-dir", str(tmp_path),
-                                     "--status-every", "60"), stderr=subprocess.PIPE, text=True)
+                                     "--lanes", "fast", "--status-every", "60"), stderr=subprocess.PIPE, text=True)
     lines = [det.stderr.readline()]
     while lines[-1] and not ("marlguard detect:" in lines[-1] and "ready" in lines[-1]):
         lines.append(det.stderr.readline())

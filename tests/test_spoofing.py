@@ -216,7 +216,7 @@ def _copying_spoofer(sess, run: str):
 def _start_detector_as(endpoint, certs):
     env = {**os.environ, "MARLGUARD_PASSWORD": USERS["detector"]}
     proc = subprocess.Popen(marlguard("detect", "--connect", endpoint, "--tls-ca", certs["ca"], "--user", "detector",
-                                      "--env", "spread", "--status-every", "60"), stderr=subprocess.PIPE, text=True,
+                                      "--env", "spread", "--lanes", "fast", "--status-every", "60"), stderr=subprocess.PIPE, text=True,
                             env=env)
     line = proc.stderr.readline()
     assert "ready" in line, line + proc.stderr.read()

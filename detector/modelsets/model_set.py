@@ -120,6 +120,20 @@ class ModelSet:
 MANIFEST_KEYS = ("id", "env", "team_id", "window", "fpr", "models", "files")
 
 
+def fast_lane_names(folder) -> list[str] | None:
+    """The models a fast-lane-only detector scores, from the set's manifest alone (nothing loaded): its named
+    primary, then its sequential statistic's base when that is another model; None for a set whose manifest
+    names no primary of its own (its primary is chosen by rank, which needs every model loaded)."""
+    manifest = read_json(Path(folder), "manifest.json", "model set")
+    if not isinstance(manifest, dict) or manifest.get("primary") not in (manifest.get("models") or []):
+        return None
+    names = [manifest["primary"]]
+    seq = manifest.get("sequential")
+    if isinstance(seq, dict) and seq.get("base") in manifest["models"] and seq["base"] not in names:
+        names.append(seq["base"])
+    return names
+
+
 def load_model_set(folder, models: list[str] | None = None) -> ModelSet:
     """Loads (a subset of) a model set, verifying every file's checksum."""
     folder = Path(folder)

@@ -60,7 +60,7 @@ def load_models(args):
 
     try:
         folder = model_set_dir(args.models, args.env, args.execution)
-        models = load_model_set(folder, args.only.split(",") if args.only else None)
+        models = load_model_set(folder, _wanted(args, folder))
         if models.env != args.env:
             raise ValueError(f"{folder}: model set {models.id} is for {models.env}, not --env {args.env}")
         check_set_execution(models, folder, args.execution)
@@ -69,6 +69,16 @@ def load_models(args):
     except ValueError as err:
         raise UsageError(str(err)) from None
     return models
+
+
+def _wanted(args, folder) -> list[str] | None:
+    """``--only``'s models; with ``--lanes fast`` just the fast lane's (the others would never be scored, and
+    loading them is most of a detector's start-up); else None, every model of the set."""
+    from marlguard.detector.modelsets.model_set import fast_lane_names
+
+    if args.only:
+        return args.only.split(",")
+    return fast_lane_names(folder) if getattr(args, "lanes", None) == "fast" else None
 
 
 def recorder_args(args, instance: str) -> list[str]:
