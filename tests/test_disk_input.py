@@ -3,9 +3,13 @@ output left behind, no code run (crafted pickles would create a marker file if t
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
+import io
 import json
+import logging
 import shutil
+import signal
 import subprocess
 from pathlib import Path
 
@@ -39,11 +43,37 @@ def dataset(tmp_path_factory):
     return path
 
 
-def run_fails(args, names: str, out: Path | None = None, marker: Path | None = None, timeout=120):
-    res = subprocess.run(marlguard(*map(str, args)), capture_output=True, text=True, timeout=timeout)
-    lines = res.stderr.strip().splitlines()
-    assert res.returncode == 2, (res.returncode, res.stderr[-2000:])
-    assert len(lines) == 1 and "error:" in lines[0] and "Traceback" not in res.stderr, res.stderr[-2000:]
+def run_in_process(args) -> tuple[int, str]:
+    """(exit status, stderr) of the command run as `marlguard` runs it, in this process: no interpreter
+    start-up per case (the first case of every test runs as a process of its own, the way a user runs it)."""
+    from marlguard.tools.cli import main
+
+    err, root = io.StringIO(), logging.getLogger()
+    handlers, level, on_term = root.handlers[:], root.level, signal.getsignal(signal.SIGTERM)
+    try:
+        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+            try:
+                code = main(list(args))
+            except SystemExit as exit_:
+                code = exit_.code
+    finally:
+        root.handlers[:] = handlers  # main() configures logging for a process; give pytest its own back
+        root.setLevel(level)
+        signal.signal(signal.SIGTERM, on_term)
+    return code, err.getvalue()
+
+
+def run_fails(args, names: str, out: Path | None = None, marker: Path | None = None, timeout=120,
+              process: bool = False):
+    args = list(map(str, args))
+    if process:
+        res = subprocess.run(marlguard(*args), capture_output=True, text=True, timeout=timeout)
+        code, stderr = res.returncode, res.stderr
+    else:
+        code, stderr = run_in_process(args)
+    lines = stderr.strip().splitlines()
+    assert code == 2, (code, stderr[-2000:])
+    assert len(lines) == 1 and "error:" in lines[0] and "Traceback" not in stderr, stderr[-2000:]
     assert names in lines[0], (names, lines[0])
     if out is not None:
         assert not out.exists() and not list(out.parent.glob(f"{out.name}*")), f"{out} left behind"
@@ -109,7 +139,7 @@ def test_a_bad_dataset_is_named_and_nothing_is_written(dataset, tmp_path, how, c
     out = tmp_path / ("scores.parquet" if command == "score" else "set")
     args = (["score", bad, "--models", shipped_model_set_dir("spread", DEFAULT_EXECUTION), "--out", out] if command == "score" else
             ["fit", "--env", "spread", "--data", bad, "--out", out, "--epochs", "1"])
-    run_fails(args, str(bad), out=out, marker=tmp_path / "ran")
+    run_fails(args, str(bad), out=out, marker=tmp_path / "ran", process=how == next(iter(DATASETS)))
 
 
 # -- model sets ---------------------------------------------------------------------------------------------
@@ -179,7 +209,8 @@ def test_a_bad_model_set_is_named_by_score(dataset, tmp_path, how):
     problem = MODEL_SETS[how](folder)
     out = tmp_path / "scores.parquet"
     names = "model set" if how == "other team" else str(folder)  # the set's id and both teams
-    line = run_fails(["score", dataset, "--models", folder, "--out", out], names, out=out, marker=tmp_path / "ran")
+    line = run_fails(["score", dataset, "--models", folder, "--out", out], names, out=out, marker=tmp_path / "ran",
+                     process=how == next(iter(MODEL_SETS)))
     assert problem in line
 
 
@@ -195,7 +226,7 @@ def test_detect_refuses_a_bad_model_set_before_it_connects(tmp_path, how):
     if how == "pickled weights":
         _pickled_weights(folder)
     run_fails(["detect", "--env", "spread", "--models", folder, "--connect", "tcp/127.0.0.1:9"], str(folder),
-              marker=tmp_path / "ran")
+              marker=tmp_path / "ran", process=how == "pickled weights")
 
 
 # -- teams --------------------------------------------------------------------------------------------------
@@ -225,7 +256,7 @@ def test_generate_refuses_a_bad_team(tmp_path, how):
         env = "deception"
     out = tmp_path / "gen.parquet"
     run_fails(["generate", "--env", env, "--team", folder, "--episodes", "2", "--out", out], str(folder), out=out,
-              marker=tmp_path / "ran")
+              marker=tmp_path / "ran", process=how == "pickled checkpoint")
 
 
 # -- writes that a crash interrupted ------------------------------------------------------------------------
