@@ -23,6 +23,9 @@ EXECUTIONS = ("soft", "sampled")
 V1_EXECUTION = "soft"
 """What a version-1 begin, which says nothing of execution, is read as where that is unambiguous: every
 consumer that does not need sampled execution (SCHEMA.md, "Versioning rules")."""
+MISMATCH = "execution_mismatch"
+"""The named value (1.0) a detector adds to every verdict of an episode it scores although its begin names
+another execution mode than its model set's (``detect --allow-execution-mismatch``; SCHEMA.md, verdict)."""
 
 
 def _frozen(a, dtype, shape=None) -> np.ndarray:

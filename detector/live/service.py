@@ -17,6 +17,12 @@ Two lanes (full_lane.py): a verdict carries the fast lane's scores (the set's pr
 sequential statistic); with ``lanes`` "full" (the default when the set has other models) every other model
 scores the same windows on a thread of its own and its scores go out as scores records on the step's
 scores key, every step, lagging rather than dropping when that thread falls behind.
+
+Online learning (online.py, with ``learn_dir``): the set's ``learns_online`` models leave the full lane for an
+online lane of their own, which scores each episode at its end, teaches it to them when it was judged normal,
+and checkpoints them to ``learn_dir`` (detector/modelsets/online.py has the rule and its order). With
+``allow_execution_mismatch`` a begin of the other execution mode is accepted instead of rejected, and every
+verdict of that episode carries the named value ``execution_mismatch`` = 1 (SCHEMA.md, verdict).
 """
 
 from __future__ import annotations
@@ -32,12 +38,15 @@ import zenoh
 from marlguard.detector.live.alarms import EpisodeAlarms
 from marlguard.detector.live.episodes import EpisodeTracker, StepRejected
 from marlguard.detector.live.full_lane import Block, FullLane, scored_lanes
+from marlguard.detector.live.online import OnlineLane
 from marlguard.detector.live.stats import LiveStats
 from marlguard.detector.live.watchdog import EpisodeWatchdog, reap_abandoned, report_open_at_exit
 from marlguard.detector.modelsets.model_set import ModelSet
+from marlguard.detector.modelsets.online import LearnConfig, learning_models
 from marlguard.streams.codec.verdicts import encode_verdict_frames
 from marlguard.streams.envspec import env_spec
-from marlguard.streams.records import Begin, End, Step, Truth, execution_problem
+from marlguard.streams.errors import UsageError
+from marlguard.streams.records import MISMATCH, Begin, End, Step, Truth, execution_problem
 from marlguard.streams.transport import alive, keys
 from marlguard.streams.transport.publish import RecordPublisher
 from marlguard.streams.transport.subscribe import RecordSubscriber
@@ -59,6 +68,9 @@ class ServiceConfig:
     episode_timeout_s: float = 30.0  # an open episode without a step for this long is closed as incomplete
     lanes: str | None = None  # "fast" (the verdict's models only) or "full" (all); None: full_lane.default_lanes
     full_lane_max_lag: int = 500_000  # steps the full lane may lag before the fast lane waits (~1.1 KB each, spread)
+    learn_dir: str | None = None  # online learning: checkpoints here (resumed from); None: the models stay frozen
+    learn: LearnConfig = dataclasses.field(default_factory=LearnConfig)  # which episodes teach, how often to save
+    allow_execution_mismatch: bool = False  # score episodes of the other execution mode (marked in verdicts)
 
 
 class DetectorService:
@@ -82,6 +94,8 @@ class DetectorService:
         self.alarms = EpisodeAlarms(models)
         fast, full = scored_lanes(models, cfg.lanes)
         self.fast = dataclasses.replace(models, models={n: models.models[n] for n in fast})  # the verdict's
+        self.online = self._online_lane(fast)
+        full = [n for n in full if self.online is None or n not in self.online.models]
         self.full = None
         if full:
             self.full = FullLane({n: models.models[n] for n in full}, models.id, self._pubs.__getitem__,
@@ -89,6 +103,7 @@ class DetectorService:
         if not self.alarms.active:
             logger.warning("model set %s has no sequential detector: no episode alarms", models.id)
         self.warned_teams: set[str] = set()
+        self.mismatched: set[tuple[str, int]] = set()  # open episodes scored despite their execution mode
         # REMOTE: the subscription covers this detector's own verdict keys; they need not loop back into it.
         self.sub = RecordSubscriber(session, exprs, "detector", cfg.instance, kinds=kinds,
                                     allowed_origin=zenoh.Locality.REMOTE)
@@ -97,6 +112,16 @@ class DetectorService:
         self._pending: list = []
         self._ending: list = []  # end records waiting for their episode's last verdicts
         self.watchdog = EpisodeWatchdog(session, cfg.episode_timeout_s)
+
+    def _online_lane(self, fast: list[str]) -> OnlineLane | None:
+        if self.cfg.learn_dir is None:
+            return None
+        learning = learning_models(self.models.models)
+        in_fast = [n for n in learning if n in fast]
+        if in_fast:
+            raise UsageError(f"{', '.join(in_fast)} judges the verdicts of model set {self.models.id}: online "
+                             f"learning is for models outside the fast lane")
+        return OnlineLane(learning, self.models.id, self.cfg.learn_dir, self.cfg.learn, self._pubs.__getitem__)
 
     # -- records ----------------------------------------------------------------------------------------
     def handle(self, got) -> None:
@@ -124,15 +149,18 @@ class DetectorService:
 
     def _begin(self, rec: Begin, source: str | None) -> None:
         problem = execution_problem(rec, self.models.execution)
-        if problem is not None:
+        if problem is not None and not (self.cfg.allow_execution_mismatch and problem[0] == "execution_mismatch"):
             raise StepRejected(*problem)
         if rec.team_id != self.models.team_id and rec.team_id not in self.warned_teams:
             self.warned_teams.add(rec.team_id)
             logger.warning("episodes of team %s but model set %s was made for team %s; verdicts may be unreliable",
                            rec.team_id[:12], self.models.id, self.models.team_id[:12])
         self.tracker.begin(rec, source)
+        if problem is not None:
+            self.mismatched.add((rec.run, rec.episode))
         if rec.run not in self._pubs:
-            kinds = keys.DETECTOR_KINDS if self.full is not None else ("verdict", "alarm")
+            scores = self.full is not None or self.online is not None
+            kinds = keys.DETECTOR_KINDS if scores else ("verdict", "alarm")
             self._pubs[rec.run] = RecordPublisher(self.session, self.cfg.env, rec.run, rec.n_shards, kinds=kinds)
 
     def _end(self, rec: End, key: str, source: str | None) -> None:
@@ -151,6 +179,9 @@ class DetectorService:
             self.stats.incomplete += 1
             self.sub.reject("incomplete", key, f"episode {rec.run}/{rec.episode} ended with {missing} of {rec.n_steps} steps missing")
         self.stats.episodes += 1
+        self.mismatched.discard((rec.run, rec.episode))
+        if self.online is not None:
+            self.online.end(ep, complete=not missing)
         if ep.flagged_at:
             self.stats.flagged_episodes += 1
         if ep.alarm is not None:
@@ -171,6 +202,8 @@ class DetectorService:
         flags = self.models.flags(scores)[self.models.primary]
         attributed = np.where(flags, -1 if blamed is None else blamed, -1)
         self._remember(batch, scores, flags, attributed)
+        if self.online is not None:
+            self.online.keep(batch, x, mask)
         for alarm in self.alarms.update(batch, scores, blamed):
             self._pubs[alarm.run].publish(alarm)
         self._publish_verdicts(batch, scores, flags, attributed)
@@ -193,15 +226,17 @@ class DetectorService:
 
     def _publish_verdicts(self, batch: list, scores: dict, flags: np.ndarray, attributed: np.ndarray) -> None:
         """One verdict per step, sent as many-frame messages per run (frames built column-wise)."""
-        rows_of: dict[str, list[int]] = {}
+        rows_of: dict[tuple[str, bool], list[int]] = {}
         for k, b in enumerate(batch):
-            rows_of.setdefault(b[1].run, []).append(k)
-        for run, rows in rows_of.items():
+            rows_of.setdefault((b[1].run, (b[1].run, b[1].episode) in self.mismatched), []).append(k)
+        for (run, mismatched), rows in rows_of.items():
             idx = np.asarray(rows)
             episodes = np.array([batch[k][1].episode for k in rows], np.int64)
-            frames = encode_verdict_frames(run, episodes, [batch[k][1].t for k in rows],
-                                           {n: v[idx] for n, v in scores.items()}, flags[idx], self.models.id,
-                                           [batch[k][2] for k in rows], attributed[idx])
+            named = {n: v[idx] for n, v in scores.items()}
+            if mismatched:  # scored despite its begin's execution mode: said in every verdict
+                named[MISMATCH] = np.ones(len(rows))
+            frames = encode_verdict_frames(run, episodes, [batch[k][1].t for k in rows], named, flags[idx],
+                                           self.models.id, [batch[k][2] for k in rows], attributed[idx])
             self._pubs[run].publish_frames("verdict", frames, episodes)
 
     # -- the loop ---------------------------------------------------------------------------------------
@@ -240,13 +275,16 @@ class DetectorService:
     def status_line(self) -> str:
         line = self.stats.line(len(self.tracker.open), self.sub.rejects, self.sub.pending(),
                                self.sub.take_peak_pending())
-        return line if self.full is None else f"{line} | {self.full.line()}"
+        line = line if self.full is None else f"{line} | {self.full.line()}"
+        return line if self.online is None else f"{line} | {self.online.line()}"
 
     def close(self) -> None:
         self.flush()
         if self.full is not None:
             self.full.close()  # its last scores out before the publishers go
         report_open_at_exit(self)
+        if self.online is not None:
+            self.online.close()  # the episodes closed above included, then the last checkpoint
         for pub in self._pubs.values():
             pub.close()
         self.sub.close()

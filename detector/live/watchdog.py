@@ -87,6 +87,9 @@ def _close_incomplete(service, run: str, episode: int, what: str, cause: str) ->
     if ep is None:
         return 0
     service.stats.incomplete += 1
+    service.mismatched.discard((run, episode))
+    if service.online is not None:  # scored, never taught (online.py)
+        service.online.end(ep, complete=False)
     seen = f"{ep.next_t - ep.missing} of {ep.begin.episode_len}"
     key = keys.stream_key(ep.begin.env, keys.shard_of(episode, ep.begin.n_shards), run, "end")
     service.sub.reject("incomplete", key, f"episode {run}/{episode} {what} with {seen} steps seen: {cause}")
