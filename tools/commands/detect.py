@@ -30,6 +30,20 @@ def add_parser(sub) -> None:
                    "other models are not scored); full: also every other model of the set, scored on a thread of "
                    "its own and published as scores records on the scores keys (default: full when the set has "
                    "other models)")
+    p.add_argument("--learn-dir", metavar="DIR", default=None,
+                   help="online learning: the set's learns_online models (online_hst, online_linear) score each "
+                   "episode at its end and learn it when it was judged normal (complete, no alarm, no flagged "
+                   "verdict), per shard in the order episodes end; their state is checkpointed here (never over "
+                   "the model set) and resumed from here at the next start (default: they stay frozen)")
+    p.add_argument("--learn-gate", choices=["verdicts", "own"], default="verdicts",
+                   help="which episodes teach with --learn-dir: verdicts, those judged normal; own, also none of "
+                   "the learning model's own scores above its threshold (default verdicts)")
+    p.add_argument("--checkpoint-every", type=int, default=100, metavar="N",
+                   help="with --learn-dir: a checkpoint every N ended episodes, and one at exit (default 100)")
+    p.add_argument("--allow-execution-mismatch", action="store_true",
+                   help="score episodes whose begin names another execution mode than the model set's instead "
+                   "of rejecting them (execution_mismatch); every verdict of such an episode carries the named "
+                   "value execution_mismatch = 1")
     p.add_argument("--rerun-dir", metavar="DIR", help="write a Rerun recording of every alarmed episode here "
                    "(by a `marlguard record` process started beside this one, with the same connection flags)")
     add_recording_flags(p)  # passed on to the recorder of --rerun-dir
@@ -113,13 +127,15 @@ def recorder_beside(args, sess, instance: str, say):
 
 def _lanes_text(service) -> str:
     fast = ", ".join(service.fast.models)
+    online = "" if service.online is None else f"; online lane {', '.join(service.online.models)}"
     if service.full is None:
-        return fast
-    return f"fast lane {fast}; full lane {', '.join(service.full.models)}"
+        return fast + online
+    return f"fast lane {fast}; full lane {', '.join(service.full.models)}{online}"
 
 
 def run(args) -> int:
     from marlguard.detector.live.service import DetectorService, ServiceConfig
+    from marlguard.detector.modelsets.online import LearnConfig
     from marlguard.streams.errors import UsageError
     from marlguard.streams.transport.session import session
     from marlguard.tools.commands.zenoh_flags import client_settings
@@ -138,7 +154,9 @@ def run(args) -> int:
     instance = args.instance or f"w{worker}of{n_workers}"
     cfg = ServiceConfig(env=args.env, worker=worker, n_workers=n_workers, n_shards=args.shards, instance=instance,
                         status_every_s=args.status_every, episode_timeout_s=args.episode_timeout, truth=args.truth,
-                        lanes=getattr(args, "lanes", None))
+                        lanes=getattr(args, "lanes", None), learn_dir=getattr(args, "learn_dir", None),
+                        learn=LearnConfig(getattr(args, "learn_gate", "verdicts"), getattr(args, "checkpoint_every", 100)),
+                        allow_execution_mismatch=getattr(args, "allow_execution_mismatch", False))
     with session(client_settings(args)) as sess, recorder_beside(args, sess, instance, say) as recorder:
         service = DetectorService(sess, models, cfg, out=say)
         say(f"worker {worker}/{n_workers} of {args.env} with model set {models.id} "

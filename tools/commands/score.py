@@ -25,6 +25,15 @@ def add_parser(sub) -> None:
                    help="write the episode alarms here, one row per alarmed episode: the alarms the live detector "
                    "raises (the set's sequential detector, first crossing)")
     p.add_argument("--json", metavar="FILE", help="write the metrics rows (and the alarms) as JSON here")
+    p.add_argument("--learn-online", metavar="DIR", default=None,
+                   help="replay online learning as `detect --learn-dir` does it live: in dataset order, per shard, "
+                   "each learns_online model scores an episode as it is, then learns it when the set's verdicts "
+                   "judged it normal; their reported scores are those, and their final state is checkpointed in "
+                   "DIR (resumed from DIR when it holds one)")
+    p.add_argument("--learn-gate", choices=["verdicts", "own"], default="verdicts",
+                   help="with --learn-online: which episodes teach (as detect's --learn-gate)")
+    p.add_argument("--learn-shards", type=int, default=1, metavar="S",
+                   help="with --learn-online: the stream's shard count (a learner per shard; default 1)")
     p.add_argument("--force", action="store_true",
                    help="score even if the set was made for another team or execution mode")
     p.set_defaults(func=run)
@@ -49,16 +58,14 @@ def run(args) -> int:
         raise
     except ValueError as err:
         raise UsageError(str(err)) from None
-    problems = ms.check_stream(ds.meta["env"], ds.meta["team_id"], ds.execution)
-    if problems and (not args.force or ds.meta["env"] != ms.env):
-        raise UsageError(problems[0] + ("" if ds.meta["env"] != ms.env else " (--force to score anyway)"))
-    for p in problems:
-        print(f"marlguard score: warning: {p}", file=sys.stderr)
+    _check_stream(args, ds, ms)
     with progress_bar(len(ds), "score", "step") as bar:
         try:
             scores, flags, attributed, w = score_dataset(ds, ms, bar)
         except ValueError as err:  # e.g. an episode with missing or repeated steps
             raise UsageError(f"{ds.path}: {err}") from None
+    if args.learn_online:
+        scores, flags = _learn_online(args, ds, ms, scores)
     alarms = offline_alarms(ds, w, scores, attributed, ms)
     if args.out:
         write_scores(args.out, ds, ms, scores, flags, attributed, alarms)
@@ -75,6 +82,37 @@ def run(args) -> int:
         with open(args.json, "w") as f:
             json.dump({"steps": rows, "sequential": seq_rows, "alarms": [_alarm_row(a) for a in alarms]}, f, indent=1)
     return 0
+
+
+def _check_stream(args, ds, ms) -> None:
+    """Refuses a set made for another env; another team or execution mode only with --force (warned)."""
+    from marlguard.streams.errors import UsageError
+
+    problems = ms.check_stream(ds.meta["env"], ds.meta["team_id"], ds.execution)
+    if problems and (not args.force or ds.meta["env"] != ms.env):
+        raise UsageError(problems[0] + ("" if ds.meta["env"] != ms.env else " (--force to score anyway)"))
+    for p in problems:
+        print(f"marlguard score: warning: {p}", file=sys.stderr)
+
+
+def _learn_online(args, ds, ms, scores: dict) -> tuple[dict, dict]:
+    """The learning models' scores replaced by those of the replay (detector/offline/online_replay.py)."""
+    from marlguard.detector.modelsets.online import LearnConfig, OnlineLearning
+    from marlguard.detector.offline.online_replay import dataset_episodes, replay, replayed_scores
+    from marlguard.streams.errors import UsageError
+
+    if args.learn_shards < 1:
+        raise UsageError(f"--learn-shards must be positive, not {args.learn_shards}")
+    learning = OnlineLearning(ms.models, ms.id, LearnConfig(args.learn_gate, checkpoint_every=0))
+    resumed = learning.resume(args.learn_online)
+    episodes = dataset_episodes(ds, ms)
+    outcomes = replay(episodes, learning, args.learn_shards)
+    scores = {**scores, **replayed_scores(len(ds), episodes, outcomes)}
+    learning.save(args.learn_online)
+    taught = ", ".join(f"{n} {sum(o.taught[n] for o in outcomes)}" for n in learning.base)
+    print(f"marlguard score: online learning {'resumed' if resumed else 'from the set'}: {len(outcomes)} episodes "
+          f"replayed, taught {taught}; state in {args.learn_online}", file=sys.stderr)
+    return scores, ms.flags(scores)
 
 
 def _alarm_row(alarm) -> dict:
