@@ -113,6 +113,12 @@ class Detector(BaseEstimator):
         learns nothing after fit."""
         self._check_fitted()
 
+    def set_online_rate(self, lr: float) -> bool:
+        """Sets the step size ``learn_normal`` learns with, where the model has one (True); a model without
+        one (the default) keeps learning as it does and returns False."""
+        self._check_fitted()
+        return False
+
     def calibrate(self, x_clean: np.ndarray, mask_clean: np.ndarray, fpr: float = 0.01) -> Detector:
         """threshold_ = the (1 - fpr) quantile of scores on clean validation windows."""
         self.threshold_ = float(np.quantile(self.score(x_clean, mask_clean), 1.0 - fpr, method="higher"))

@@ -100,6 +100,15 @@ class OnlineLinear(Detector):
         out.update({f"weights_{i}": w for i, w in enumerate(self.weights_)})
         return out
 
+    def set_online_rate(self, lr: float) -> bool:
+        """The regressions continue from their current weights with SGD step ``lr`` (the ``lr`` parameter
+        too, so a save records it): the step of online learning may differ from the fit's."""
+        self._check_fitted()
+        self.set_params(lr=lr)
+        self._validate_params()
+        self._restore(self._arrays(), Path())
+        return True
+
     def _restore(self, arrays, folder: Path) -> None:
         self.mean_, self.std_, self.intercepts_ = arrays["mean"], arrays["std"], arrays["intercepts"]
         self.weights_ = [arrays[f"weights_{i}"] for i in range(len(self.spec_.obs_sizes))]

@@ -17,7 +17,10 @@ The rule (the live detector's, detector/live/online.py, and the offline replay's
   An incomplete episode (a gap, or closed by the watchdog) is scored and never teaches.
 - **An online model's episode false alarm**: a clean episode with any step scored above m's threshold.
 
-Checkpoint (a folder, never the shipped set's): ``state.json`` (format, model set id, gate, per shard the
+``LearnConfig.lr`` sets the SGD step of online learning of the models that take one (online_linear:
+``set_online_rate``); None keeps the fit's.
+
+Checkpoint (a folder, never the shipped set's): ``state.json`` (format, model set id, gate, lr, per shard the
 episodes ended and taught) pointing at ``ckpt-<n>/shard-<s>/<model>/`` (each model saved in its own safe
 format); a new checkpoint is written whole under a fresh name, then ``state.json`` is replaced atomically.
 A learner made from a checkpoint continues exactly as one that never stopped (the models' saved states are
@@ -50,12 +53,15 @@ itself above its threshold."""
 class LearnConfig:
     gate: str = "verdicts"  # which episodes teach (GATES)
     checkpoint_every: int = 100  # episodes ended (all shards) between checkpoints; 0: only at close
+    lr: float | None = None  # the SGD step of online learning for models that take one (online_linear); None: the fit's
 
     def __post_init__(self):
         if self.gate not in GATES:
             raise UsageError(f"unknown learning gate {self.gate!r}; known: {', '.join(GATES)}")
         if self.checkpoint_every < 0:
             raise UsageError(f"checkpoint_every must be >= 0, not {self.checkpoint_every}")
+        if self.lr is not None and not self.lr > 0:
+            raise UsageError(f"the online learning rate must be positive, not {self.lr}")
 
 
 def learning_models(models: dict[str, Detector]) -> dict[str, Detector]:
@@ -108,8 +114,15 @@ class OnlineLearning:
 
     def shard(self, s: int) -> ShardLearner:
         if s not in self.shards:
-            self.shards[s] = ShardLearner({n: copy.deepcopy(m) for n, m in self.base.items()})
+            self.shards[s] = ShardLearner({n: self._copy(m) for n, m in self.base.items()})
         return self.shards[s]
+
+    def _copy(self, model: Detector) -> Detector:
+        """A copy of a set's model to learn (the set's own is never taught), with the online step if set."""
+        model = copy.deepcopy(model)
+        if self.cfg.lr is not None:
+            model.set_online_rate(self.cfg.lr)  # models without a step keep theirs
+        return model
 
     def end(self, shard: int, x: np.ndarray, mask: np.ndarray, judged_normal: bool) -> Outcome:
         out = self.shard(shard).end(x, mask, judged_normal, self.cfg.gate)
@@ -136,7 +149,8 @@ class OnlineLearning:
         if old is not None and old.get("checkpoint") == name:  # the same count again (e.g. at close)
             shutil.rmtree(target, ignore_errors=True)
         tmp.rename(target)
-        state = {"format": FORMAT, "model_set": self.model_set, "gate": self.cfg.gate, "checkpoint": name,
+        state = {"format": FORMAT, "model_set": self.model_set, "gate": self.cfg.gate, "lr": self.cfg.lr,
+                 "checkpoint": name,
                  "ended": self.ended, "models": list(self.base),
                  "shards": {str(s): {"episodes": ln.episodes, "taught": ln.taught} for s, ln in self.shards.items()}}
         write_json(folder / "state.json", state, indent=1)
@@ -152,7 +166,7 @@ class OnlineLearning:
         state = _read_state(folder)
         if state is None:
             return False
-        wanted = {"model_set": self.model_set, "gate": self.cfg.gate, "models": list(self.base)}
+        wanted = {"model_set": self.model_set, "gate": self.cfg.gate, "lr": self.cfg.lr, "models": list(self.base)}
         for key, value in wanted.items():
             if state.get(key) != value:
                 raise ArtifactError(f"{folder}/state.json: a checkpoint of {key} {state.get(key)!r}, not {value!r}")

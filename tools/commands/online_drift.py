@@ -2,7 +2,8 @@
 other execution mode, learning against a frozen copy of the same set:
 
     python -m marlguard.tools.commands.online_drift DIR [--clean 600] [--per-attacked 4] [--rate 0.1]
-                                                   [--block 100] [--json FILE]
+                                                   [--block 100] [--stream-execution soft]
+                                                   [--json FILE]
 
 Generates (into DIR, reused when present) the soft stream's clean and stealthy episodes, replays online
 learning over them with the shipped sampled set and prints, per learning model and block of the stream, the
@@ -25,6 +26,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--per-attacked", type=int, default=4, help="clean episodes per attacked one (default 4)")
     p.add_argument("--rate", type=float, default=0.1, help="the stealthy attack's rate (default 0.1)")
     p.add_argument("--block", type=int, default=100, help="clean episodes per reported block (default 100)")
+    p.add_argument("--stream-execution", choices=["soft", "sampled"], default="soft",
+                   help="the stream's execution mode (default soft: the drift; sampled: the set's own mode)")
     p.add_argument("--json", metavar="FILE", help="also write the rows as JSON here")
     return p
 
@@ -39,7 +42,8 @@ def run(args) -> int:
     if args.clean < 1 or args.per_attacked < 1 or args.block < 1:
         raise UsageError("--clean, --per-attacked and --block must be positive")
     result = run_drift(DriftConfig(args.folder, clean=args.clean, clean_per_attacked=args.per_attacked,
-                                   rate=args.rate, block=args.block))
+                                   rate=args.rate, block=args.block,
+                                   stream_execution=args.stream_execution))
     print(format_drift(result))
     if args.json:
         with open(args.json, "w") as f:

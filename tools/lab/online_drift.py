@@ -5,7 +5,7 @@ mismatch `detect --allow-execution-mismatch` allows): ``clean`` clean episodes w
 attack mixed in, one attacked episode after every ``clean_per_attacked`` clean ones (test seeds,
 ``detector_test/tests``). The stream goes through the offline replay of online learning
 (detector/offline/online_replay.py, shown equal to the live detector by tests/test_online_learning.py), one
-shard, for each gate, and through a frozen copy of the same set (nothing taught). Reported per block of the
+shard, for each learning variant (gate, and the online step of online_linear), and through a frozen copy of the same set (nothing taught). Reported per block of the
 stream (``block`` clean episodes and the attacked ones between them), for each learning model:
 
 - **false alarms**: the share of clean episodes with any step scored above the model's threshold (its
@@ -48,7 +48,9 @@ class DriftConfig:
     stream_execution: str = "soft"
     set_execution: str = "sampled"  # the set judging it (the mismatch)
     block: int = 100  # clean episodes per reported block
-    gates: tuple[str, ...] = ("verdicts", "own")
+    # learning variants: (gate, online step of the models that take one; None: the fit's)
+    variants: tuple[tuple[str, float | None], ...] = (("verdicts", None), ("own", None), ("verdicts", 1e-3),
+                                                      ("own", 1e-3))
 
 
 @dataclass
@@ -128,10 +130,11 @@ def run_drift(cfg: DriftConfig) -> DriftResult:
     result = DriftResult(cfg, ms.id, float(np.mean([e.judged_normal for e in episodes])),
                          float(np.mean([e.judged_normal for e in attacked])) if attacked else float("nan"))
     result.rows += _block_rows("frozen", ms, episodes, _frozen(ms, episodes), cfg)
-    for gate in cfg.gates:
-        logger.info("replaying %d episodes, gate %s", len(episodes), gate)
-        outcomes = replay(episodes, OnlineLearning(ms.models, ms.id, LearnConfig(gate, 0)))
-        result.rows += _block_rows(f"learning ({gate})", ms, episodes, outcomes, cfg)
+    for gate, lr in cfg.variants:
+        logger.info("replaying %d episodes, gate %s, online step %s", len(episodes), gate, lr)
+        outcomes = replay(episodes, OnlineLearning(ms.models, ms.id, LearnConfig(gate, 0, lr)))
+        name = f"learning ({gate}{'' if lr is None else f', lr {lr:g}'})"
+        result.rows += _block_rows(name, ms, episodes, outcomes, cfg)
     return result
 
 
