@@ -144,3 +144,33 @@ def test_a_checkpoint_of_another_gate_or_set_is_refused(shipped, tmp_path):
         OnlineLearning({"likelihood": shipped.models["likelihood"]}, shipped.id)
     with pytest.raises(UsageError, match="gate"):
         LearnConfig(gate="always")
+
+
+def test_score_learn_online_reports_the_replayed_scores_and_keeps_the_state(shipped, tmp_path, capsys):
+    import pyarrow.parquet as pq
+
+    from marlguard.detector.offline.online_replay import dataset_episodes, replay
+    from marlguard.streams.datasets.dataset import read_dataset
+    from marlguard.tools.cli import main
+    from marlguard.tools.lab.generate import GenerateConfig, generate_dataset
+
+    data = tmp_path / "soft"
+    generate_dataset(GenerateConfig(episodes=6, seed=1200, execution="soft", out=data))
+    args = ["score", str(data), "--models", str(shipped_model_set_dir("spread", "sampled")), "--only", ",".join(MODELS),
+            "--force", "--out", str(tmp_path / "s.parquet"),
+            "--learn-online", str(tmp_path / "learn"), "--learn-rate", "0.001"]
+    assert main(args) == 0
+    assert "online learning from the set: 6 episodes replayed" in capsys.readouterr().err
+    table = pq.read_table(tmp_path / "s.parquet")
+    learning = OnlineLearning(shipped.models, shipped.id, LearnConfig(lr=1e-3))
+    episodes = dataset_episodes(read_dataset(data), shipped)
+    outcomes = replay(episodes, learning)
+    for name in LEARNING:
+        column = table.column(f"score_{name}").to_numpy()
+        for ep, res in zip(episodes, outcomes, strict=True):
+            np.testing.assert_array_equal(column[ep.rows], res.scores[name])
+    assert learning.shards[0].models["online_linear"].lr == 1e-3
+    assert main(args) == 0  # a second pass resumes from the first's state
+    assert "online learning resumed: 6 episodes replayed" in capsys.readouterr().err
+    assert main(args[:-1] + ["0.01"]) == 2  # another step than the checkpoint's: refused, one line
+    assert "a checkpoint of lr 0.001, not 0.01" in capsys.readouterr().err

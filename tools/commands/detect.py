@@ -38,6 +38,8 @@ def add_parser(sub) -> None:
     p.add_argument("--learn-gate", choices=["verdicts", "own"], default="verdicts",
                    help="which episodes teach with --learn-dir: verdicts, those judged normal; own, also none of "
                    "the learning model's own scores above its threshold (default verdicts)")
+    p.add_argument("--learn-rate", type=float, default=None, metavar="LR",
+                   help="with --learn-dir: the SGD step online_linear learns with online (default: its fit's)")
     p.add_argument("--checkpoint-every", type=int, default=100, metavar="N",
                    help="with --learn-dir: a checkpoint every N ended episodes, and one at exit (default 100)")
     p.add_argument("--allow-execution-mismatch", action="store_true",
@@ -155,7 +157,8 @@ def run(args) -> int:
     cfg = ServiceConfig(env=args.env, worker=worker, n_workers=n_workers, n_shards=args.shards, instance=instance,
                         status_every_s=args.status_every, episode_timeout_s=args.episode_timeout, truth=args.truth,
                         lanes=getattr(args, "lanes", None), learn_dir=getattr(args, "learn_dir", None),
-                        learn=LearnConfig(getattr(args, "learn_gate", "verdicts"), getattr(args, "checkpoint_every", 100)),
+                        learn=LearnConfig(getattr(args, "learn_gate", "verdicts"), getattr(args, "checkpoint_every", 100),
+                                          getattr(args, "learn_rate", None)),
                         allow_execution_mismatch=getattr(args, "allow_execution_mismatch", False))
     with session(client_settings(args)) as sess, recorder_beside(args, sess, instance, say) as recorder:
         service = DetectorService(sess, models, cfg, out=say)
