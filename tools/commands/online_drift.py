@@ -3,6 +3,7 @@ other execution mode, learning against a frozen copy of the same set:
 
     python -m marlguard.tools.commands.online_drift DIR [--clean 600] [--per-attacked 4] [--rate 0.1]
                                                    [--block 100] [--stream-execution soft]
+                                                   [--seeds test] [--rates fit,0.001]
                                                    [--json FILE]
 
 Generates (into DIR, reused when present) the soft stream's clean and stealthy episodes, replays online
@@ -28,8 +29,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--block", type=int, default=100, help="clean episodes per reported block (default 100)")
     p.add_argument("--stream-execution", choices=["soft", "sampled"], default="soft",
                    help="the stream's execution mode (default soft: the drift; sampled: the set's own mode)")
+    p.add_argument("--seeds", choices=["test", "validation"], default="test",
+                   help="test seeds (the report) or validation seeds (where the online step is chosen)")
+    p.add_argument("--rates", default="fit,0.001", help="comma-separated online steps of online_linear to "
+                   "replay, each with both gates; fit: the fit's own (default fit,0.001)")
     p.add_argument("--json", metavar="FILE", help="also write the rows as JSON here")
     return p
+
+
+def _variants(text: str) -> tuple:
+    from marlguard.streams.errors import UsageError
+
+    try:
+        rates = [None if r == "fit" else float(r) for r in text.split(",")]
+    except ValueError:
+        raise UsageError(f"--rates {text!r}: comma-separated numbers or fit") from None
+    return tuple((gate, lr) for lr in rates for gate in ("verdicts", "own"))
 
 
 def run(args) -> int:
@@ -43,7 +58,8 @@ def run(args) -> int:
         raise UsageError("--clean, --per-attacked and --block must be positive")
     result = run_drift(DriftConfig(args.folder, clean=args.clean, clean_per_attacked=args.per_attacked,
                                    rate=args.rate, block=args.block,
-                                   stream_execution=args.stream_execution))
+                                   stream_execution=args.stream_execution, seeds=args.seeds,
+                                   variants=_variants(args.rates)))
     print(format_drift(result))
     if args.json:
         with open(args.json, "w") as f:

@@ -3,7 +3,8 @@
 A stream of the shipped spread team under **soft** execution is judged by the shipped **sampled** set (the
 mismatch `detect --allow-execution-mismatch` allows): ``clean`` clean episodes with a low-rate stealthy
 attack mixed in, one attacked episode after every ``clean_per_attacked`` clean ones (test seeds,
-``detector_test/tests``). The stream goes through the offline replay of online learning
+``detector_test/tests``; validation seeds, ``detector_validation``, where a variant such as the online step is
+chosen). The stream goes through the offline replay of online learning
 (detector/offline/online_replay.py, shown equal to the live detector by tests/test_online_learning.py), one
 shard, for each learning variant (gate, and the online step of online_linear), and through a frozen copy of the same set (nothing taught). Reported per block of the
 stream (``block`` clean episodes and the attacked ones between them), for each learning model:
@@ -27,6 +28,7 @@ from marlguard.detector.models.base import REGISTRY, read_json
 from marlguard.detector.modelsets.model_set import ModelSet, load_model_set
 from marlguard.detector.modelsets.online import LearnConfig, OnlineLearning, Outcome, learning_models
 from marlguard.detector.modelsets.shipped import shipped_model_set_dir
+from marlguard.detector.offline.evaluation import wilson
 from marlguard.detector.offline.online_replay import ReplayEpisode, dataset_episodes, replay
 from marlguard.streams.datasets.dataset import read_dataset
 from marlguard.streams.seeds import seed_range
@@ -35,6 +37,11 @@ from marlguard.tools.lab.generate import GenerateConfig, generate_dataset
 logger = logging.getLogger(__name__)
 
 FAST = ("likelihood", "predictive_lstm")  # the shipped sampled set's fast lane: what judges an episode
+SEEDS = {  # first seed of the clean and of the attacked episodes: test seeds report, validation seeds choose
+    "test": (seed_range("detector_test/tests").start + 200_000, seed_range("detector_test/tests").start + 300_000),
+    "validation": (seed_range("detector_validation/clean").start + 50_000,
+                   seed_range("detector_validation/attacked").start + 50_000),  # cell 0: agent 0 compromised
+}
 
 
 @dataclass
@@ -48,6 +55,7 @@ class DriftConfig:
     stream_execution: str = "soft"
     set_execution: str = "sampled"  # the set judging it (the mismatch)
     block: int = 100  # clean episodes per reported block
+    seeds: str = "test"  # SEEDS: "validation" to choose a variant (the online step), "test" to report
     # learning variants: (gate, online step of the models that take one; None: the fit's)
     variants: tuple[tuple[str, float | None], ...] = (("verdicts", None), ("own", None), ("verdicts", 1e-3),
                                                       ("own", 1e-3))
@@ -77,12 +85,12 @@ class DriftResult:
 
 def stream_episodes(cfg: DriftConfig, ms: ModelSet) -> list[ReplayEpisode]:
     """The stream, in order: the clean and attacked datasets (generated into ``cfg.folder`` when absent)
-    interleaved, one attacked episode after every ``clean_per_attacked`` clean ones."""
-    start = seed_range("detector_test/tests").start
+    interleaved, one attacked episode after every ``clean_per_attacked`` clean ones (seeds ``SEEDS[cfg.seeds]``)."""
+    clean_seed, attacked_seed = SEEDS[cfg.seeds]
     n_attacked = cfg.clean // cfg.clean_per_attacked
     parts = {}
-    for name, attack, rate, n, seed in (("clean", "none", 0.0, cfg.clean, start + 200_000),
-                                        ("attacked", cfg.attack, cfg.rate, n_attacked, start + 300_000)):
+    for name, attack, rate, n, seed in (("clean", "none", 0.0, cfg.clean, clean_seed),
+                                        ("attacked", cfg.attack, cfg.rate, n_attacked, attacked_seed)):
         path = Path(cfg.folder) / name
         if not path.exists():
             generate_dataset(GenerateConfig(env=cfg.env, attack=attack, rate=rate, episodes=n, seed=seed,
@@ -138,6 +146,22 @@ def run_drift(cfg: DriftConfig) -> DriftResult:
     return result
 
 
+def _halves(result: DriftResult, model: str, variant: str) -> str:
+    """Clean-episode false alarms in the first and the second half of the stream's blocks, and attacked
+    episodes detected over the whole stream, each with its 95 % Wilson interval."""
+    rows = [r for r in result.rows if r.model == model and r.variant == variant]
+    mid = (len(rows) + 1) // 2
+
+    def rate(part, value, n) -> str:
+        hits = sum(round(getattr(r, value) * getattr(r, n)) for r in part)
+        total = sum(getattr(r, n) for r in part)
+        lo, hi = wilson(hits, total)
+        return f"{hits / total:.1%} [{lo:.1%}, {hi:.1%}]" if total else "-"
+
+    return (f"| {variant} | {rate(rows[:mid], 'false_alarm', 'clean')} | {rate(rows[mid:], 'false_alarm', 'clean')} "
+            f"| {rate(rows, 'detected', 'attacked')} | {sum(r.taught for r in rows)} |")
+
+
 def format_drift(result: DriftResult) -> str:
     """Markdown: per model a table of blocks x variants (false alarms | episodes detected | step recall)."""
     cfg = result.cfg
@@ -158,5 +182,8 @@ def format_drift(result: DriftResult) -> str:
                 taught = f" ({r.taught})" if v != "frozen" else ""
                 cells.append(f"{r.false_alarm:.1%} \\| {r.detected:.1%} \\| {r.step_recall:.1%}{taught}")
             lines.append(f"| {b} ({r.clean}+{r.attacked}) | " + " | ".join(cells) + " |")
-        lines.append("")
+        lines += ["", f"{model} over the run: clean-episode false alarms in the first and second half, attacked "
+                  "episodes detected, episodes taught", "",
+                  "| variant | false alarms, first half | false alarms, second half | detected | taught |",
+                  "|---|---|---|---|---|", *(_halves(result, model, v) for v in variants), ""]
     return "\n".join(lines)
