@@ -53,7 +53,10 @@ itself above its threshold."""
 class LearnConfig:
     gate: str = "verdicts"  # which episodes teach (GATES)
     checkpoint_every: int = 100  # episodes ended (all shards) between checkpoints; 0: only at close
-    lr: float | None = None  # the SGD step of online learning for models that take one (online_linear); None: the fit's
+    # the SGD step of online learning for models that take one (online_linear); None: the fit's (0.01 in the
+    # shipped sets, which learns episodes in time order badly); 1e-4 was chosen on validation seeds
+    # (detector/RESULTS.md, "Online learning (issue 15)")
+    lr: float | None = 1e-4
 
     def __post_init__(self):
         if self.gate not in GATES:

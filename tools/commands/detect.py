@@ -38,8 +38,9 @@ def add_parser(sub) -> None:
     p.add_argument("--learn-gate", choices=["verdicts", "own"], default="verdicts",
                    help="which episodes teach with --learn-dir: verdicts, those judged normal; own, also none of "
                    "the learning model's own scores above its threshold (default verdicts)")
-    p.add_argument("--learn-rate", type=float, default=None, metavar="LR",
-                   help="with --learn-dir: the SGD step online_linear learns with online (default: its fit's)")
+    p.add_argument("--learn-rate", type=float, default=1e-4, metavar="LR",
+                   help="with --learn-dir: the SGD step online_linear learns with online (default 1e-4, chosen on validation "
+                   "seeds; 0: its fit's)")
     p.add_argument("--checkpoint-every", type=int, default=100, metavar="N",
                    help="with --learn-dir: a checkpoint every N ended episodes, and one at exit (default 100)")
     p.add_argument("--allow-execution-mismatch", action="store_true",
@@ -127,6 +128,12 @@ def recorder_beside(args, sess, instance: str, say):
         yield ChildWatch(proc, what, say, then=f"no more recordings of {chosen} episodes; verdicts go on")
 
 
+def _learn_rate(args) -> float | None:
+    """--learn-rate, 0 meaning the fit's own step (None)."""
+    rate = getattr(args, "learn_rate", 1e-4)
+    return rate or None
+
+
 def _lanes_text(service) -> str:
     fast = ", ".join(service.fast.models)
     online = "" if service.online is None else f"; online lane {', '.join(service.online.models)}"
@@ -158,7 +165,7 @@ def run(args) -> int:
                         status_every_s=args.status_every, episode_timeout_s=args.episode_timeout, truth=args.truth,
                         lanes=getattr(args, "lanes", None), learn_dir=getattr(args, "learn_dir", None),
                         learn=LearnConfig(getattr(args, "learn_gate", "verdicts"), getattr(args, "checkpoint_every", 100),
-                                          getattr(args, "learn_rate", None)),
+                                          _learn_rate(args)),
                         allow_execution_mismatch=getattr(args, "allow_execution_mismatch", False))
     with session(client_settings(args)) as sess, recorder_beside(args, sess, instance, say) as recorder:
         service = DetectorService(sess, models, cfg, out=say)

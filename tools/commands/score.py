@@ -32,8 +32,9 @@ def add_parser(sub) -> None:
                    "DIR (resumed from DIR when it holds one)")
     p.add_argument("--learn-gate", choices=["verdicts", "own"], default="verdicts",
                    help="with --learn-online: which episodes teach (as detect's --learn-gate)")
-    p.add_argument("--learn-rate", type=float, default=None, metavar="LR",
-                   help="with --learn-online: online_linear's online SGD step (as detect's --learn-rate)")
+    p.add_argument("--learn-rate", type=float, default=1e-4, metavar="LR",
+                   help="with --learn-online: online_linear's online SGD step (as detect's --learn-rate: default 1e-4, "
+                   "0: its fit's)")
     p.add_argument("--learn-shards", type=int, default=1, metavar="S",
                    help="with --learn-online: the stream's shard count (a learner per shard; default 1)")
     p.add_argument("--force", action="store_true",
@@ -105,7 +106,7 @@ def _learn_online(args, ds, ms, scores: dict) -> tuple[dict, dict]:
 
     if args.learn_shards < 1:
         raise UsageError(f"--learn-shards must be positive, not {args.learn_shards}")
-    learning = OnlineLearning(ms.models, ms.id, LearnConfig(args.learn_gate, 0, args.learn_rate))
+    learning = OnlineLearning(ms.models, ms.id, LearnConfig(args.learn_gate, 0, args.learn_rate or None))
     resumed = learning.resume(args.learn_online)
     episodes = dataset_episodes(ds, ms)
     outcomes = replay(episodes, learning, args.learn_shards)
