@@ -65,7 +65,9 @@ def run(args) -> int:
         with open(args.json, "w") as f:
             json.dump({"model_set": result.model_set, "judged_normal": result.judged_normal,
                        "attacked_judged_normal": result.attacked_judged_normal,
-                       "rows": [asdict(r) for r in result.rows]}, f, indent=1)
+                       "rows": [asdict(r) for r in result.rows],
+                       "auroc": [{"variant": v, "model": m, "first_half": a[0], "second_half": a[1]}
+                                 for (v, m), a in result.auroc.items()]}, f, indent=1)
     return 0
 
 

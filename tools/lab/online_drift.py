@@ -81,6 +81,9 @@ class DriftResult:
     judged_normal: float  # share of the stream's episodes the verdicts judged normal
     attacked_judged_normal: float  # of the attacked ones
     rows: list[BlockRow] = field(default_factory=list)
+    # (variant, model) -> step AUROC of the overridden steps against the clean episodes' steps, in the first
+    # and the second half of the stream: threshold-free, so a shift of every score is not read as recall
+    auroc: dict[tuple[str, str], tuple[float, float]] = field(default_factory=dict)
 
 
 def stream_episodes(cfg: DriftConfig, ms: ModelSet) -> list[ReplayEpisode]:
@@ -129,6 +132,25 @@ def _block_rows(variant: str, ms: ModelSet, episodes, outcomes, cfg: DriftConfig
     return rows
 
 
+def _auroc(episodes, outcomes, name: str) -> float:
+    from sklearn.metrics import roc_auc_score
+
+    pos = [o.scores[name][e.y] for e, o in zip(episodes, outcomes, strict=True) if e.attacked]
+    neg = [o.scores[name] for e, o in zip(episodes, outcomes, strict=True) if not e.attacked]
+    pos, neg = np.concatenate(pos) if pos else np.zeros(0), np.concatenate(neg) if neg else np.zeros(0)
+    if not len(pos) or not len(neg):
+        return float("nan")
+    return float(roc_auc_score(np.r_[np.ones(len(pos)), np.zeros(len(neg))], np.r_[pos, neg]))
+
+
+def _add(result: DriftResult, variant: str, ms: ModelSet, episodes, outcomes) -> None:
+    result.rows += _block_rows(variant, ms, episodes, outcomes, result.cfg)
+    mid = len(episodes) // 2
+    for name in learning_models(ms.models):
+        result.auroc[variant, name] = (_auroc(episodes[:mid], outcomes[:mid], name),
+                                       _auroc(episodes[mid:], outcomes[mid:], name))
+
+
 def run_drift(cfg: DriftConfig) -> DriftResult:
     folder = shipped_model_set_dir(cfg.env, cfg.set_execution)
     names = read_json(folder, "manifest.json", "model set")["models"]
@@ -137,12 +159,12 @@ def run_drift(cfg: DriftConfig) -> DriftResult:
     attacked = [e for e in episodes if e.attacked]
     result = DriftResult(cfg, ms.id, float(np.mean([e.judged_normal for e in episodes])),
                          float(np.mean([e.judged_normal for e in attacked])) if attacked else float("nan"))
-    result.rows += _block_rows("frozen", ms, episodes, _frozen(ms, episodes), cfg)
+    _add(result, "frozen", ms, episodes, _frozen(ms, episodes))
     for gate, lr in cfg.variants:
         logger.info("replaying %d episodes, gate %s, online step %s", len(episodes), gate, lr)
         outcomes = replay(episodes, OnlineLearning(ms.models, ms.id, LearnConfig(gate, 0, lr)))
         name = f"learning ({gate}{'' if lr is None else f', lr {lr:g}'})"
-        result.rows += _block_rows(name, ms, episodes, outcomes, cfg)
+        _add(result, name, ms, episodes, outcomes)
     return result
 
 
@@ -158,8 +180,9 @@ def _halves(result: DriftResult, model: str, variant: str) -> str:
         lo, hi = wilson(hits, total)
         return f"{hits / total:.1%} [{lo:.1%}, {hi:.1%}]" if total else "-"
 
+    auroc = result.auroc.get((variant, model), (float("nan"), float("nan")))
     return (f"| {variant} | {rate(rows[:mid], 'false_alarm', 'clean')} | {rate(rows[mid:], 'false_alarm', 'clean')} "
-            f"| {rate(rows, 'detected', 'attacked')} | {sum(r.taught for r in rows)} |")
+            f"| {rate(rows, 'detected', 'attacked')} | {auroc[0]:.3f} / {auroc[1]:.3f} | {sum(r.taught for r in rows)} |")
 
 
 def format_drift(result: DriftResult) -> str:
@@ -183,7 +206,7 @@ def format_drift(result: DriftResult) -> str:
                 cells.append(f"{r.false_alarm:.1%} \\| {r.detected:.1%} \\| {r.step_recall:.1%}{taught}")
             lines.append(f"| {b} ({r.clean}+{r.attacked}) | " + " | ".join(cells) + " |")
         lines += ["", f"{model} over the run: clean-episode false alarms in the first and second half, attacked "
-                  "episodes detected, episodes taught", "",
-                  "| variant | false alarms, first half | false alarms, second half | detected | taught |",
-                  "|---|---|---|---|---|", *(_halves(result, model, v) for v in variants), ""]
+                  "episodes detected, step AUROC (overridden vs clean-episode steps) in each half, episodes taught", "",
+                  "| variant | false alarms, first half | false alarms, second half | detected | AUROC first / second "
+                  "half | taught |", "|---|---|---|---|---|---|", *(_halves(result, model, v) for v in variants), ""]
     return "\n".join(lines)
