@@ -174,3 +174,15 @@ def test_score_learn_online_reports_the_replayed_scores_and_keeps_the_state(ship
     assert "online learning resumed: 6 episodes replayed" in capsys.readouterr().err
     assert main(args[:-1] + ["0.01"]) == 2  # another step than the checkpoint's: refused, one line
     assert "a checkpoint of lr 0.001, not 0.01" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_the_drift_experiment_runs_small_and_reports_every_block(tmp_path):
+    from marlguard.tools.lab.online_drift import DriftConfig, format_drift, run_drift
+
+    result = run_drift(DriftConfig(str(tmp_path), clean=8, clean_per_attacked=4, block=4,
+                                   variants=(("verdicts", 1e-4),)))
+    assert {r.variant for r in result.rows} == {"frozen", "learning (verdicts, lr 0.0001)"}
+    assert {(r.block, r.clean, r.attacked) for r in result.rows} == {(0, 4, 1), (1, 4, 1)}
+    assert all(r.taught == 0 for r in result.rows if r.variant == "frozen")
+    assert "| learning (verdicts, lr 0.0001) |" in format_drift(result)
