@@ -143,14 +143,15 @@ class OnlineLearning:
         folder.mkdir(parents=True, exist_ok=True)
         old = _read_state(folder)
         name = f"ckpt-{self.ended}"
+        target = folder / name
+        if old is not None and old.get("checkpoint") == name:  # nothing ended since (e.g. a save at close)
+            return target
         tmp = folder / f".{name}.partial"
         shutil.rmtree(tmp, ignore_errors=True)
         for s, learner in self.shards.items():
             for m, model in learner.models.items():
                 model.save(tmp / f"shard-{s}" / m)
-        target = folder / name
-        if old is not None and old.get("checkpoint") == name:  # the same count again (e.g. at close)
-            shutil.rmtree(target, ignore_errors=True)
+        shutil.rmtree(target, ignore_errors=True)  # a leftover no state.json names
         tmp.rename(target)
         state = {"format": FORMAT, "model_set": self.model_set, "gate": self.cfg.gate, "lr": self.cfg.lr,
                  "checkpoint": name,
