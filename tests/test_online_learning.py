@@ -174,6 +174,8 @@ def test_score_learn_online_reports_the_replayed_scores_and_keeps_the_state(ship
     assert "online learning resumed: 6 episodes replayed" in capsys.readouterr().err
     assert main(args[:-1] + ["0.01"]) == 2  # another step than the checkpoint's: refused, one line
     assert "a checkpoint of lr 0.001, not 0.01" in capsys.readouterr().err
+    inside = [*args[:-3], str(shipped_model_set_dir("spread", "sampled") / "learn")]
+    assert main(inside) == 2 and "go outside the model set's folder" in capsys.readouterr().err
 
 
 @pytest.mark.slow

@@ -183,6 +183,14 @@ class OnlineLearning:
         return True
 
 
+def check_learn_dir(learn_dir, set_folder) -> None:
+    """UsageError when the checkpoint folder ``learn_dir`` is or lies inside the model set's folder (a set
+    is never written over)."""
+    learn, folder = Path(learn_dir).resolve(), Path(set_folder).resolve()
+    if learn == folder or folder in learn.parents:
+        raise UsageError(f"{learn_dir}: online learning checkpoints go outside the model set's folder {set_folder}")
+
+
 def _read_state(folder: Path) -> dict | None:
     if not (folder / "state.json").is_file():
         return None

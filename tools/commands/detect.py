@@ -160,6 +160,11 @@ def run(args) -> int:
 
         check_limits(args)  # here, not only in the recorder: one error line, before anything starts
     models = load_models(args)
+    if getattr(args, "learn_dir", None):
+        from marlguard.detector.modelsets.online import check_learn_dir
+        from marlguard.detector.modelsets.shipped import model_set_dir
+
+        check_learn_dir(args.learn_dir, model_set_dir(args.models, args.env, args.execution))
     instance = args.instance or f"w{worker}of{n_workers}"
     cfg = ServiceConfig(env=args.env, worker=worker, n_workers=n_workers, n_shards=args.shards, instance=instance,
                         status_every_s=args.status_every, episode_timeout_s=args.episode_timeout, truth=args.truth,

@@ -68,7 +68,7 @@ def run(args) -> int:
         except ValueError as err:  # e.g. an episode with missing or repeated steps
             raise UsageError(f"{ds.path}: {err}") from None
     if args.learn_online:
-        scores, flags = _learn_online(args, ds, ms, scores)
+        scores, flags = _learn_online(args, ds, ms, scores, folder)
     alarms = offline_alarms(ds, w, scores, attributed, ms)
     if args.out:
         write_scores(args.out, ds, ms, scores, flags, attributed, alarms)
@@ -98,12 +98,13 @@ def _check_stream(args, ds, ms) -> None:
         print(f"marlguard score: warning: {p}", file=sys.stderr)
 
 
-def _learn_online(args, ds, ms, scores: dict) -> tuple[dict, dict]:
+def _learn_online(args, ds, ms, scores: dict, folder) -> tuple[dict, dict]:
     """The learning models' scores replaced by those of the replay (detector/offline/online_replay.py)."""
-    from marlguard.detector.modelsets.online import LearnConfig, OnlineLearning
+    from marlguard.detector.modelsets.online import LearnConfig, OnlineLearning, check_learn_dir
     from marlguard.detector.offline.online_replay import dataset_episodes, replay, replayed_scores
     from marlguard.streams.errors import UsageError
 
+    check_learn_dir(args.learn_online, folder)
     if args.learn_shards < 1:
         raise UsageError(f"--learn-shards must be positive, not {args.learn_shards}")
     learning = OnlineLearning(ms.models, ms.id, LearnConfig(args.learn_gate, 0, args.learn_rate or None))
