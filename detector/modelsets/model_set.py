@@ -55,6 +55,12 @@ class Scores(dict):
 
     agents: np.ndarray | None = None
 
+    def updated(self, more: dict) -> Scores:
+        """A copy with ``more`` models' scores added or replaced, the per-agent scores kept."""
+        out = Scores({**self, **more})
+        out.agents = self.agents
+        return out
+
 
 @dataclass
 class ModelSet:

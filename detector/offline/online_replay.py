@@ -10,6 +10,7 @@ scores records the live detector published for those models (tests/test_online_l
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,7 +42,7 @@ def judged(ds: Dataset, ms: ModelSet) -> tuple[Windows, np.ndarray]:
     w = windows_of(ds, ms.window)
     index = step_index(ds)
     fast = {ms.primary} | ({ms.sequential.base} if ms.sequential is not None else set())
-    scores = {n: ms.models[n].score(w.x, w.mask) for n in fast}
+    scores, _ = dataclasses.replace(ms, models={n: ms.models[n] for n in fast}).score_all(w.x, w.mask)  # + per agent
     flagged = scores[ms.primary] > ms.models[ms.primary].threshold_
     n = int(w.episode.max()) + 1 if len(w) else 0
     normal = np.ones(n, bool)

@@ -111,7 +111,7 @@ def _learn_online(args, ds, ms, scores: dict, folder) -> tuple[dict, dict]:
     resumed = learning.resume(args.learn_online)
     episodes = dataset_episodes(ds, ms)
     outcomes = replay(episodes, learning, args.learn_shards)
-    scores = {**scores, **replayed_scores(len(ds), episodes, outcomes)}
+    scores = scores.updated(replayed_scores(len(ds), episodes, outcomes))  # keeps the per-agent scores
     learning.save(args.learn_online)
     taught = ", ".join(f"{n} {sum(o.taught[n] for o in outcomes)}" for n in learning.base)
     print(f"marlguard score: online learning {'resumed' if resumed else 'from the set'}: {len(outcomes)} episodes "
