@@ -97,6 +97,7 @@ def test_streaming_verdicts_equal_offline_scores_and_recordings_read_back(router
             assert abs(v.scores[name] - offline[f"score_{name}"][k]) <= 1e-6
         assert v.flag == offline["flag"][k]
     alarmed = assert_live_alarms_equal_offline(alarms, pq.read_table(tmp_path / "a.parquet").to_pylist())
+    assert {a.statistic for a in alarms} == {"agent_cusum"}  # the shipped set's per-agent CUSUM, blaming its crosser
     files = sorted(rrd.glob("*.rrd"))
     assert alarmed and {f.name for f in files} == {recording_name(*key) for key in alarmed}  # alarmed by default
     summary = read_recording(files[0])
