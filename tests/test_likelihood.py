@@ -69,7 +69,9 @@ def test_scores_are_the_docstring_equations(env, data, fitted):
     s = np.maximum(0.0, -np.log(conditional_p_values(log_q, acts)))
     np.testing.assert_allclose(model.raw_scores(attacked.x, attacked.mask), s, rtol=0, atol=1e-12)
     calibrated, blamed = model.score_and_attribute(attacked.x, attacked.mask)
-    np.testing.assert_allclose(calibrated, tail_scores(model.table_, s).max(axis=1), rtol=0, atol=1e-12)
+    # 1e-9: agent-rows at a calibration step are rescored by the torch reference (likelihood.GUARD), whose
+    # s differs from the onnxruntime path's by float32 rounding, c by eps |ds| ~ 1e-11
+    np.testing.assert_allclose(calibrated, tail_scores(model.table_, s).max(axis=1), rtol=0, atol=1e-9)
     assert set(np.unique(blamed)) <= set(model.monitored_.tolist()) | {-1}  # deception's adversary never
     c = tail_scores(model.table_, s)
     tied = (c == c.max(axis=1, keepdims=True)).sum(axis=1) > 1

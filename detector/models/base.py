@@ -120,6 +120,12 @@ class Detector(BaseEstimator):
         return self
 
     @property
+    def steps_read(self) -> int:
+        """How many of a window's last steps ``score`` reads: windows of only those (x[:, -steps_read:]) give
+        the same scores. The whole window unless a model says otherwise."""
+        return self.window
+
+    @property
     def calibrated(self) -> bool:
         return hasattr(self, "threshold_")
 

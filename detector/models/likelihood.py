@@ -29,6 +29,14 @@ the empirical clean tail probability of agent i's own score (without calibration
 is max_i c_i,t, the blamed agent argmax_i c_i,t (nobody among equals: detector/models/blame.py). With q = pi
 (and no calibration) the sampled score is the reference R_t = -log min_i u_i,t.
 
+Inference (``engine``): the network's forward pass runs on onnxruntime, built at load time from the same
+weights (detector/models/onnx_mlp.py), log q = z - LSE(z) of its float32 logits z taken in float64 as torch's
+log_softmax of the double logits; ``engine = "torch"`` is the reference path (the network itself). The
+two differ by float32 rounding, which c_i,t's step at a table entry would turn into a jump of a whole
+bin: agent-rows where it could (s within GUARD (1 + s) of an entry of S_i; s = 0 with another primitive's
+log q within GUARD of the executed one's) are rescored by the reference, so that c matches it to
+eps |ds| (the calibration fit uses the reference too).
+
 On disk: the network's state dict (``weights.pt``), the per-agent standardisation, the calibration tables
 and the execution mode read at fit in ``arrays.npz``.
 """
@@ -36,6 +44,7 @@ and the execution mode read at fit in ``arrays.npz``.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 import torch
@@ -43,6 +52,7 @@ from torch import nn
 
 from marlguard.detector.models.base import Detector, ModelLoadError
 from marlguard.detector.models.blame import blame
+from marlguard.detector.models.onnx_mlp import OnnxMLP
 from marlguard.detector.models.p_values import surprisal
 from marlguard.detector.models.params import Interval, OneOf, positive_int, positive_real
 from marlguard.streams.envspec import ACTION_DIM
@@ -50,9 +60,11 @@ from marlguard.streams.errors import UsageError
 
 CONTEXTS = ("current", "window")
 EXECUTIONS = ("auto", "sampled", "soft")
+ENGINES = ("onnxruntime", "torch")
 CALIBRATION_POINTS = 4096  # at most this many sorted clean scores per agent are kept
 TIE_BREAK = 1e-3  # eps of the calibrated score
 EPS = 1e-12
+GUARD = 1e-5  # the fast path's band of doubt around a calibration step (10x its largest measured |ds| / (1 + s))
 
 
 def _mlp(n_in: int, hidden: int, layers: int) -> nn.Module:
@@ -73,6 +85,17 @@ def tail_scores(table: np.ndarray, s: np.ndarray) -> np.ndarray:
     return out + TIE_BREAK * s
 
 
+def near_steps(table: np.ndarray, s: np.ndarray, band: np.ndarray) -> np.ndarray:
+    """(R, M) bool: s_i within ``band`` of an entry of agent i's sorted ``table`` (M, K)."""
+    out = np.zeros(s.shape, bool)
+    last = table.shape[1] - 1
+    for j in range(table.shape[0]):
+        k = np.searchsorted(table[j], s[:, j])
+        below, above = table[j][np.maximum(k - 1, 0)], table[j][np.minimum(k, last)]
+        out[:, j] = np.minimum(np.abs(s[:, j] - below), np.abs(above - s[:, j])) <= band[:, j]
+    return out
+
+
 class Likelihood(Detector):
     name = "likelihood"
     attributes_agent = True
@@ -83,6 +106,8 @@ class Likelihood(Detector):
                    "agent_calibration": OneOf((True, False)),
                    "calibration_fraction": Interval(float, 0.0, 0.5, open_low=True)}
     score_batch = 16384
+    engine: ClassVar[str] = "onnxruntime"  # log_q's forward pass: one of ENGINES (set on an instance to compare)
+    threads: ClassVar[int] = 1  # onnxruntime's intra-op threads (one, as every marlguard process)
 
     def __init__(self, env: str = "spread", window: int = 4, seed: int = 0, hidden: int = 256, epochs: int = 4,
                  batch: int = 1024, lr: float = 2e-3, layers: int = 3, context: str = "current",
@@ -102,6 +127,10 @@ class Likelihood(Detector):
         self.monitored_ = np.array(spec.good_agents, np.int64)
         self.offsets_ = np.concatenate([[0], np.cumsum(spec.obs_sizes)]).astype(np.int64)
         self.obs_width_ = int(max(spec.obs_sizes[i] for i in self.monitored_))
+
+    @property
+    def steps_read(self) -> int:
+        return 1 if self.context == "current" else self.window
 
     @property
     def n_inputs(self) -> int:
@@ -155,7 +184,7 @@ class Likelihood(Detector):
         self.execution_ = self._read_execution(actions[~held])
         share = actions / np.maximum(actions.sum(axis=-1, keepdims=True), EPS)
         self._train(self._inputs(x[~held], mask[~held]), share[~held].reshape(-1, ACTION_DIM))
-        self.table_ = self._table(self.raw_scores(x[held], mask[held]))
+        self.table_ = self._table(self._reference_raw(x[held], mask[held]))
 
     def _standardisation(self, obs: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(M, obs_width) mean and std of each monitored agent's observations over the steps present."""
@@ -180,6 +209,7 @@ class Likelihood(Detector):
                 loss.backward()
                 opt.step()
         self.net_.eval()
+        self._onnx = None
 
     @staticmethod
     def _table(s: np.ndarray) -> np.ndarray:
@@ -189,28 +219,66 @@ class Likelihood(Detector):
         return np.ascontiguousarray(s[pick].T)
 
     # -- scores ----------------------------------------------------------------------------------------
-    @torch.no_grad()
     def log_q(self, x: np.ndarray, mask: np.ndarray) -> np.ndarray:
         """(R, M, 5) log q_i(. | context) of every monitored agent."""
         self._check_fitted()
-        inputs = torch.from_numpy(self._inputs(np.asarray(x, np.float32), np.asarray(mask, np.float32)))
-        step = self.score_batch * len(self.monitored_)
-        parts = [torch.log_softmax(self.net_(inputs[k:k + step]).double(), -1) for k in range(0, len(inputs), step)]
-        out = torch.cat(parts).numpy() if parts else np.zeros((0, ACTION_DIM))
+        if self.engine not in ENGINES:
+            raise UsageError(f"{self.name}: engine {self.engine!r}, expected one of {', '.join(ENGINES)}")
+        inputs = self._inputs(np.asarray(x, np.float32), np.asarray(mask, np.float32))
+        out = self._log_q_torch(inputs) if self.engine == "torch" else self._log_q_onnx(inputs)
         return out.reshape(len(x), len(self.monitored_), ACTION_DIM)
+
+    @torch.no_grad()
+    def _log_q_torch(self, inputs: np.ndarray) -> np.ndarray:
+        """The reference: torch's log_softmax of the network's logits, in double."""
+        inputs, step = torch.from_numpy(inputs), self.score_batch * len(self.monitored_)
+        parts = [torch.log_softmax(self.net_(inputs[k:k + step]).double(), -1) for k in range(0, len(inputs), step)]
+        return torch.cat(parts).numpy() if parts else np.zeros((0, ACTION_DIM))
+
+    def _log_q_onnx(self, inputs: np.ndarray) -> np.ndarray:
+        if getattr(self, "_onnx", None) is None:
+            self._onnx = OnnxMLP.from_sequential(self.net_, self.threads)
+        z = self._onnx.logits(inputs).astype(np.float64)
+        top = z.max(axis=1, keepdims=True)
+        return z - (top + np.log(np.exp(z - top).sum(axis=1, keepdims=True)))
 
     def raw_scores(self, x: np.ndarray, mask: np.ndarray) -> np.ndarray:
         """(R, M) s_i,t of the module docstring (uncalibrated)."""
-        log_q, acts = self.log_q(x, mask), self._actions(np.asarray(x, np.float32))
+        return self._raw(self.log_q(x, mask), self._actions(np.asarray(x, np.float32)))
+
+    def _raw(self, log_q: np.ndarray, acts: np.ndarray) -> np.ndarray:
         if self.execution_ == "soft":
             share = acts / np.maximum(acts.sum(axis=-1, keepdims=True), EPS)
             return np.abs(share - np.exp(log_q)).sum(axis=-1)
         return surprisal(log_q, acts)
 
+    def _reference_raw(self, x: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        engine, self.engine = self.engine, "torch"
+        try:
+            return self.raw_scores(x, mask)
+        finally:
+            self.engine = engine
+
     def agent_scores(self, x: np.ndarray, mask: np.ndarray) -> np.ndarray:
         """(R, M) c_i,t: calibrated per agent, or s_i,t without ``agent_calibration``."""
-        s = self.raw_scores(x, mask)
-        return tail_scores(self.table_, s) if self.agent_calibration else s
+        if not self.agent_calibration or self.engine == "torch":
+            s = self.raw_scores(x, mask)
+            return tail_scores(self.table_, s) if self.agent_calibration else s
+        log_q, acts = self.log_q(x, mask), self._actions(np.asarray(x, np.float32))
+        s = self._raw(log_q, acts)
+        doubt = self._in_doubt(s, log_q, acts).any(axis=1)
+        if doubt.any():
+            s[doubt] = self._reference_raw(np.asarray(x)[doubt], np.asarray(mask)[doubt])
+        return tail_scores(self.table_, s)
+
+    def _in_doubt(self, s: np.ndarray, log_q: np.ndarray, acts: np.ndarray) -> np.ndarray:
+        """(R, M) agent-rows whose calibrated score the fast path's rounding could move by a bin."""
+        near = near_steps(self.table_, s, GUARD * (1.0 + s))
+        if self.execution_ == "soft":
+            return near
+        lq_a = np.take_along_axis(log_q, acts.argmax(axis=-1)[..., None], axis=-1)
+        tie = (log_q >= lq_a - GUARD).sum(axis=-1) > 1
+        return np.where(s > 0, near, tie)
 
     def _score(self, x, mask) -> np.ndarray:
         return self.agent_scores(x, mask).max(axis=1)
@@ -244,3 +312,4 @@ class Likelihood(Detector):
                                  f"layers {self.layers}, context {self.context})")
         self.net_.load_state_dict(state)
         self.net_.eval()
+        self._onnx = None

@@ -64,6 +64,11 @@ class ModelSet:
         if self.primary not in self.models:
             self.primary = highest_rank(self.models, "primary_rank")
 
+    @property
+    def steps_read(self) -> int:
+        """How many of a window's last steps its models read at most (offline scoring builds no more)."""
+        return max([m.steps_read for m in self.models.values()], default=self.window)
+
     def scores(self, x: np.ndarray, mask: np.ndarray) -> dict[str, np.ndarray]:
         return self.score_all(x, mask)[0]
 

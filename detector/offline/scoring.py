@@ -38,7 +38,8 @@ def score_dataset(ds: Dataset, ms: ModelSet, bar=None,
     index = step_index(ds)
     scores = {name: np.empty(len(index)) for name in ms.models}
     attributed = None
-    for first, x, mask in stream_windows(ds, index, ms.window, chunk_rows):
+    # windows of the steps the set's models read (ModelSet.steps_read): the same scores, less to build
+    for first, x, mask in stream_windows(ds, index, ms.steps_read, chunk_rows):
         for start in range(0, len(x), SCORE_BATCH):
             part, blamed = ms.score_all(x[start:start + SCORE_BATCH], mask[start:start + SCORE_BATCH])
             at = slice(first + start, first + start + len(part[ms.primary]))

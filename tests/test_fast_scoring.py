@@ -1,0 +1,76 @@
+"""The fast inference paths give the reference paths' scores on the real shipped sets: the likelihood
+primary on onnxruntime against its torch network, offline scoring of windows cut to the steps a set's
+models read against whole windows. Small data (40 + 40 episodes), a few seconds."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from marlguard.detector.models.base import load_model
+from marlguard.detector.modelsets.model_set import load_model_set
+from marlguard.detector.modelsets.shipped import shipped_model_set_dir
+from marlguard.detector.offline.scoring import score_dataset
+from marlguard.detector.windows import windows_of
+from marlguard.streams.datasets.dataset import concat_datasets, read_dataset
+from marlguard.streams.seeds import seed_range
+from marlguard.tools.lab.generate import GenerateConfig, generate_dataset
+
+TOL = 1e-5  # the brief's bound on any score of a fast path against its reference
+
+
+def _dataset(folder, env, execution):
+    start = seed_range("detector_validation").start
+    parts = []
+    for name, attack, rate in (("clean", "none", 0.0), ("random", "random", 0.5)):
+        generate_dataset(GenerateConfig(env=env, attack=attack, rate=rate, episodes=40, seed=start + len(parts) * 40,
+                                        execution=execution, out=folder / f"{env}-{execution}-{name}"))
+        parts.append(read_dataset(folder / f"{env}-{execution}-{name}"))
+    return concat_datasets(parts)
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("fast")
+    return {(env, mode): _dataset(folder, env, mode) for env in ("spread", "deception") for mode in ("sampled",)}
+
+
+@pytest.mark.parametrize("env", ["spread", "deception"])
+def test_the_likelihood_on_onnxruntime_scores_as_its_torch_network(env, data):
+    model = load_model(shipped_model_set_dir(env, "sampled") / "likelihood")  # shipped under sampled only
+    w = windows_of(data[env, "sampled"])
+    fast_c, fast_blamed = model.score_and_attribute(w.x, w.mask)
+    fast_log_q = model.log_q(w.x, w.mask)
+    model.engine = "torch"
+    ref_c, ref_blamed = model.score_and_attribute(w.x, w.mask)
+    np.testing.assert_allclose(fast_log_q, model.log_q(w.x, w.mask), rtol=0, atol=1e-4)  # float32 logits
+    np.testing.assert_allclose(fast_c, ref_c, rtol=0, atol=TOL)
+    assert np.array_equal(fast_blamed, ref_blamed)
+    assert np.array_equal(fast_c > model.threshold_, ref_c > model.threshold_)
+    assert (ref_c > model.threshold_).any() and (fast_blamed >= 0).any()  # the data reaches the alarm region
+
+
+def test_agent_rows_where_rounding_could_move_a_bin_are_the_ones_in_doubt():
+    model = load_model(shipped_model_set_dir("spread", "sampled") / "likelihood")
+    model.table_ = model.table_[:1]  # agent 0's table alone
+    table = model.table_[0]
+    gap = int(np.argmax(np.diff(table)))  # the widest step of agent 0's table
+    s = np.array([[table[gap + 1]], [table[gap + 1] * (1 + 3e-6)], [(table[gap] + table[gap + 1]) / 2], [0.0], [0.0]])
+    log_q = np.log(np.array([[0.6, 0.1, 0.1, 0.1, 0.1]] * 4 + [[0.3, 0.3, 0.2, 0.1, 0.1]]))[:, None]
+    acts = np.zeros_like(log_q)
+    acts[..., 0] = 1.0
+    # at a step, a rounding beside it, midway between two steps; s = 0 with a clear argmax, s = 0 at a tie
+    assert model._in_doubt(s, log_q, acts)[:, 0].tolist() == [True, True, False, False, True]
+
+
+@pytest.mark.parametrize("env", ["spread", "deception"])
+def test_scoring_windows_of_the_steps_read_gives_the_whole_windows_scores(env, data):
+    ms = load_model_set(shipped_model_set_dir(env, "sampled"), ["likelihood"])
+    assert ms.steps_read == 1 < ms.window
+    scores, _, blamed, _ = score_dataset(data[env, "sampled"], ms)
+    w = windows_of(data[env, "sampled"], ms.window)
+    model = ms.models["likelihood"]
+    model.engine = "torch"
+    ref, ref_blamed = model.score_and_attribute(w.x, w.mask)
+    np.testing.assert_allclose(scores["likelihood"], ref, rtol=0, atol=TOL)
+    assert np.array_equal(blamed, ref_blamed)
