@@ -32,7 +32,8 @@ class TorchDetector(Detector):
     has_epochs = True
     has_hidden = True
     param_rules = {"hidden": positive_int(), "epochs": positive_int(), "batch": positive_int(), "lr": positive_real()}
-    score_batch = 8192
+    score_batch = 1024  # windows per forward pass: a block whose activations stay in cache (the LSTMs score
+    # 2-3x faster than at 8192, with the same scores; tools/lab/bench/scoring.py)
 
     def __init__(self, env: str = "spread", window: int = 4, seed: int = 0, hidden: int = 64, epochs: int = 4,
                  batch: int = 256, lr: float = 2e-3):

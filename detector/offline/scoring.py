@@ -29,17 +29,17 @@ CHUNK_ROWS = 4 * SCORE_BATCH
 """Rows whose windows are built at once."""
 
 
-def score_dataset(ds: Dataset, ms: ModelSet, bar=None,
-                  chunk_rows: int = CHUNK_ROWS) -> tuple[dict, dict, np.ndarray | None, StepIndex]:
+def score_dataset(ds: Dataset, ms: ModelSet, bar=None, chunk_rows: int = CHUNK_ROWS,
+                  window: int | None = None) -> tuple[dict, dict, np.ndarray | None, StepIndex]:
     """(scores per model, flags per model, attributed agent per row or None, the rows' StepIndex), rows in
-    file order; DatasetError for a row out of the order of DATASET.md, before any scoring."""
+    file order; DatasetError for a row out of the order of DATASET.md, before any scoring. Windows hold the
+    ``window`` last steps (default: the steps the set's models read, ModelSet.steps_read: the same scores)."""
     if chunk_rows < 1:
         raise ValueError(f"chunk_rows must be positive, not {chunk_rows}")
     index = step_index(ds)
     scores = {name: np.empty(len(index)) for name in ms.models}
     attributed = None
-    # windows of the steps the set's models read (ModelSet.steps_read): the same scores, less to build
-    for first, x, mask in stream_windows(ds, index, ms.steps_read, chunk_rows):
+    for first, x, mask in stream_windows(ds, index, window or ms.steps_read, chunk_rows):
         for start in range(0, len(x), SCORE_BATCH):
             part, blamed = ms.score_all(x[start:start + SCORE_BATCH], mask[start:start + SCORE_BATCH])
             at = slice(first + start, first + start + len(part[ms.primary]))

@@ -13,9 +13,11 @@ def add_parser(sub) -> None:
                        "together); microseconds per step and steps/s of every detector model, offline scoring "
                        "rows/s and milliseconds per Rerun recording. `--only dataset` (minutes, never part of the whole "
                        "table): generating and scoring 200,000 episodes, peak memory beside 220,000 steps; `--only sweep` "
-                       "(about two minutes): the full sweep's wall time, both envs, every attack x setting x rate.")
+                       "(about two minutes): the full sweep's wall time, both envs, every attack x setting x rate; `--only "
+                       "scoring` (minutes): offline scoring per model and through score_dataset, each fast form beside its "
+                       "reference form (issue 14).")
     p.add_argument("--quick", action="store_true", help="fewer repetitions (about a minute)")
-    p.add_argument("--only", choices=["streams", "generator", "detector", "lanes", "models", "dataset", "sweep"],
+    p.add_argument("--only", choices=["streams", "generator", "detector", "lanes", "models", "dataset", "sweep", "scoring"],
                    help="run one part of the table")
     p.add_argument("--listen", default="tcp/127.0.0.1:7460", metavar="EP", help="router endpoint for the benchmark")
     p.set_defaults(func=run)
@@ -40,6 +42,10 @@ def run(args) -> int:
         from marlguard.tools.lab.bench.generator import run_sweep_bench
 
         run_sweep_bench(quick=args.quick)
+    if args.only == "scoring":  # minutes: every model twice over 220,000 windows, only when asked for
+        from marlguard.tools.lab.bench.scoring import run_scoring_bench
+
+        run_scoring_bench(quick=args.quick)
     for name, part in parts.items():
         if args.only in (None, name):
             part()
