@@ -74,3 +74,30 @@ def test_scoring_windows_of_the_steps_read_gives_the_whole_windows_scores(env, d
     ref, ref_blamed = model.score_and_attribute(w.x, w.mask)
     np.testing.assert_allclose(scores["likelihood"], ref, rtol=0, atol=TOL)
     assert np.array_equal(blamed, ref_blamed)
+
+
+@pytest.mark.parametrize("name", ["knn", "svm"])
+@pytest.mark.parametrize("env", ["spread", "deception"])
+def test_the_sklearn_models_fast_forms_give_the_pipelines_scores(env, name, data):
+    model = load_model(shipped_model_set_dir(env, "sampled") / name)
+    w = windows_of(data[env, "sampled"])
+    fast = model.score(w.x, w.mask)
+    model.fast = False
+    ref = model.score(w.x, w.mask)
+    np.testing.assert_allclose(fast, ref, rtol=0, atol=0 if name == "knn" else 1e-10)  # KNN: the same votes
+    assert len(np.unique(ref)) > 3  # votes of many kinds, not a constant
+
+
+def test_knn_rows_in_doubt_are_scored_by_scikit_learn(data, monkeypatch):
+    from marlguard.detector.models import knn_index
+
+    model = load_model(shipped_model_set_dir("spread", "sampled") / "knn")
+    w = windows_of(data["spread", "sampled"])
+    pca = model.estimator_.steps[0][1]
+    from marlguard.detector.models.sklearn_base import flatten
+
+    monkeypatch.setattr(knn_index, "EPS64", 1e6)  # every row a tie: all of them go to the reference
+    fast = model.score(w.x, w.mask)
+    assert model._index[1].vote(pca.transform(flatten(model.norm_, w.x, w.mask)))[1].all()
+    model.fast = False
+    np.testing.assert_array_equal(fast, model.score(w.x, w.mask))
