@@ -2,7 +2,7 @@
 
 :func:`score_dataset` streams: windows are built chunk by chunk (``detector.windows.stream_windows``) and
 scored in batches of ``SCORE_BATCH`` windows at the same rows whatever the chunk size (a multiple of it),
-so memory is one chunk's windows plus, per row, the scores and a :class:`StepIndex`, not the
+so memory is two chunks' windows (the next one is built while one is scored: detector/offline/prefetch.py) plus, per row, the scores and a :class:`StepIndex`, not the
 (rows, window, features) array of the whole dataset.
 """
 
@@ -19,6 +19,7 @@ from marlguard.detector.modelsets.model_set import ModelSet
 from marlguard.detector.offline.alarms import alarm_rows
 from marlguard.detector.offline.attribution import alarm_attribution, flag_attribution
 from marlguard.detector.offline.evaluation import detection_metrics, wilson
+from marlguard.detector.offline.prefetch import prefetched
 from marlguard.detector.windows import StepIndex, step_index, stream_windows
 from marlguard.streams.artifacts import atomic_path
 from marlguard.streams.datasets.dataset import Dataset
@@ -39,7 +40,7 @@ def score_dataset(ds: Dataset, ms: ModelSet, bar=None, chunk_rows: int = CHUNK_R
     index = step_index(ds)
     scores = {name: np.empty(len(index)) for name in ms.models}
     attributed = None
-    for first, x, mask in stream_windows(ds, index, window or ms.steps_read, chunk_rows):
+    for first, x, mask in prefetched(stream_windows(ds, index, window or ms.steps_read, chunk_rows)):
         for start in range(0, len(x), SCORE_BATCH):
             part, blamed = ms.score_all(x[start:start + SCORE_BATCH], mask[start:start + SCORE_BATCH])
             at = slice(first + start, first + start + len(part[ms.primary]))
