@@ -98,6 +98,6 @@ def test_knn_rows_in_doubt_are_scored_by_scikit_learn(data, monkeypatch):
 
     monkeypatch.setattr(knn_index, "EPS64", 1e6)  # every row a tie: all of them go to the reference
     fast = model.score(w.x, w.mask)
-    assert model._index[1].vote(pca.transform(flatten(model.norm_, w.x, w.mask)))[1].all()
+    assert model.index_[1].vote(pca.transform(flatten(model.norm_, w.x, w.mask)))[1].all()
     model.fast = False
     np.testing.assert_array_equal(fast, model.score(w.x, w.mask))

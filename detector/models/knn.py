@@ -46,10 +46,10 @@ class KNN(FlatSklearn):
         if not self.fast:
             return super()._score(x, mask)
         pca, knn = self.estimator_.steps[0][1], self.estimator_.steps[-1][1]
-        if getattr(self, "_index", None) is None or self._index[0] is not knn:
-            self._index = (knn, KnnIndex(knn._fit_X, knn._y, knn.n_neighbors))
+        if getattr(self, "index_", None) is None or self.index_[0] is not knn:
+            self.index_ = (knn, KnnIndex(knn._fit_X, knn._y, knn.n_neighbors))
         z = pca.transform(flatten(self.norm_, x, mask))
-        share, doubt = self._index[1].vote(z)
+        share, doubt = self.index_[1].vote(z)
         if doubt.any():
             share[doubt] = knn.predict_proba(z[doubt])[:, 1]
         return share

@@ -209,7 +209,7 @@ class Likelihood(Detector):
                 loss.backward()
                 opt.step()
         self.net_.eval()
-        self._onnx = None
+        self.onnx_ = None
 
     @staticmethod
     def _table(s: np.ndarray) -> np.ndarray:
@@ -236,9 +236,9 @@ class Likelihood(Detector):
         return torch.cat(parts).numpy() if parts else np.zeros((0, ACTION_DIM))
 
     def _log_q_onnx(self, inputs: np.ndarray) -> np.ndarray:
-        if getattr(self, "_onnx", None) is None:
-            self._onnx = OnnxMLP.from_sequential(self.net_, self.threads)
-        z = self._onnx.logits(inputs).astype(np.float64)
+        if getattr(self, "onnx_", None) is None:
+            self.onnx_ = OnnxMLP.from_sequential(self.net_, self.threads)
+        z = self.onnx_.logits(inputs).astype(np.float64)
         top = z.max(axis=1, keepdims=True)
         return z - (top + np.log(np.exp(z - top).sum(axis=1, keepdims=True)))
 
@@ -253,11 +253,15 @@ class Likelihood(Detector):
         return surprisal(log_q, acts)
 
     def _reference_raw(self, x: np.ndarray, mask: np.ndarray) -> np.ndarray:
-        engine, self.engine = self.engine, "torch"
+        own, engine = "engine" in vars(self), self.engine
+        self.engine = "torch"
         try:
             return self.raw_scores(x, mask)
         finally:
-            self.engine = engine
+            if own:
+                self.engine = engine
+            else:
+                del self.engine
 
     def agent_scores(self, x: np.ndarray, mask: np.ndarray) -> np.ndarray:
         """(R, M) c_i,t: calibrated per agent, or s_i,t without ``agent_calibration``."""
@@ -312,4 +316,4 @@ class Likelihood(Detector):
                                  f"layers {self.layers}, context {self.context})")
         self.net_.load_state_dict(state)
         self.net_.eval()
-        self._onnx = None
+        self.onnx_ = None

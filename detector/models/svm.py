@@ -47,9 +47,9 @@ class SVM(FlatSklearn):
         if not self.fast:
             return super()._score(x, mask)
         nystroem, svc = self.estimator_.steps[0][1], self.estimator_.steps[-1][1]
-        if getattr(self, "_folded", None) is None or self._folded[0] is not svc:
-            self._folded = (svc, nystroem.normalization_.T @ svc.coef_[0], float(svc.intercept_[0]))
-        _, v, b = self._folded
+        if getattr(self, "folded_", None) is None or self.folded_[0] is not svc:
+            self.folded_ = (svc, nystroem.normalization_.T @ svc.coef_[0], float(svc.intercept_[0]))
+        _, v, b = self.folded_
         k = pairwise_kernels(flatten(self.norm_, x, mask), nystroem.components_, metric=nystroem.kernel,
                              filter_params=True, **nystroem._get_kernel_params())
         return k @ v + b
