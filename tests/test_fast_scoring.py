@@ -96,7 +96,7 @@ def test_knn_rows_in_doubt_are_scored_by_scikit_learn(data, monkeypatch):
     pca = model.estimator_.steps[0][1]
     from marlguard.detector.models.sklearn_base import flatten
 
-    monkeypatch.setattr(knn_index, "EPS64", 1e6)  # every row a tie: all of them go to the reference
+    monkeypatch.setattr(knn_index, "EPS32", 1e6)  # every row a near tie: all of them go to the reference
     fast = model.score(w.x, w.mask)
     assert model.index_[1].vote(pca.transform(flatten(model.norm_, w.x, w.mask)))[1].all()
     model.fast = False
