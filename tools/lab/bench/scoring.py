@@ -25,7 +25,7 @@ from marlguard.generator.rollout.execution import DEFAULT_EXECUTION
 from marlguard.streams.seeds import seed_range
 
 REFERENCE_BATCH = 8192
-FAST_FORM = {"likelihood": "onnxruntime MLP (torch at calibration steps)", "knn": "onnxruntime TopK + exact re-rank",
+FAST_FORM = {"likelihood": "onnxruntime MLP (torch at calibration steps)", "knn": "onnxruntime TopK, float32 gap check",
              "svm": "Nystroem folded into the SVM", "binary_lstm": "1,024 windows a pass",
              "predictive_lstm": "1,024 windows a pass", "ensemble": "its LSTMs at 1,024", "dense": "1,024 windows a pass"}
 
