@@ -101,3 +101,10 @@ def test_knn_rows_in_doubt_are_scored_by_scikit_learn(data, monkeypatch):
     assert model.index_[1].vote(pca.transform(flatten(model.norm_, w.x, w.mask)))[1].all()
     model.fast = False
     np.testing.assert_array_equal(fast, model.score(w.x, w.mask))
+
+
+def test_online_hst_reads_the_last_step_only(data):
+    model = load_model(shipped_model_set_dir("spread", "sampled") / "online_hst")
+    w = windows_of(data["spread", "sampled"])
+    assert model.steps_read == 1
+    np.testing.assert_array_equal(model.score(w.x[:500, -1:], w.mask[:500, -1:]), model.score(w.x[:500], w.mask[:500]))

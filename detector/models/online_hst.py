@@ -33,6 +33,10 @@ class OnlineHST(Detector):
         super().__init__(env, window, seed)
         self.trees, self.height, self.window_size = trees, height, window_size
 
+    @property
+    def steps_read(self) -> int:
+        return 1  # the last step's row only
+
     def _rows(self, x: np.ndarray) -> np.ndarray:
         return np.clip((x[:, -1] - self.lo_) / self.span_, 0.0, 1.0)
 
