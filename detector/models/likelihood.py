@@ -64,7 +64,7 @@ ENGINES = ("onnxruntime", "torch")
 CALIBRATION_POINTS = 4096  # at most this many sorted clean scores per agent are kept
 TIE_BREAK = 1e-3  # eps of the calibrated score
 EPS = 1e-12
-GUARD = 1e-5  # the fast path's band of doubt around a calibration step (10x its largest measured |ds| / (1 + s))
+GUARD = 1e-5  # the fast path's band of doubt around a calibration step (about 7x its largest measured |ds| / (1 + s))
 
 
 def _mlp(n_in: int, hidden: int, layers: int) -> nn.Module:
