@@ -43,3 +43,5 @@ def test_evaluate_reports_every_cell_and_says_which_it_could_not_run(tmp_path):
     assert abs(ref["policy_check"]["auroc"] - ref["R"]["auroc"]) < 1e-3 and ref["R"]["share_of_R"] == 1.0
     assert all(r["low"] <= r["auroc"] <= r["high"] for r in result["reference"])
     assert "Beside the white-box reference R" in md
+    pivot = next(line for line in md.splitlines() if line.startswith("| random | white | 50% |"))
+    assert f"| {ref['R']['auroc']:.3f} |" in pivot and f"{ref['policy_check']['auroc']:.3f}**" in pivot  # one row a cell

@@ -111,6 +111,28 @@ def reference_table(rows: list[dict]) -> list[str]:
     return out
 
 
+def reference_pivot(rows: list[dict]) -> list[str]:
+    """One row per cell, one AUROC column per score (the reference rows' order): what the long table says, at a
+    glance; bold where a score is within 0.01 of R on the same steps (its paired difference >= -0.01)."""
+    scores = list(dict.fromkeys(r["score"] for r in rows))
+    cells: dict[tuple, dict] = {}
+    for r in rows:
+        cells.setdefault((r["attack"], r["setting"], r["rate"], r["realised"]), {})[r["score"]] = r
+    out = ["AUROC per step within attacked episodes (CIs in the table below); **bold**: within 0.01 of R "
+           "(paired difference >= -0.01); \\* needs the truth, not attainable.", "",
+           "| attack | setting | rate | realised | " + " | ".join(s.replace("own (needs the truth)", "own*")
+                                                           for s in scores) + " |",
+           "|---|---|---|---|" + "---|" * len(scores)]
+    for (attack, setting, rate, realised), by in sorted(cells.items()):
+        vals = []
+        for s in scores:
+            r = by.get(s)
+            text = "-" if r is None else f"{r['auroc']:.3f}"
+            vals.append(f"**{text}**" if r is not None and s != "R" and r["diff"] >= -0.01 else text)
+        out.append(f"| {attack} | {setting} | {100 * rate:.0f}% | {100 * realised:.1f}% | " + " | ".join(vals) + " |")
+    return out
+
+
 def markdown(env: str, result: dict) -> str:
     from marlguard.tools.lab.evaluation.novelty import novelty_markdown
 
@@ -127,7 +149,8 @@ def markdown(env: str, result: dict) -> str:
     if result.get("novelty"):
         lines += ["", "## What is new in each attack", ""] + novelty_markdown(result["novelty"], result["execution"])
     if result.get("reference"):
-        lines += ["", "## Beside the white-box reference R", ""] + reference_table(result["reference"])
+        lines += ["", "## Beside the white-box reference R", ""] + reference_pivot(result["reference"])
+        lines += [""] + reference_table(result["reference"])
     if result["skipped"]:
         lines += ["", "## Cells not run", ""] + [f"- {s['attack']}/{s['setting']} at {100 * s['rate']:.0f}%: {s['why']}"
                                                   for s in result["skipped"]]
