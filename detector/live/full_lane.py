@@ -10,7 +10,8 @@ Nothing is dropped: when the full lane falls behind, its queue grows (``lag``, i
 line with its peak); past ``max_lag_steps`` the fast lane waits for it (``held``) rather than lose a step or
 grow without bound. A lane that is behind scores the micro-batches waiting for it together, up to
 ``max_rows`` windows a call: most models cost less per window in larger batches, so the lane catches up
-faster the further behind it is, while one that keeps up scores each micro-batch as it comes. Each scores row is model m's ``score(x, mask)`` of the same window the verdict was
+faster the further behind it is, while one that keeps up scores each micro-batch as it comes. A non-finite
+score is clipped as the verdict's are (nonfinite.py) and counted on the status line. Each scores row is model m's ``score(x, mask)`` of the same window the verdict was
 scored on, so it equals `marlguard score`'s of that model offline.
 """
 
@@ -24,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from marlguard.detector.live.nonfinite import clip_scores
 from marlguard.streams.codec.message import MESSAGE_TARGET, encode_messages
 from marlguard.streams.codec.scores import split_scores
 
@@ -81,6 +83,7 @@ class FullLane:
         self.max_lag_steps, self.max_rows = max_lag_steps, max_rows
         self.lag = self.peak_lag = self.published = self.held = self.records = 0
         self.unscored = 0  # steps handed over after the lane failed: counted, not queued
+        self.nonfinite = 0  # (step, model) scores that were NaN/inf, published clipped (nonfinite.py)
         self.latency_ms: collections.deque[float] = collections.deque(maxlen=latency_window)
         self.failed: str | None = None
         self._queue: collections.deque[Block] = collections.deque()
@@ -140,6 +143,8 @@ class FullLane:
             part += f", latency p50 {np.percentile(arr, 50):.1f} ms p99 {np.percentile(arr, 99):.1f} ms"
         if self.held:
             part += f", verdicts held {self.held} times at its lag limit"
+        if self.nonfinite:
+            part += f", {self.nonfinite} non-finite scores clipped"
         if self.failed:
             part += f", FAILED: {self.failed}; {self.unscored} steps since left unscored"
         return part
@@ -179,7 +184,8 @@ class FullLane:
                      np.concatenate([b.t for b in blocks]), [s for b in blocks for s in b.sent_ns])
 
     def _score(self, block: Block) -> None:
-        scores = {name: np.asarray(m.score(block.x, block.mask), np.float64) for name, m in self.models.items()}
+        scores, bad = clip_scores({name: m.score(block.x, block.mask) for name, m in self.models.items()})
+        self.nonfinite += sum(len(rows) for rows in bad.values())
         now = time.time_ns()
         runs = np.asarray(block.runs, dtype=object)
         for run in dict.fromkeys(block.runs):

@@ -3,7 +3,8 @@
 Loop: take records as they come; steps join a micro-batch (the windows of all concurrent episodes) that is
 scored when it is full or when no record is waiting, then one Verdict per step is published on the step's
 verdict key. Nothing is dropped silently: malformed payloads and unusable steps are counted by reason and
-reported on the diagnostics key; a step after missing ones carries the gap in its verdict. Records of an
+reported on the diagnostics key; a step after missing ones carries the gap in its verdict; a model's
+non-finite score is clipped and reported as ``nonfinite_score:<model>`` (nonfinite.py), never a stop. Records of an
 episode from a source other than its begin's are rejected as ``spoofed`` (episodes.py) and change nothing.
 A begin is read for its execution mode: one that names another mode than the model set was fitted on is
 rejected ``execution_mismatch``, a version-1 begin (no mode) where the set is not soft ``execution_unknown``
@@ -32,6 +33,7 @@ import zenoh
 from marlguard.detector.live.alarms import EpisodeAlarms
 from marlguard.detector.live.episodes import EpisodeTracker, StepRejected
 from marlguard.detector.live.full_lane import Block, FullLane, scored_lanes
+from marlguard.detector.live.nonfinite import guard_batch
 from marlguard.detector.live.stats import LiveStats
 from marlguard.detector.live.watchdog import EpisodeWatchdog, reap_abandoned, report_open_at_exit
 from marlguard.detector.modelsets.model_set import ModelSet
@@ -168,6 +170,7 @@ class DetectorService:
     def _score(self, batch: list) -> None:
         x, mask = self.tracker.windows([(b[0], b[1].t) for b in batch])
         scores, blamed = self.fast.score_all(x, mask)
+        scores = guard_batch(self.sub, self.cfg.env, batch, scores)  # NaN/inf: clipped, reported (nonfinite.py)
         flags = self.models.flags(scores)[self.models.primary]
         attributed = np.where(flags, -1 if blamed is None else blamed, -1)
         self._remember(batch, scores, flags, attributed)
