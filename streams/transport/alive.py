@@ -61,6 +61,7 @@ class CoverageWatch:
     def __init__(self, session: zenoh.Session, env: str, n_shards: int, hold_s: float, say=print):
         self.session, self.env, self.n_shards, self.hold_s, self.say = session, env, n_shards, hold_s, say
         self.uncovered_sent = 0
+        self.on_in_flight = None  # optional callable(shard, episodes): the episodes named below, for a sent log
         self._given_up: set[int] = set()  # shards held for hold_s in vain: sent (and counted) until covered
         self._checked = 0.0
         self.uncovered: frozenset[int] = frozenset()
@@ -93,6 +94,8 @@ class CoverageWatch:
             if hit:
                 self.say(f"shard {shard} lost its detector with episodes {', '.join(map(str, hit))} in flight: "
                          "their last records before this may be unjudged")
+                if self.on_in_flight is not None:
+                    self.on_in_flight(shard, hit)
             self._recent[shard].clear()
         self._confirmed = self.uncovered
 

@@ -5,6 +5,9 @@ synthetic episodes in a thread, then reports: steps sent and judged, steps lost 
 after a drain), duplicate verdicts, detector rejects, step-to-verdict latency percentiles (the step's
 send time to its verdict's arrival, one clock), and the detector's resident memory (RSS) after warm-up
 and at the end. Bounded in time (``--duration``) and by the rate; exit 1 when anything was lost.
+
+With ``--faults`` (soak_faults.py, tools/lab/chaos) the router, the detector workers and the generators are
+child processes, killed at random and started again, and every step sent is accounted for from outside.
 """
 
 from __future__ import annotations
@@ -35,6 +38,17 @@ def add_parser(sub) -> None:
     p.add_argument("--shards", type=int, default=2)
     p.add_argument("--report-every", type=float, default=30.0, metavar="S")
     p.add_argument("--json", metavar="FILE", help="also write the summary as JSON here")
+    chaos = p.add_argument_group("faults", "with --faults: the router, the workers and the generators are child "
+                                 "processes, one killed (SIGKILL) at random every --fault-every seconds and started "
+                                 "again; every step sent is judged, reported with its reason, or lost (exit 1)")
+    chaos.add_argument("--faults", action="store_true", help="the chaos soak (default off)")
+    chaos.add_argument("--workers", type=int, default=2, help="detector workers, each `detect --worker i/N` (default 2)")
+    chaos.add_argument("--generators", type=int, default=1, help="synthetic generator processes (default 1)")
+    chaos.add_argument("--fault-every", type=float, default=60.0, metavar="S", help="seconds between faults (default 60)")
+    chaos.add_argument("--fault-pause", type=float, default=1.0, metavar="S",
+                       help="a killed process starts again after S seconds (default 1)")
+    chaos.add_argument("--seed", type=int, default=0, help="seed of the faults' choices (default 0)")
+    chaos.add_argument("--logs", metavar="DIR", help="folder of the processes' logs and sent logs (default: a temporary one)")
     p.set_defaults(func=run)
 
 
@@ -73,6 +87,10 @@ class Pacer(threading.Thread):
 def run(args) -> int:
     if not args.listen.startswith("tcp/127.") and not args.listen.startswith("tcp/localhost"):
         raise UsageError("--listen must be a loopback endpoint")
+    if args.faults:
+        from marlguard.tools.commands.soak_faults import run_faults
+
+        return run_faults(args)
     sent: dict[tuple[int, int], int] = {}
     lat_ms: list[float] = []
     tally = {"verdicts": 0, "duplicates": 0, "rejects": 0}

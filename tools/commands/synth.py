@@ -33,6 +33,9 @@ def add_parser(sub) -> None:
     p.add_argument("--execution", choices=EXECUTIONS, default=DEFAULT_EXECUTION,
                    help="the execution mode the begins announce: sampled sends one-hot actions, soft probability "
                         f"vectors (default {DEFAULT_EXECUTION}, the generator's, which a detector's default set takes)")
+    p.add_argument("--sent-log", metavar="FILE",
+                   help="name every record in FILE once it is sent (tools/lab/chaos/sent_log.py; the chaos soak's "
+                        "account of what a killed generator sent); steps only, no truth; Ctrl-C ends it cleanly")
     p.set_defaults(func=run)
 
 
@@ -47,6 +50,8 @@ def run(args) -> int:
             pub.hold_while_uncovered(args.hold_detectors, say=lambda m: print(f"marlguard synth: {m}", file=sys.stderr,
                                                                               flush=True))
         t0 = time.perf_counter()
+        if args.sent_log:
+            return _logged(args, pub)
         sent = publish_episodes(pub, args.env, args.run, args.episodes, args.steps, args.seed, args.rate,
                                 execution=args.execution)
         pub.drain()
@@ -55,4 +60,21 @@ def run(args) -> int:
                   "detector", file=sys.stderr)
         print(f"marlguard synth: published {args.episodes} episodes ({sent} records) in "
               f"{time.perf_counter() - t0:.2f} s", flush=True)
+    return 0
+
+
+def _logged(args, pub) -> int:
+    from marlguard.tools.lab.chaos.publisher import publish_logged
+    from marlguard.tools.lab.chaos.sent_log import SentLog
+
+    log = SentLog(args.sent_log)
+    steps = 0
+    try:
+        steps = publish_logged(pub, args.env, log, args.rate or 1e9, args.episodes, args.steps, args.seed,
+                               args.execution)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        log.close()
+    print(f"marlguard synth: published {steps} steps of run {args.run} (sent log {args.sent_log})", flush=True)
     return 0
