@@ -68,13 +68,11 @@ def _logged(args, pub) -> int:
     from marlguard.tools.lab.chaos.sent_log import SentLog
 
     log = SentLog(args.sent_log)
-    steps = 0
     try:
-        steps = publish_logged(pub, args.env, log, args.rate or 1e9, args.episodes, args.steps, args.seed,
-                               args.execution)
+        publish_logged(pub, args.env, log, args.rate or 1e9, args.episodes, args.steps, args.seed, args.execution)
     except KeyboardInterrupt:
         pass
     finally:
         log.close()
-    print(f"marlguard synth: published {steps} steps of run {args.run} (sent log {args.sent_log})", flush=True)
+    print(f"marlguard synth: published {pub.sent} records of run {args.run} (sent log {args.sent_log})", flush=True)
     return 0

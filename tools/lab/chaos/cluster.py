@@ -103,7 +103,8 @@ class Cluster:
         m.restart_at = time.monotonic() + pause_s
 
     def poll(self) -> list[str]:
-        """Starts the members that are due; restarts one that exited by itself (noted). What happened, in words."""
+        """Starts the members that are due; restarts one that exited by itself (noted); notes who is ready.
+        What happened, in words."""
         said, now = [], time.monotonic()
         for m in self.members:
             if m.restart_at is not None and now >= m.restart_at:
@@ -113,6 +114,8 @@ class Cluster:
                 m.exits.append(m.proc.returncode)
                 said.append(f"{m.name} exited by itself with code {m.proc.returncode}; starting it again")
                 self.start(m)
+            elif m.ready_at is None and self.is_ready(m):
+                said.append(f"{m.name} ready (life {m.life}) after {m.ready_at - m.started_at:.1f} s")
         return said
 
     def pending(self) -> bool:

@@ -39,10 +39,10 @@ class FaultPlan:
         self._next = self._t0 + every_s
         self._killed_at: dict[int, float] = {}  # fault index -> monotonic kill time
 
-    def due(self) -> Fault | None:
-        """Kills the next member if its time has come; the fault, else None."""
+    def due(self, until: float) -> Fault | None:
+        """Kills the next member if its time has come (before ``until``, monotonic); the fault, else None."""
         now = time.monotonic()
-        if now < self._next:
+        if now < self._next or self._next >= until:
             return None
         self._next += self.every_s
         kind = KINDS[int(self.rng.integers(len(KINDS)))]

@@ -41,7 +41,7 @@ class ChaosConfig:
     hold_s: float = 120.0  # a generator holds records this long while their shard has no live detector
     status_every_s: float = 10.0  # the workers' status lines (in their logs)
     report_every_s: float = 30.0  # the soak's own progress lines
-    drain_s: float = 30.0  # the most time after the generators stop to take the verdicts in flight
+    drain_s: float = 180.0  # the most time after the generators stop to take the verdicts of lagging workers
     quiet_s: float = 3.0  # ... or until nothing arrived for this long
     start_timeout_s: float = 180.0  # the most time for the first start of every member
     logs: str | None = None  # folder of the members' logs and sent logs (default: a temporary one)
@@ -90,7 +90,7 @@ def _stream(cfg: ChaosConfig, cluster: Cluster, sub, ledger: Ledger, say) -> Fau
     next_report = t0 + cfg.report_every_s
     while (now := time.monotonic()) - t0 < cfg.duration_s:
         _take(sub, ledger, 0.05)
-        fault = plan.due()
+        fault = plan.due(t0 + cfg.duration_s)
         if fault is not None:
             say(f"chaos: {now - t0:5.0f} s | fault {len(plan.faults)}: {fault.target} SIGKILLed")
         for line in cluster.poll():
