@@ -24,7 +24,7 @@ FORBIDDEN = {
 # Modules that start marlguard processes on purpose (that is their job); no other library code may.
 # `detect --rerun-dir` starts its recorder (`marlguard record`) beside itself.
 MAY_START_PROCESSES = ("tools/commands/demo.py", "tools/commands/soak.py", "tools/commands/detect.py",
-                       "tools/lab/procs.py", "tools/lab/bench/")
+                       "tools/lab/procs.py", "tools/lab/bench/", "tools/lab/chaos/")
 
 
 def module_of(path) -> str:

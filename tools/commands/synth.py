@@ -36,6 +36,8 @@ def add_parser(sub) -> None:
     p.add_argument("--sent-log", metavar="FILE",
                    help="name every record in FILE once it is sent (tools/lab/chaos/sent_log.py; the chaos soak's "
                         "account of what a killed generator sent); steps only, no truth; Ctrl-C ends it cleanly")
+    p.add_argument("--batch", type=int, default=16,
+                   help="with --sent-log: episodes stepped together, a round of steps one message per shard (default 16)")
     p.set_defaults(func=run)
 
 
@@ -69,7 +71,8 @@ def _logged(args, pub) -> int:
 
     log = SentLog(args.sent_log)
     try:
-        publish_logged(pub, args.env, log, args.rate or 1e9, args.episodes, args.steps, args.seed, args.execution)
+        publish_logged(pub, args.env, log, args.rate or 1e9, args.episodes, args.steps, args.seed, args.execution,
+                       batch=args.batch)
     except KeyboardInterrupt:
         pass
     finally:

@@ -35,8 +35,8 @@ class FaultPlan:
         self.cluster, self.every_s, self.pause_s = cluster, every_s, pause_s
         self.rng = np.random.default_rng(seed)
         self.faults: list[Fault] = []
-        self._t0 = time.monotonic()
-        self._next = self._t0 + every_s
+        self.t0 = time.monotonic()  # the soak's start: faults at t0 + every_s, t0 + 2 every_s, ...
+        self._next = self.t0 + every_s
         self._killed_at: dict[int, float] = {}  # fault index -> monotonic kill time
 
     def due(self, until: float) -> Fault | None:
@@ -49,7 +49,7 @@ class FaultPlan:
         pool = {"worker": self.cluster.workers, "router": [self.cluster.router],
                 "generator": self.cluster.generators}[kind]
         m = pool[int(self.rng.integers(len(pool)))]
-        fault = Fault(m.name, now - self._t0, time.time_ns(), m, m.life)
+        fault = Fault(m.name, now - self.t0, time.time_ns(), m, m.life)
         self.cluster.kill(m, self.pause_s)
         self._killed_at[len(self.faults)] = now
         self.faults.append(fault)

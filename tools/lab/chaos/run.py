@@ -86,7 +86,7 @@ def _take(sub, ledger: Ledger, timeout_s: float) -> int:
 
 def _stream(cfg: ChaosConfig, cluster: Cluster, sub, ledger: Ledger, say) -> FaultPlan:
     plan = FaultPlan(cluster, cfg.fault_every_s, cfg.pause_s, cfg.seed)
-    t0 = time.monotonic()
+    t0 = plan.t0
     next_report = t0 + cfg.report_every_s
     while (now := time.monotonic()) - t0 < cfg.duration_s:
         _take(sub, ledger, 0.05)

@@ -1,6 +1,6 @@
 """What a generator process sent, written as it goes, so that a process killed without warning has told.
 
-One text line a record, appended with one ``os.write`` after the record went out (so a line never names a
+One text line a record, appended (one ``os.write`` a message) after the record went out (so a line never names a
 record that was not sent; a kill can at most leave the last sent record unnamed):
 
     b <episode> <time_ns>    its begin          s <episode> <t>     a step
@@ -23,7 +23,12 @@ class SentLog:
         self.fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
 
     def write(self, tag: str, *values: int) -> None:
-        os.write(self.fd, (" ".join((tag, *map(str, values))) + "\n").encode())
+        self.write_many([(tag, *values)])
+
+    def write_many(self, lines: list[tuple]) -> None:
+        """Several lines in one write (a round of steps once it went out)."""
+        if lines:
+            os.write(self.fd, "".join(" ".join(map(str, line)) + "\n" for line in lines).encode())
 
     def close(self) -> None:
         os.close(self.fd)
