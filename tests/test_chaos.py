@@ -83,14 +83,18 @@ def test_recovered_is_read_by_name_and_absent_when_no_worker_names_it(tmp_path):
 
 
 @pytest.mark.slow
-def test_a_short_chaos_soak_loses_nothing_while_processes_are_killed(tmp_path):
+def test_a_short_chaos_soak_loses_nothing_while_processes_are_killed_and_hostile_payloads_change_nothing(tmp_path):
     out = tmp_path / "chaos.json"
     res = subprocess.run(marlguard("soak", "--faults", "--listen", f"tcp/127.0.0.1:{free_port()}", "--duration", "20",
                                    "--rate", "500", "--fault-every", "5", "--fault-pause", "0.5", "--workers", "2",
-                                   "--seed", "3", "--report-every", "10", "--logs", str(tmp_path / "logs"),
+                                   "--seed", "3", "--report-every", "10", "--hostile", "20", "--logs", str(tmp_path / "logs"),
                                    "--json", str(out)), capture_output=True, text=True, timeout=300)
     s = json.loads(out.read_text())
     assert res.returncode == 0, res.stdout[-3000:]
     assert len(s["faults"]) == 3 and s["sent"] > 20 * 500 * 0.3
     assert s["lost"] == 0 and s["duplicates"] == 0 and s["judged"] + sum(s["reported"].values()) == s["sent"]
     assert s["judged"] > s["sent"] / 2
+    injected, why = s["injected"], s["diagnostics"]
+    assert min(injected.values()) > 10 and why["magic"] >= injected["garbage"] and why["crc"] >= injected["crc"]
+    assert why.get("spoofed", 0) + why.get("no_begin", 0) >= injected["spoofed"]
+    assert "duplicate" not in why and "out_of_order" not in why  # no spoof was taken for a real step

@@ -48,6 +48,8 @@ def add_parser(sub) -> None:
     chaos.add_argument("--fault-pause", type=float, default=1.0, metavar="S",
                        help="a killed process starts again after S seconds (default 1)")
     chaos.add_argument("--seed", type=int, default=0, help="seed of the faults' choices (default 0)")
+    chaos.add_argument("--hostile", type=float, default=0.0, metavar="R",
+                       help="also put R hostile payloads and spoofed steps a second on the step keys (default 0)")
     chaos.add_argument("--logs", metavar="DIR", help="folder of the processes' logs and sent logs (default: a temporary one)")
     p.set_defaults(func=run)
 

@@ -21,7 +21,7 @@ def config_of(args):
         raise UsageError("--rate and --fault-every must be positive")
     return ChaosConfig(listen=args.listen, duration_s=args.duration, rate=args.rate, workers=args.workers,
                        generators=args.generators, shards=args.shards, fault_every_s=args.fault_every,
-                       pause_s=args.fault_pause, seed=args.seed, report_every_s=args.report_every, logs=args.logs)
+                       pause_s=args.fault_pause, seed=args.seed, hostile_rate=args.hostile, report_every_s=args.report_every, logs=args.logs)
 
 
 def run_faults(args) -> int:
@@ -55,6 +55,9 @@ def table(s: dict) -> list[str]:
     for i, f in enumerate(s["faults"], 1):
         back = "not back" if f["back_after_s"] is None else f"back after {f['back_after_s']:g} s"
         lines.append(f"soak: fault {i} at {f['at_s']:g} s, {f['target']} killed, {back}: {_counts(f['steps'])}")
+    if s.get("injected"):
+        lines.append("soak: injected " + ", ".join(f"{k} {v}" for k, v in s["injected"].items())
+                     + "; diagnostics by reason: " + ", ".join(f"{k} {v}" for k, v in s["diagnostics"].items()))
     if s["lost_examples"]:
         lines.append("soak: lost (first): " + "; ".join(s["lost_examples"]))
     return lines

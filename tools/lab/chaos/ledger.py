@@ -37,6 +37,10 @@ class Ledger:
         self.step_reason: dict[tuple[str, int, int], str] = {}
         self.episode_reason: dict[tuple[str, int], str] = {}
         self.diagnostics: Counter[str] = Counter()  # every diagnostic by reason (hostile payloads included)
+        self.last: tuple[str, int, int] | None = None  # (run, e, t) of the latest verdict
+        self.ignore: set[tuple[str, int, int]] = set()  # steps spoofed on purpose (hostile.py): their rejects
+        self.recovered_at_close = 0  # the ``recovered`` count of detectors that closed (a kind "recovery"
+        # diagnostic, where the detector publishes one: zenoh.ext recovery); read by name, absent = 0
 
     def take(self, rec) -> None:
         if isinstance(rec, Verdict):
@@ -44,13 +48,17 @@ class Ledger:
             seen = self.verdicts.get(key, 0)
             self.duplicates += bool(seen & bit)
             self.verdicts[key] = seen | bit
+            self.last = (rec.run, rec.episode, rec.t)
         elif isinstance(rec, Diagnostic) and rec.kind == "reject":
             self.diagnostics[rec.reason] += 1
             for t, run, e in _NAMED.findall(rec.message)[:1]:
                 if t:
-                    self.step_reason.setdefault((run, int(e), int(t)), rec.reason)
+                    if (run, int(e), int(t)) not in self.ignore:
+                        self.step_reason.setdefault((run, int(e), int(t)), rec.reason)
                 else:
                     self.episode_reason.setdefault((run, int(e)), rec.reason)
+        elif isinstance(rec, Diagnostic) and rec.kind == "recovery" and rec.reason == "recovered":
+            self.recovered_at_close += rec.count
 
     @property
     def judged(self) -> int:

@@ -1,6 +1,7 @@
 """A chaos soak: the cluster streams for ``duration_s`` while the fault plan kills a member at random every
 ``fault_every_s``; afterwards every sent step is accounted for (ledger.py) and the summary returned.
 
+With ``hostile_rate``, the soak's own session puts hostile payloads and spoofed steps on the way (hostile.py).
 Order: the router; the soak's own subscriber (verdicts and diagnostics, on the router); the workers; the
 generators. At the end: every killed member back and ready; the generators stopped (Ctrl-C: they drain);
 the verdicts in flight taken until ``drain_s`` passes or nothing comes for ``quiet_s``; the workers stopped
@@ -21,6 +22,7 @@ from marlguard.streams.transport.session import SessionSettings, session
 from marlguard.streams.transport.subscribe import RecordSubscriber
 from marlguard.tools.lab.chaos.cluster import Cluster
 from marlguard.tools.lab.chaos.faults import FaultPlan
+from marlguard.tools.lab.chaos.hostile import Injector
 from marlguard.tools.lab.chaos.ledger import Ledger
 from marlguard.tools.lab.chaos.sent_log import read_sent
 
@@ -43,6 +45,7 @@ class ChaosConfig:
     report_every_s: float = 30.0  # the soak's own progress lines
     drain_s: float = 180.0  # the most time after the generators stop to take the verdicts of lagging workers
     quiet_s: float = 3.0  # ... or until nothing arrived for this long
+    hostile_rate: float = 0.0  # hostile payloads and spoofed steps a second, put by the soak (hostile.py)
     start_timeout_s: float = 180.0  # the most time for the first start of every member
     logs: str | None = None  # folder of the members' logs and sent logs (default: a temporary one)
 
@@ -62,12 +65,13 @@ def run_chaos(cfg: ChaosConfig, say=print) -> dict:
             for m in cluster.generators:
                 cluster.start(m)
             _must_start(cluster, cluster.generators, cfg.start_timeout_s)
-            plan = _stream(cfg, cluster, sub, ledger, say)
+            injector = Injector(sess, cfg.env, cfg.shards, cfg.hostile_rate, ledger, cfg.seed)
+            plan = _stream(cfg, cluster, sub, ledger, say, injector)
             _finish(cfg, cluster, sub, ledger, say)
             plan.note_recoveries()
     finally:
         cluster.kill_all()
-    return _summary(cfg, cluster, plan, ledger, logs)
+    return _summary(cfg, cluster, plan, ledger, logs) | {"injected": dict(injector.injected)}
 
 
 def _must_start(cluster: Cluster, members, timeout_s: float) -> None:
@@ -84,12 +88,13 @@ def _take(sub, ledger: Ledger, timeout_s: float) -> int:
     return len(got)
 
 
-def _stream(cfg: ChaosConfig, cluster: Cluster, sub, ledger: Ledger, say) -> FaultPlan:
+def _stream(cfg: ChaosConfig, cluster: Cluster, sub, ledger: Ledger, say, injector: Injector) -> FaultPlan:
     plan = FaultPlan(cluster, cfg.fault_every_s, cfg.pause_s, cfg.seed)
     t0 = plan.t0
     next_report = t0 + cfg.report_every_s
     while (now := time.monotonic()) - t0 < cfg.duration_s:
         _take(sub, ledger, 0.05)
+        injector.tick()
         fault = plan.due(t0 + cfg.duration_s)
         if fault is not None:
             say(f"chaos: {now - t0:5.0f} s | fault {len(plan.faults)}: {fault.target} SIGKILLed")
@@ -151,6 +156,7 @@ def _summary(cfg: ChaosConfig, cluster: Cluster, plan: FaultPlan, ledger: Ledger
             "reported": {k.split(":", 1)[1]: v for k, v in sorted(total.items()) if k.startswith("reported:")},
             "lost": total.get("lost", 0), "lost_examples": counts["lost_examples"],
             "duplicates": ledger.duplicates, "judged_unlogged": counts["judged_unlogged"],
-            "recovered": recovered_count(worker_logs), "diagnostics": dict(sorted(ledger.diagnostics.items())),
+            "recovered": recovered_count(worker_logs),
+            "recovered_at_close": ledger.recovered_at_close, "diagnostics": dict(sorted(ledger.diagnostics.items())),
             "before_faults": counts["per_interval"][0], "faults": faults,
             "exited_by_themselves": {m.name: m.exits for m in cluster.members if m.exits}, "logs": str(logs)}
