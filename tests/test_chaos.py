@@ -39,12 +39,13 @@ def _sent(tmp_path, lines):
 def test_a_sent_log_reads_back_what_was_written(tmp_path):
     sent = _sent(tmp_path, [("b", 0, 10), ("s", 0, 0), ("u", 0, 1), ("e", 0), ("b", 1, 20), ("s", 1, 0), ("f", 1)])
     assert sent.steps == {0: {0, 1}, 1: {0}} and sent.begun_ns == {0: 10, 1: 20}
-    assert sent.ended == {0} and sent.uncovered == {(0, 1)} and sent.in_flight == {1} and sent.n_steps == 3
+    assert sent.ended == {0} and sent.uncovered == {(0, 1)} and sent.in_flight == {1: 1} and sent.n_steps == 3
 
 
 def test_every_sent_step_is_judged_reported_with_its_reason_or_lost(tmp_path):
     lines = [("b", e, 0) for e in range(7)] + [("s", e, t) for e in range(7) for t in range(3)]
-    lines += [("u", 4, 0), ("f", 5)]
+    lines = lines[:7 + 5 * 3 + 2] + [("f", 5)] + lines[7 + 5 * 3 + 2:]  # after steps 0, 1 of episode 5
+    lines += [("u", 4, 0)]
     sent = _sent(tmp_path, lines)
     ledger = Ledger()
     for rec in [_verdict(0, 0), _verdict(0, 1), _verdict(0, 2), _verdict(0, 2),  # episode 0 judged, one twice
@@ -60,10 +61,10 @@ def test_every_sent_step_is_judged_reported_with_its_reason_or_lost(tmp_path):
     assert classes[2, 1] == "reported:no_begin" and classes[2, 0] == classes[2, 2] == "lost"
     assert {classes[3, t] for t in range(3)} == {"reported:incomplete"}
     assert classes[4, 0] == "reported:uncovered" and classes[4, 1] == "lost"
-    assert {classes[5, t] for t in range(3)} == {"reported:in_flight"}
+    assert classes[5, 0] == classes[5, 1] == "reported:in_flight" and classes[5, 2] == "lost"  # sent after the note
     assert {classes[6, t] for t in range(3)} == {"lost"}
     counts = ledger.account([sent], [])
-    assert counts["total"]["lost"] == sum(c == "lost" for c in classes.values()) == 7
+    assert counts["total"]["lost"] == sum(c == "lost" for c in classes.values()) == 8
     assert counts["judged_unlogged"] == 1 and ledger.diagnostics["oversize"] == 1
 
 

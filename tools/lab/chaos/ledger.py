@@ -8,7 +8,8 @@ diagnostic. After the run each sent step (run, e, t) is put in the first class t
     reported:gap           a later verdict of episode e arrived (its ``gap`` counts the step as missing)
     reported:<reason>      a diagnostic named episode e (incomplete, no_begin of its end, ...)
     reported:uncovered     its generator sent it while its shard had no live detector (and said so)
-    reported:in_flight     its generator named episode e in flight when its shard's detector went away
+    reported:in_flight     its generator named episode e in flight when its shard's detector went away,
+                           after it had sent the step
     lost                   none of these: a defect
 
 Steps a killed generator never sent are in no sent log and counted nowhere. Each step's episode is placed
@@ -77,7 +78,7 @@ class Ledger:
             return "reported:" + self.episode_reason[run, e]
         if (e, t) in sent.uncovered:
             return "reported:uncovered"
-        if e in sent.in_flight:
+        if t < sent.in_flight.get(e, 0):  # steps go out in t order: the first n were sent before the note
             return "reported:in_flight"
         return "lost"
 

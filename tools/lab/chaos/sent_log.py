@@ -6,7 +6,7 @@ record that was not sent; a kill can at most leave the last sent record unnamed)
     b <episode> <time_ns>    its begin          s <episode> <t>     a step
     e <episode>              its end            u <episode> <t>     a step sent while its shard had no live
     f <episode>              the publisher named the episode in flight when its shard's detector went away
-                             (alive.CoverageWatch): its last records before that may be unjudged
+                             (alive.CoverageWatch): its records logged before this line may be unjudged
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ class Sent:
     steps: dict[int, set[int]] = field(default_factory=dict)
     ended: set[int] = field(default_factory=set)
     uncovered: set[tuple[int, int]] = field(default_factory=set)
-    in_flight: set[int] = field(default_factory=set)
+    in_flight: dict[int, int] = field(default_factory=dict)  # episode -> its steps logged before the note
 
     @property
     def n_steps(self) -> int:
@@ -75,4 +75,4 @@ def _apply(out: Sent, tag: str, nums: list[int]) -> None:
     elif tag == "e" and len(nums) == 1:
         out.ended.add(nums[0])
     elif tag == "f" and len(nums) == 1:
-        out.in_flight.add(nums[0])
+        out.in_flight[nums[0]] = len(out.steps.get(nums[0], ()))  # the note covers the steps sent before it
