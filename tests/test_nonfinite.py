@@ -104,3 +104,15 @@ def test_a_nonfinite_score_is_clipped_flagged_and_reported_and_the_detector_goes
     named = sorted(d.message.split(":")[0] for d in diags)
     assert named == ["step 1 of nf/0", "step 1 of nf/1", "step 2 of nf/0", "step 2 of nf/1"], named
     assert service.sub.rejects["nonfinite_score:nonfinite_probe"] == 4
+
+
+def test_clipping_keeps_the_per_agent_scores_a_per_agent_cusum_needs():
+    from marlguard.detector.live.nonfinite import CLIP, clip_scores
+    from marlguard.detector.modelsets.model_set import Scores
+
+    scores = Scores({"likelihood": np.array([1.0, np.inf])})
+    scores.agents = np.array([[0.5, 1.0], [np.inf, 0.2]])
+    clipped, bad = clip_scores(scores)
+    assert isinstance(clipped, Scores) and clipped.agents is not None
+    assert clipped["likelihood"].tolist() == [1.0, CLIP] and clipped.agents.tolist() == [[0.5, 1.0], [CLIP, 0.2]]
+    assert bad["likelihood"].tolist() == [1]

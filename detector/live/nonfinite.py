@@ -16,22 +16,32 @@ from __future__ import annotations
 
 import numpy as np
 
+from marlguard.detector.modelsets.model_set import Scores
 from marlguard.streams.transport import keys
 
 CLIP = 1e30
 REASON = "nonfinite_score"
 
 
+def _clipped(values) -> np.ndarray:
+    values = np.asarray(values, np.float64)
+    return np.where(np.isneginf(values), -CLIP, np.where(np.isfinite(values), values, CLIP))
+
+
 def clip_scores(scores: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
-    """(scores with every non-finite value clipped as above, {model: rows that were non-finite})."""
+    """(scores with every non-finite value clipped as above, {model: rows that were non-finite}). A set's
+    per-agent scores (model_set.Scores.agents, what a per-agent sequential detector sums) are kept, clipped
+    the same way (a non-finite agent score makes its model's score non-finite too, which is what is reported)."""
     out, bad = {}, {}
     for name, values in scores.items():
-        values = np.asarray(values, np.float64)
-        wrong = ~np.isfinite(values)
+        wrong = ~np.isfinite(np.asarray(values, np.float64))
         if wrong.any():
             bad[name] = np.flatnonzero(wrong)
-            values = np.where(np.isneginf(values), -CLIP, np.where(wrong, CLIP, values))
-        out[name] = values
+        out[name] = _clipped(values)
+    if isinstance(scores, Scores):
+        out = scores.updated(out)
+        if out.agents is not None:
+            out.agents = _clipped(out.agents)
     return out, bad
 
 
