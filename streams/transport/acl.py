@@ -3,8 +3,14 @@
 Rule (default deny, checked by the router on every message it routes):
 
 * everyone listed (generators, detectors, readers) may subscribe, query and hold liveliness tokens under
-  ``marlguard/**``, may receive puts (egress) there and may put diagnostics (``marlguard/v1/diag/**``);
-* only generators may put ``begin``, ``step``, ``end`` and ``truth``;
+  ``marlguard/**`` and under zenoh.ext's side keys ``marlguard/**/@adv/**`` (a ``**`` never matches the
+  verbatim chunk ``@adv``, so they are named apart), may receive puts and replies (egress) there and may put
+  diagnostics (``marlguard/v1/diag/**``);
+* only generators may put ``begin``, ``step``, ``end`` and ``truth``, and the heartbeats of their advanced
+  publishers (``<data key>/@adv/**``);
+* only generators may declare queryables and reply, and only on those keys and their ``@adv`` side keys: their
+  publishers' caches answer the history and recovery queries of advanced subscribers (advanced.py). A reader
+  or a detector that declares a queryable to answer with forged history is denied at the router;
 * only detectors may put ``verdict``, ``alarm`` and ``scores``.
 
 A user not listed, or one without credentials, gets nothing through. Zenoh delivers a put to subscribers of
@@ -17,11 +23,19 @@ from marlguard.streams.errors import ConfigError
 from marlguard.streams.transport.keys import DETECTOR_KINDS, GENERATOR_KINDS, ROOT
 
 READ_MESSAGES = ("declare_subscriber", "liveliness_token", "declare_liveliness_subscriber", "liveliness_query",
-                 "query", "reply", "declare_queryable")
+                 "query")
+ANSWER_MESSAGES = ("declare_queryable", "reply")
+"""What a publisher's cache needs (zenoh.ext): only generators send them into the router (ingress)."""
+SIDE_KEYS = f"{ROOT}/**/@adv/**"
+"""zenoh.ext's liveliness tokens, heartbeats and cache queryables: a data key, then ``@adv/pub|sub/...``."""
 
 
 def _stream_keys(kinds) -> list[str]:
     return [f"{ROOT}/*/*/*/{kind}" for kind in kinds]
+
+
+def _side_keys(kinds) -> list[str]:
+    return [f"{ROOT}/*/*/*/{kind}/@adv/**" for kind in kinds]
 
 
 def marlguard_acl(generators: list[str], detectors: list[str], readers: list[str] = ()) -> dict:
@@ -34,10 +48,12 @@ def marlguard_acl(generators: list[str], detectors: list[str], readers: list[str
         "enabled": True,
         "default_permission": "deny",
         "rules": [
-            rule("read", ["ingress", "egress"], list(READ_MESSAGES), [f"{ROOT}/**"]),
-            rule("deliver", ["egress"], ["put"], [f"{ROOT}/**"]),
+            rule("read", ["ingress", "egress"], list(READ_MESSAGES), [f"{ROOT}/**", SIDE_KEYS]),
+            rule("deliver", ["egress"], ["put", *ANSWER_MESSAGES], [f"{ROOT}/**", SIDE_KEYS]),
             rule("diagnose", ["ingress"], ["put"], [f"{ROOT}/diag/**"]),
-            rule("generate", ["ingress"], ["put"], _stream_keys(GENERATOR_KINDS)),
+            rule("generate", ["ingress"], ["put"], _stream_keys(GENERATOR_KINDS) + _side_keys(GENERATOR_KINDS)),
+            rule("cache", ["ingress"], list(ANSWER_MESSAGES),
+                 _stream_keys(GENERATOR_KINDS) + _side_keys(GENERATOR_KINDS)),
             rule("judge", ["ingress"], ["put"], _stream_keys(DETECTOR_KINDS)),
         ],
         "subjects": [
@@ -47,7 +63,7 @@ def marlguard_acl(generators: list[str], detectors: list[str], readers: list[str
         ],
         "policies": [
             {"id": "everyone", "rules": ["read", "deliver", "diagnose"], "subjects": ["everyone"]},
-            {"id": "generators", "rules": ["generate"], "subjects": ["generators"]},
+            {"id": "generators", "rules": ["generate", "cache"], "subjects": ["generators"]},
             {"id": "detectors", "rules": ["judge"], "subjects": ["detectors"]},
         ],
     }
