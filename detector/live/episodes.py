@@ -41,6 +41,7 @@ class LiveEpisode:
     source: str | None = None  # who sent the begin; None: an anonymous publisher
     cusum: float = 0.0  # the sequential statistic S_t so far (alarms.py)
     alarm: Alarm | None = None  # its one alarm, once raised
+    recovered: int = 0  # how its begin came (streams/transport/reach.py): 0 live, else history or recovery
 
 
 class EpisodeTracker:
@@ -51,16 +52,20 @@ class EpisodeTracker:
         self.d = feature_size(spec)
         self.open: dict[tuple[str, int], LiveEpisode] = {}
         self._runs: dict[str, list] = {}  # run -> [source of its open episodes, how many are open]
+        self._closed: dict[tuple[str, int], None] = {}  # the last 100,000 episodes closed: a recovered copy
+        # of one of their begins (history or recovery) is a duplicate, not a new episode
 
-    def begin(self, rec: Begin, source: str | None = None) -> LiveEpisode:
+    def begin(self, rec: Begin, source: str | None = None, recovered: int = 0) -> LiveEpisode:
         key = (rec.run, rec.episode)
+        if recovered and key in self._closed:
+            raise StepRejected("duplicate", f"recovered begin of {rec.run}/{rec.episode}, which ended here")
         bound = self._runs.get(rec.run)
         if bound is not None and bound[0] != source:
             raise StepRejected("spoofed", f"begin of {rec.run}/{rec.episode} from {_name(source)}, "
                                           f"not the source of the run's open episodes")
         if key in self.open:
             raise StepRejected("duplicate", f"begin of {rec.run}/{rec.episode} repeated")
-        ep = LiveEpisode(rec, EpisodeRows(self.d, self.window), source=source)
+        ep = LiveEpisode(rec, EpisodeRows(self.d, self.window), source=source, recovered=recovered)
         self.open[key] = ep
         if bound is None:
             self._runs[rec.run] = [source, 1]
@@ -103,6 +108,9 @@ class EpisodeTracker:
     def close(self, run: str, episode: int) -> LiveEpisode | None:
         ep = self.open.pop((run, episode), None)
         if ep is not None:
+            self._closed[run, episode] = None
+            if len(self._closed) > 100_000:
+                del self._closed[next(iter(self._closed))]
             bound = self._runs[run]
             bound[1] -= 1
             if not bound[1]:

@@ -9,6 +9,11 @@ A begin is read for its execution mode: one that names another mode than the mod
 rejected ``execution_mismatch``, a version-1 begin (no mode) where the set is not soft ``execution_unknown``
 (streams.records.execution_problem); that episode's later records are then ``no_begin``.
 
+Recovery (recovery.py): the subscription is zenoh.ext's advanced one (streams/transport/advanced.py), so a
+worker that starts late gets the open episodes' begins from the generator's cache and messages lost across
+a router restart are fetched again; a step that comes before its episode's begin waits for it a moment
+(parking.py); what is recovered is counted, what is lost for good is reported as before.
+
 Episode alarms: the model set's sequential detector runs over the scored steps (alarms.py); an episode's
 first crossing is published as an Alarm on the episode's alarm key, before the verdicts of its micro-batch
 (so a reader that has every verdict of an episode has its alarm too). Verdicts, flags included, are unchanged.
@@ -32,6 +37,8 @@ import zenoh
 from marlguard.detector.live.alarms import EpisodeAlarms
 from marlguard.detector.live.episodes import EpisodeTracker, StepRejected
 from marlguard.detector.live.full_lane import Block, FullLane, scored_lanes
+from marlguard.detector.live.parking import OrphanPark
+from marlguard.detector.live.recovery import RecoveryCounts, closed_before_join, refused, report_recovery
 from marlguard.detector.live.stats import LiveStats
 from marlguard.detector.live.watchdog import EpisodeWatchdog, reap_abandoned, report_open_at_exit
 from marlguard.detector.modelsets.model_set import ModelSet
@@ -39,7 +46,8 @@ from marlguard.streams.codec.verdicts import encode_verdict_frames
 from marlguard.streams.envspec import env_spec
 from marlguard.streams.records import Begin, End, Step, Truth, execution_problem
 from marlguard.streams.transport import alive, keys
-from marlguard.streams.transport.publish import RecordPublisher
+from marlguard.streams.transport.advanced import RECOVERY, RecoverySettings
+from marlguard.streams.transport.publish import KIND_OF, RecordPublisher
 from marlguard.streams.transport.subscribe import RecordSubscriber
 
 logger = logging.getLogger(__name__)
@@ -59,6 +67,8 @@ class ServiceConfig:
     episode_timeout_s: float = 30.0  # an open episode without a step for this long is closed as incomplete
     lanes: str | None = None  # "fast" (the verdict's models only) or "full" (all); None: full_lane.default_lanes
     full_lane_max_lag: int = 500_000  # steps the full lane may lag before the fast lane waits (~1.1 KB each, spread)
+    recovery: RecoverySettings = RECOVERY  # zenoh.ext history and recovery (PLAIN: gaps are only reported)
+    hold_orphans_s: float = 1.0  # how long a step waits for its episode's begin to come through recovery
 
 
 class DetectorService:
@@ -90,8 +100,10 @@ class DetectorService:
             logger.warning("model set %s has no sequential detector: no episode alarms", models.id)
         self.warned_teams: set[str] = set()
         # REMOTE: the subscription covers this detector's own verdict keys; they need not loop back into it.
+        self.recovery = RecoveryCounts()
+        self.park = OrphanPark(cfg.hold_orphans_s if cfg.recovery.enabled else 0.0)
         self.sub = RecordSubscriber(session, exprs, "detector", cfg.instance, kinds=kinds,
-                                    allowed_origin=zenoh.Locality.REMOTE)
+                                    allowed_origin=zenoh.Locality.REMOTE, recovery=cfg.recovery)
         shards = keys.shards_of_worker(cfg.worker, cfg.n_workers, cfg.n_shards)
         self.token = alive.declare_detector(session, cfg.instance, cfg.env, cfg.n_shards, shards)
         self._pending: list = []
@@ -99,20 +111,24 @@ class DetectorService:
         self.watchdog = EpisodeWatchdog(session, cfg.episode_timeout_s)
 
     # -- records ----------------------------------------------------------------------------------------
-    def handle(self, got) -> None:
+    def handle(self, got, hold: bool = True) -> None:
+        """One record; ``hold``: one of an episode not begun may wait for its begin (parking.py)."""
         rec = got.record
         try:
             if isinstance(rec, Step):
                 ep, gap = self.tracker.step(rec, got.source)
                 self._pending.append((ep, rec, gap, got.sent_ns))
             elif isinstance(rec, Begin):
-                self._begin(rec, got.source)
+                self._begin(rec, got.source, got.recovered)
             elif isinstance(rec, End):
-                self._end(rec, got.key, got.source)
+                self._end(rec, got.key, got.source, got.recovered)
             elif isinstance(rec, Truth):
                 self._truth(rec, got.source)
         except StepRejected as err:
-            self.sub.reject(err.reason, got.key, str(err))
+            refused(self, got, err, hold)
+        else:
+            if got.recovered:
+                self.recovery.recovered[KIND_OF[type(rec)]] += 1
 
     def _truth(self, rec: Truth, source: str | None) -> None:
         """Live precision / recall; a label of an open episode counts only from the source of its begin."""
@@ -122,29 +138,35 @@ class DetectorService:
             ep.compromised = rec.compromised
         self.stats.truth(rec)
 
-    def _begin(self, rec: Begin, source: str | None) -> None:
+    def _begin(self, rec: Begin, source: str | None, recovered: int = 0) -> None:
         problem = execution_problem(rec, self.models.execution)
         if problem is not None:
+            self.park.refuse((rec.run, rec.episode))
             raise StepRejected(*problem)
         if rec.team_id != self.models.team_id and rec.team_id not in self.warned_teams:
             self.warned_teams.add(rec.team_id)
             logger.warning("episodes of team %s but model set %s was made for team %s; verdicts may be unreliable",
                            rec.team_id[:12], self.models.id, self.models.team_id[:12])
-        self.tracker.begin(rec, source)
+        self.tracker.begin(rec, source, recovered)
         if rec.run not in self._pubs:
             kinds = keys.DETECTOR_KINDS if self.full is not None else ("verdict", "alarm")
             self._pubs[rec.run] = RecordPublisher(self.session, self.cfg.env, rec.run, rec.n_shards, kinds=kinds)
+        for held in self.park.claim((rec.run, rec.episode)):  # its steps that came first, in their order
+            self.recovery.held += 1
+            self.handle(held, hold=False)
 
-    def _end(self, rec: End, key: str, source: str | None) -> None:
+    def _end(self, rec: End, key: str, source: str | None, recovered: int = 0) -> None:
         """Queues the end: it is closed after the next flush, so the episode's last verdicts go out first
         and a burst of ends does not break the micro-batch into small pieces."""
         self.tracker.opened("end", rec.run, rec.episode, source)
-        self._ending.append((rec, key))
+        self._ending.append((rec, key, recovered))
 
-    def _close(self, rec: End, key: str) -> None:
+    def _close(self, rec: End, key: str, recovered: int = 0) -> None:
         ep = self.tracker.close(rec.run, rec.episode)
         if ep is None:  # a second end queued before the first one closed the episode
             self.sub.reject("duplicate", key, f"end of {rec.run}/{rec.episode} repeated")
+            return
+        if closed_before_join(self, ep, recovered):
             return
         missing = ep.missing + max(0, rec.n_steps - ep.next_t)
         if missing:
@@ -162,8 +184,8 @@ class DetectorService:
             self._score(self._pending)
             self._pending = []
         ending, self._ending = self._ending, []
-        for rec, key in ending:
-            self._close(rec, key)
+        for rec, key, recovered in ending:
+            self._close(rec, key, recovered)
 
     def _score(self, batch: list) -> None:
         x, mask = self.tracker.windows([(b[0], b[1].t) for b in batch])
@@ -228,6 +250,8 @@ class DetectorService:
                 self.flush()
                 oldest = None
             if now - last_reap >= 0.5:  # abandoned episodes: generator gone or silent (watchdog.py)
+                for held in self.park.expired():  # their begin never came: reported as before
+                    self.handle(held, hold=False)
                 reap_abandoned(self)
                 last_reap = now
             if now - last_status >= self.cfg.status_every_s:
@@ -240,10 +264,14 @@ class DetectorService:
     def status_line(self) -> str:
         line = self.stats.line(len(self.tracker.open), self.sub.rejects, self.sub.pending(),
                                self.sub.take_peak_pending())
+        line = line if not self.recovery.line() else f"{line} | {self.recovery.line()}"
         return line if self.full is None else f"{line} | {self.full.line()}"
 
     def close(self) -> None:
+        for held in self.park.drain():
+            self.handle(held, hold=False)
         self.flush()
+        report_recovery(self)
         if self.full is not None:
             self.full.close()  # its last scores out before the publishers go
         report_open_at_exit(self)

@@ -2,7 +2,10 @@
 
 The send time rides in the Zenoh attachment (8 bytes, little-endian nanoseconds since the epoch), not in
 the payload, so records stay reproducible while latency stays measurable. Every put names its source in
-Zenoh's source info, so a detector can bind an episode to the session that began it (source.py).
+Zenoh's source info, so a detector can bind an episode to the session that began it (source.py). A
+generator's kinds (begin, step, end, truth) go out on advanced publishers with a cache by default, so
+subscribers that join late or lose their router recover what they missed (advanced.py); a detector's kinds
+(verdict, alarm, scores) on plain ones (the access-control list lets only generators answer queries).
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from marlguard.streams.codec.frame import encode
 from marlguard.streams.codec.message import MESSAGE_TARGET, encode_messages
 from marlguard.streams.records import Alarm, Begin, End, Record, Scores, Step, Truth, Verdict
 from marlguard.streams.transport import keys
+from marlguard.streams.transport.advanced import RECOVERY, CachedPublisher, RecoverySettings
 from marlguard.streams.transport.source import SourcedPublisher, read_stamp, stamp
 
 __all__ = ["KIND_OF", "RecordPublisher", "read_stamp", "stamp"]  # the attachment's helpers, where they were
@@ -33,22 +37,25 @@ class RecordPublisher:
     """
 
     def __init__(self, session: zenoh.Session, env: str, run: str, n_shards: int,
-                 kinds: tuple[str, ...] = keys.GENERATOR_KINDS):
+                 kinds: tuple[str, ...] = keys.GENERATOR_KINDS, recovery: RecoverySettings = RECOVERY):
         self.session, self.env, self.run, self.n_shards = session, env, run, n_shards
         self.kinds = kinds
         self.sent = 0
-        self._pubs: dict[tuple[int, str], SourcedPublisher] = {}
+        self._pubs: dict[tuple[int, str], SourcedPublisher | CachedPublisher] = {}
         for shard in range(n_shards):
             for kind in kinds:
-                key = keys.stream_key(env, shard, run, kind)
-                self._pubs[shard, kind] = SourcedPublisher(session.declare_publisher(
-                    key, congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE
-                ))
+                self._pubs[shard, kind] = self._declare(keys.stream_key(env, shard, run, kind), kind, recovery)
         # A generator's liveliness token (alive/generator/<run>): detectors close the run's open episodes
         # as incomplete when it disappears (process killed, link lost); undeclared after the final drain.
         self._token = session.liveliness().declare_token(keys.alive_key("generator", run)) if "step" in kinds else None
         self.coverage = None  # an alive.CoverageWatch: hold records whose shard has no live detector
         self._closed = False
+
+    def _declare(self, key: str, kind: str, recovery: RecoverySettings):
+        if recovery.enabled and kind in keys.GENERATOR_KINDS:
+            return CachedPublisher(self.session, key, recovery)
+        return SourcedPublisher(self.session.declare_publisher(
+            key, congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE))
 
     def hold_while_uncovered(self, hold_s: float, say=print) -> None:
         """From now on, wait up to ``hold_s`` before a record whose shard no live detector serves."""
@@ -121,7 +128,7 @@ class RecordPublisher:
 
     def matched(self, kind: str = "step") -> bool:
         """Whether every shard's publisher of ``kind`` has a matching subscriber now."""
-        return all(p.pub.matching_status.matching for (_, k), p in self._pubs.items() if k == kind)
+        return all(p.matching for (_, k), p in self._pubs.items() if k == kind)
 
     def wait_for_subscribers(self, timeout_s: float, kind: str = "step") -> bool:
         """Waits until subscribers match every shard (matching_status is False right after declare)."""

@@ -76,5 +76,9 @@ class SourcedPublisher:
         self._sn += 1
         self.pub.put(payload, attachment=stamp(), source_info=zenoh.SourceInfo(self._id, self._sn))
 
+    @property
+    def matching(self) -> bool:
+        return self.pub.matching_status.matching
+
     def undeclare(self) -> None:
         self.pub.undeclare()

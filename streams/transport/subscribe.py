@@ -3,7 +3,9 @@
 Nothing is dropped silently: a payload that does not decode, or decodes to a record that does not belong
 on its key, is counted under its reason and published as a ``Diagnostic`` on this component's
 diagnostics key. Valid records are queued for the consuming thread, with key, send and receive times and
-the source of their message (source.py). Diagnostics go out with congestion control DROP at background
+the source of their message (source.py); with ``recovery`` the subscription is an advanced one (advanced.py)
+and each record says whether it can only have come through history or recovery (reach.py), while messages
+lost for good are reported with reason ``unrecovered``. Diagnostics go out with congestion control DROP at background
 priority: a flood of rejects nobody reads fast enough must never hold up the data path.
 """
 
@@ -23,7 +25,9 @@ from marlguard.streams.codec.message import iter_message
 from marlguard.streams.errors import CodecError
 from marlguard.streams.records import Diagnostic, Record
 from marlguard.streams.transport import keys
+from marlguard.streams.transport.advanced import RecoverySettings, declare_recovering_subscriber
 from marlguard.streams.transport.publish import KIND_OF
+from marlguard.streams.transport.reach import Reach
 from marlguard.streams.transport.source import read_attachment, source_of
 
 
@@ -36,6 +40,7 @@ class Received:
     sent_ns: int | None  # from the attachment; None when the publisher did not stamp it
     received_ns: int
     source: str | None = None  # who sent its message (source.py); None: anonymous
+    recovered: int = 0  # reach.LIVE; HISTORY or OUTAGE: sent when this subscriber could not receive it live
 
 
 class RecordSubscriber:
@@ -47,14 +52,16 @@ class RecordSubscriber:
     everything that must stay in order (an episode's begin, steps and end) with one key expression, and
     narrow it with ``kinds`` (checked on the key, before any decoding). ``allowed_origin``
     ``zenoh.Locality.REMOTE`` leaves out what this process's own session puts on those keys (a detector's
-    verdicts under its own subscription). Use as a context manager or call :meth:`close` (Zenoh callback
+    verdicts under its own subscription). ``recovery`` (enabled): advanced subscribers with history and
+    recovery instead of plain ones (advanced.py). Use as a context manager or call :meth:`close` (Zenoh callback
     threads are not daemons).
     """
 
     def __init__(self, session: zenoh.Session, keyexprs: list[str], component: str, instance: str,
                  max_pending: int = 200_000, kinds: set[str] | None = None,
-                 allowed_origin: zenoh.Locality = zenoh.Locality.ANY):
+                 allowed_origin: zenoh.Locality = zenoh.Locality.ANY, recovery: RecoverySettings | None = None):
         self.session, self.component, self.instance = session, component, instance
+        self.keyexprs = list(keyexprs)
         self.rejects: Counter[str] = Counter()
         self.ignored: Counter[str] = Counter()  # other kinds on the same keys (``kinds``), not inputs
         self.received = 0
@@ -72,8 +79,16 @@ class RecordSubscriber:
         self._diag = session.declare_publisher(keys.diag_key(component, instance),
                                                congestion_control=zenoh.CongestionControl.DROP,
                                                priority=zenoh.Priority.BACKGROUND)
-        self._subs = [session.declare_subscriber(k, self._on_sample, allowed_origin=allowed_origin)
-                      for k in keyexprs]
+        self._misses: collections.deque[tuple[str, str, int]] = collections.deque()  # (keyexpr, source, n)
+        self.reach = None
+        if recovery is not None and recovery.enabled:
+            self.reach = Reach(session)  # before the subscription: history must count as recovered
+            self._subs = [part for k in keyexprs for part in declare_recovering_subscriber(
+                session, k, self._on_sample, lambda src, n, k=k: self._misses.append((k, src, n)), allowed_origin,
+                recovery)]
+        else:
+            self._subs = [session.declare_subscriber(k, self._on_sample, allowed_origin=allowed_origin)
+                          for k in keyexprs]
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         # Runs on Zenoh's thread: take the bytes and go. Decoding happens in the consumer's thread, which
@@ -97,6 +112,7 @@ class RecordSubscriber:
         payload, key, attachment, now, info = raw
         sent, publisher_id = read_attachment(attachment)
         source = source_of(info, publisher_id)
+        recovered = 0 if self.reach is None else self.reach.how(sent)
         out = []
         for item in iter_message(payload):
             if not isinstance(item, CodecError):
@@ -104,15 +120,20 @@ class RecordSubscriber:
             if isinstance(item, CodecError):
                 self.reject(item.reason, key, str(item))
             else:
-                out.append(Received(item, key, sent, now, source))
+                out.append(Received(item, key, sent, now, source, recovered))
         self.received += len(out)
         return out
 
-    def reject(self, reason: str, key: str, message: str) -> None:
-        """Counts a rejected payload and reports it on the diagnostics key."""
-        self.rejects[reason] += 1
-        diag = Diagnostic(self.component, self.instance, "reject", reason, key, message[:900],
-                          count=self.rejects[reason], time_ns=time.time_ns())
+    def reject(self, reason: str, key: str, message: str, n: int = 1) -> None:
+        """Counts ``n`` rejected payloads (or records) and reports them on the diagnostics key."""
+        self.rejects[reason] += n
+        self.report("reject", reason, key, message, self.rejects[reason])
+
+    def report(self, kind: str, reason: str, key: str, message: str, count: int) -> None:
+        """Publishes a Diagnostic of ``kind`` on this component's diagnostics key (lost, never blocking, when
+        its readers fall behind)."""
+        diag = Diagnostic(self.component, self.instance, kind, reason, key, message[:900], count=count,
+                          time_ns=time.time_ns())
         with contextlib.suppress(Exception):
             self._diag.put(encode(diag))
 
@@ -129,6 +150,10 @@ class RecordSubscriber:
             out = list(self._decoded)
             self._decoded.clear()
             return out
+        while self._misses:  # zenoh.ext's miss listener runs on its own thread: reported here, in order
+            keyexpr, src, n = self._misses.popleft()
+            self.reject("unrecovered", keyexpr, f"{n} messages of publisher {src} were lost and are not in its "
+                        "cache any more", n)
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
         out: list[Received] = []
         while not out:
@@ -177,6 +202,8 @@ class RecordSubscriber:
             with contextlib.suppress(Exception):
                 sub.undeclare()
         self._subs = []
+        if self.reach is not None:
+            self.reach.close()
         with contextlib.suppress(Exception):
             self._diag.undeclare()
 

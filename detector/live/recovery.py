@@ -1,0 +1,85 @@
+"""What recovery (zenoh.ext history and miss recovery) gave the live detector, counted for its status.
+
+``recovered[kind]``: records accepted (a begin opened, a step judged, an end closed its episode, a truth
+label kept) whose message was sent while this detector could not have received it live: before its
+subscription (history, e.g. the begins of a worker that takes over late) or while it had no router
+(recovery after an outage); each would otherwise have been a gap, a ``no_begin`` or an incomplete episode
+(streams/transport/reach.py). ``held``: steps and ends that arrived before their episode's begin and were
+judged once it came (parking.py). ``stale``: recovered records this detector does not judge: history of
+episodes that ended before it joined (begin and end both came from history), or whose begin is no longer
+in the cache, and recovered copies of what it already had; not inputs of this detector, so counted apart,
+never rejected. What could not be recovered is counted
+among the rejects: ``unrecovered`` (messages zenoh.ext reported lost) and the reasons the detector gives
+anyway (``no_begin``, ``incomplete``, a step's ``gap``).
+
+The status line carries ``recovered N (begin b, step s, end e, truth t)`` and, when non-zero,
+``held H`` and ``stale J``; a service that closes publishes the same figures once as a Diagnostic
+of kind ``recovery`` (reason ``recovered``, ``count`` N, ``message`` ``begin=b step=s end=e truth=t
+held=H stale=J``) on its diagnostics key.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+
+from marlguard.streams.transport.reach import HISTORY
+
+KINDS = ("begin", "step", "end", "truth")
+
+
+class RecoveryCounts:
+    def __init__(self):
+        self.recovered: Counter[str] = Counter()
+        self.held = 0
+        self.stale = 0
+
+    @property
+    def total(self) -> int:
+        return sum(self.recovered.values())
+
+    def line(self) -> str:
+        """The status line's part ('' while nothing was recovered, held or left out)."""
+        if not (self.total or self.held or self.stale):
+            return ""
+        parts = [f"recovered {self.total} (" + ", ".join(f"{k} {self.recovered[k]}" for k in KINDS) + ")"]
+        if self.held:
+            parts.append(f"held {self.held}")
+        if self.stale:
+            parts.append(f"stale {self.stale}")
+        return " | ".join(parts)
+
+    def message(self) -> str:
+        """The ``recovery`` diagnostic's message."""
+        return " ".join([*(f"{k}={self.recovered[k]}" for k in KINDS), f"held={self.held}",
+                         f"stale={self.stale}"])
+
+
+def refused(service, got, err, hold: bool) -> None:
+    """A record the tracker refused (``err``): held for its begin, counted stale, or rejected as before."""
+    rec = got.record
+    if err.reason == "no_begin":
+        if hold and service.park.hold((rec.run, rec.episode), got):
+            return
+        if got.recovered == HISTORY:  # history of an episode whose begin this detector never had
+            service.recovery.stale += 1
+            return
+    elif err.reason == "duplicate" and got.recovered:
+        service.recovery.stale += 1
+        return
+    service.sub.reject(err.reason, got.key, str(err))
+
+
+def closed_before_join(service, ep, recovered: int) -> bool:
+    """Whether an episode closing now began and ended before this detector joined (both from history): then
+    it is closed quietly, counted stale, neither ended nor incomplete here."""
+    if recovered == HISTORY and ep.recovered == HISTORY:
+        service.recovery.stale += 1
+        return True
+    return False
+
+
+def report_recovery(service) -> None:
+    """The ``recovery`` diagnostic, once, when the service closes (module docstring)."""
+    counts = service.recovery
+    service.sub.report("recovery", "recovered", service.sub.keyexprs[0] if service.sub.keyexprs else "",
+                       counts.message(), counts.total)

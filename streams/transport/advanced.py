@@ -1,0 +1,103 @@
+"""Recovery with zenoh.ext: publishers that keep a cache, subscribers that fetch what the live path missed.
+
+A generator's data publishers (begin, step, end, truth) are zenoh.ext *advanced publishers*: each keeps the
+last ``cache_messages`` messages it put on its key (one key = one shard x kind of one run), numbers its puts
+(Zenoh source info: its global id and a sequence number, which also names the source, source.py), says it is
+alive with a liveliness token under ``<key>/@adv/pub/...`` and, every ``heartbeat_s`` when it has put
+something new, sends its last sequence number as a heartbeat. A detector's subscriber is an *advanced
+subscriber*:
+
+* **history**: on declaration, and whenever a publisher appears later (late-joiner detection, its token), it
+  queries the publishers' caches, so a worker that starts or takes over late gets the begins (and the recent
+  steps) of the episodes still open on its shards;
+* **recovery**: a jump in a publisher's sequence numbers, seen on the next message or heartbeat (the last
+  message before a silence is caught by the heartbeat), makes it query that publisher's cache for the
+  missing ones, so messages put while a router restarted are delivered late, in their order;
+* what the cache no longer holds is a **miss**: the sample-miss listener is told how many messages of which
+  publisher are gone; the subscriber reports them (reason ``unrecovered``) and the steps they held show up
+  as the gaps and incomplete episodes the detector reports anyway.
+
+zenoh.ext orders and de-duplicates the samples of each publisher by their sequence numbers; across
+publishers (a begin and the steps of its episode) nothing is ordered, so a step may arrive before its
+recovered begin: the detector holds such steps for a moment (detector/live/parking.py).
+
+Requirements, found against zenoh 1.10.2: no ``timestamping`` setting is needed (sequence numbers order the
+samples; routers timestamp by default anyway). The access-control list must let subscribers query, hold
+liveliness tokens and subscribe under the side keys ``<data key>/@adv/**`` (a ``**`` does not match the
+verbatim chunk ``@adv``), and let generators declare queryables, reply and put (heartbeats) there (acl.py).
+A plain publisher (Zenoh without zenoh.ext, any binding) still reaches an advanced subscriber: its messages
+are delivered as they come; a gap in the sequence numbers of its source info is reported, not recovered.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from dataclasses import dataclass
+
+import zenoh
+
+from marlguard.streams.transport.source import stamp
+
+
+@dataclass(frozen=True)
+class RecoverySettings:
+    """How much a publisher keeps for late and reconnecting subscribers, and how they ask for it."""
+
+    enabled: bool = True  # False: plain publishers and subscribers (gaps are reported, never recovered)
+    cache_messages: int = 512  # messages each publisher keeps (per shard x kind); <= 512 x 60 KB = 30 MiB a key
+    heartbeat_s: float = 0.25  # a publisher's sporadic heartbeat: the last message's loss is seen within it
+    history_max_age_s: float | None = None  # a late joiner asks only for messages younger than this; None: all
+
+    def __post_init__(self):
+        if self.cache_messages < 1 or self.heartbeat_s <= 0:
+            raise ValueError(f"recovery needs cache_messages >= 1 and heartbeat_s > 0, not {self}")
+
+
+RECOVERY = RecoverySettings()
+PLAIN = RecoverySettings(enabled=False)
+
+
+class CachedPublisher:
+    """An advanced publisher with a cache, sequence numbers and a liveliness token; its puts carry the send
+    time in the attachment (source.py). zenoh.ext sets the source info itself (its global id and sequence
+    number). A plain publisher on the same key, never put on, tells whether subscribers match."""
+
+    __slots__ = ("pub", "_probe")
+
+    def __init__(self, session: zenoh.Session, key: str, settings: RecoverySettings = RECOVERY):
+        from zenoh import ext
+
+        self.pub = ext.declare_advanced_publisher(
+            session, key, congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE,
+            cache=ext.CacheConfig(settings.cache_messages,
+                                  replies_config=ext.RepliesConfig(congestion_control=zenoh.CongestionControl.BLOCK)),
+            sample_miss_detection=ext.MissDetectionConfig(heartbeat=None, sporadic_heartbeat=settings.heartbeat_s),
+            publisher_detection=True)
+        self._probe = session.declare_publisher(key)
+
+    def put(self, payload) -> None:
+        self.pub.put(payload, attachment=stamp())
+
+    @property
+    def matching(self) -> bool:
+        return self._probe.matching_status.matching
+
+    def undeclare(self) -> None:
+        for part in (self.pub, self._probe):
+            with contextlib.suppress(Exception):
+                part.undeclare()
+
+
+def declare_recovering_subscriber(session: zenoh.Session, keyexpr: str, callback, on_miss,
+                                  allowed_origin: zenoh.Locality, settings: RecoverySettings = RECOVERY):
+    """An advanced subscriber on ``keyexpr`` with history (late joiners included) and heartbeat recovery;
+    ``on_miss(source: str, n: int)`` hears of the messages that could not be recovered. Returns what to
+    undeclare: the subscriber and its miss listener."""
+    from zenoh import ext
+
+    sub = ext.declare_advanced_subscriber(
+        session, keyexpr, callback, allowed_origin=allowed_origin,
+        history=ext.HistoryConfig(detect_late_publishers=True, max_age=settings.history_max_age_s),
+        recovery=ext.RecoveryConfig(periodic_queries=None, heartbeat=True))
+    listener = sub.sample_miss_listener(lambda miss: on_miss(str(miss.source), miss.nb))
+    return [listener, sub]
