@@ -200,13 +200,16 @@ def test_a_subscriber_names_the_source_of_each_message(router):
 
 
 def _copying_spoofer(sess, run: str):
-    """Subscribes to ``run``'s steps and keeps the source info and attachment of the first one it sees."""
+    """Subscribes to ``run``'s steps and keeps the source info and attachment of the last one it saw, with the
+    sequence number the publisher's next put will carry: a copy of a number already delivered is dropped by
+    zenoh.ext as a repeat (streams/transport/advanced.py), one that takes the next number is not."""
     seen: dict = {}
     ready = threading.Event()
 
     def on_sample(sample):
-        if "copy" not in seen and sample.source_info is not None:
-            seen["copy"] = (sample.source_info, sample.attachment)
+        info = sample.source_info
+        if info is not None:
+            seen["copy"] = (zenoh.SourceInfo(info.source_id, info.source_sn + 1), sample.attachment)
             ready.set()
 
     sub = sess.declare_subscriber(keys.stream_key("spread", 0, run, "step"), on_sample)
@@ -239,9 +242,10 @@ def _sessions(where: str, request):
 @pytest.mark.parametrize("where", ["open router", "secured router"])
 def test_a_spoofer_that_copies_ids_is_stopped_only_by_the_acl(where, request):
     """The spoofer reads the real publisher's source info off the stream and puts a step ahead of the real
-    ones under it. On an open router the detector cannot tell it from the real ones (the real steps it
-    overtook are then rejected: the documented limit); on the secured router the spoofer, an authenticated
-    reader, cannot put on data keys at all."""
+    ones under it, with the sequence number the real step 6 will carry. On an open router the detector cannot
+    tell it from the real ones (the documented limit): zenoh.ext drops the real step 6 as a repeat of that
+    number, the real steps 7 and 8 it overtook are rejected; on the secured router the spoofer, an
+    authenticated reader, cannot put on data keys at all."""
     det, real_s, spoof_s, obs_s = _sessions(where, request)
     copied_through, run = where == "open router", "copied"
     try:
@@ -256,8 +260,8 @@ def test_a_spoofer_that_copies_ids_is_stopped_only_by_the_acl(where, request):
                 _stream_with_copies(pub, s_spoof, judged, (seen, ready), copied_through)
             spy.undeclare()
             got = judged.of(run)
-            # passed through, the copy is judged as step 8, and the real steps 6, 7 and 8 are rejected
-            damage = Counter(out_of_order=2 * EPISODES, duplicate=EPISODES, incomplete=EPISODES)
+            # passed through, the copy is judged as step 8; the real step 6 is dropped, 7 and 8 are rejected
+            damage = Counter(out_of_order=EPISODES, duplicate=EPISODES, incomplete=EPISODES)
             rejects = Counter(d.reason for d in _collect_rejects(diags, damage.total() if copied_through else 1,
                                                                  timeout_s=10.0 if copied_through else 2.0)
                               if isinstance(d, Diagnostic) and d.component == "detector")

@@ -25,8 +25,15 @@ Requirements, found against zenoh 1.10.2: no ``timestamping`` setting is needed 
 samples; routers timestamp by default anyway). The access-control list must let subscribers query, hold
 liveliness tokens and subscribe under the side keys ``<data key>/@adv/**`` (a ``**`` does not match the
 verbatim chunk ``@adv``), and let generators declare queryables, reply and put (heartbeats) there (acl.py).
-A plain publisher (Zenoh without zenoh.ext, any binding) still reaches an advanced subscriber: its messages
-are delivered as they come; a gap in the sequence numbers of its source info is reported, not recovered.
+
+Plain publishers (Zenoh without zenoh.ext, any binding) must keep working. One that sets source info with a
+sequence number (marlguard's own plain publishers, source.py) goes through the advanced subscriber like an
+advanced one: delivered as it comes, a gap in its numbers reported (a miss), never recovered. One without
+source info must not: zenoh.ext orders such messages by their timestamp, which the router stamps, and
+silently drops one stamped no later than the last it delivered from that router (measured: 4 of 6,000
+messages of two concurrent plain clients lost). So a recovering subscriber (subscribe.py) takes messages with
+source info from the advanced subscriber and messages without from a plain one on the same key expression;
+each source's messages take one path, in their order.
 """
 
 from __future__ import annotations

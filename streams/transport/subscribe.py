@@ -83,12 +83,23 @@ class RecordSubscriber:
         self.reach = None
         if recovery is not None and recovery.enabled:
             self.reach = Reach(session)  # before the subscription: history must count as recovered
-            self._subs = [part for k in keyexprs for part in declare_recovering_subscriber(
-                session, k, self._on_sample, lambda src, n, k=k: self._misses.append((k, src, n)), allowed_origin,
-                recovery)]
+            self._subs = []
+            for k in keyexprs:  # numbered messages through zenoh.ext, the rest as before (advanced.py)
+                self._subs += declare_recovering_subscriber(
+                    session, k, self._on_numbered, lambda src, n, k=k: self._misses.append((k, src, n)),
+                    allowed_origin, recovery)
+                self._subs.append(session.declare_subscriber(k, self._on_unnumbered, allowed_origin=allowed_origin))
         else:
             self._subs = [session.declare_subscriber(k, self._on_sample, allowed_origin=allowed_origin)
                           for k in keyexprs]
+
+    def _on_numbered(self, sample: zenoh.Sample) -> None:
+        if sample.source_info is not None:
+            self._on_sample(sample)
+
+    def _on_unnumbered(self, sample: zenoh.Sample) -> None:
+        if sample.source_info is None:
+            self._on_sample(sample)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         # Runs on Zenoh's thread: take the bytes and go. Decoding happens in the consumer's thread, which
