@@ -4,6 +4,10 @@ An episode is closed as incomplete when (a) the liveliness token of its run's ge
 process was killed or lost its router: seen within ~10 ms of a kill on loopback), or (b) no step of it
 arrived for ``timeout_s`` seconds (a generator that hangs keeps its token). Each closure is reported on
 the diagnostics key with reason ``incomplete`` and the cause; the verdicts already sent stay valid.
+
+While the detector itself has no router (streams/transport/reach.py) nothing is closed: every generator's
+token vanishes with the router, and what the generator put meanwhile comes back through recovery once the
+link does; both clocks (the grace and the timeout) count from the link's return.
 """
 
 from __future__ import annotations
@@ -36,11 +40,13 @@ class EpisodeWatchdog:
         run = str(sample.key_expr).rsplit("/", 1)[-1]  # runs on Zenoh's thread: record and go
         self._events.append((run, sample.kind != zenoh.SampleKind.DELETE, time.monotonic()))
 
-    def due(self, open_episodes: dict, oldest_pending_ns: int | None) -> list[tuple[tuple[str, int], str]]:
+    def due(self, open_episodes: dict, oldest_pending_ns: int | None,
+            since: float = 0.0) -> list[tuple[tuple[str, int], str]]:
         """(episode key, cause) of every open episode to close now.
 
         ``oldest_pending_ns``: receive time of the oldest record still queued (None: queue empty); a
         timeout counts only while nothing is queued, so a lagging detector does not close live episodes.
+        ``since``: time.monotonic() before which nothing counts (the end of this detector's last outage).
         """
         now = time.monotonic()
         while self._events:
@@ -55,10 +61,11 @@ class EpisodeWatchdog:
             if seen is None or seen[0] != ep.next_t:
                 seen = self._seen[key] = (ep.next_t, now)
             lost_at = self._lost.get(key[0])
-            if lost_at is not None and now - max(lost_at, seen[1]) >= self.grace_s:
+            quiet = now - max(seen[1], since)
+            if lost_at is not None and now - max(lost_at, seen[1], since) >= self.grace_s:
                 out.append((key, "its generator's liveliness token disappeared"))
-            elif oldest_pending_ns is None and now - seen[1] >= self.timeout_s:
-                out.append((key, f"no step for {now - seen[1]:.0f} s"))
+            elif oldest_pending_ns is None and quiet >= self.timeout_s:
+                out.append((key, f"no step for {quiet:.0f} s"))
         for key in [k for k in self._seen if k not in open_episodes]:
             del self._seen[key]
         open_runs = {run for run, _ in open_episodes}
@@ -75,8 +82,12 @@ def reap_abandoned(service) -> int:
     """Closes the open episodes the watchdog names as incomplete, after flushing the verdicts in flight;
     reports each on the diagnostics key. Returns how many it closed."""
     service.flush()
+    reach = getattr(service.sub, "reach", None)
+    if reach is not None and reach.offline:
+        return 0
     closed = 0
-    for (run, episode), cause in service.watchdog.due(service.tracker.open, service.sub.oldest_pending_ns()):
+    since = 0.0 if reach is None else reach.back_at
+    for (run, episode), cause in service.watchdog.due(service.tracker.open, service.sub.oldest_pending_ns(), since):
         closed += _close_incomplete(service, run, episode, "closed incomplete", cause)
     return closed
 

@@ -30,6 +30,7 @@ class Reach:
         self._blind: list[tuple[int, int]] = []  # closed intervals [from, to]
         self._since: int | None = None  # start of the interval going on now (no transport open)
         self._open: set[str] = set()
+        self.back_at = 0.0  # time.monotonic() when the last outage ended (0: none yet)
         self._lock = threading.Lock()
         self._listener = None
         with contextlib.suppress(Exception):  # a session that cannot tell: only the join is known
@@ -47,6 +48,12 @@ class Reach:
                 if self._since is not None:
                     self._blind.append((self._since, now))
                     self._since = None
+                    self.back_at = time.monotonic()
+
+    @property
+    def offline(self) -> bool:
+        """Whether the session has no open transport now (its router is gone)."""
+        return self._since is not None
 
     def how(self, sent_ns: int | None) -> int:
         """LIVE, HISTORY or OUTAGE for a message sent at ``sent_ns`` (None: unknown, counted live)."""

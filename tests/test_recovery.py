@@ -1,0 +1,260 @@
+"""Recovery with zenoh.ext (streams/transport/advanced.py), with a real router on loopback and the shipped
+model set's fast lane in process: a worker that starts late gets the open episodes' begins; steps put
+while the router was down are fetched again or reported; readers cannot answer history queries (ACL);
+plain publishers still get through, none of their messages lost."""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+import time
+
+import pytest
+import zenoh
+
+from marlguard.detector.live.full_lane import lanes_of
+from marlguard.detector.live.service import DetectorService, ServiceConfig
+from marlguard.detector.modelsets.model_set import load_model_set
+from marlguard.detector.modelsets.shipped import shipped_model_set_dir
+from marlguard.streams.codec.frame import decode, encode
+from marlguard.streams.transport import keys
+from marlguard.streams.transport.advanced import PLAIN, RECOVERY
+from marlguard.streams.transport.publish import RecordPublisher
+from marlguard.streams.transport.reach import OUTAGE
+from marlguard.streams.transport.session import SessionSettings, session
+from marlguard.streams.transport.source import stamp
+from marlguard.streams.transport.subscribe import Received, RecordSubscriber
+from marlguard.tools.lab.synthetic import synthetic_episode
+from tests.conftest import free_port, start_router, stop
+
+BLOCK = zenoh.CongestionControl.BLOCK
+
+
+@pytest.fixture(scope="module")
+def fast_set():
+    folder = shipped_model_set_dir("spread", "soft")
+    return load_model_set(folder, lanes_of(load_model_set(folder))[0])
+
+
+class Running:
+    """A DetectorService looping on a thread of its own until :meth:`stop` (then closed)."""
+
+    def __init__(self, sess, models, **cfg):
+        self.svc = DetectorService(sess, models, ServiceConfig(env="spread", lanes="fast", status_every_s=1e9, **cfg))
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self.svc.run, kwargs={"should_stop": self._stop.is_set})
+        self._thread.start()
+
+    def judged_when(self, n: int, timeout_s: float = 20.0) -> bool:
+        return until(lambda: self.svc.stats.steps >= n, timeout_s)
+
+    def stop(self):
+        self._stop.set()
+        self._thread.join(timeout=30)
+        self.svc.close()
+        return self.svc
+
+
+def until(condition, timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while not condition() and time.monotonic() < deadline:
+        time.sleep(0.02)
+    return condition()
+
+
+def _episodes(run: str, n: int, steps: int):
+    return [synthetic_episode("spread", run, e, seed=10 + e, steps=steps, execution="soft") for e in range(n)]
+
+
+@pytest.mark.parametrize("recovery", [RECOVERY, PLAIN], ids=["zenoh.ext", "plain"])
+def test_a_late_worker_judges_the_open_episodes(router, fast_set, recovery):
+    """Begins and the first steps of two episodes go out before the detector starts; with recovery it gets
+    them from the generator's cache and judges every step once, nothing rejected; without, the later steps
+    are ``no_begin`` (what recovery is for)."""
+    settings = SessionSettings(connect=[router])
+    eps = _episodes("late", 2, 10)
+    with session(settings) as s_pub, session(settings) as s_det, \
+            RecordPublisher(s_pub, "spread", "late", 1, recovery=recovery) as pub:
+        for begin, pairs, _ in eps:
+            pub.publish(begin)
+            pub.publish_many([s for s, _ in pairs[:3]])
+        pub.drain()
+        det = Running(s_det, fast_set, recovery=recovery)
+        assert pub.wait_for_subscribers(10.0)
+        for _, pairs, end in eps:
+            pub.publish_many([s for s, _ in pairs[3:]])
+            pub.publish(end)
+        pub.drain()
+        until(lambda: det.svc.stats.steps >= 20 or sum(det.svc.sub.rejects.values()) >= 16, 10.0)
+        time.sleep(0.3)  # an extra verdict or reject would come now
+        svc = det.stop()
+    if recovery.enabled:
+        assert svc.stats.steps == 20 and svc.stats.episodes == 2 and not svc.stats.incomplete
+        assert not svc.sub.rejects, svc.sub.rejects
+        assert svc.recovery.recovered == {"begin": 2, "step": 6}, svc.recovery.recovered
+        assert "recovered 8 (begin 2, step 6, end 0, truth 0)" in svc.status_line()
+    else:
+        assert svc.stats.steps == 0 and svc.sub.rejects == {"no_begin": 16}, svc.sub.rejects
+        assert svc.recovery.total == 0
+
+
+def test_a_router_restart_loses_nothing_silently(fast_set):
+    """The router is killed mid-run and started again on its port while the generator goes on putting:
+    every step put is judged or reported (a gap, an incomplete episode, an unrecovered message), and the
+    steps put while the detector had no router come from the generator's cache (recovered > 0)."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    router = start_router(endpoint)
+    settings = SessionSettings(connect=[endpoint])
+    eps = _episodes("restart", 16, 25)
+    try:
+        with session(settings) as s_pub, session(settings) as s_det, \
+                RecordPublisher(s_pub, "spread", "restart", 1) as pub:
+            det = Running(s_det, fast_set)
+            assert pub.wait_for_subscribers(10.0)
+            sent = threading.Thread(target=_publish_paced, args=(pub, eps, 250.0))
+            sent.start()
+            assert det.judged_when(50), "no verdicts before the fault"
+            router.kill()
+            router.wait()
+            time.sleep(0.5)
+            router = start_router(endpoint)
+            sent.join(timeout=60)
+            det.judged_when(16 * 25, timeout_s=20.0)
+            svc = det.stop()
+    finally:
+        stop(router)
+    line = svc.status_line()
+    reported = svc.stats.incomplete + sum(svc.sub.rejects.values())
+    assert svc.stats.steps == 16 * 25 or reported, line  # all judged, or what was not is reported
+    assert svc.stats.steps <= 16 * 25 and svc.stats.episodes == 16, line  # each once; every episode closed
+    assert svc.recovery.recovered["step"] > 0, line
+
+
+def _publish_paced(pub, eps, steps_per_s: float) -> None:
+    period, next_at = 1.0 / steps_per_s, time.perf_counter()
+    for begin, pairs, end in eps:
+        pub.publish(begin)
+        for step, _ in pairs:
+            pub.publish(step)
+            next_at += period
+            time.sleep(max(0.0, next_at - time.perf_counter()))
+        pub.publish(end)
+    pub.drain()
+
+
+@pytest.mark.parametrize("acl", [True, False], ids=["acl", "open router"])
+def test_readers_cannot_answer_history_queries(tmp_path, acl):
+    """A reader (and a detector) declare queryables on the data and history keys and answer every query with
+    a forged begin; a subscriber that joins late takes history. Under the marlguard ACL their queryables are
+    refused at the router: only the generator's cache answers. On an open router they are asked (what the ACL
+    is for); their replies carry no source info (zenoh-python cannot set it on a reply) and the recovering
+    subscriber takes unnumbered messages from its plain subscription only, so they are dropped there, which a
+    client that numbers its replies would get past."""
+    users = tmp_path / "users.txt"
+    users.write_text("gen:g-pw\ndet:d-pw\nobs:o-pw\n")
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    extra = ("--acl", "generator=gen;detector=det;reader=obs") if acl else ()
+    router = start_router(endpoint, "--users", str(users), *extra)
+
+    def as_user(name):
+        return SessionSettings(connect=[endpoint], user=name, password=f"{name[0]}-pw")
+
+    begin, _, _ = synthetic_episode("spread", "forge", 0, seed=1, steps=3)
+    forged = encode(dataclasses.replace(begin, seed=666))
+    asked = []
+
+    def answer(query):
+        asked.append(str(query.key_expr))
+        query.reply(keys.stream_key("spread", 0, "forge", "begin"), forged)
+
+    try:
+        with session(as_user("gen")) as s_gen, session(as_user("obs")) as s_obs, session(as_user("det")) as s_det, \
+                session(as_user("det")) as s_forger, RecordPublisher(s_gen, "spread", "forge", 1) as pub:
+            # (not s_det: a session's own queryables answer its queries without asking the router)
+            queryables = [s.declare_queryable(k, answer) for s in (s_obs, s_forger)
+                          for k in (f"{keys.ROOT}/**", f"{keys.ROOT}/**/@adv/**")]
+            pub.publish(begin)
+            pub.drain()
+            time.sleep(0.3)
+            with RecordSubscriber(s_det, [keys.env_keyexpr("spread")], "test", "late", recovery=RECOVERY) as sub:
+                got = []
+                while (one := sub.get(timeout_s=1.5)) is not None:
+                    got.append(one)
+            for q in queryables:
+                q.undeclare()
+    finally:
+        stop(router)
+    seeds = sorted(g.record.seed for g in got)
+    assert seeds == [1], seeds
+    assert got[0].recovered and got[0].source == str(s_gen.zid())
+    assert bool(asked) != acl, asked
+
+
+def test_plain_publishers_still_get_through_and_lose_nothing(router, fast_set):
+    """Two plain clients without zenoh.ext put concurrently (session puts, no source info: the router stamps
+    them) and a marlguard publisher with recovery off: the detector judges every step of every episode, and
+    a recovering subscriber receives every message (zenoh.ext alone drops a few of the first kind)."""
+    settings = SessionSettings(connect=[router])
+    with session(settings) as s_a, session(settings) as s_b, session(settings) as s_det, session(settings) as s_c, \
+            RecordSubscriber(s_c, [keys.env_keyexpr("spread", "step")], "test", "count", recovery=RECOVERY) as count:
+        det = Running(s_det, fast_set)
+        time.sleep(0.3)
+        threads = [threading.Thread(target=_put_plain, args=(s, f"plain{k}", ident))
+                   for k, (s, ident) in enumerate(((s_a, bytes(16)), (s_b, None)))]
+        for th in threads:
+            th.start()
+        with RecordPublisher(s_a, "spread", "unnumbered", 1, recovery=PLAIN) as pub:
+            for begin, pairs, end in _episodes("unnumbered", 2, 25):
+                pub.publish(begin)
+                pub.publish_many([s for s, _ in pairs])
+                pub.publish(end)
+        for th in threads:
+            th.join()
+        ok = det.judged_when(2 * 20 * 25 + 2 * 25)
+        svc = det.stop()
+        n = 0
+        while count.get(timeout_s=1.0) is not None:
+            n += 1
+    assert ok and svc.stats.steps == 2 * 20 * 25 + 2 * 25 and not svc.sub.rejects, (svc.stats.steps, svc.sub.rejects)
+    assert n == 2 * 20 * 25 + 2 * 25, n
+
+
+def _put_plain(sess, run: str, ident: bytes | None) -> None:
+    """20 episodes, one record a put, as fast as the link takes them."""
+    for begin, pairs, end in _episodes(run, 20, 25):
+        for rec in (begin, *(s for s, _ in pairs), end):
+            kind = type(rec).__name__.lower()
+            sess.put(keys.stream_key("spread", 0, run, kind), encode(rec), attachment=stamp(publisher_id=ident),
+                     congestion_control=BLOCK)
+
+
+def test_a_recovered_copy_makes_no_second_verdict_and_orphans_wait_for_their_begin(router, fast_set):
+    """In process: a step before its begin waits and is judged once the begin comes; a recovered copy of a
+    step already judged is counted stale, not judged again; an orphan whose begin never comes is reported
+    ``no_begin`` after the hold."""
+    begin, pairs, _ = synthetic_episode("spread", "dup", 0, seed=1, steps=4, execution="soft")
+    key = keys.stream_key("spread", 0, "dup", "step")
+
+    def got(rec, recovered=0):
+        return Received(rec, key, None, 0, None, recovered)
+
+    with session(SessionSettings(connect=[router])) as sess:
+        svc = DetectorService(sess, fast_set, ServiceConfig(env="spread", lanes="fast", hold_orphans_s=0.2))
+        try:
+            svc.handle(got(pairs[0][0]))
+            assert not svc._pending and svc.park.n == 1
+            svc.handle(got(begin))
+            assert len(svc._pending) == 1 and svc.recovery.held == 1
+            svc.flush()
+            svc.handle(got(pairs[0][0], OUTAGE))  # the same step again, through recovery
+            svc.handle(got(pairs[1][0], OUTAGE))
+            svc.flush()
+            assert svc.stats.steps == 2 and svc.recovery.stale == 1 and svc.recovery.recovered == {"step": 1}
+            svc.handle(got(dataclasses.replace(pairs[2][0], episode=7)))
+            time.sleep(0.25)
+            for held in svc.park.expired():
+                svc.handle(held, hold=False)
+            assert dict(svc.sub.rejects) == {"no_begin": 1}
+        finally:
+            svc.close()
+    assert decode(encode(begin)) == begin
