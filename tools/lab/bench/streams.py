@@ -14,6 +14,7 @@ import zenoh
 
 from marlguard.streams.codec.frame import decode, encode
 from marlguard.streams.transport import keys
+from marlguard.streams.transport.advanced import PLAIN, RECOVERY
 from marlguard.streams.transport.publish import RecordPublisher, stamp
 from marlguard.streams.transport.session import SessionSettings, session
 from marlguard.streams.transport.subscribe import RecordSubscriber
@@ -37,7 +38,8 @@ def codec_costs(env: str, reps: int) -> tuple[float, float, int]:
 
 
 def publish_main(endpoint: str, mode: str, n: int) -> None:
-    """Child process: publishes ``n`` step records (``records``) or same-size raw payloads (``raw``)."""
+    """Child process: publishes ``n`` step records (``records``, or ``recovered`` from zenoh.ext's cached
+    publishers; ``...batched``: 128 a message) or same-size raw payloads (``raw``)."""
     _, pairs, _ = synthetic_episode("spread", "bench", 0, 0)
     with session(SessionSettings(connect=[endpoint])) as sess:
         if mode == "raw":
@@ -52,10 +54,11 @@ def publish_main(endpoint: str, mode: str, n: int) -> None:
                 pass
             pub.undeclare()
             return
-        with RecordPublisher(sess, "spread", "bench", 1, kinds=("step",)) as rp:
+        recovery = RECOVERY if mode.startswith("recovered") else PLAIN
+        with RecordPublisher(sess, "spread", "bench", 1, kinds=("step",), recovery=recovery) as rp:
             rp.wait_for_subscribers(10.0)
             steps = [s for s, _ in pairs]
-            if mode == "batched":  # rounds of 128 steps, as a generator with 128 concurrent episodes sends them
+            if mode.endswith("batched"):  # rounds of 128 steps, as a generator with 128 concurrent episodes sends them
                 for i in range(0, n, 128):
                     rp.publish_many([steps[(i + k) % len(steps)] for k in range(min(128, n - i))])
                 return
@@ -79,8 +82,8 @@ def _count_raw(sess, n: int, timeout: float) -> float:
     yield len(times) / (times[-1] - times[0]) if len(times) > 1 else 0.0, len(times)
 
 
-def _count_records(sess, n: int, timeout: float):
-    with RecordSubscriber(sess, [keys.env_keyexpr("spread", "step")], "bench", "bench") as sub:
+def _count_records(sess, n: int, timeout: float, recovery=PLAIN):
+    with RecordSubscriber(sess, [keys.env_keyexpr("spread", "step")], "bench", "bench", recovery=recovery) as sub:
         yield True
         got, first, last = 0, None, None
         deadline = time.monotonic() + timeout
@@ -96,7 +99,10 @@ def _count_records(sess, n: int, timeout: float):
 def through_router(endpoint: str, mode: str, n: int) -> tuple[float, int]:
     """Steps/s received in this process from a publisher child, through the router."""
     with session(SessionSettings(connect=[endpoint])) as sess:
-        counter = (_count_raw if mode == "raw" else _count_records)(sess, n, timeout=120.0)
+        if mode == "raw":
+            counter = _count_raw(sess, n, timeout=120.0)
+        else:
+            counter = _count_records(sess, n, 120.0, RECOVERY if mode.startswith("recovered") else PLAIN)
         next(counter)
         with child("bench-publish", endpoint, mode, str(n)) as proc:
             rate, got = next(counter)
@@ -116,8 +122,12 @@ def run_streams_bench(endpoint: str, quick: bool = False) -> None:
         raw, raw_got = through_router(endpoint, "raw", n)
         rec, rec_got = through_router(endpoint, "records", n)
         many, many_got = through_router(endpoint, "batched", n)
+        ext, ext_got = through_router(endpoint, "recovered", n)
+        ext_many, ext_many_got = through_router(endpoint, "recovered-batched", n)
     print(f"streams: {n} spread steps, publisher process -> marlguard router -> subscriber process")
     print(f"  {'path':44s} {'steps/s':>10s} {'received':>9s} {'of ceiling':>10s}")
     print(f"  {'raw Zenoh, same payload size (ceiling)':44s} {raw:10,.0f} {raw_got:9d} {'100%':>10s}")
     print(f"  {'marlguard: encode + publish, decode + queue':44s} {rec:10,.0f} {rec_got:9d} {rec / raw:10.0%}")
     print(f"  {'marlguard, 128 steps a message':44s} {many:10,.0f} {many_got:9d} {many / raw:10.0%}")
+    print(f"  {'marlguard with zenoh.ext recovery':44s} {ext:10,.0f} {ext_got:9d} {ext / raw:10.0%}")
+    print(f"  {'with recovery, 128 steps a message':44s} {ext_many:10,.0f} {ext_many_got:9d} {ext_many / raw:10.0%}")
