@@ -89,7 +89,7 @@ def test_a_late_worker_judges_the_open_episodes(router, fast_set, recovery):
         time.sleep(0.3)  # an extra verdict or reject would come now
         svc = det.stop()
     if recovery.enabled:
-        assert svc.stats.steps == 20 and svc.stats.episodes == 2 and not svc.stats.incomplete
+        assert svc.stats.steps == 20 and svc.stats.episodes == 2 and not svc.stats.incomplete, svc.status_line()
         assert not svc.sub.rejects, svc.sub.rejects
         assert svc.recovery.recovered == {"begin": 2, "step": 6}, svc.recovery.recovered
         assert "recovered 8 (begin 2, step 6, end 0, truth 0)" in svc.status_line()

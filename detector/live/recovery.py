@@ -32,6 +32,7 @@ class RecoveryCounts:
         self.recovered: Counter[str] = Counter()
         self.held = 0
         self.stale = 0
+        self.ends: dict[tuple[str, int], int] = {}  # episode -> how its queued end came (reach.py), when not live
 
     @property
     def total(self) -> int:

@@ -159,14 +159,16 @@ class DetectorService:
         """Queues the end: it is closed after the next flush, so the episode's last verdicts go out first
         and a burst of ends does not break the micro-batch into small pieces."""
         self.tracker.opened("end", rec.run, rec.episode, source)
-        self._ending.append((rec, key, recovered))
+        self._ending.append((rec, key))
+        if recovered:
+            self.recovery.ends[rec.run, rec.episode] = recovered
 
-    def _close(self, rec: End, key: str, recovered: int = 0) -> None:
+    def _close(self, rec: End, key: str) -> None:
         ep = self.tracker.close(rec.run, rec.episode)
         if ep is None:  # a second end queued before the first one closed the episode
             self.sub.reject("duplicate", key, f"end of {rec.run}/{rec.episode} repeated")
             return
-        if closed_before_join(self, ep, recovered):
+        if closed_before_join(self, ep, self.recovery.ends.pop((rec.run, rec.episode), 0)):
             return
         missing = ep.missing + max(0, rec.n_steps - ep.next_t)
         if missing:
@@ -184,8 +186,8 @@ class DetectorService:
             self._score(self._pending)
             self._pending = []
         ending, self._ending = self._ending, []
-        for rec, key, recovered in ending:
-            self._close(rec, key, recovered)
+        for rec, key in ending:
+            self._close(rec, key)
 
     def _score(self, batch: list) -> None:
         x, mask = self.tracker.windows([(b[0], b[1].t) for b in batch])
