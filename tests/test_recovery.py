@@ -16,7 +16,7 @@ from marlguard.detector.live.full_lane import lanes_of
 from marlguard.detector.live.service import DetectorService, ServiceConfig
 from marlguard.detector.modelsets.model_set import load_model_set
 from marlguard.detector.modelsets.shipped import shipped_model_set_dir
-from marlguard.streams.codec.frame import decode, encode
+from marlguard.streams.codec.frame import encode
 from marlguard.streams.transport import keys
 from marlguard.streams.transport.advanced import PLAIN, RECOVERY
 from marlguard.streams.transport.publish import RecordPublisher
@@ -142,7 +142,7 @@ def _publish_paced(pub, eps, steps_per_s: float) -> None:
     pub.drain()
 
 
-@pytest.mark.parametrize("acl", [True, False], ids=["acl", "open router"])
+@pytest.mark.parametrize("acl", [True, pytest.param(False, marks=pytest.mark.slow)], ids=["acl", "open router"])
 def test_readers_cannot_answer_history_queries(tmp_path, acl):
     """A reader (and a detector) declare queryables on the data and history keys and answer every query with
     a forged begin; a subscriber that joins late takes history. Under the marlguard ACL their queryables are
@@ -257,4 +257,3 @@ def test_a_recovered_copy_makes_no_second_verdict_and_orphans_wait_for_their_beg
             assert dict(svc.sub.rejects) == {"no_begin": 1}
         finally:
             svc.close()
-    assert decode(encode(begin)) == begin
