@@ -66,11 +66,13 @@ def _episodes(run: str, n: int, steps: int):
     return [synthetic_episode("spread", run, e, seed=10 + e, steps=steps, execution="soft") for e in range(n)]
 
 
-@pytest.mark.parametrize("recovery", [RECOVERY, PLAIN], ids=["zenoh.ext", "plain"])
-def test_a_late_worker_judges_the_open_episodes(router, fast_set, recovery):
+@pytest.mark.parametrize(("recovery", "history_steps"), [(RECOVERY, False), (RECOVERY, True), (PLAIN, False)],
+                         ids=["zenoh.ext", "history steps", "plain"])
+def test_a_late_worker_judges_the_open_episodes(router, fast_set, recovery, history_steps):
     """Begins and the first steps of two episodes go out before the detector starts; with recovery it gets
-    them from the generator's cache and judges every step once, nothing rejected; without, the later steps
-    are ``no_begin`` (what recovery is for)."""
+    the begins from the generator's cache and judges every later step, the first with the gap of the three
+    before its start, which it leaves to the worker it replaces (or, with ``history_steps``, every step once,
+    nothing rejected); without recovery the later steps are ``no_begin`` (what recovery is for)."""
     settings = SessionSettings(connect=[router])
     eps = _episodes("late", 2, 10)
     with session(settings) as s_pub, session(settings) as s_det, \
@@ -79,20 +81,30 @@ def test_a_late_worker_judges_the_open_episodes(router, fast_set, recovery):
             pub.publish(begin)
             pub.publish_many([s for s, _ in pairs[:3]])
         pub.drain()
-        det = Running(s_det, fast_set, recovery=recovery)
+        det = Running(s_det, fast_set, recovery=recovery, history_steps=history_steps)
+        gaps = []
+        judged = det.svc.stats.verdicts
+        det.svc.stats.verdicts = lambda steps, flags, sent: (gaps.extend(det.svc.tracker.open[s.run, s.episode].missing
+                                                                         for s in steps), judged(steps, flags, sent))
         assert pub.wait_for_subscribers(10.0)
         for _, pairs, end in eps:
             pub.publish_many([s for s, _ in pairs[3:]])
             pub.publish(end)
         pub.drain()
-        until(lambda: det.svc.stats.steps >= 20 or sum(det.svc.sub.rejects.values()) >= 16, 10.0)
+        until(lambda: det.svc.stats.episodes == 2 or sum(det.svc.sub.rejects.values()) >= 16, 10.0)
         time.sleep(0.3)  # an extra verdict or reject would come now
         svc = det.stop()
-    if recovery.enabled:
-        assert svc.stats.steps == 20 and svc.stats.episodes == 2 and not svc.stats.incomplete, svc.status_line()
-        assert not svc.sub.rejects, svc.sub.rejects
-        assert svc.recovery.recovered == {"begin": 2, "step": 6}, svc.recovery.recovered
-        assert "recovered 8 (begin 2, step 6, end 0, truth 0)" in svc.status_line()
+    line = svc.status_line()
+    if recovery.enabled:  # both begins always come back; the 3 steps before the start of each episode are
+        # judged (history_steps, when zenoh.ext delivers them: it does not always, see detector/RESULTS.md) or
+        # left out, their gap reported on the first later step and the episode reported incomplete
+        assert svc.recovery.recovered["begin"] == 2 and svc.stats.episodes == 2, line
+        back = svc.recovery.recovered["step"]
+        assert back == (0 if not history_steps else 3 * (2 - svc.stats.incomplete)), line
+        assert svc.stats.steps == 14 + back and set(svc.sub.rejects) <= {"incomplete"}, line
+        assert sorted(gaps) == [0] * 10 * (2 - svc.stats.incomplete) + [3] * 7 * svc.stats.incomplete, gaps
+        assert history_steps or svc.stats.incomplete == 2, line
+        assert f"recovered {2 + back} (begin 2, step {back}, end 0, truth 0)" in line
     else:
         assert svc.stats.steps == 0 and svc.sub.rejects == {"no_begin": 16}, svc.sub.rejects
         assert svc.recovery.total == 0

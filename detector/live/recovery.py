@@ -8,7 +8,9 @@ subscription (history, e.g. the begins of a worker that takes over late) or whil
 judged once it came (parking.py). ``stale``: recovered records this detector does not judge: history of
 episodes that ended before it joined (begin and end both came from history), or whose begin is no longer
 in the cache, and recovered copies of what it already had; not inputs of this detector, so counted apart,
-never rejected. What could not be recovered is counted
+never rejected; and, unless the service judges history steps (``ServiceConfig.history_steps``), steps sent
+before this detector started: a replacement worker judges from its start on (the first step it judges carries
+the gap), so what the worker it replaces judged gets no second verdict. What could not be recovered is counted
 among the rejects: ``unrecovered`` (messages zenoh.ext reported lost) and the reasons the detector gives
 anyway (``no_begin``, ``incomplete``, a step's ``gap``).
 

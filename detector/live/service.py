@@ -48,6 +48,7 @@ from marlguard.streams.records import Begin, End, Step, Truth, execution_problem
 from marlguard.streams.transport import alive, keys
 from marlguard.streams.transport.advanced import RECOVERY, RecoverySettings
 from marlguard.streams.transport.publish import KIND_OF, RecordPublisher
+from marlguard.streams.transport.reach import HISTORY
 from marlguard.streams.transport.subscribe import RecordSubscriber
 
 logger = logging.getLogger(__name__)
@@ -69,6 +70,9 @@ class ServiceConfig:
     full_lane_max_lag: int = 500_000  # steps the full lane may lag before the fast lane waits (~1.1 KB each, spread)
     recovery: RecoverySettings = RECOVERY  # zenoh.ext history and recovery (PLAIN: gaps are only reported)
     hold_orphans_s: float = 1.0  # how long a step waits for its episode's begin to come through recovery
+    history_steps: bool = False  # judge cached steps sent before this detector started (False: a replacement
+    # worker judges from its start on, with the gap reported, instead of judging again what the worker it replaces
+    # judged; begins and ends are taken from history either way)
 
 
 class DetectorService:
@@ -114,6 +118,9 @@ class DetectorService:
     def handle(self, got, hold: bool = True) -> None:
         """One record; ``hold``: one of an episode not begun may wait for its begin (parking.py)."""
         rec = got.record
+        if got.recovered == HISTORY and not self.cfg.history_steps and isinstance(rec, Step):
+            self.recovery.stale += 1  # the previous worker's (recovery.py)
+            return
         try:
             if isinstance(rec, Step):
                 ep, gap = self.tracker.step(rec, got.source)
