@@ -76,7 +76,10 @@ def closed_before_join(service, ep, recovered: int) -> bool:
     """Whether an episode closing now began and ended before this detector joined (both from history): then
     it is closed quietly, counted stale, neither ended nor incomplete here."""
     if recovered == HISTORY and ep.recovered == HISTORY:
-        service.recovery.stale += 1
+        counts = service.recovery
+        counts.recovered["begin"] -= 1  # counted when they came; they turned out to be stale
+        counts.recovered["end"] -= 1
+        counts.stale += 1
         return True
     return False
 
