@@ -110,6 +110,7 @@ class DetectorService:
         self.alarms = EpisodeAlarms(models)
         fast, full = scored_lanes(models, cfg.lanes)
         self.fast = dataclasses.replace(models, models={n: models.models[n] for n in fast})  # the verdict's
+        self._warm_up()
         self.online = self._online_lane(fast)
         full = [n for n in full if self.online is None or n not in self.online.models]
         self.full = None
@@ -130,6 +131,13 @@ class DetectorService:
         self._pending: list = []
         self._ending: list = []  # end records waiting for their episode's last verdicts
         self.watchdog = EpisodeWatchdog(session, cfg.episode_timeout_s)
+
+    def _warm_up(self) -> None:
+        """Scores one blank window with the verdict's models before this detector subscribes or declares its
+        liveliness: a model's first call builds what it builds lazily (the likelihood's onnxruntime session,
+        about a second), which would otherwise hold back the first steps' verdicts by as long."""
+        w = self.models.window
+        self.fast.score_all(np.zeros((1, w, self.tracker.d), np.float32), np.ones((1, w), bool))
 
     def _online_lane(self, fast: list[str]) -> OnlineLane | None:
         if self.cfg.learn_dir is None:
