@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import functools
+import os
 import threading
 import time
 from collections import Counter
@@ -20,6 +22,7 @@ import zenoh
 
 from marlguard.streams.codec.frame import encode
 from marlguard.streams.codec.message import iter_message
+from marlguard.streams.codec.runs import join_single_steps
 from marlguard.streams.errors import CodecError
 from marlguard.streams.records import Diagnostic, Record
 from marlguard.streams.transport import keys
@@ -53,8 +56,11 @@ class RecordSubscriber:
 
     def __init__(self, session: zenoh.Session, keyexprs: list[str], component: str, instance: str,
                  max_pending: int = 200_000, kinds: set[str] | None = None,
-                 allowed_origin: zenoh.Locality = zenoh.Locality.ANY):
+                 allowed_origin: zenoh.Locality = zenoh.Locality.ANY, join_steps: bool | None = None):
         self.session, self.component, self.instance = session, component, instance
+        # join_steps: consecutive one-step messages on one key are decoded as one block (codec/runs.py);
+        # None: on unless MARLGUARD_DECODE=per-message (the old path: the benchmark's same-run baseline)
+        self.join_steps = os.environ.get("MARLGUARD_DECODE") != "per-message" if join_steps is None else join_steps
         self.rejects: Counter[str] = Counter()
         self.ignored: Counter[str] = Counter()  # other kinds on the same keys (``kinds``), not inputs
         self.received = 0
@@ -135,10 +141,29 @@ class RecordSubscriber:
             raw = self._pop(deadline)
             if raw is None:
                 return out
-            out = self._decode(raw)
+            out = self._decode_waiting(raw)
         self._peak_pending = max(self._peak_pending, len(self._queue))
         while len(out) < 4096 and self._queue:
-            out.extend(self._decode(self._queue.popleft()))
+            out.extend(self._decode_waiting(self._queue.popleft()))
+        return out
+
+    def _decode_waiting(self, raw) -> list[Received]:
+        """The records of ``raw`` and of the one-step messages of its size on its key queued right behind
+        it, decoded as one block when they join into one (codec/runs.py); else each message frame by frame."""
+        if not self.join_steps or not self._queue:
+            return self._decode(raw)
+        group = [raw]
+        key, size = raw[1], len(raw[0])
+        while len(group) < 512 and self._queue and self._queue[0][1] == key and len(self._queue[0][0]) == size:
+            group.append(self._queue.popleft())
+        steps = join_single_steps([g[0] for g in group]) if len(group) > 1 else None
+        if steps is None or _check_on_key(steps[0], key) is not steps[0]:
+            return [r for g in group for r in self._decode(g)]  # frame by frame names what is wrong
+        out = []
+        for rec, (_, _, attachment, now, info) in zip(steps, group, strict=True):
+            sent, publisher_id = read_attachment(attachment)
+            out.append(Received(rec, key, sent, now, source_of(info, publisher_id)))
+        self.received += len(out)
         return out
 
     def _pop(self, deadline: float | None):
@@ -189,12 +214,21 @@ class RecordSubscriber:
 
 def _check_on_key(record: Record, key: str) -> Record | CodecError:
     """``record``, or the key_mismatch error when it does not belong on ``key`` (kind, environment, run)."""
-    try:
-        parts = keys.parse_stream_key(key)
-    except ValueError:
+    parts = _key_parts(key)
+    if parts is None:
         return record  # not a stream key (e.g. diagnostics): nothing more to check
     kind = KIND_OF.get(type(record))
     env = getattr(record, "env", parts.env)
     if kind != parts.kind or env != parts.env or record.run != parts.run:
         return CodecError("key_mismatch", f"a {kind} record of {env}/{record.run} arrived on {key}")
     return record
+
+
+@functools.lru_cache(maxsize=4096)
+def _key_parts(key: str) -> keys.StreamKey | None:
+    """The parts of a stream key, parsed once per key string (a subscriber sees a few keys many times);
+    None for a key that is not a stream key."""
+    try:
+        return keys.parse_stream_key(key)
+    except ValueError:
+        return None
