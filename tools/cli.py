@@ -34,6 +34,7 @@ from marlguard.tools.commands import (
     reproduce,
     router,
     score,
+    score_lane,
     soak,
     sweep,
     synth,
@@ -43,9 +44,9 @@ from marlguard.tools.commands import (
 )
 from marlguard.tools.commands.script import reporting_errors
 
-SERVICES = ("router", "detect", "record", "tap", "soak")  # their status lines carry timestamps
+SERVICES = ("router", "detect", "record", "score-lane", "tap", "soak")  # their status lines carry timestamps
 SUBCOMMANDS = (router, train, recon, train_adversary, export_policy, generate, calibrate, sweep, tap, fit, score,
-               evaluate, detect, record, inspect, synth, demo, bench, bench_publish, soak, reproduce)
+               evaluate, detect, record, score_lane, inspect, synth, demo, bench, bench_publish, soak, reproduce)
 
 
 def build_parser() -> argparse.ArgumentParser:

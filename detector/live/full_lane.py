@@ -69,6 +69,12 @@ class Block:
     sent_ns: list
 
 
+def block_of(batch: list, x: np.ndarray, mask: np.ndarray) -> Block:
+    """The Block of a micro-batch of (episode, step, gap, sent_ns) entries and its windows."""
+    return Block(x, mask, [b[1].run for b in batch], np.array([b[1].episode for b in batch], np.int64),
+                 np.array([b[1].t for b in batch], np.int64), [b[3] for b in batch])
+
+
 class FullLane:
     """Scores blocks with the full-lane models on a thread of its own and publishes their scores records.
 

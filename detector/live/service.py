@@ -16,7 +16,8 @@ first crossing is published as an Alarm on the episode's alarm key, before the v
 Two lanes (full_lane.py): a verdict carries the fast lane's scores (the set's primary, and the model of its
 sequential statistic); with ``lanes`` "full" (the default when the set has other models) every other model
 scores the same windows on a thread of its own and its scores go out as scores records on the step's
-scores key, every step, lagging rather than dropping when that thread falls behind.
+scores key, every step, lagging rather than dropping when that thread falls behind. With ``full_lane``
+"process" this service scores none of them: a score-lane process beside it does (score_lane.py).
 
 Online learning (online.py, with ``learn_dir``): the set's ``learns_online`` models leave the full lane for an
 online lane of their own, which scores each episode at its end, teaches it to them when it was judged normal,
@@ -37,7 +38,7 @@ import zenoh
 
 from marlguard.detector.live.alarms import EpisodeAlarms
 from marlguard.detector.live.episodes import EpisodeTracker, StepRejected
-from marlguard.detector.live.full_lane import Block, FullLane, scored_lanes
+from marlguard.detector.live.full_lane import FullLane, block_of, scored_lanes
 from marlguard.detector.live.online import OnlineLane
 from marlguard.detector.live.stats import LiveStats
 from marlguard.detector.live.watchdog import EpisodeWatchdog, reap_abandoned, report_open_at_exit
@@ -68,6 +69,7 @@ class ServiceConfig:
     episode_timeout_s: float = 30.0  # an open episode without a step for this long is closed as incomplete
     lanes: str | None = None  # "fast" (the verdict's models only) or "full" (all); None: full_lane.default_lanes
     full_lane_max_lag: int = 500_000  # steps the full lane may lag before the fast lane waits (~1.1 KB each, spread)
+    full_lane: str = "thread"  # "thread": scored here; "process": by a score-lane process beside it (score_lane.py)
     learn_dir: str | None = None  # online learning: checkpoints here (resumed from); None: the models stay frozen
     learn: LearnConfig = dataclasses.field(default_factory=LearnConfig)  # which episodes teach, how often to save
     allow_execution_mismatch: bool = False  # score episodes of the other execution mode (marked in verdicts)
@@ -97,7 +99,7 @@ class DetectorService:
         self.online = self._online_lane(fast)
         full = [n for n in full if self.online is None or n not in self.online.models]
         self.full = None
-        if full:
+        if full and cfg.full_lane == "thread":
             self.full = FullLane({n: models.models[n] for n in full}, models.id, self._pubs.__getitem__,
                                  cfg.full_lane_max_lag)
         if not self.alarms.active:
@@ -108,10 +110,14 @@ class DetectorService:
         self.sub = RecordSubscriber(session, exprs, "detector", cfg.instance, kinds=kinds,
                                     allowed_origin=zenoh.Locality.REMOTE)
         shards = keys.shards_of_worker(cfg.worker, cfg.n_workers, cfg.n_shards)
-        self.token = alive.declare_detector(session, cfg.instance, cfg.env, cfg.n_shards, shards)
+        self.token = self._announce(shards)
         self._pending: list = []
         self._ending: list = []  # end records waiting for their episode's last verdicts
         self.watchdog = EpisodeWatchdog(session, cfg.episode_timeout_s)
+
+    def _announce(self, shards: list[int]):
+        """The liveliness token that says this service is subscribed (a detector's: generators wait for it)."""
+        return alive.declare_detector(self.session, self.cfg.instance, self.cfg.env, self.cfg.n_shards, shards)
 
     def _online_lane(self, fast: list[str]) -> OnlineLane | None:
         if self.cfg.learn_dir is None:
@@ -209,8 +215,7 @@ class DetectorService:
         self._publish_verdicts(batch, scores, flags, attributed)
         self.stats.verdicts([b[1] for b in batch], flags, [b[3] for b in batch])
         if self.full is not None:  # after the verdicts are out: the full lane never delays them
-            self.full.submit(Block(x, mask, [b[1].run for b in batch], np.array([b[1].episode for b in batch], np.int64),
-                                   np.array([b[1].t for b in batch], np.int64), [b[3] for b in batch]))
+            self.full.submit(block_of(batch, x, mask))
 
     def _remember(self, batch: list, scores: dict, flags: np.ndarray, attributed: np.ndarray) -> None:
         """What each episode keeps of its verdicts: flagged steps and whom they blamed; every score with

@@ -27,9 +27,14 @@ def add_parser(sub) -> None:
     p.add_argument("--truth", action="store_true", help="also subscribe to truth; report live precision / recall")
     p.add_argument("--lanes", choices=["fast", "full"], default=None,
                    help="fast: verdicts only, from the set's primary and its sequential statistic's model (the "
-                   "other models are not scored); full: also every other model of the set, scored on a thread of "
-                   "its own and published as scores records on the scores keys (default: full when the set has "
-                   "other models)")
+                   "other models are not scored); full: also every other model of the set, scored apart "
+                   "(--full-lane) and published as scores records on the scores keys (default: full when the set "
+                   "has other models)")
+    p.add_argument("--full-lane", choices=["process", "thread"], default="process",
+                   help="where the full lane scores: process, a `marlguard score-lane` child started beside this "
+                   "detector (same connection flags, shards and model set; it subscribes to the steps itself, so "
+                   "the verdicts' process neither decodes nor scores for it); thread, a thread of this process "
+                   "(default process)")
     p.add_argument("--learn-dir", metavar="DIR", default=None,
                    help="online learning: the set's learns_online models (online_hst, online_linear) score each "
                    "episode at its end and learn it when it was judged normal (complete, no alarm, no flagged "
@@ -144,9 +149,12 @@ def _learn_rate(args) -> float | None:
     return rate or None
 
 
-def _lanes_text(service) -> str:
+def _lanes_text(service, lane: tuple[list[str], str] | None = None) -> str:
+    """The lanes of the ready line; ``lane``: (models, who scores them) of a score-lane process beside it."""
     fast = ", ".join(service.fast.models)
     online = "" if service.online is None else f"; online lane {', '.join(service.online.models)}"
+    if lane is not None:
+        return f"fast lane {fast}; full lane {', '.join(lane[0])}, scored by {lane[1]}{online}"
     if service.full is None:
         return fast + online
     return f"fast lane {fast}; full lane {', '.join(service.full.models)}{online}"
@@ -157,6 +165,7 @@ def run(args) -> int:
     from marlguard.detector.modelsets.online import LearnConfig
     from marlguard.streams.errors import UsageError
     from marlguard.streams.transport.session import session
+    from marlguard.tools.commands.score_lane import lane_models, score_lane_beside
     from marlguard.tools.commands.zenoh_flags import client_settings
 
     say = logging.getLogger("marlguard.detect").info  # status lines, timestamped by cli's log format
@@ -182,13 +191,17 @@ def run(args) -> int:
                         learn=LearnConfig(getattr(args, "learn_gate", "verdicts"), getattr(args, "checkpoint_every", 100),
                                           _learn_rate(args)),
                         allow_execution_mismatch=getattr(args, "allow_execution_mismatch", False))
-    with session(client_settings(args)) as sess, recorder_beside(args, sess, instance, say) as recorder:
+    with session(client_settings(args)) as sess, recorder_beside(args, sess, instance, say) as recorder, \
+            score_lane_beside(args, sess, instance, models, say) as (lane, lane_what):
+        if lane_what is not None:
+            cfg.full_lane = "process"
         service = DetectorService(sess, models, cfg, out=say)
-        say(f"worker {worker}/{n_workers} of {args.env} with model set {models.id} "
-            f"({_lanes_text(service)}), ready")
+        lane_text = _lanes_text(service, None if lane_what is None else (lane_models(args, models), lane_what))
+        say(f"worker {worker}/{n_workers} of {args.env} with model set {models.id} ({lane_text}), ready")
 
         def should_stop() -> bool:
             recorder.check()  # a recorder that exits is reported; the detector goes on without it
+            lane.check()  # likewise the full lane's process: its scores stop, the verdicts go on
             return False
 
         try:
@@ -198,4 +211,6 @@ def run(args) -> int:
         finally:
             service.close()
             say(service.status_line())
+            if lane_what is not None and lane.exited:
+                say(f"the full lane ({lane_what}) had exited with code {lane.proc.returncode}: its scores stopped then")
     return 0
