@@ -86,12 +86,15 @@ def _collect(sub, want, timeout_s: float = 20.0) -> list:
     return out
 
 
-def _live_run(router, models, out, episodes: int, rrd) -> tuple[list, list, str]:
-    """(verdicts, scores records, the final status line) of a detector (in-process, its own thread and
-    session) judging ``episodes`` episodes of a real generator run (in-process too, written to ``out``), with
-    a recorder beside it (its own session and thread) writing every flagged episode to ``rrd``."""
+def _live_run(router, models, out, episodes: int, rrd, full_lane: str = "thread") -> tuple[list, list, str]:
+    """(verdicts, scores records, the final status line of the full lane's service) of a detector (in-process,
+    its own thread and session) judging ``episodes`` episodes of a real generator run (in-process too, written
+    to ``out``), with a recorder beside it (its own session and thread) writing every flagged episode to
+    ``rrd``. ``full_lane`` "process": the full lane is a ScoreLaneService of its own (session and thread), as
+    the `marlguard score-lane` process beside `detect` runs it."""
     import threading
 
+    from marlguard.detector.live.score_lane import ScoreLaneService
     from marlguard.detector.live.service import DetectorService, ServiceConfig
     from marlguard.detector.recording.recorder import RecordingInfo
     from marlguard.detector.recording.service import RecorderConfig, RecorderService
@@ -100,13 +103,17 @@ def _live_run(router, models, out, episodes: int, rrd) -> tuple[list, list, str]
     steps, stop_now = episodes * 25, threading.Event()
     settings = SessionSettings(connect=[router])
     with session(settings) as sess, session(settings) as own, session(settings) as rec_sess, \
+            session(settings) as lane_sess, \
             RecordSubscriber(sess, [keys.env_keyexpr("spread", "verdict")], "test", "v") as vsub, \
             RecordSubscriber(sess, [keys.env_keyexpr("spread", "scores")], "test", "s") as ssub:
-        service = DetectorService(own, models, ServiceConfig(env="spread", status_every_s=60))
+        lane = None if full_lane == "thread" else ScoreLaneService(
+            lane_sess, models, ServiceConfig(env="spread", status_every_s=60, instance="full-w0"))
+        service = DetectorService(own, models, ServiceConfig(env="spread", status_every_s=60, full_lane=full_lane))
         recorder = RecorderService(rec_sess, RecordingInfo.of(models), RecorderConfig(
             folder=str(rrd), rule="flagged", full_lane=("online_linear",), status_every_s=60, per_minute=2))
         threads = [threading.Thread(target=service.run, args=(stop_now.is_set,)),
                    threading.Thread(target=recorder.run, args=(stop_now.is_set,))]
+        threads += [] if lane is None else [threading.Thread(target=lane.run, args=(stop_now.is_set,))]
         for thread in threads:
             thread.start()
         try:
@@ -119,12 +126,16 @@ def _live_run(router, models, out, episodes: int, rrd) -> tuple[list, list, str]
             for thread in threads:
                 thread.join()
             service.close()
+            if lane is not None:
+                lane.close()
             recorder.close()
         assert vsub.get(timeout_s=0.3) is None and ssub.get(timeout_s=0.3) is None, "more than one a step"
-        return verdicts, blocks, service.status_line()
+        assert lane is None or service.full is None  # the lane's process scores it, the verdicts' does not
+        return verdicts, blocks, (service if lane is None else lane).status_line()
 
 
-def test_every_step_has_a_verdict_and_a_full_lane_score_equal_to_offline(router, three_models, tmp_path):
+@pytest.mark.parametrize("full_lane", ["thread", "process"])
+def test_every_step_has_a_verdict_and_a_full_lane_score_equal_to_offline(router, three_models, tmp_path, full_lane):
     from marlguard.detector.modelsets.model_set import load_model_set
     from marlguard.detector.offline.scoring import score_dataset
     from marlguard.streams.datasets.dataset import read_dataset
@@ -132,7 +143,7 @@ def test_every_step_has_a_verdict_and_a_full_lane_score_equal_to_offline(router,
     ms = load_model_set(three_models)
     ms.models["random_forest"].threshold_ = -1.0  # every step flagged, so the recorder has episodes to record
     steps = 6 * 25
-    verdicts, blocks, status = _live_run(router, ms, tmp_path / "run", 6, tmp_path / "rrd")
+    verdicts, blocks, status = _live_run(router, ms, tmp_path / "run", 6, tmp_path / "rrd", full_lane)
     assert "full lane (1 models) lag 0 steps" in status and f"{steps} steps scored" in status
     assert all(isinstance(v, Verdict) and set(v.scores) == {"random_forest", "knn"} for v in verdicts)
     assert all(isinstance(b, Scores) and list(b.scores) == ["online_linear"] for b in blocks)
@@ -274,3 +285,32 @@ def test_the_recorder_waits_for_full_lane_scores_then_leaves_out_a_model_whose_s
     assert ep.late_scores() == 1 and ep.missing() == "" and ep.complete_models() == {"ensemble", "knn"}
     assert ep.content().scores[2] == {"ensemble": 0.5, "knn": 0.3}
     assert ep.content().scores[0] == {"ensemble": 0.5, "knn": 0.1, "svm": 1.0}
+
+
+def test_detect_starts_its_full_lane_as_a_process_and_says_when_it_exits(router, three_models):
+    """`detect --lanes full` scores the full lane in a `marlguard score-lane` child, named in its ready line;
+    when that child dies the detector says so and goes on."""
+    import os
+    import re
+    import signal
+    import subprocess
+
+    from marlguard.detector.modelsets.model_set import load_model_set
+    from tests.conftest import marlguard, stop
+
+    proc = subprocess.Popen(marlguard("detect", "--connect", router, "--env", "spread", "--models", str(three_models),
+                                      "--execution", load_model_set(three_models).execution, "--lanes", "full",
+                                      "--status-every", "60"), stderr=subprocess.PIPE, text=True)
+    try:
+        lines = [proc.stderr.readline()]
+        while not ("marlguard detect:" in lines[-1] and "ready" in lines[-1]):
+            lines.append(proc.stderr.readline())
+            assert lines[-1], "".join(lines)
+        found = re.search(r"full lane online_linear, scored by marlguard score-lane \(pid (\d+)\)", lines[-1])
+        assert found, lines[-1]
+        os.kill(int(found.group(1)), signal.SIGKILL)
+        line = proc.stderr.readline()
+        assert f"the full lane (marlguard score-lane (pid {found.group(1)})) exited with code -9" in line, line
+        assert proc.poll() is None  # the verdicts go on
+    finally:
+        stop(proc)
