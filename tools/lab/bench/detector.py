@@ -79,13 +79,16 @@ class VerdictSink:
         self.sub.undeclare()
 
 
-def publish_paced(pub: RecordPublisher, records: list, steps_per_s: float) -> dict[tuple, int]:
-    """Publishes ``records`` step-major, one message per step round, pacing to ``steps_per_s`` (0 = flat out);
-    returns the send time of every step."""
+def publish_paced(pub: RecordPublisher, records: list, steps_per_s: float, per_message: bool = False) -> dict[tuple, int]:
+    """Publishes ``records`` step-major, one message per step round (``per_message``: one message per record,
+    each step stamped as it goes), pacing to ``steps_per_s`` (0 = flat out); returns the send time of every step."""
     sent, pending, period = {}, [], 1.0 / steps_per_s if steps_per_s else 0.0
     start, n_steps = time.perf_counter(), 0
 
     def flush():
+        if per_message:
+            _publish_each(pub, pending, sent)
+            return
         now = time.time_ns()
         pub.publish_many(pending)
         for r in pending:
@@ -109,8 +112,19 @@ def publish_paced(pub: RecordPublisher, records: list, steps_per_s: float) -> di
     return sent
 
 
-def run_live(sess, env: str, records: list, steps_per_s: float, run_tag: str, timeout_s: float = 120.0) -> LiveResult:
-    """Publishes ``records`` (their runs tagged ``run_tag``) at ``steps_per_s`` and times every verdict."""
+def _publish_each(pub, pending: list, sent: dict) -> None:
+    """One message per record, each step stamped just before its own put."""
+    for r in pending:
+        if isinstance(r, Step):
+            sent[r.run, r.episode, r.t] = time.time_ns()
+        pub.publish(r)
+    pending.clear()
+
+
+def run_live(sess, env: str, records: list, steps_per_s: float, run_tag: str, timeout_s: float = 120.0,
+             per_message: bool = False) -> LiveResult:
+    """Publishes ``records`` (their runs tagged ``run_tag``) at ``steps_per_s`` (``per_message``: one record
+    a message) and times every verdict."""
     records = [_retag(r, run_tag) for r in records]
     sink = VerdictSink(sess, env)
     pub = RecordPublisher(sess, env, "bench0" + run_tag, 1)
@@ -119,7 +133,7 @@ def run_live(sess, env: str, records: list, steps_per_s: float, run_tag: str, ti
     pub.wait_for_subscribers(10.0)
     pub2.wait_for_subscribers(10.0)
     t0 = time.time_ns()
-    sent = publish_paced(both, records, steps_per_s)
+    sent = publish_paced(both, records, steps_per_s, per_message)
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         n = sum(len(p) for _, p in sink.raw)  # cheap progress test: bytes, then count exactly below
@@ -144,6 +158,9 @@ class _Both:
 
     def __init__(self, *pubs):
         self.by_run = {p.run: p for p in pubs}
+
+    def publish(self, record) -> None:
+        self.by_run[record.run].publish(record)
 
     def publish_many(self, records) -> None:
         for run, pub in self.by_run.items():

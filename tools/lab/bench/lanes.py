@@ -6,14 +6,19 @@ epoch for the networks): speed does not depend on how long a model trained. Its 
 primary and its sequential statistic's model (chosen by rank, as a shipped set's), the full lane every
 other model. This process publishes the same step-major episodes as the detector benchmark and records when
 each verdict and each scores row arrives: latency = arrival here - step sent from here. A full-lane row
-counts once its step's scores record arrived; "of steps" says whether any was lost. The same loads through
-the same detector with ``--lanes fast`` (the full lane off) come first, as the baseline of the fast lane.
-Last, in this process and without Zenoh, how fast a lagging full lane catches up: 6,400 steps queued as
-micro-batches of 128, scored as they are and joined up to 4,096 windows a call (full_lane.py).
+counts once its step's scores record arrived; "of steps" says whether any was lost. Every configuration
+runs in this one run, each in a fresh router and detector: the fast lane alone (``--lanes fast``) as the
+baseline, with the generator's multi-frame messages and with one record per message, the latter also
+through the old per-message decode (MARLGUARD_DECODE=per-message: no joining of queued one-step messages);
+then both lanes with the full lane on a thread of the detector (``--full-lane thread``, the old path) and
+in a process of its own (``--full-lane process``, `marlguard score-lane`). Last, in this process and
+without Zenoh, how fast a lagging full lane catches up: 6,400 steps queued as micro-batches of 128, scored
+as they are and joined up to 4,096 windows a call (full_lane.py).
 """
 
 from __future__ import annotations
 
+import os
 import shutil
 import sys
 import tempfile
@@ -88,8 +93,20 @@ def _full_lane(sink: ScoresSink, result) -> tuple[int, float, float, float, int]
     return len(lat), rate, float(np.percentile(lat, 50)), float(np.percentile(lat, 99)), len(models)
 
 
+CONFIGS = (  # (name, detector flags, environment, one record a message, full lane on)
+    ("fast lane alone, multi-frame", ("--lanes", "fast"), {}, False, False),
+    ("fast lane alone, 1 record/msg", ("--lanes", "fast"), {}, True, False),
+    ("fast lane alone, 1 record/msg, old decode", ("--lanes", "fast"), {"MARLGUARD_DECODE": "per-message"}, True, False),
+    ("both lanes, full lane a thread, multi-frame", ("--full-lane", "thread"), {}, False, True),
+    ("both lanes, full lane a process, multi-frame", ("--full-lane", "process"), {}, False, True),
+    ("both lanes, full lane a thread, 1 record/msg", ("--full-lane", "thread"), {}, True, True),
+    ("both lanes, full lane a process, 1 record/msg", ("--full-lane", "process"), {}, True, True),
+)
+
+
 def run_lanes_bench(endpoint: str, quick: bool = False, env: str = "spread") -> None:
     rounds = 4 if quick else 16
+    print(f"load average at start: {', '.join(f'{v:.1f}' for v in os.getloadavg())}")
     with tempfile.TemporaryDirectory(prefix="marlguard-bench-lanes-") as tmp:
         folder = Path(tmp)
         models = fit_every_model(env, folder, quick)
@@ -98,12 +115,16 @@ def run_lanes_bench(endpoint: str, quick: bool = False, env: str = "spread") -> 
         recordings = folder / "rrd"
         detector = ("detect", "--connect", endpoint, "--env", env, "--models", str(models), "--status-every", "3600",
                     "--rerun-dir", str(recordings))
-        alone, _ = _measure(endpoint, env, (*detector, "--lanes", "fast"), records, warm, full=False)
-        shutil.rmtree(recordings, ignore_errors=True)
-        rows, ceiling = _measure(endpoint, env, detector, records, warm)
-        n_rrd = len(list(recordings.glob("*.rrd")))
+        results = []
+        for name, flags, extra_env, per_message, full in CONFIGS:
+            shutil.rmtree(recordings, ignore_errors=True)
+            rows, ceiling = _measure(endpoint, env, (*detector, *flags), records, warm, full, per_message, extra_env,
+                                     quick)
+            results.append((name, rows, ceiling, len(list(recordings.glob("*.rrd")))))
+            print(f"  ... {name} done (load average {os.getloadavg()[0]:.1f})", file=sys.stderr)
         catch_up = catch_up_rates(models, folder / f"{env}-lanes-clean.parquet")
-    _print(env, alone, rows, ceiling, n_rrd)
+    _print(env, results)
+    print(f"  load average at end: {', '.join(f'{v:.1f}' for v in os.getloadavg())}")
     print("  full lane catching up, in this process (scoring + encoding, no Zenoh): "
           + ", ".join(f"micro-batches joined up to {rows:,} windows {rate:,.0f} steps/s" for rows, rate in catch_up))
 
@@ -141,22 +162,25 @@ def catch_up_rates(models_dir: Path, dataset: Path, n: int = 6400, batch: int = 
     return out
 
 
-def _measure(endpoint: str, env: str, detector: tuple, records: list, warm: list, full: bool = True):
+def _measure(endpoint: str, env: str, detector: tuple, records: list, warm: list, full: bool, per_message: bool,
+             extra_env: dict, quick: bool):
     """[(load, verdicts' LiveResult, the full lane's figures or None)], raw Zenoh's messages/s."""
     from marlguard.streams.codec.frame import encode
     from marlguard.streams.records import Step
 
     step = next(r for r in warm if isinstance(r, Step))
     with child("router", "--listen", endpoint, stdout=sys.stderr), \
-            child(*detector, stderr=sys.stderr, stop_timeout_s=60.0), \
+            child(*detector, stderr=sys.stderr, stop_timeout_s=120.0, env={**os.environ, **extra_env}), \
             session(SessionSettings(connect=[endpoint])) as sess:
         if alive.wait_for_detectors(sess, env, 1, 120.0):
             raise RuntimeError("bench: the detector did not come up")
-        ceiling = raw_ceiling(sess, encode(step), 100_000)
+        ceiling = raw_ceiling(sess, encode(step), 30_000 if quick else 100_000)
         rows = []
-        for name, load, what in (("warm-up", 0, warm), ("flat out", 0, records), ("paced 5,000/s", 5_000, records)):
+        loads = (("warm-up", 0, warm), ("flat out", 0, records), ("paced 5,000/s", 5_000, records),
+                 ("paced 20,000/s", 20_000, records))
+        for name, load, what in loads:
             sink = ScoresSink(sess, env) if full else None  # the warm-up: torch's and Zenoh's, both lanes
-            result = run_live(sess, env, what, load, f"l{load}{len(rows)}")
+            result = run_live(sess, env, what, load, f"l{load}{len(rows)}", per_message=per_message)
             rows.append((name, result, _full_lane(sink, result) if full else None))
             if sink is not None:
                 sink.close()
@@ -164,17 +188,18 @@ def _measure(endpoint: str, env: str, detector: tuple, records: list, warm: list
     return rows, ceiling
 
 
-def _print(env: str, alone: list, rows: list, ceiling: float, n_rrd: int) -> None:
-    n_models = rows[0][2][4] if rows else 0
-    print(f"detector, two lanes: one `marlguard detect` process, a {env} set of every model (fast lane: primary + "
-          f"sequential base; full lane: the {n_models} others), recordings on ({n_rrd} written), "
-          f"{rows[0][1].steps} steps per row, router on loopback")
+def _print(env: str, results: list) -> None:
+    n_models = next((rows[0][2][4] for _, rows, _, _ in results if rows[0][2]), 0)
+    print(f"detector, two lanes: one `marlguard detect` process (and its `marlguard score-lane` child where the "
+          f"full lane is a process), a {env} set of every model (fast lane: primary + sequential base; full lane: "
+          f"the {n_models} others), recordings on, {results[0][1][0][1].steps} steps per row, 128 concurrent "
+          f"episodes, router on loopback, a fresh router and detector per configuration")
     print(f"  {'load':16s} {'lane':5s} {'steps/s':>10s} {'of steps':>9s} {'p50 ms':>9s} {'p99 ms':>9s}")
-    print(f"  {'raw Zenoh, 1 step/msg':22s} {ceiling:10,.0f}   (the ceiling: messages/s, this process to itself)")
-    for name, fast, _ in alone:
-        print(f"  {name:16s} {'fast':5s} {fast.steps_per_s:10,.0f} {fast.verdicts / fast.steps:9.0%} "
-              f"{fast.p50_ms:9.1f} {fast.p99_ms:9.1f}  (--lanes fast: the full lane off)")
-    for name, fast, (n_full, rate, p50, p99, _) in rows:
-        print(f"  {name:16s} {'fast':5s} {fast.steps_per_s:10,.0f} {fast.verdicts / fast.steps:9.0%} "
-              f"{fast.p50_ms:9.1f} {fast.p99_ms:9.1f}")
-        print(f"  {'':16s} {'full':5s} {rate:10,.0f} {n_full / fast.steps:9.0%} {p50:9.1f} {p99:9.1f}")
+    for name, rows, ceiling, n_rrd in results:
+        print(f"  {name} ({n_rrd} recordings); raw Zenoh, 1 step/msg, {ceiling:,.0f} messages/s (the ceiling)")
+        for load, fast, lane in rows:
+            print(f"  {load:16s} {'fast':5s} {fast.steps_per_s:10,.0f} {fast.verdicts / fast.steps:9.0%} "
+                  f"{fast.p50_ms:9.1f} {fast.p99_ms:9.1f}")
+            if lane is not None:
+                n_full, rate, p50, p99, _ = lane
+                print(f"  {'':16s} {'full':5s} {rate:10,.0f} {n_full / fast.steps:9.0%} {p50:9.1f} {p99:9.1f}")
