@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import time
 
 from marlguard.detector.live.full_lane import block_of
 from marlguard.detector.live.service import DetectorService, ServiceConfig
@@ -24,6 +25,7 @@ from marlguard.streams.transport import alive
 logger = logging.getLogger(__name__)
 
 COMPONENT = "score-lane"  # on liveliness (alive/score-lane/<instance>): subscribed, so ready
+BACKLOG_S = 60.0  # after a stop, how long the lane goes on scoring what it has already received
 
 
 class ScoreLaneService(DetectorService):
@@ -53,3 +55,15 @@ class ScoreLaneService(DetectorService):
         rejects = ", ".join(f"{k} {v}" for k, v in sorted(self.sub.rejects.items())) or "none"
         return (f"{len(self.tracker.open)} open episodes, rejects: {rejects}, {self.sub.pending()} messages queued "
                 f"(peak {self.sub.take_peak_pending()}) | {self.full.line()}")
+
+    def run(self, should_stop=lambda: False, idle_exit_s: float | None = None) -> None:
+        """As the detector's loop; once asked to stop, the steps already received are still scored (up to
+        ``BACKLOG_S``): a lane that lags behind a detector that stopped catches up rather than drop them."""
+        super().run(should_stop, idle_exit_s)
+        deadline = time.monotonic() + BACKLOG_S
+        while (self.sub.pending() or self._pending) and time.monotonic() < deadline and not self.failed():
+            for one in self.sub.get_batch(timeout_s=0.0):
+                self.handle(one)
+                if len(self._pending) >= self.cfg.batch:
+                    self.flush()
+            self.flush()
