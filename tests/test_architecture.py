@@ -24,6 +24,7 @@ FORBIDDEN = {
 # Modules that start marlguard processes on purpose (that is their job); no other library code may.
 # `detect --rerun-dir` starts its recorder (`marlguard record`) beside itself.
 MAY_START_PROCESSES = ("tools/commands/demo.py", "tools/commands/soak.py", "tools/commands/detect.py",
+                       "tools/commands/score_lane.py",  # detect's score lane: started beside it
                        "tools/lab/procs.py", "tools/lab/bench/")
 
 
