@@ -18,6 +18,7 @@ as they are and joined up to 4,096 windows a call (full_lane.py).
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import sys
@@ -169,7 +170,7 @@ def _measure(endpoint: str, env: str, detector: tuple, records: list, warm: list
     from marlguard.streams.records import Step
 
     step = next(r for r in warm if isinstance(r, Step))
-    with child("router", "--listen", endpoint, stdout=sys.stderr), \
+    with child("router", "--listen", endpoint, stdout=sys.stderr) as router, _listening(endpoint, router), \
             child(*detector, stderr=sys.stderr, stop_timeout_s=120.0, env={**os.environ, **extra_env}), \
             session(SessionSettings(connect=[endpoint])) as sess:
         if alive.wait_for_detectors(sess, env, 1, 120.0):
@@ -186,6 +187,25 @@ def _measure(endpoint: str, env: str, detector: tuple, records: list, warm: list
                 sink.close()
         rows = rows[1:]
     return rows, ceiling
+
+
+@contextlib.contextmanager
+def _listening(endpoint: str, router, timeout_s: float = 30.0):
+    """Returns once the router child accepts connections on ``endpoint`` (tcp/HOST:PORT): a port the previous
+    configuration's router just released may take a moment to be bound again."""
+    import socket
+
+    host, port = endpoint.split("/", 1)[1].rsplit(":", 1)
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            socket.create_connection((host, int(port)), timeout=1.0).close()
+            break
+        except OSError:
+            if router.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError(f"bench: the router on {endpoint} did not come up") from None
+            time.sleep(0.2)
+    yield
 
 
 def _print(env: str, results: list) -> None:
