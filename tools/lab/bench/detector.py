@@ -222,6 +222,9 @@ def run_detector_bench(endpoint: str, quick: bool = False, env: str = "spread") 
         rows = [("flat out", 128, run_live(sess, env, sets[128], 0, "f"))]
         rows += [(f"paced {load:,}/s", c, run_live(sess, env, sets[c], load, f"p{load}c{c}"))
                  for load in loads for c in ((128, 64) if load == 5_000 else (128,))]
+        # a publisher that sends one record per message (each step its own put), as `marlguard synth` does
+        rows += [(f"{name}, 1 record/msg", 128, run_live(sess, env, sets[128], load, f"m{load}", per_message=True))
+                 for name, load in (("flat out", 0), ("paced 5,000/s", 5_000), ("paced 20,000/s", 20_000))]
     n_rrd = len(list(Path(recordings).glob("*.rrd")))
     shutil.rmtree(recordings, ignore_errors=True)
     print(f"detector: one `marlguard detect` process, shipped {env} model set, its recorder beside it "
