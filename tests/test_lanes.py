@@ -288,7 +288,7 @@ def test_the_recorder_waits_for_full_lane_scores_then_leaves_out_a_model_whose_s
 
 
 def test_detect_starts_its_full_lane_as_a_process_and_says_when_it_exits(router, three_models):
-    """`detect --lanes full` scores the full lane in a `marlguard score-lane` child, named in its ready line;
+    """`detect --full-lane process` scores the full lane in a `marlguard score-lane` child, named in its ready line;
     when that child dies the detector says so and goes on."""
     import os
     import re
@@ -300,7 +300,7 @@ def test_detect_starts_its_full_lane_as_a_process_and_says_when_it_exits(router,
 
     proc = subprocess.Popen(marlguard("detect", "--connect", router, "--env", "spread", "--models", str(three_models),
                                       "--execution", load_model_set(three_models).execution, "--lanes", "full",
-                                      "--status-every", "60"), stderr=subprocess.PIPE, text=True)
+                                      "--full-lane", "process", "--status-every", "60"), stderr=subprocess.PIPE, text=True)
     try:
         lines = [proc.stderr.readline()]
         while not ("marlguard detect:" in lines[-1] and "ready" in lines[-1]):
