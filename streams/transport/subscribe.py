@@ -128,9 +128,7 @@ class RecordSubscriber:
         """The valid records of one message; each frame that does not decode is counted and reported.
         Attachment and source are read once for the message, not once a frame."""
         payload, key, attachment, now, info = raw
-        sent, publisher_id = read_attachment(attachment)
-        source = source_of(info, publisher_id)
-        recovered = 0 if self.reach is None else self.reach.how(sent)
+        stamp = self._stamp(attachment, info)
         out = []
         for item in iter_message(payload):
             if not isinstance(item, CodecError):
@@ -138,7 +136,7 @@ class RecordSubscriber:
             if isinstance(item, CodecError):
                 self.reject(item.reason, key, str(item))
             else:
-                out.append(Received(item, key, sent, now, source, recovered))
+                out.append(Received(item, key, stamp[0], now, *stamp[1:]))
         self.received += len(out)
         return out
 
@@ -184,6 +182,11 @@ class RecordSubscriber:
             out.extend(self._decode_waiting(self._queue.popleft()))
         return out
 
+    def _stamp(self, attachment, info) -> tuple[int, str | None, int]:
+        """(send time, source, how it came: reach.py) of one message, read once for all its records."""
+        sent, publisher_id = read_attachment(attachment)
+        return sent, source_of(info, publisher_id), 0 if self.reach is None else self.reach.how(sent)
+
     def _decode_waiting(self, raw) -> list[Received]:
         """The records of ``raw`` and of the one-step messages of its size on its key queued right behind
         it, decoded as one block when they join into one (codec/runs.py); else each message frame by frame."""
@@ -198,8 +201,8 @@ class RecordSubscriber:
             return [r for g in group for r in self._decode(g)]  # frame by frame names what is wrong
         out = []
         for rec, (_, _, attachment, now, info) in zip(steps, group, strict=True):
-            sent, publisher_id = read_attachment(attachment)
-            out.append(Received(rec, key, sent, now, source_of(info, publisher_id)))
+            sent, source, recovered = self._stamp(attachment, info)
+            out.append(Received(rec, key, sent, now, source, recovered))
         self.received += len(out)
         return out
 
