@@ -38,7 +38,7 @@ def add_parser(sub) -> None:
     p.add_argument("--env", default="spread", choices=["spread", "deception"])
     p.add_argument("--episodes", type=int, default=40, help="episodes per run (default 40; runs: clean, random, counterfactual and stealthy "
                    "white-box, timed black-box)")
-    p.add_argument("--out", default="out/demo", metavar="DIR", help="where recordings go (default out/demo)")
+    p.add_argument("--out", default="out/demo", metavar="DIR", help="where recordings go, under DIR/recordings (default out/demo); recordings of an earlier demo there are removed first")
     p.add_argument("--timeout", type=float, default=180.0, help="give up after this many seconds (default 180)")
     add_execution_flag(p)  # the generators run it; the detector gets the shipped model set of that mode
     p.set_defaults(func=run)
@@ -47,6 +47,11 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     t0 = time.perf_counter()
     rec_dir = Path(args.out) / "recordings"
+    stale = sorted(rec_dir.glob("*.rrd")) if rec_dir.is_dir() else []
+    for old in stale:  # the demo's own folder: its count and `inspect` then show this run's recordings only
+        old.unlink()
+    if stale:
+        print(f"demo: removed {len(stale)} recordings of an earlier demo from {rec_dir}", flush=True)
     runs = [DemoRun(f"demo-{k}", attack, setting, rate) for k, (attack, setting, rate) in enumerate(RUNS)]
     tally = DemoTally(runs)
     expected = len(runs) * args.episodes * 25
