@@ -33,7 +33,7 @@ from typing import ClassVar
 import numpy as np
 
 from marlguard.detector.models.blame import blame
-from marlguard.detector.models.sequential import DRIFT_GRID_AGENT, crossings, sequential_metrics
+from marlguard.detector.models.sequential import DRIFT_GRID_AGENT, choose_drift, crossings
 
 logger = logging.getLogger(__name__)
 
@@ -99,18 +99,7 @@ class AgentCusum:
         """Refits with each drift quantile of ``grid`` on ``clean`` = (c, episode, t) validation rows and keeps
         the one detecting most ``attacked`` = (c, episode, t, y) episodes at or after their first override
         (ties: the earlier median alarm)."""
-        best = None
-        for q in grid:
-            self.drift_quantile = q
-            self.fit(*clean)
-            m = sequential_metrics(self.alarms(*attacked[:3]), attacked[3], attacked[1], attacked[2], {}, 0)
-            key = (m["detected"], -np.nan_to_num(m["median_delay"], nan=1e9))
-            logger.info("drift quantile %s: k %.3f, h %.3f, detected %.4f, median delay %s", q, self.k, self.h,
-                        m["detected"], m["median_delay"])
-            if best is None or key > best[0]:
-                best = (key, q)
-        self.drift_quantile = best[1]
-        return self.fit(*clean)
+        return choose_drift(self, clean, attacked, grid)
 
     def alarms(self, c: np.ndarray, episode: np.ndarray, t: np.ndarray) -> dict[int, int]:
         """Episode -> the step of its one alarm."""

@@ -17,10 +17,13 @@ episodes (never test data).
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
+
+logger = logging.getLogger(__name__)
 
 
 def cusum_paths(scores: np.ndarray, episode: np.ndarray, t: np.ndarray, k: float) -> np.ndarray:
@@ -131,16 +134,7 @@ class Cusum:
         """Refits with each drift quantile of ``grid`` on ``clean`` = (scores, episode, t) validation rows and
         keeps the one detecting most ``attacked`` = (scores, episode, t, y) episodes at or after their first
         override (ties: the earlier median alarm)."""
-        best = None
-        for q in grid:
-            self.drift_quantile = q
-            self.fit(*clean)
-            m = sequential_metrics(self.alarms(*attacked[:3]), attacked[3], attacked[1], attacked[2], {}, 0)
-            key = (m["detected"], -np.nan_to_num(m["median_delay"], nan=1e9))
-            if best is None or key > best[0]:
-                best = (key, q)
-        self.drift_quantile = best[1]
-        return self.fit(*clean)
+        return choose_drift(self, clean, attacked, grid)
 
     def alarms(self, scores: np.ndarray, episode: np.ndarray, t: np.ndarray) -> dict[int, int]:
         return first_alarms(cusum_paths(self.surprisal(scores), episode, t, self.k), episode, t, self.h)
@@ -175,3 +169,21 @@ def sequential_metrics(alarms: dict[int, int], y: np.ndarray, episode: np.ndarra
             "false_alarm_n": early,
             "median_delay": float(np.median(delays)) if delays else float("nan"),
             "clean_flagged": len(clean_alarms) / clean_episodes if clean_episodes else float("nan")}
+
+
+def choose_drift(detector, clean: tuple, attacked: tuple, grid):
+    """``detector`` (a Cusum or an AgentCusum: ``drift_quantile``, ``fit``, ``alarms``) refitted on ``clean``
+    with the drift quantile of ``grid`` that detects most ``attacked`` episodes (ties: the earlier median
+    alarm); each try logged."""
+    best = None
+    for q in grid:
+        detector.drift_quantile = q
+        detector.fit(*clean)
+        m = sequential_metrics(detector.alarms(*attacked[:3]), attacked[3], attacked[1], attacked[2], {}, 0)
+        key = (m["detected"], -np.nan_to_num(m["median_delay"], nan=1e9))
+        logger.info("drift quantile %s: k %.3f, h %.3f, detected %.4f, median delay %s", q, detector.k, detector.h,
+                    m["detected"], m["median_delay"])
+        if best is None or key > best[0]:
+            best = (key, q)
+    detector.drift_quantile = best[1]
+    return detector.fit(*clean)
