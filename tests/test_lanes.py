@@ -134,7 +134,7 @@ def _live_run(router, models, out, episodes: int, rrd, full_lane: str = "thread"
         return verdicts, blocks, (service if lane is None else lane).status_line()
 
 
-@pytest.mark.parametrize("full_lane", ["thread", "process"])
+@pytest.mark.parametrize("full_lane", ["thread", pytest.param("process", marks=pytest.mark.slow)])
 def test_every_step_has_a_verdict_and_a_full_lane_score_equal_to_offline(router, three_models, tmp_path, full_lane):
     from marlguard.detector.modelsets.model_set import load_model_set
     from marlguard.detector.offline.scoring import score_dataset
@@ -287,6 +287,7 @@ def test_the_recorder_waits_for_full_lane_scores_then_leaves_out_a_model_whose_s
     assert ep.content().scores[0] == {"ensemble": 0.5, "knn": 0.1, "svm": 1.0}
 
 
+@pytest.mark.slow  # the process is an option (`--full-lane process`); the default is the thread, tested above
 def test_detect_starts_its_full_lane_as_a_process_and_says_when_it_exits(router, three_models):
     """`detect --full-lane process` scores the full lane in a `marlguard score-lane` child, named in its ready line;
     when that child dies the detector says so and goes on."""
