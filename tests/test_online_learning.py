@@ -23,6 +23,7 @@ from marlguard.streams.records import MISMATCH, Scores, Verdict
 from marlguard.streams.transport import keys
 from marlguard.streams.transport.session import SessionSettings, session
 from marlguard.streams.transport.subscribe import RecordSubscriber
+from tests.test_lanes import _collect
 
 MODELS = ["likelihood", "online_hst", "online_linear"]  # the primary and the set's two learning models
 LEARNING = ("online_hst", "online_linear")
@@ -32,15 +33,6 @@ EPISODES, SHARDS = 8, 2
 @pytest.fixture(scope="module")
 def shipped():
     return load_model_set(shipped_model_set_dir("spread", "sampled"), MODELS)
-
-
-def _collect(sub, want, timeout_s: float = 30.0) -> list:
-    out = []
-    while not want(out):
-        got = sub.get(timeout_s=timeout_s)
-        assert got is not None, f"stalled after {len(out)} records"
-        out.append(got.record)
-    return out
 
 
 def _live(router, ms, learn_dir, out, seed: int, run: str) -> tuple[list, dict, str]:
@@ -62,8 +54,8 @@ def _live(router, ms, learn_dir, out, seed: int, run: str) -> tuple[list, dict, 
             generate_dataset(GenerateConfig(episodes=EPISODES, attack="random", rate=0.05, seed=seed, batch=4,
                                             shards=SHARDS, execution="soft", run=run, out=out, publish=settings,
                                             wait_detectors=30))
-            verdicts = _collect(vsub, lambda got: len(got) >= steps)
-            blocks = _collect(ssub, lambda got: sum(b.n_rows for b in got) >= steps)
+            verdicts = _collect(vsub, lambda got: len(got) >= steps, timeout_s=30.0)
+            blocks = _collect(ssub, lambda got: sum(b.n_rows for b in got) >= steps, timeout_s=30.0)
         finally:
             stop_now.set()
             thread.join()
