@@ -86,6 +86,9 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=args.log_level, format=f"{stamp}marlguard {args.command}: %(message)s",
                         datefmt="%Y-%m-%dT%H:%M:%S", force=True)
     signal.signal(signal.SIGTERM, _terminate)
+    # A shell's background job (`marlguard detect &` in a script) starts with SIGINT ignored, and Python then
+    # keeps it ignored: Ctrl-C (or kill -INT) must stop a marlguard service however it was started.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     return reporting_errors(f"marlguard {args.command}", lambda: args.func(args))
 
 
