@@ -79,3 +79,16 @@ def test_help_imports_neither_torch_nor_scikit_learn():
             "print(sorted(m for m in ('torch', 'sklearn', 'river', 'skops') if m in sys.modules))")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert res.returncode == 0 and res.stdout.strip() == "[]", res.stdout + res.stderr
+
+
+def test_ctrl_c_stops_a_service_started_with_sigint_ignored():
+    """A shell script's background job starts with SIGINT ignored, and Python keeps it so unless told:
+    the CLI must still stop on Ctrl-C (kill -INT), as the stop tests and operators' scripts expect."""
+    import signal
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    proc = subprocess.Popen(marlguard("router", "--listen", endpoint), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    assert "listening" in proc.stdout.readline()
+    assert stop(proc) == 130  # the conventional exit of a Ctrl-C stop
