@@ -22,7 +22,10 @@ class Counterfactual(Thresholded):
     agent). White-box simulates every candidate on a copy of the world (``world_kl.simulate_kl``, batched
     over worlds and candidates; after the override step the team plays its mean executed action, pi itself
     under sampled execution); black-box asks its learned models, ``replica().counterfactual_kl(t, obs,
-    candidates)`` -> (K, B). b is calibrated in closed loop for the requested rate.
+    candidates)`` -> (K, B): where they carry a learned action effect (``blackbox.action_effect``: the
+    candidates' t+2 observations shifted by E_m (c - a_t^m)), against agent m's executed action, which the
+    attacker holds; otherwise against the replica's own action. b is calibrated in closed loop for the
+    requested rate.
     """
 
     name = "counterfactual"
@@ -44,7 +47,9 @@ class Counterfactual(Thresholded):
             ref = np.argmax(view.executed[:, m], axis=-1)
             kl = simulate_kl(view.world, view.team, view.executed, m, cands, ref, execution=self.execution_)
         else:
-            kl = np.asarray(self.replica().counterfactual_kl(view.t, view.obs, cands), dtype=np.float64)
+            models = self.replica()  # with a learned action effect, against agent m's own executed action
+            executed = view.executed[:, m] if models.effect is not None else None
+            kl = np.asarray(models.counterfactual_kl(view.t, view.obs, cands, executed=executed), dtype=np.float64)
         return cands, kl, differs
 
     def allowed(self, view: StepView, differs: np.ndarray) -> np.ndarray:

@@ -15,6 +15,15 @@ batched over B worlds) and answers
   own min(1, k pi_m)); p_j reads its window with the predicted observations appended. Teammates: every
   other agent in spread, the other good agent only in deception.
 
+  With the learned action effect attached (``effect``: ``action_effect.ActionEffect``, shipped where it
+  was fitted), the candidates' courses are not asked of the transition MLP: a_t^m cannot move anything at
+  t+1, so every branch takes the reference's predicted o'_{t+1}, and at t+2
+
+      o'_{t+2}(c) = o'_{t+2}(e) + E_m (c - e)
+
+  (the exact linear physics, fitted on reconnaissance); the t+1 term is then 0, as it is in truth. Only
+  H = 2 is defined with it.
+
   Why H = 2 by default: mpe2 integrates p_{t+1} = p_t + v_t dt before v_{t+1} = 0.75 v_t + F_t dt, so
   agent m's action at t changes only its own velocity at t+1; what teammates observe (positions) moves
   from t+2 on. With H = 1 the true teammate KL is exactly 0 (no collisions) and any estimate is noise.
@@ -49,6 +58,7 @@ class BlackBoxModels:
         self.codec, self.window, self.manifest = codec, int(window), manifest or {}
         bc.eval()
         transition.eval()
+        self.effect = None  # the learned action effect, when attached (``use_effect``)
         self.set_compromised(compromised)
         self.history = WindowHistory(self.spec.obs_sizes, max(self.window, 2))
         self._t = -1
@@ -62,6 +72,21 @@ class BlackBoxModels:
         # Teammates whose reaction the counterfactual measures: in deception the adversary is no teammate.
         self.teammates = tuple(j for j in range(n) if j != self.m and self.spec.roles[j] == self.spec.roles[self.m])
         return self
+
+    def use_effect(self, effect) -> BlackBoxModels:
+        """Attaches the learned action effect (``action_effect.ActionEffect``, or None); returns self."""
+        self.effect = effect
+        return self
+
+    def _predict(self, h: int, s: np.ndarray, s_prev: np.ndarray, a: np.ndarray, shift: np.ndarray | None,
+                 k: int) -> np.ndarray:
+        """The joint observation of step t+h+1 for the k branches (k B rows, k-major): the transition's own
+        prediction, or with ``shift`` (k B, J) the reference branch's, plus the shift at t+2."""
+        if shift is None:
+            return self.transition.predict(s, s_prev, a)
+        b = len(s) // k
+        out = np.tile(self.transition.predict(s[:b], s_prev[:b], a[:b]), (k, 1))
+        return (out + shift).astype(np.float32) if h == 1 else out
 
     def begin(self, batch: int) -> None:
         """Forget every episode's history; B worlds follow (also done by any call at t = 0)."""
@@ -119,8 +144,13 @@ class BlackBoxModels:
         hist = [self.history.get(i, self.window) for i in range(n)]
         preds: list[list[np.ndarray]] = [[] for _ in range(n)]  # predicted observations, per agent
         out = np.zeros((k - 1, b))
+        shift = None
+        if self.effect is not None:
+            if horizon != 2:
+                raise ValueError(f"the learned action effect defines the counterfactual at horizon 2 only, not {horizon}")
+            shift = self.effect.shift(self.m, joint[:, :, self.m] - joint[:1, :, self.m]).reshape(k * b, -1)
         for h in range(horizon):
-            nxt = self.transition.predict(s, s_prev, a)
+            nxt = self._predict(h, s, s_prev, a, shift, k)
             for i, part in enumerate(self.transition.split(nxt)):
                 preds[i].append(part)
             keep = max(self.window - h - 1, 0)  # history entries still in the window

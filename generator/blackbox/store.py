@@ -1,6 +1,7 @@
 """Saving and loading black-box models: ``models.pt`` (torch state dicts, read with weights_only) and
 ``manifest.json`` (provenance, held-out figures, the sha256 of models.pt, and the team id and execution mode
-they were made for: models that record no mode are soft). Loading checks the checksum and refuses models
+they were made for: models that record no mode are soft); optionally ``action_effect.json`` (the learned
+action effect, ``action_effect``), its sha256 and how it was made under the manifest's "action_effect". Loading checks the checksum and refuses models
 made for another team or another execution mode with a one-line error. The shipped models are kept per
 execution mode, ``blackbox_models/<mode>/<env>/`` (``shipped_dir``): a run loads the folder of its own mode.
 """
@@ -97,7 +98,36 @@ def load(path: str | Path, team_id: str | None = None, compromised: int | None =
         raise BlackBoxLoadError(f"cannot read black-box models {pt}: {type(e).__name__}: {e}".replace("\n", " ")) from None
     if models.spec.obs_sizes != sizes:
         raise BlackBoxLoadError(f"{pt}: observation sizes {sizes} differ from {models.env}'s {models.spec.obs_sizes}")
-    return models
+    return models.use_effect(_effect(d, man))
+
+
+def _effect(d: Path, man: dict):
+    """The action effect the manifest records, checked against its sha256 and the models' team; None if none."""
+    entry = man.get("action_effect")
+    if entry is None:
+        return None
+    from marlguard.generator.blackbox.action_effect import FILE, read_effect
+
+    if not isinstance(entry, dict) or "sha256" not in entry:
+        raise BlackBoxLoadError(f"{d / 'manifest.json'}: its action_effect entry records no sha256")
+    effect = read_effect(d / FILE, entry["sha256"], BlackBoxLoadError)
+    if effect.team_id != man.get("team_id") or effect.env != man.get("env"):
+        raise BlackBoxLoadError(f"{d / FILE}: team or env differ from the manifest's")
+    return effect
+
+
+def save_effect(effect, out_dir: str | Path, command: str = "") -> dict:
+    """Writes ``action_effect.json`` into the models folder ``out_dir`` and records its sha256 (and the
+    command, episodes, residual) in their manifest; returns the entry."""
+    d = Path(out_dir)
+    man = _read_manifest(d / "manifest.json")
+    if effect.team_id != man.get("team_id") or effect.env != man.get("env"):
+        raise BlackBoxLoadError(f"the action effect was fitted for another team or env than the models in {d}")
+    path = effect.save(d)
+    man["action_effect"] = with_provenance({"file": path.name, "sha256": sha256_file(path), "episodes": effect.episodes,
+                                            "residual": effect.residual, "command": command})
+    write_json(d / "manifest.json", man, indent=2)
+    return man["action_effect"]
 
 
 def shipped_dir(env: str, execution: str) -> Path:
