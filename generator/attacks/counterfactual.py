@@ -36,6 +36,7 @@ class Counterfactual(Thresholded):
     ranking = {"white": "teammates' KL simulated on copies of the world",
                "black": "teammates' KL in the attacker's learnt models"}
     override_shape = "top swap (the largest value moved to one primitive)"
+    shifts = True  # black-box: use the models' learned action effect where they carry one (the stealthy attack does not)
     # the black-box setting rolls every candidate through the learned models at every step (17-30 s a run)
     check_params = CheckParams(slow_settings=("black",))
 
@@ -48,8 +49,9 @@ class Counterfactual(Thresholded):
             kl = simulate_kl(view.world, view.team, view.executed, m, cands, ref, execution=self.execution_)
         else:
             models = self.replica()  # with a learned action effect, against agent m's own executed action
-            executed = view.executed[:, m] if models.effect is not None else None
-            kl = np.asarray(models.counterfactual_kl(view.t, view.obs, cands, executed=executed), dtype=np.float64)
+            shifted = self.shifts and models.effect is not None
+            kl = np.asarray(models.counterfactual_kl(view.t, view.obs, cands, executed=view.executed[:, m] if shifted
+                                                     else None, shifted=shifted), dtype=np.float64)
         return cands, kl, differs
 
     def allowed(self, view: StepView, differs: np.ndarray) -> np.ndarray:

@@ -32,6 +32,7 @@ class Stealthy(Counterfactual):
     ranking = {"white": "teammates' simulated KL among primitives plausible under the true pi",
                "black": "teammates' learnt-model KL among primitives plausible under the replica's pi"}
     capped = True  # rate 1 is not "always": the table says how far plausible overrides reach
+    shifts = False  # its black-box KL stays the transition MLP's (its shipped tables were calibrated on it)
 
     def __init__(self, rate: float = 0.0, setting: str = "white", compromised: int | None = None,
                  threshold: float | None = None, epsilon: float = DEFAULT_EPSILON):

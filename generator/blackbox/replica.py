@@ -15,8 +15,8 @@ batched over B worlds) and answers
   own min(1, k pi_m)); p_j reads its window with the predicted observations appended. Teammates: every
   other agent in spread, the other good agent only in deception.
 
-  With the learned action effect attached (``effect``: ``action_effect.ActionEffect``, shipped where it
-  was fitted), the candidates' courses are not asked of the transition MLP: a_t^m cannot move anything at
+  ``shifted=True``, with the learned action effect attached (``effect``: ``action_effect.ActionEffect``,
+  shipped where it was fitted): the candidates' courses are not asked of the transition MLP: a_t^m cannot move anything at
   t+1, so every branch takes the reference's predicted o'_{t+1}, and at t+2
 
       o'_{t+2}(c) = o'_{t+2}(e) + E_m (c - e)
@@ -123,9 +123,10 @@ class BlackBoxModels:
         return np.stack(self._probs(range(self.spec.n_agents), t), axis=1)
 
     def counterfactual_kl(self, t: int, obs_list: list[np.ndarray], candidates: np.ndarray,
-                          executed: np.ndarray | None = None, horizon: int = 2) -> np.ndarray:
+                          executed: np.ndarray | None = None, horizon: int = 2, shifted: bool = False) -> np.ndarray:
         """(K, B) summed teammate KL of each candidate override (K, B, 5) against agent m's executed
-        action ``executed`` (B, 5; default the replica's own action), over steps t+1 .. t+horizon."""
+        action ``executed`` (B, 5; default the replica's own action), over steps t+1 .. t+horizon;
+        ``shifted``: the candidates' courses by the attached action effect (horizon 2 only)."""
         pi = self.policy_all(t, obs_list)  # (B, N, 5)
         cand = np.asarray(candidates, np.float32)
         b, n = pi.shape[0], self.spec.n_agents
@@ -145,7 +146,9 @@ class BlackBoxModels:
         preds: list[list[np.ndarray]] = [[] for _ in range(n)]  # predicted observations, per agent
         out = np.zeros((k - 1, b))
         shift = None
-        if self.effect is not None:
+        if shifted:
+            if self.effect is None:
+                raise ValueError("shifted counterfactual asked of black-box models without a learned action effect")
             if horizon != 2:
                 raise ValueError(f"the learned action effect defines the counterfactual at horizon 2 only, not {horizon}")
             shift = self.effect.shift(self.m, joint[:, :, self.m] - joint[:1, :, self.m]).reshape(k * b, -1)
