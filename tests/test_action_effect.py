@@ -91,3 +91,25 @@ def test_black_box_counterfactual_never_reads_the_true_policy_team_or_world(dece
     cfg = RolloutConfig(episodes=8, seed=123, episode_len=10, batch=8, execution="sampled")
     batch = next(rollout(team, attack, cfg))
     assert batch.overridden.any()
+
+
+def test_shifted_counterfactual_is_zero_for_the_executed_action_and_needs_the_effect(deception):
+    """The shifted KL of the executed action against itself is 0 and some real change scores above 0; models
+    without an effect refuse the shifted rule, and it is defined at horizon 2 only."""
+    from marlguard.generator.attacks.override import top_swaps
+    from marlguard.generator.rollout.execution import sample
+
+    models = load_shipped_blackbox("deception", deception.team_id, execution="sampled")
+    twin = Twin("deception", n_worlds=16, episode_len=25, continuous=True)
+    obs = twin.reset(np.random.default_rng(2))
+    probs, _ = deception.policy(obs)
+    executed = sample(probs, np.random.default_rng(3).random((16, 3)))
+    cands, differs = top_swaps(executed[:, models.m])
+    got = models.counterfactual_kl(0, obs, cands, executed=executed[:, models.m], shifted=True)
+    np.testing.assert_allclose(got[~differs], 0.0, atol=1e-9)
+    assert got[differs].max() > 0.0
+    with pytest.raises(ValueError, match="horizon 2"):
+        models.counterfactual_kl(0, obs, cands, executed=executed[:, models.m], shifted=True, horizon=3)
+    models.use_effect(None)
+    with pytest.raises(ValueError, match="action effect"):
+        models.counterfactual_kl(0, obs, cands, executed=executed[:, models.m], shifted=True)
