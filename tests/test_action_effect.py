@@ -113,3 +113,15 @@ def test_shifted_counterfactual_is_zero_for_the_executed_action_and_needs_the_ef
     models.use_effect(None)
     with pytest.raises(ValueError, match="action effect"):
         models.counterfactual_kl(0, obs, cands, executed=executed[:, models.m], shifted=True)
+
+
+def test_timing_check_ranking_reads_the_scores_it_is_given():
+    """The ranking figures of the timing check: a rule equal to the white score ranks 1 and finds its whole
+    top quarter; its reverse ranks -1 and finds none of it."""
+    from marlguard.generator.blackbox.timing_check import ranking
+
+    w = np.random.default_rng(0).random((40, 25))
+    got = ranking({"white": w, "before": w * 3.0, "shifted": -w})
+    assert got["before"]["spearman"] == pytest.approx(1.0) and got["before"]["top_quarter_overlap"] == 1.0
+    assert got["shifted"]["spearman"] == pytest.approx(-1.0) and got["shifted"]["top_quarter_overlap"] == 0.0
+    assert len(got["white"]["per_step_mean"]) == 25
