@@ -51,6 +51,7 @@ def test_wheel_layout_and_import(tmp_path):
                    "detector/model_sets/owner/sampled/spread/policy_check/arrays.npz",
                    "generator/blackbox/replica.py", "generator/blackbox_models/soft/spread/models.pt",
                    "generator/blackbox_models/sampled/deception/manifest.json",
+                   "generator/blackbox_models/sampled/deception/action_effect.json",
                    "generator/adversary_policies/sampled/spread/white-agent0.pt",
                    "generator/attacks/calibrations/sampled/manifest.json",
                    "generator/attacks/calibrations/soft/spread_timed_white_m0.json"):
