@@ -20,6 +20,7 @@ ATTACKS = Registry({
     "stealthy": "stealthy:Stealthy",
     "adversarial": "adversarial:AdversarialPolicy",
     "matched": "matched:Matched",
+    "oracle": "oracle:RolloutOracle",
 })
 
 
@@ -46,5 +47,5 @@ def __getattr__(name: str):
 
 
 __all__ = ["ATTACKS", "SETTINGS", "AdversarialPolicy", "Attack", "Counterfactual", "Matched", "NoAttack", "Planned",
-           "RandomlyTimed", "StepView", "Stealthy", "StrategicallyTimed", "Thresholded", "attack_options",
+           "RandomlyTimed", "RolloutOracle", "StepView", "Stealthy", "StrategicallyTimed", "Thresholded", "attack_options",
            "default_compromised", "make_attack"]
