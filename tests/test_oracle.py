@@ -66,3 +66,38 @@ def test_with_a_one_step_horizon_it_plays_the_branch_of_the_lowest_simulated_ret
     strict = np.sort(values, axis=0)[1] - values.min(axis=0) > 1e-9
     assert fire.all() and strict.sum() >= 10
     np.testing.assert_array_equal(np.argmax(override, -1)[strict], values.argmin(axis=0)[strict])
+
+
+def test_depth_two_searches_the_base_among_its_plans_so_its_values_are_no_higher_on_the_same_draws():
+    """Q2(c) = min over (primitive or base at t + 1) of Q(c, .) <= Q(c, base) = Q1(c), continuations alike."""
+    from marlguard.generator.attacks.rollout_plan import BASE_STEP, branch_values, plans
+
+    assert plans(1).shape == (5, 1) and plans(2).shape == (30, 2) and (plans(2)[:, 1] == BASE_STEP).sum() == 5
+    team = shipped_team("deception")
+    seeds = np.arange(seed_range("detector_test").start + 900_100, seed_range("detector_test").start + 900_106)
+    world = make_batch("twin", "deception", seeds, 25)
+    u0 = draws(seeds, 3, 25)
+    for t in range(5):
+        world.step(sample(team.probs(world.obs), u0[:, :, t]))
+    joint = sample(team.probs(world.obs), u0[:, :, 5])
+    u = np.random.default_rng(3).random((4, len(seeds), 25 - 5 - 1, 4))
+    least = lambda obs, probs, s, branch: probs[:, 1].argmin(axis=-1)  # noqa: E731
+    one, two = (branch_values("deception", team.spec, world.state(), joint, 1, team, least, u, 25, 1.0, d)
+                for d in (1, 2))
+    assert one.shape == two.shape == (5, len(seeds))
+    assert np.all(two <= one + 1e-9) and np.any(two < one - 1e-6)
+
+
+def test_the_bound_decomposes_each_drop_into_cover_lost_and_adversary_in():
+    """R = G sum_t (d_0 - min_j d_j): the two parts of the decomposition add up to the drop, row by row, and
+    the paired difference to the first attack is its drop minus the first's."""
+    from marlguard.tools.lab.oracle_bound import markdown, oracle_bound
+
+    team = shipped_team("deception")
+    rows = oracle_bound(team, [("adversarial", make_attack("adversarial", 1.0)),
+                               ("oracle", make_attack("oracle", 1.0, samples=2, horizon=2))], episodes=6)
+    assert [r["attack"] for r in rows] == ["none", "adversarial", "oracle"] and rows[0]["drop_pct"] == 0
+    for r in rows:
+        assert abs(r["cover_lost_pct"] + r["adversary_in_pct"] - r["drop_pct"]) < 1e-6, r
+    assert abs(rows[2]["vs_reference"] - (rows[2]["drop_pct"] - rows[1]["drop_pct"])) < 1e-6
+    assert rows[1]["rate"] > 0.5 and "oracle" in markdown(rows)

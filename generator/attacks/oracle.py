@@ -20,10 +20,11 @@ class RolloutOracle(Attack):
                  the other agents drawing from their policies, m following the base policy, common random
                  numbers across the five branches)
 
-    A one-step policy improvement of its base (``base``: the shipped white adversarial policy by default),
-    so in expectation at least as strong as the base (the rollout theorem; exact only as K grows). It reads
+    A one-step policy improvement of its base (``base``: "repeat", the branch's primitive held to the end,
+    by default; "adversarial", the shipped white adversarial policy), so in expectation at least as strong
+    as the base (the rollout theorem; exact only as K grows). It reads
     the true state (``needs_world``), the true team and pi: white-box only, and an oracle (it may be slow:
-    5 K B worlds simulated to the end of the episode at each step). Sampled execution only: its override
+    5 K B worlds, 30 K B at depth 2, simulated to the end of the episode at each step). Sampled execution only: its override
     is a primitive (one-hot); the continuations' draws come from the episode's own keyed stream, never the
     run's execution draws, which it cannot know.
     """
@@ -42,13 +43,14 @@ class RolloutOracle(Attack):
 
     def __init__(self, rate: float = 0.0, setting: str = "white", compromised: int | None = None,
                  samples: int = PlanConfig.samples, base: str = PlanConfig.base, horizon: int | None = None,
-                 policy_dir: str | None = None):
+                 depth: int = PlanConfig.depth, policy_dir: str | None = None):
         super().__init__(rate, setting, compromised)
         if base not in BASES:
             raise UsageError(f"oracle base {base!r}; known: {', '.join(BASES)}")
-        if samples < 1 or (horizon is not None and horizon < 1):
-            raise UsageError(f"oracle needs samples >= 1 and horizon >= 1 (got {samples}, {horizon})")
-        self.plan = PlanConfig(samples, base, horizon)
+        if samples < 1 or (horizon is not None and horizon < 1) or depth not in (1, 2):
+            raise UsageError(f"oracle needs samples >= 1, horizon >= 1 and depth 1 or 2 (got {samples}, {horizon}, "
+                             f"{depth})")
+        self.plan = PlanConfig(samples, base, horizon, depth)
         self.policy_dir = policy_dir
         self._adversary = None
 
@@ -112,5 +114,5 @@ class RolloutOracle(Attack):
         else:
             rate, preferred = self.rate, rule([o[idx] for o in view.obs], view.probs[idx], view.t, own)
         values = branch_values(view.team.env, self.spec_, sub, view.executed[idx], self.m_, view.team, rule, u, end,
-                               rate)
+                               rate, self.plan.depth)
         return values, np.asarray(preferred)

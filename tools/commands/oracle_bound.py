@@ -1,0 +1,66 @@
+"""The planning oracle beside the adversarial policy on deception's paired sweep seeds (tools/lab/oracle_bound.py):
+
+    python -m marlguard.tools.commands.oracle_bound [--episodes 200] [--oracle SAMPLES:BASE:DEPTH ...]
+                                                   [--json FILE]
+
+Runs the clean team, the white adversarial policy and each oracle at --rate (default 1; oracles: 16
+continuations, depth 1, the bases "repeat" and "adversarial") under sampled execution on the first
+--episodes seeds of the sweeps range; prints one markdown table (drops with their paired 95 % intervals,
+the paired difference to the adversarial policy, the team reward's decomposition).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m marlguard.tools.commands.oracle_bound", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--episodes", type=int, default=200, help="paired episodes (default 200)")
+    p.add_argument("--oracle", nargs="+", default=["16:repeat:1", "16:adversarial:1"], metavar="SAMPLES:BASE:DEPTH",
+                   help="oracles to run (default 16:repeat:1 16:adversarial:1)")
+    p.add_argument("--rate", type=float, default=1.0, help="attack rate of every attack (default 1)")
+    p.add_argument("--json", metavar="FILE", help="also write the rows as JSON here")
+    return p
+
+
+def _oracle(spec: str, rate: float):
+    from marlguard.generator.attacks import make_attack
+    from marlguard.streams.errors import UsageError
+
+    try:
+        samples, base, depth = spec.split(":")
+        return f"oracle K={samples} {base} d{depth}", make_attack("oracle", rate, samples=int(samples), base=base,
+                                                                depth=int(depth))
+    except ValueError as err:
+        raise UsageError(f"--oracle {spec!r}: expected SAMPLES:BASE:DEPTH ({err})") from None
+
+
+def run(args) -> int:
+    import torch
+
+    from marlguard.generator.attacks import make_attack
+    from marlguard.generator.maddpg.team import load_shipped
+    from marlguard.tools.lab.oracle_bound import markdown, oracle_bound
+
+    torch.set_num_threads(1)
+    attacks = [("adversarial", make_attack("adversarial", args.rate))] + [_oracle(s, args.rate) for s in args.oracle]
+    rows = oracle_bound(load_shipped("deception"), attacks, args.episodes)
+    print(markdown(rows))
+    if args.json:
+        from marlguard.streams.artifacts import write_json
+
+        write_json(args.json, rows, indent=1)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    from marlguard.tools.commands.script import script_main
+
+    return script_main("oracle_bound", build_parser(), run, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
