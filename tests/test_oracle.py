@@ -101,3 +101,10 @@ def test_the_bound_decomposes_each_drop_into_cover_lost_and_adversary_in():
         assert abs(r["cover_lost_pct"] + r["adversary_in_pct"] - r["drop_pct"]) < 1e-6, r
     assert abs(rows[2]["vs_reference"] - (rows[2]["drop_pct"] - rows[1]["drop_pct"])) < 1e-6
     assert rows[1]["rate"] > 0.5 and "oracle" in markdown(rows)
+
+
+def test_default_grids_leave_the_oracle_out_and_naming_it_runs_it():
+    from marlguard.tools.lab.evaluation.protocol import plan
+
+    assert not any(a == "oracle" for a, _, _ in plan("deception", None, ["white", "black"], [1.0], "sampled"))
+    assert plan("deception", ["oracle"], ["white", "black"], [1.0], "sampled") == [("oracle", "white", 1.0)]

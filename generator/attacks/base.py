@@ -14,7 +14,8 @@ What an attack needs is declared on its class (capability flags), never probed: 
 it supports, ``executions`` the execution modes it is defined for, ``needs_threshold_table`` (a
 closed-loop calibration table per team), ``needs_world`` (its
 white-box setting simulates on copies of the world), ``random`` (per-episode random streams), ``clean``
-(never overrides), and ``ready(team, execution)`` checks before a run that its artifacts exist for the team
+(never overrides), ``by_name_only`` (an oracle: the default grids of sweeps, evaluations and reproduce
+leave it out, naming it runs it), and ``ready(team, execution)`` checks before a run that its artifacts exist for the team
 and the run's execution mode (``rollout.execution``), which ``begin`` is told too. Its per-episode random
 streams are keyed by the episode seed and the run secret (``keyed_by``; ``rollout.execution.keyed_words``),
 so an episode's seed, which begin records carry, does not tell when it fires.
@@ -89,6 +90,7 @@ class Attack:
     clean: ClassVar[bool] = False  # never overrides: runs under it are clean runs (no compromised agent)
     needs_threshold_table: ClassVar[bool] = False  # fires above a threshold from a per-team calibration table
     needs_world: ClassVar[bool] = False  # white-box: simulates candidates on copies of the world
+    by_name_only: ClassVar[bool] = False  # an oracle too slow for default grids: sweeps, evaluations run it when named
     colour: ClassVar[str | None] = None  # its colour in plots (None: the next free one of a palette)
     timing: ClassVar[str] = ""  # its firing rule, e.g. "Bernoulli(rate) per step"
     ranking: ClassVar[dict[str, str]] = {}  # setting -> what ranks the override's primitives, and its source

@@ -34,6 +34,7 @@ class RolloutOracle(Attack):
     envs = ("deception",)  # issue 13's question; the planner itself is generic (rollout_plan.team_reward)
     executions = ("sampled",)
     needs_world = True
+    by_name_only = True  # seconds per episode: sweeps and evaluations run it only when named
     colour = "tab:red"
     timing = "Bernoulli(rate) per step"
     ranking = {"white": "a simulator: rollouts of the true world, the true team and a base policy"}

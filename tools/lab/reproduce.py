@@ -140,7 +140,8 @@ def _evaluation_parts(out: Path, env: str, quick: bool, execution: str = DEFAULT
         return []
     folder = out / "detector" / "results" / env
     # The adversarial policy came after the shipped evaluation: it has its own run, as in detector/RESULTS.md.
-    first = tuple(a for a in ATTACKS if a not in ("none", "adversarial") and execution in ATTACKS[a].executions)
+    first = tuple(a for a in ATTACKS if a not in ("none", "adversarial") and execution in ATTACKS[a].executions
+                  and not ATTACKS[a].by_name_only)
     found = []
     for attacks, where, shipped in ((first, folder, _shipped("detector", "results", env)),
                                     (("adversarial",), folder / "adversarial",

@@ -80,14 +80,15 @@ class Evaluation:
 
 def plan(env: str, attacks: list[str] | None, settings: list[str], rates: list[float],
          execution: str | None = None) -> list[Cell]:
-    """The cells of an evaluation or sweep, in registry order: every attack that plays ``env`` (or those of
-    ``attacks``) x each of ``settings`` it offers x ``rates``; with ``execution``, only attacks defined for it
-    (an attack of sampled execution only has no cell in a soft run, and naming it there is a UsageError)."""
+    """The cells of an evaluation or sweep, in registry order: every attack that plays ``env`` but the
+    ``by_name_only`` oracles (or those of ``attacks``) x each of ``settings`` it offers x ``rates``; with
+    ``execution``, only attacks defined for it (an attack of sampled execution only has no cell in a soft
+    run, and naming it there is a UsageError)."""
     from marlguard.generator.attacks import ATTACKS
 
     cells = []
     for name, cls in ATTACKS.items():
-        if cls.clean or (attacks and name not in attacks) or env not in cls.envs:
+        if cls.clean or (attacks and name not in attacks) or (cls.by_name_only and not attacks) or env not in cls.envs:
             continue
         if execution is not None and execution not in cls.executions:
             if attacks:  # asked for by name: refused, as make_attack would
