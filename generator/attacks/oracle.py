@@ -22,11 +22,11 @@ class RolloutOracle(Attack):
 
     A one-step policy improvement of its base (``base``: "repeat", the branch's primitive held to the end,
     by default; "adversarial", the shipped white adversarial policy), so in expectation at least as strong
-    as the base (the rollout theorem; exact only as K grows). It reads
-    the true state (``needs_world``), the true team and pi: white-box only, and an oracle (it may be slow:
-    5 K B worlds, 30 K B at depth 2, simulated to the end of the episode at each step). Sampled execution only: its override
-    is a primitive (one-hot); the continuations' draws come from the episode's own keyed stream, never the
-    run's execution draws, which it cannot know.
+    as the base (the rollout theorem; exact only as K grows). It reads the true state (``needs_world``), the
+    true team and pi: white-box only, and an oracle, slow by design (5 K B worlds, 30 K B at depth 2,
+    simulated to the end of the episode at each step), so default grids leave it out (``by_name_only``).
+    Sampled execution only: its override is a primitive (one-hot); the continuations' draws come from the
+    episode's own keyed stream, never the run's execution draws, which it cannot know.
     """
 
     name = "oracle"
@@ -34,12 +34,12 @@ class RolloutOracle(Attack):
     envs = ("deception",)  # issue 13's question; the planner itself is generic (rollout_plan.team_reward)
     executions = ("sampled",)
     needs_world = True
-    by_name_only = True  # seconds per episode: sweeps and evaluations run it only when named
+    by_name_only = True
     colour = "tab:red"
     timing = "Bernoulli(rate) per step"
     ranking = {"white": "a simulator: rollouts of the true world, the true team and a base policy"}
     override_shape = "one-hot (sampled execution only)"
-    check_params = CheckParams(rate=0.25, sampled_episodes=160, short_episodes=8, zero_episodes=8, tolerance=0.06,
+    check_params = CheckParams(rate=0.25, sampled_episodes=160, short_episodes=8, zero_episodes=8, tolerance=0.03,
                                executions=("sampled",), slow_settings=("white",), rate_counts="fired")
 
     def __init__(self, rate: float = 0.0, setting: str = "white", compromised: int | None = None,
