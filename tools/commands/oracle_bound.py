@@ -1,6 +1,6 @@
 """The planning oracle beside the adversarial policy on deception's paired sweep seeds (tools/lab/oracle_bound.py):
 
-    python -m marlguard.tools.commands.oracle_bound [--episodes 200] [--oracle SAMPLES:BASE:DEPTH ...]
+    python -m marlguard.tools.commands.oracle_bound [--episodes 200] [--oracle SAMPLES:BASE:DEPTH ...] [--skip N]
                                                    [--json FILE]
 
 Runs the clean team, the white adversarial policy and each oracle at --rate (default 1; oracles: 16
@@ -21,6 +21,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=200, help="paired episodes (default 200)")
     p.add_argument("--oracle", nargs="+", default=["16:repeat:1", "16:adversarial:1"], metavar="SAMPLES:BASE:DEPTH",
                    help="oracles to run (default 16:repeat:1 16:adversarial:1)")
+    p.add_argument("--skip", type=int, default=0,
+                   help="start at episode SKIP of the sweeps range (default 0: the sweep's own episodes)")
     p.add_argument("--rate", type=float, default=1.0, help="attack rate of every attack (default 1)")
     p.add_argument("--json", metavar="FILE", help="also write the rows as JSON here")
     return p
@@ -47,7 +49,7 @@ def run(args) -> int:
 
     torch.set_num_threads(1)
     attacks = [("adversarial", make_attack("adversarial", args.rate))] + [_oracle(s, args.rate) for s in args.oracle]
-    rows = oracle_bound(load_shipped("deception"), attacks, args.episodes)
+    rows = oracle_bound(load_shipped("deception"), attacks, args.episodes, args.skip)
     print(markdown(rows))
     if args.json:
         from marlguard.streams.artifacts import write_json

@@ -74,10 +74,11 @@ def row(name: str, s: dict, clean: dict, reference: dict | None, n_good: int, se
     return out
 
 
-def oracle_bound(team, attacks: list[tuple[str, object]], episodes: int = 200) -> list[dict]:
-    """Rows for the clean team, then each (name, attack) in order on the same seeds; every row after the
-    first attack carries its paired difference to the first (the reference: the adversarial policy)."""
-    seed = seed_range("sweeps").take(episodes).start
+def oracle_bound(team, attacks: list[tuple[str, object]], episodes: int = 200, skip: int = 0) -> list[dict]:
+    """Rows for the clean team, then each (name, attack) in order on the same seeds (episodes ``skip`` ..
+    ``skip + episodes - 1`` of the sweeps range); every row after the first attack carries its paired
+    difference to the first (the reference: the adversarial policy)."""
+    seed = seed_range("sweeps").take(skip + episodes).start + skip
     n_good = len(team.spec.good_agents)
     t0 = time.perf_counter()
     clean = episodes_of(team, None, episodes, seed)
