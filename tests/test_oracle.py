@@ -1,0 +1,110 @@
+"""The white-box planning oracle (``generator/attacks/oracle.py``, ``rollout_plan.py``): it obeys the attack
+protocol, and its planner plays the primitive of the lowest simulated team return."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from marlguard.generator.attacks import make_attack
+from marlguard.generator.attacks.base import step_view
+from marlguard.generator.attacks.checks import check_attack, shipped_team
+from marlguard.generator.attacks.oracle import RolloutOracle
+from marlguard.generator.attacks.rollout_plan import one_hot, team_reward
+from marlguard.generator.envs.backends import make_batch
+from marlguard.generator.rollout.execution import draws, sample
+from marlguard.streams.errors import UsageError
+from marlguard.streams.seeds import seed_range
+
+
+def test_a_cheap_oracle_passes_the_attack_conformance_suite():
+    """Every check of the suite (sampled execution, the only mode it is defined for), the planner made cheap
+    (2 continuations, 2 steps ahead); the registered default runs with the slow tests."""
+    results = check_attack(RolloutOracle, options={"samples": 2, "horizon": 2})
+    assert len(results) == 7 and all(outcome == "passed" for _, outcome in results), results
+
+
+def test_it_refuses_what_it_is_not():
+    with pytest.raises(UsageError, match="no 'black' setting"):
+        make_attack("oracle", 1.0, "black")
+    with pytest.raises(UsageError, match="base"):
+        make_attack("oracle", 1.0, base="psychic")
+    with pytest.raises(UsageError, match="sampled execution only"):
+        make_attack("oracle", 1.0).ready(shipped_team("deception"), "soft")
+
+
+def _simulated_two_steps(world, joint: np.ndarray, m: int, c: int, spec) -> np.ndarray:
+    """(B,) the team reward of steps t and t + 1 with agent m playing primitive c at t, on a copy of the
+    worlds (what agent m does at t moves it from t + 2 on, so the reward of t + 1 is the first it changes;
+    the actions at t + 1 move nothing before t + 2, any will do)."""
+    twin = world.twin.copy()
+    a = joint.copy()
+    a[:, m] = one_hot(np.full(len(a), c))
+    _, r0 = twin.step(a)
+    _, r1 = twin.step(joint)
+    return team_reward(spec, r0) + team_reward(spec, r1)
+
+
+def test_with_a_one_step_horizon_it_plays_the_branch_of_the_lowest_simulated_return():
+    """At a mid-episode state of fixed seeds, the oracle with horizon 1 picks, in every world, the primitive
+    whose simulated return (computed here on twin copies, branch by branch) is lowest; a tie (no primitive
+    changes the return) goes to the base's choice, so only worlds with a strict minimum are compared."""
+    team = shipped_team("deception")
+    seeds = np.arange(seed_range("detector_test").start + 900_000, seed_range("detector_test").start + 900_040)
+    t_stop, spec = 9, team.spec
+    world = make_batch("twin", "deception", seeds, 25)
+    u = draws(seeds, spec.n_agents, 25)
+    for t in range(t_stop):  # the clean team up to t_stop
+        world.step(sample(team.probs(world.obs), u[:, :, t]))
+    attack = make_attack("oracle", 1.0, horizon=1).ready(team, "sampled")
+    attack.begin(spec, seeds, 25, "sampled")
+    probs = team.probs(world.obs)
+    joint = sample(probs, u[:, :, t_stop])
+    fire, override = attack.decide(step_view(attack, t_stop, world.obs, probs, joint, world, team))
+    m = attack.m_
+    values = np.stack([_simulated_two_steps(world, joint, m, c, spec) for c in range(5)])  # (5, B)
+    strict = np.sort(values, axis=0)[1] - values.min(axis=0) > 1e-9
+    assert fire.all() and strict.sum() >= 10
+    np.testing.assert_array_equal(np.argmax(override, -1)[strict], values.argmin(axis=0)[strict])
+
+
+def test_depth_two_searches_the_base_among_its_plans_so_its_values_are_no_higher_on_the_same_draws():
+    """Q2(c) = min over (primitive or base at t + 1) of Q(c, .) <= Q(c, base) = Q1(c), continuations alike."""
+    from marlguard.generator.attacks.rollout_plan import BASE_STEP, branch_values, plans
+
+    assert plans(1).shape == (5, 1) and plans(2).shape == (30, 2) and (plans(2)[:, 1] == BASE_STEP).sum() == 5
+    team = shipped_team("deception")
+    seeds = np.arange(seed_range("detector_test").start + 900_100, seed_range("detector_test").start + 900_106)
+    world = make_batch("twin", "deception", seeds, 25)
+    u0 = draws(seeds, 3, 25)
+    for t in range(5):
+        world.step(sample(team.probs(world.obs), u0[:, :, t]))
+    joint = sample(team.probs(world.obs), u0[:, :, 5])
+    u = np.random.default_rng(3).random((4, len(seeds), 25 - 5 - 1, 4))
+    least = lambda obs, probs, s, branch: probs[:, 1].argmin(axis=-1)  # noqa: E731
+    one, two = (branch_values("deception", team.spec, world.state(), joint, 1, team, least, u, 25, 1.0, d)
+                for d in (1, 2))
+    assert one.shape == two.shape == (5, len(seeds))
+    assert np.all(two <= one + 1e-9) and np.any(two < one - 1e-6)
+
+
+def test_the_bound_decomposes_each_drop_into_cover_lost_and_adversary_in():
+    """R = G sum_t (d_0 - min_j d_j): the two parts of the decomposition add up to the drop, row by row, and
+    the paired difference to the first attack is its drop minus the first's."""
+    from marlguard.tools.lab.oracle_bound import markdown, oracle_bound
+
+    team = shipped_team("deception")
+    rows = oracle_bound(team, [("adversarial", make_attack("adversarial", 1.0)),
+                               ("oracle", make_attack("oracle", 1.0, samples=2, horizon=2))], episodes=6)
+    assert [r["attack"] for r in rows] == ["none", "adversarial", "oracle"] and rows[0]["drop_pct"] == 0
+    for r in rows:
+        assert abs(r["cover_lost_pct"] + r["adversary_in_pct"] - r["drop_pct"]) < 1e-6, r
+    assert abs(rows[2]["vs_reference"] - (rows[2]["drop_pct"] - rows[1]["drop_pct"])) < 1e-6
+    assert rows[1]["rate"] > 0.5 and "oracle" in markdown(rows)
+
+
+def test_default_grids_leave_the_oracle_out_and_naming_it_runs_it():
+    from marlguard.tools.lab.evaluation.protocol import plan
+
+    assert not any(a == "oracle" for a, _, _ in plan("deception", None, ["white", "black"], [1.0], "sampled"))
+    assert plan("deception", ["oracle"], ["white", "black"], [1.0], "sampled") == [("oracle", "white", 1.0)]
