@@ -66,15 +66,8 @@ def _episodes(run: str, n: int, steps: int):
     return [synthetic_episode("spread", run, e, seed=10 + e, steps=steps, execution="soft") for e in range(n)]
 
 
-# The zenoh.ext case failed once in a full clean-clone run (1 of 2; 0 of 6 alone): one episode's begin came
-# back through history but its later steps were neither judged nor held nor rejected before the 10 s wait
-# ended. Not understood yet (issue 15's note); known, not hidden: it reports XFAIL when it happens.
-FLAKY_LATE = pytest.mark.xfail(strict=False, reason="intermittent: an episode's steps missing after its begin "
-                               "came through history, seen once in a full run (issue 15)")
-
-
 @pytest.mark.parametrize(("recovery", "history_steps"),
-                         [pytest.param(RECOVERY, False, marks=FLAKY_LATE), (RECOVERY, True), (PLAIN, False)],
+                         [(RECOVERY, False), (RECOVERY, True), (PLAIN, False)],
                          ids=["zenoh.ext", "history steps", "plain"])
 def test_a_late_worker_judges_the_open_episodes(router, fast_set, recovery, history_steps):
     """Begins and the first steps of two episodes go out before the detector starts; with recovery it gets
@@ -116,6 +109,53 @@ def test_a_late_worker_judges_the_open_episodes(router, fast_set, recovery, hist
     else:
         assert svc.stats.steps == 0 and svc.sub.rejects == {"no_begin": 16}, svc.sub.rejects
         assert svc.recovery.total == 0
+
+
+def test_live_messages_zenoh_ext_held_through_its_history_query_are_not_lost(router):
+    """zenoh.ext drops a publisher's live messages it held while its history query was in flight when that
+    query ends while another query of the publisher is still in flight and a later live message comes first
+    (streams/transport/backfill.py; the late-worker test above lost an episode's steps and end that way). A
+    queryable beside the generator's cache holds the history query 0.5 s and the late-joiner query of the
+    publisher 2 s, and answers the backfill's query at once: step 2 is put during the first, step 3 after it;
+    every step arrives once, in its order, the cached ones included."""
+    settings = SessionSettings(connect=[router])
+    begin, pairs, _ = synthetic_episode("spread", "race", 0, seed=3, steps=4, execution="soft")
+
+    def slow(query):
+        key, params = str(query.key_expr), str(query.parameters)
+        if "/@adv/*/" in key and params.startswith("_sn=.."):  # the backfill's: ..<n>
+            query.__exit__()
+            return
+        hold = 0.5 if key.endswith("/step/@adv/**") else 2.0  # the history query, else the late joiner's
+
+        def answer_later():
+            with query:
+                time.sleep(hold)
+        threading.Thread(target=answer_later, daemon=True).start()
+
+    with session(settings) as s_pub, session(settings) as s_sub, session(settings) as s_slow, \
+            RecordPublisher(s_pub, "spread", "race", 1) as pub:
+        held = s_slow.declare_queryable(keys.stream_key("spread", 0, "race", "step") + "/@adv/**", slow)
+        pub.publish(pairs[0][0])
+        pub.publish(pairs[1][0])
+        pub.drain()
+        with RecordSubscriber(s_sub, [keys.env_keyexpr("spread", "step")], "test", "race", recovery=RECOVERY) as sub:
+            assert pub.wait_for_subscribers(10.0)
+            pub.publish(pairs[2][0])  # held by zenoh.ext: its history query is in flight
+            time.sleep(1.0)
+            pub.publish(pairs[3][0])  # after it, before the late-joiner query ends
+            pub.drain()
+            got = []
+            deadline = time.monotonic() + 10.0
+            while len(got) < 4 and (one := sub.get(timeout_s=max(0.0, deadline - time.monotonic()))) is not None:
+                got.append(one)
+            time.sleep(2.0)  # the late-joiner query ends: zenoh.ext delivers nothing more
+            while (one := sub.get(timeout_s=0.3)) is not None:
+                got.append(one)
+            fetched = sub.backfill.fetched
+        held.undeclare()
+    assert [g.record.t for g in got] == [0, 1, 2, 3], [g.record.t for g in got]
+    assert fetched >= 2 and not sub.rejects, (fetched, sub.rejects)  # the two cached ones at least
 
 
 def test_a_router_restart_loses_nothing_silently(fast_set):

@@ -54,10 +54,11 @@ class RecoverySettings:
     cache_messages: int = 512  # messages each publisher keeps (per shard x kind); <= 512 x 60 KB = 30 MiB a key
     heartbeat_s: float = 0.25  # a publisher's sporadic heartbeat: the last message's loss is seen within it
     history_max_age_s: float | None = None  # a late joiner asks only for messages younger than this; None: all
+    backfill_timeout_s: float = 10.0  # longest a publisher's first message waits for its older ones (backfill.py)
 
     def __post_init__(self):
-        if self.cache_messages < 1 or self.heartbeat_s <= 0:
-            raise ValueError(f"recovery needs cache_messages >= 1 and heartbeat_s > 0, not {self}")
+        if self.cache_messages < 1 or self.heartbeat_s <= 0 or self.backfill_timeout_s <= 0:
+            raise ValueError(f"recovery needs cache_messages >= 1, heartbeat_s > 0 and backfill_timeout_s > 0, not {self}")
 
 
 RECOVERY = RecoverySettings()

@@ -29,6 +29,7 @@ from marlguard.streams.errors import CodecError
 from marlguard.streams.records import Diagnostic, Record
 from marlguard.streams.transport import keys
 from marlguard.streams.transport.advanced import RecoverySettings, declare_recovering_subscriber
+from marlguard.streams.transport.backfill import Backfill
 from marlguard.streams.transport.publish import KIND_OF
 from marlguard.streams.transport.reach import Reach
 from marlguard.streams.transport.source import read_attachment, source_of
@@ -87,9 +88,10 @@ class RecordSubscriber:
                                                congestion_control=zenoh.CongestionControl.DROP,
                                                priority=zenoh.Priority.BACKGROUND)
         self._misses: collections.deque[tuple[str, str, int]] = collections.deque()  # (keyexpr, source, n)
-        self.reach = None
+        self.reach = self.backfill = None
         if recovery is not None and recovery.enabled:
             self.reach = Reach(session)  # before the subscription: history must count as recovered
+            self.backfill = Backfill(session, self._on_sample, recovery.backfill_timeout_s)  # (backfill.py)
             self._subs = []
             for k in keyexprs:  # numbered messages through zenoh.ext, the rest as before (advanced.py)
                 self._subs += declare_recovering_subscriber(
@@ -101,8 +103,12 @@ class RecordSubscriber:
                           for k in keyexprs]
 
     def _on_numbered(self, sample: zenoh.Sample) -> None:
-        if sample.source_info is not None:
-            self._on_sample(sample)
+        if sample.source_info is None:
+            return
+        if self.kinds is not None and str(sample.key_expr).rsplit("/", 1)[-1] not in self.kinds:
+            self._on_sample(sample)  # counted as ignored there; nothing to fetch for it
+        else:
+            self.backfill.on_sample(sample)
 
     def _on_unnumbered(self, sample: zenoh.Sample) -> None:
         if sample.source_info is None:
@@ -244,6 +250,7 @@ class RecordSubscriber:
         self._subs = []
         if self.reach is not None:
             self.reach.close()
+            self.backfill.close()
         with contextlib.suppress(Exception):
             self._diag.undeclare()
 
