@@ -97,7 +97,7 @@ def test_a_late_worker_judges_the_open_episodes(router, fast_set, recovery, hist
         svc = det.stop()
     line = svc.status_line()
     if recovery.enabled:  # both begins always come back; the 3 steps before the start of each episode are
-        # judged (history_steps, when zenoh.ext delivers them: it does not always, see detector/RESULTS.md) or
+        # judged (history_steps; fetched by streams/transport/backfill.py when zenoh.ext drops them) or
         # left out, their gap reported on the first later step and the episode reported incomplete
         assert svc.recovery.recovered["begin"] == 2 and svc.stats.episodes == 2, line
         back = svc.recovery.recovered["step"]

@@ -13,6 +13,9 @@ subscriber*:
 * **recovery**: a jump in a publisher's sequence numbers, seen on the next message or heartbeat (the last
   message before a silence is caught by the heartbeat), makes it query that publisher's cache for the
   missing ones, so messages put while a router restarted are delivered late, in their order;
+* zenoh.ext drops, silently, messages of a publisher it held while its first history query was in flight when
+  that query ends with another query of the publisher still in flight (backfill.py): the first message it
+  hands over from each publisher waits until the older cached ones are fetched (subscribe.py);
 * what the cache no longer holds is a **miss**: the sample-miss listener is told how many messages of which
   publisher are gone; the subscriber reports them (reason ``unrecovered``) and the steps they held show up
   as the gaps and incomplete episodes the detector reports anyway.
