@@ -68,6 +68,18 @@ def test_every_sent_step_is_judged_reported_with_its_reason_or_lost(tmp_path):
     assert counts["judged_unlogged"] == 1 and ledger.diagnostics["oversize"] == 1
 
 
+def test_an_unconfirmed_episode_is_reported_where_no_verdict_came(tmp_path):
+    """A replacement worker's ``unconfirmed`` diagnostic names an episode it left to the worker it replaced
+    (detector/live/recovery.py): its steps without a verdict are reported, those with one stay judged."""
+    sent = _sent(tmp_path, [("b", 0, 0), ("s", 0, 0), ("s", 0, 1), ("b", 1, 0), ("s", 1, 0)])
+    ledger = Ledger()
+    ledger.take(_verdict(0, 0))
+    ledger.take(Diagnostic("detector", "w1", "unconfirmed", "before_join", "marlguard/v1/spread/0/x/end",
+                           f"episode {RUN}/0 began and ended before this detector joined: ..."))
+    assert [ledger.classify(sent, 0, t) for t in (0, 1)] == ["judged", "reported:before_join"]
+    assert ledger.classify(sent, 1, 0) == "lost"
+
+
 def test_steps_are_counted_in_the_interval_of_the_fault_their_episode_began_near(tmp_path):
     ns = int(1e9)
     sent = _sent(tmp_path, [("b", 0, 1 * ns), ("s", 0, 0), ("b", 1, 9 * ns), ("s", 1, 0), ("b", 2, 30 * ns),

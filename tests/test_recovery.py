@@ -20,7 +20,7 @@ from marlguard.streams.codec.frame import encode
 from marlguard.streams.transport import keys
 from marlguard.streams.transport.advanced import PLAIN, RECOVERY
 from marlguard.streams.transport.publish import RecordPublisher
-from marlguard.streams.transport.reach import OUTAGE
+from marlguard.streams.transport.reach import HISTORY, OUTAGE
 from marlguard.streams.transport.session import SessionSettings, session
 from marlguard.streams.transport.source import stamp
 from marlguard.streams.transport.subscribe import Received, RecordSubscriber
@@ -317,3 +317,38 @@ def test_a_recovered_copy_makes_no_second_verdict_and_orphans_wait_for_their_beg
             assert dict(svc.sub.rejects) == {"no_begin": 1}
         finally:
             svc.close()
+
+
+def test_an_episode_left_to_the_worker_replaced_is_reported_unconfirmed(router, fast_set):
+    """In process: an episode whose begin, steps and end all come from history (it ended before this worker
+    joined), and one whose cached steps and end come without their begin, are left to the worker replaced;
+    nothing tells this one whether that worker judged their steps, so each is reported once (a diagnostic of
+    kind ``unconfirmed`` naming it), and an episode still open gets no such report."""
+    eps = [synthetic_episode("spread", "left", e, seed=e, steps=3, execution="soft") for e in range(3)]
+    key = keys.stream_key("spread", 0, "left", "step")
+
+    def got(rec):
+        return Received(rec, key, None, 0, None, HISTORY)
+
+    settings = SessionSettings(connect=[router])
+    with session(settings) as sess, session(settings) as s_diag, \
+            RecordSubscriber(s_diag, [keys.DIAG_ALL], "test", "diag") as diag:
+        svc = DetectorService(sess, fast_set, ServiceConfig(env="spread", lanes="fast", hold_orphans_s=0.2))
+        try:
+            time.sleep(0.3)  # the diagnostics subscription reaches the router
+            (b0, p0, e0), (_, p1, e1), (b2, p2, _) = eps
+            for rec in (b0, *(s for s, _ in p0), e0, *(s for s, _ in p1), e1, b2, p2[0][0]):
+                svc.handle(got(rec))
+            svc.flush()
+            time.sleep(0.25)
+            for held in svc.park.expired():
+                svc.handle(held, hold=False)
+            assert svc.recovery.unconfirmed == 2 and svc.stats.steps == 0 and not svc.sub.rejects, svc.status_line()
+            assert "stale 9 | unconfirmed 2" in svc.status_line(), svc.status_line()
+        finally:
+            svc.close()
+        reports = []
+        while (one := diag.get(timeout_s=1.0)) is not None:
+            if one.record.kind == "unconfirmed":
+                reports.append((one.record.reason, one.record.message.split(" ")[1]))
+    assert sorted(reports) == [("before_join", "left/0"), ("begin_gone", "left/1")], reports

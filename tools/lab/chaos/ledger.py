@@ -6,7 +6,9 @@ diagnostic. After the run each sent step (run, e, t) is put in the first class t
     judged                 a verdict for (run, e, t) arrived
     reported:<reason>      a diagnostic named the step ("step t of run/e", any reason: no_begin, duplicate, ...)
     reported:gap           a later verdict of episode e arrived (its ``gap`` counts the step as missing)
-    reported:<reason>      a diagnostic named episode e (incomplete, no_begin of its end, ...)
+    reported:<reason>      a diagnostic named episode e (incomplete, no_begin of its end, ...; or one of kind
+                           unconfirmed: before_join, begin_gone, an episode a replacement worker left to the
+                           worker it replaces, detector/live/recovery.py)
     reported:uncovered     its generator sent it while its shard had no live detector (and said so)
     reported:in_flight     its generator named episode e in flight when its shard's detector went away,
                            after it had sent the step
@@ -50,7 +52,7 @@ class Ledger:
             self.duplicates += bool(seen & bit)
             self.verdicts[key] = seen | bit
             self.last = (rec.run, rec.episode, rec.t)
-        elif isinstance(rec, Diagnostic) and rec.kind == "reject":
+        elif isinstance(rec, Diagnostic) and rec.kind in ("reject", "unconfirmed"):
             self.diagnostics[rec.reason] += 1
             for t, run, e in _NAMED.findall(rec.message)[:1]:
                 if t:
