@@ -6,6 +6,12 @@ router restart or at a late worker's start, an episode's recovered begin can arr
 arrives they are handled in the order they came, as if they had come after it. What is still waiting after
 ``hold_s`` is handed back to be reported as before (``no_begin``). Bounded: beyond ``most`` records held, a
 record without a begin is reported at once; so is one of an episode whose begin came and was refused.
+
+Likewise an episode's end can come before its last steps (the end publisher's messages are not ordered
+against the step publisher's, and a subscriber's first message of a publisher waits for its older cached ones:
+streams/transport/backfill.py). Closed at once, the episode would be reported incomplete and its late steps
+``no_begin``. So an end whose episode still misses steps at its tail waits too, up to ``hold_s``
+(:meth:`defer_end`), and is closed as soon as the episode has them or the time is up (:meth:`ends_due`).
 """
 
 from __future__ import annotations
@@ -19,6 +25,8 @@ class OrphanPark:
         self._held: dict[tuple[str, int], tuple[float, list]] = {}  # episode -> (first held, records); in order
         self._refused: dict[tuple[str, int], None] = {}  # episodes whose begin was refused (the last 10,000)
         self.n = 0
+        self._ends: list[tuple] = []  # (end record, key) waiting for their episode's last steps
+        self._end_since: dict[tuple[str, int], float] = {}  # episode -> when its end first waited
 
     def refuse(self, key: tuple[str, int]) -> list:
         """Episode ``key``'s begin was refused: nothing of it is held from now on; returns what was."""
@@ -59,8 +67,40 @@ class OrphanPark:
         return out
 
     def drain(self) -> list:
-        """Every record still held (at shutdown)."""
+        """Every record still held (at shutdown); from now on nothing is held, no end waits."""
         out = [g for _, records in self._held.values() for g in records]
         self._held.clear()
         self.n = 0
+        self.hold_s = 0.0
+        return out
+
+    def defer_end(self, rec, key: str) -> bool:
+        """Holds the end ``rec`` (on ``key``) of an episode that misses steps at its tail; False once it waited
+        ``hold_s`` (or holding is off): then it closes the episode now."""
+        episode = (rec.run, rec.episode)
+        since = self._end_since.setdefault(episode, time.monotonic())
+        if self.hold_s <= 0 or time.monotonic() - since >= self.hold_s:
+            del self._end_since[episode]
+            return False
+        self._ends.append((rec, key))
+        return True
+
+    def ends_due(self, complete) -> list[tuple]:
+        """The waiting ends to close now (``complete(rec)``: the episode has its last steps; or time is up)."""
+        if not self._ends:
+            return []
+        now, due, still = time.monotonic(), [], []
+        for rec, key in self._ends:
+            since = self._end_since.get((rec.run, rec.episode), now)
+            done = complete(rec) or now - since >= self.hold_s
+            (due if done else still).append((rec, key))
+            if done and complete(rec):
+                self._end_since.pop((rec.run, rec.episode), None)
+        self._ends = still
+        return due
+
+    def drain_ends(self) -> list[tuple]:
+        """Every waiting end (at shutdown)."""
+        out, self._ends = self._ends, []
+        self._end_since.clear()
         return out

@@ -216,6 +216,8 @@ class DetectorService:
             self.recovery.ends[rec.run, rec.episode] = recovered
 
     def _close(self, rec: End, key: str) -> None:
+        if self._tail_may_come(rec) and self.park.defer_end(rec, key):
+            return  # its last steps may still come through recovery (parking.py)
         ep = self.tracker.close(rec.run, rec.episode)
         if ep is None:  # a second end queued before the first one closed the episode
             self.sub.reject("duplicate", key, f"end of {rec.run}/{rec.episode} repeated")
@@ -235,8 +237,16 @@ class DetectorService:
         if ep.alarm is not None:
             self.stats.alarmed_episodes += 1
 
+    def _tail_may_come(self, rec: End) -> bool:
+        """Whether steps at the tail of ``rec``'s open episode are missing and may still come after its end."""
+        ep = self.tracker.open.get((rec.run, rec.episode))
+        if ep is None or ep.next_t >= rec.n_steps:
+            return False
+        return self.cfg.history_steps or self.recovery.ends.get((rec.run, rec.episode)) != HISTORY
+
     # -- scoring ----------------------------------------------------------------------------------------
     def flush(self) -> None:
+        self._ending += self.park.ends_due(lambda r: not self._tail_may_come(r))
         if self._pending:
             self._score(self._pending)
             self._pending = []
@@ -332,6 +342,7 @@ class DetectorService:
     def close(self) -> None:
         for held in self.park.drain():
             self.handle(held, hold=False)
+        self._ending += self.park.drain_ends()
         self.flush()
         report_recovery(self)
         if self.full is not None:
