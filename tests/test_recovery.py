@@ -6,6 +6,7 @@ plain publishers still get through, none of their messages lost."""
 from __future__ import annotations
 
 import dataclasses
+import re
 import threading
 import time
 
@@ -123,7 +124,7 @@ def test_live_messages_zenoh_ext_held_through_its_history_query_are_not_lost(rou
 
     def slow(query):
         key, params = str(query.key_expr), str(query.parameters)
-        if "/@adv/*/" in key and params.startswith("_sn=.."):  # the backfill's: ..<n>
+        if "/@adv/*/" in key and re.match(r"_sn=\.\.\d", params):  # the backfill's: ..<n>
             query.__exit__()
             return
         hold = 0.5 if key.endswith("/step/@adv/**") else 2.0  # the history query, else the late joiner's

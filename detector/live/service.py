@@ -85,7 +85,7 @@ class ServiceConfig:
     learn: LearnConfig = dataclasses.field(default_factory=LearnConfig)  # which episodes teach, how often to save
     allow_execution_mismatch: bool = False  # score episodes of the other execution mode (marked in verdicts)
     recovery: RecoverySettings = RECOVERY  # zenoh.ext history and recovery (PLAIN: gaps are only reported)
-    hold_orphans_s: float = 1.0  # how long a step waits for its episode's begin to come through recovery
+    hold_orphans_s: float = 1.0  # how long a step waits for its episode's begin (an end for its last steps)
     history_steps: bool = False  # judge cached steps sent before this detector started (False: a replacement
     # worker judges from its start on, with the gap reported, instead of judging again what the worker it replaces
     # judged; begins and ends are taken from history either way)
