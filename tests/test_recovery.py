@@ -6,6 +6,7 @@ plain publishers still get through, none of their messages lost."""
 from __future__ import annotations
 
 import dataclasses
+import re
 import threading
 import time
 
@@ -20,7 +21,7 @@ from marlguard.streams.codec.frame import encode
 from marlguard.streams.transport import keys
 from marlguard.streams.transport.advanced import PLAIN, RECOVERY
 from marlguard.streams.transport.publish import RecordPublisher
-from marlguard.streams.transport.reach import OUTAGE
+from marlguard.streams.transport.reach import HISTORY, OUTAGE
 from marlguard.streams.transport.session import SessionSettings, session
 from marlguard.streams.transport.source import stamp
 from marlguard.streams.transport.subscribe import Received, RecordSubscriber
@@ -66,15 +67,8 @@ def _episodes(run: str, n: int, steps: int):
     return [synthetic_episode("spread", run, e, seed=10 + e, steps=steps, execution="soft") for e in range(n)]
 
 
-# The zenoh.ext case failed once in a full clean-clone run (1 of 2; 0 of 6 alone): one episode's begin came
-# back through history but its later steps were neither judged nor held nor rejected before the 10 s wait
-# ended. Not understood yet (issue 15's note); known, not hidden: it reports XFAIL when it happens.
-FLAKY_LATE = pytest.mark.xfail(strict=False, reason="intermittent: an episode's steps missing after its begin "
-                               "came through history, seen once in a full run (issue 15)")
-
-
 @pytest.mark.parametrize(("recovery", "history_steps"),
-                         [pytest.param(RECOVERY, False, marks=FLAKY_LATE), (RECOVERY, True), (PLAIN, False)],
+                         [(RECOVERY, False), (RECOVERY, True), (PLAIN, False)],
                          ids=["zenoh.ext", "history steps", "plain"])
 def test_a_late_worker_judges_the_open_episodes(router, fast_set, recovery, history_steps):
     """Begins and the first steps of two episodes go out before the detector starts; with recovery it gets
@@ -104,7 +98,7 @@ def test_a_late_worker_judges_the_open_episodes(router, fast_set, recovery, hist
         svc = det.stop()
     line = svc.status_line()
     if recovery.enabled:  # both begins always come back; the 3 steps before the start of each episode are
-        # judged (history_steps, when zenoh.ext delivers them: it does not always, see detector/RESULTS.md) or
+        # judged (history_steps; fetched by streams/transport/backfill.py when zenoh.ext drops them) or
         # left out, their gap reported on the first later step and the episode reported incomplete
         assert svc.recovery.recovered["begin"] == 2 and svc.stats.episodes == 2, line
         back = svc.recovery.recovered["step"]
@@ -116,6 +110,53 @@ def test_a_late_worker_judges_the_open_episodes(router, fast_set, recovery, hist
     else:
         assert svc.stats.steps == 0 and svc.sub.rejects == {"no_begin": 16}, svc.sub.rejects
         assert svc.recovery.total == 0
+
+
+def test_live_messages_zenoh_ext_held_through_its_history_query_are_not_lost(router):
+    """zenoh.ext drops a publisher's live messages it held while its history query was in flight when that
+    query ends while another query of the publisher is still in flight and a later live message comes first
+    (streams/transport/backfill.py; the late-worker test above lost an episode's steps and end that way). A
+    queryable beside the generator's cache holds the history query 0.5 s and the late-joiner query of the
+    publisher 2 s, and answers the backfill's query at once: step 2 is put during the first, step 3 after it;
+    every step arrives once, in its order, the cached ones included."""
+    settings = SessionSettings(connect=[router])
+    begin, pairs, _ = synthetic_episode("spread", "race", 0, seed=3, steps=4, execution="soft")
+
+    def slow(query):
+        key, params = str(query.key_expr), str(query.parameters)
+        if "/@adv/*/" in key and re.match(r"_sn=\.\.\d", params):  # the backfill's: ..<n>
+            query.__exit__()
+            return
+        hold = 0.5 if key.endswith("/step/@adv/**") else 2.0  # the history query, else the late joiner's
+
+        def answer_later():
+            with query:
+                time.sleep(hold)
+        threading.Thread(target=answer_later, daemon=True).start()
+
+    with session(settings) as s_pub, session(settings) as s_sub, session(settings) as s_slow, \
+            RecordPublisher(s_pub, "spread", "race", 1) as pub:
+        held = s_slow.declare_queryable(keys.stream_key("spread", 0, "race", "step") + "/@adv/**", slow)
+        pub.publish(pairs[0][0])
+        pub.publish(pairs[1][0])
+        pub.drain()
+        with RecordSubscriber(s_sub, [keys.env_keyexpr("spread", "step")], "test", "race", recovery=RECOVERY) as sub:
+            assert pub.wait_for_subscribers(10.0)
+            pub.publish(pairs[2][0])  # held by zenoh.ext: its history query is in flight
+            time.sleep(1.0)
+            pub.publish(pairs[3][0])  # after it, before the late-joiner query ends
+            pub.drain()
+            got = []
+            deadline = time.monotonic() + 10.0
+            while len(got) < 4 and (one := sub.get(timeout_s=max(0.0, deadline - time.monotonic()))) is not None:
+                got.append(one)
+            time.sleep(2.0)  # the late-joiner query ends: zenoh.ext delivers nothing more
+            while (one := sub.get(timeout_s=0.3)) is not None:
+                got.append(one)
+            fetched = sub.backfill.fetched
+        held.undeclare()
+    assert [g.record.t for g in got] == [0, 1, 2, 3], [g.record.t for g in got]
+    assert fetched >= 2 and not sub.rejects, (fetched, sub.rejects)  # the two cached ones at least
 
 
 def test_a_router_restart_loses_nothing_silently(fast_set):
@@ -277,3 +318,38 @@ def test_a_recovered_copy_makes_no_second_verdict_and_orphans_wait_for_their_beg
             assert dict(svc.sub.rejects) == {"no_begin": 1}
         finally:
             svc.close()
+
+
+def test_an_episode_left_to_the_worker_replaced_is_reported_unconfirmed(router, fast_set):
+    """In process: an episode whose begin, steps and end all come from history (it ended before this worker
+    joined), and one whose cached steps and end come without their begin, are left to the worker replaced;
+    nothing tells this one whether that worker judged their steps, so each is reported once (a diagnostic of
+    kind ``unconfirmed`` naming it), and an episode still open gets no such report."""
+    eps = [synthetic_episode("spread", "left", e, seed=e, steps=3, execution="soft") for e in range(3)]
+    key = keys.stream_key("spread", 0, "left", "step")
+
+    def got(rec):
+        return Received(rec, key, None, 0, None, HISTORY)
+
+    settings = SessionSettings(connect=[router])
+    with session(settings) as sess, session(settings) as s_diag, \
+            RecordSubscriber(s_diag, [keys.DIAG_ALL], "test", "diag") as diag:
+        svc = DetectorService(sess, fast_set, ServiceConfig(env="spread", lanes="fast", hold_orphans_s=0.2))
+        try:
+            time.sleep(0.3)  # the diagnostics subscription reaches the router
+            (b0, p0, e0), (_, p1, e1), (b2, p2, _) = eps
+            for rec in (b0, *(s for s, _ in p0), e0, *(s for s, _ in p1), e1, b2, p2[0][0]):
+                svc.handle(got(rec))
+            svc.flush()
+            time.sleep(0.25)
+            for held in svc.park.expired():
+                svc.handle(held, hold=False)
+            assert svc.recovery.unconfirmed == 2 and svc.stats.steps == 0 and not svc.sub.rejects, svc.status_line()
+            assert "stale 9 | unconfirmed 2" in svc.status_line(), svc.status_line()
+        finally:
+            svc.close()
+        reports = []
+        while (one := diag.get(timeout_s=1.0)) is not None:
+            if one.record.kind == "unconfirmed":
+                reports.append((one.record.reason, one.record.message.split(" ")[1]))
+    assert sorted(reports) == [("before_join", "left/0"), ("begin_gone", "left/1")], reports

@@ -13,6 +13,9 @@ subscriber*:
 * **recovery**: a jump in a publisher's sequence numbers, seen on the next message or heartbeat (the last
   message before a silence is caught by the heartbeat), makes it query that publisher's cache for the
   missing ones, so messages put while a router restarted are delivered late, in their order;
+* zenoh.ext drops, silently, messages of a publisher it held while its first history query was in flight when
+  that query ends with another query of the publisher still in flight (backfill.py): the first message it
+  hands over from each publisher waits until the older cached ones are fetched (subscribe.py);
 * what the cache no longer holds is a **miss**: the sample-miss listener is told how many messages of which
   publisher are gone; the subscriber reports them (reason ``unrecovered``) and the steps they held show up
   as the gaps and incomplete episodes the detector reports anyway.
@@ -54,10 +57,11 @@ class RecoverySettings:
     cache_messages: int = 512  # messages each publisher keeps (per shard x kind); <= 512 x 60 KB = 30 MiB a key
     heartbeat_s: float = 0.25  # a publisher's sporadic heartbeat: the last message's loss is seen within it
     history_max_age_s: float | None = None  # a late joiner asks only for messages younger than this; None: all
+    backfill_timeout_s: float = 10.0  # longest a publisher's first message waits for its older ones (backfill.py)
 
     def __post_init__(self):
-        if self.cache_messages < 1 or self.heartbeat_s <= 0:
-            raise ValueError(f"recovery needs cache_messages >= 1 and heartbeat_s > 0, not {self}")
+        if self.cache_messages < 1 or self.heartbeat_s <= 0 or self.backfill_timeout_s <= 0:
+            raise ValueError(f"recovery needs cache_messages >= 1, heartbeat_s > 0 and backfill_timeout_s > 0, not {self}")
 
 
 RECOVERY = RecoverySettings()
