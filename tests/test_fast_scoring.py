@@ -108,3 +108,24 @@ def test_online_hst_reads_the_last_step_only(data):
     w = windows_of(data["spread", "sampled"])
     assert model.steps_read == 1
     np.testing.assert_array_equal(model.score(w.x[:500, -1:], w.mask[:500, -1:]), model.score(w.x[:500], w.mask[:500]))
+
+
+def test_int8_is_an_opt_in_approximation_and_float32_stays_the_default(data):
+    import pickle
+
+    from marlguard.detector.models.likelihood import Likelihood
+    from marlguard.detector.models.onnx_mlp import OnnxMLP
+
+    model = load_model(shipped_model_set_dir("spread", "sampled") / "likelihood")
+    w = windows_of(data["spread", "sampled"], 1)
+    exact_c, exact_lq = model.score(w.x, w.mask), model.log_q(w.x, w.mask)
+    model.precision = "int8"
+    approx_c, approx_lq = model.score(w.x, w.mask), model.log_q(w.x, w.mask)
+    assert model.onnx_.precision == "int8" and pickle.loads(pickle.dumps(model.onnx_)).precision == "int8"
+    assert 1e-3 < np.abs(approx_lq - exact_lq).max() < 5.0  # quantised: moved, but the same network
+    assert not np.array_equal(approx_c, exact_c)  # an approximation, never the model's scores
+    del model.precision
+    assert Likelihood.precision == "float32"
+    np.testing.assert_array_equal(model.score(w.x, w.mask), exact_c)  # back on float32: the session rebuilt
+    with pytest.raises(ValueError, match="precision"):
+        OnnxMLP(model.onnx_.weights, precision="int4")

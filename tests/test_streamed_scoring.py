@@ -82,6 +82,17 @@ def test_scores_flags_and_reports_do_not_depend_on_the_chunk_size(real):
     assert reports[0][0] == reports[1][0]
 
 
+def test_scores_do_not_depend_on_the_number_of_scoring_threads(real):
+    ds, ms = real  # the whole shipped set; 500-row chunks: several batches in flight at once
+    want, _, want_blamed, _ = score_dataset(ds, ms, chunk_rows=500, workers=1)
+    for workers in (2, 3):
+        got, _, blamed, _ = score_dataset(ds, ms, chunk_rows=500, workers=workers)
+        for name in ms.models:
+            assert np.array_equal(got[name], want[name]), name
+        assert np.array_equal(got.agents, want.agents) and np.array_equal(blamed, want_blamed)
+    assert "engine" not in vars(ms.models[ms.primary])  # its reference rescoring leaves the shared model as it was
+
+
 def test_interleaved_episodes_score_as_episode_after_episode(real, tmp_path):
     ds, ms = real
     pairs = list(read_dataset(ds.parts[0].steps.path.parent).records())

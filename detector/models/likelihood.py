@@ -35,7 +35,9 @@ log_softmax of the double logits; ``engine = "torch"`` is the reference path (th
 two differ by float32 rounding, which c_i,t's step at a table entry would turn into a jump of a whole
 bin: agent-rows where it could (s within GUARD (1 + s) of an entry of S_i; s = 0 with another primitive's
 log q within GUARD of the executed one's) are rescored by the reference, so that c matches it to
-eps |ds| (the calibration fit uses the reference too).
+eps |ds| (the calibration fit uses the reference too). ``precision = "int8"`` (opt-in, set on an instance;
+never a default) runs the network dynamically quantised to int8 (onnx_mlp.py) and rescores nothing: its c are
+an approximation of the model's, not its scores.
 
 On disk: the network's state dict (``weights.pt``), the per-agent standardisation, the calibration tables
 and the execution mode read at fit in ``arrays.npz``.
@@ -110,6 +112,7 @@ class Likelihood(Detector):
     score_batch = 16384
     engine: ClassVar[str] = "onnxruntime"  # log_q's forward pass: one of ENGINES (set on an instance to compare)
     threads: ClassVar[int] = 1  # onnxruntime's intra-op threads (one, as every marlguard process)
+    precision: ClassVar[str] = "float32"  # the onnxruntime network's: "int8" is an opt-in approximation (docstring)
 
     def __init__(self, env: str = "spread", window: int = 4, seed: int = 0, hidden: int = 256, epochs: int = 4,
                  batch: int = 1024, lr: float = 2e-3, layers: int = 3, context: str = "current",
@@ -221,13 +224,14 @@ class Likelihood(Detector):
         return np.ascontiguousarray(s[pick].T)
 
     # -- scores ----------------------------------------------------------------------------------------
-    def log_q(self, x: np.ndarray, mask: np.ndarray) -> np.ndarray:
-        """(R, M, 5) log q_i(. | context) of every monitored agent."""
+    def log_q(self, x: np.ndarray, mask: np.ndarray, engine: str | None = None) -> np.ndarray:
+        """(R, M, 5) log q_i(. | context) of every monitored agent, on ``engine`` (default: the model's)."""
         self._check_fitted()
-        if self.engine not in ENGINES:
-            raise UsageError(f"{self.name}: engine {self.engine!r}, expected one of {', '.join(ENGINES)}")
+        engine = self.engine if engine is None else engine
+        if engine not in ENGINES:
+            raise UsageError(f"{self.name}: engine {engine!r}, expected one of {', '.join(ENGINES)}")
         inputs = self._inputs(np.asarray(x, np.float32), np.asarray(mask, np.float32))
-        out = self._log_q_torch(inputs) if self.engine == "torch" else self._log_q_onnx(inputs)
+        out = self._log_q_torch(inputs) if engine == "torch" else self._log_q_onnx(inputs)
         return out.reshape(len(x), len(self.monitored_), ACTION_DIM)
 
     @torch.no_grad()
@@ -238,15 +242,16 @@ class Likelihood(Detector):
         return torch.cat(parts).numpy() if parts else np.zeros((0, ACTION_DIM))
 
     def _log_q_onnx(self, inputs: np.ndarray) -> np.ndarray:
-        if getattr(self, "onnx_", None) is None:
-            self.onnx_ = OnnxMLP.from_sequential(self.net_, self.threads)
-        z = self.onnx_.logits(inputs).astype(np.float64)
+        net = getattr(self, "onnx_", None)
+        if net is None or net.precision != self.precision:
+            self.onnx_ = net = OnnxMLP.from_sequential(self.net_, self.threads, self.precision)
+        z = net.logits(inputs).astype(np.float64)
         top = z.max(axis=1, keepdims=True)
         return z - (top + np.log(np.exp(z - top).sum(axis=1, keepdims=True)))
 
-    def raw_scores(self, x: np.ndarray, mask: np.ndarray) -> np.ndarray:
-        """(R, M) s_i,t of the module docstring (uncalibrated)."""
-        return self._raw(self.log_q(x, mask), self._actions(np.asarray(x, np.float32)))
+    def raw_scores(self, x: np.ndarray, mask: np.ndarray, engine: str | None = None) -> np.ndarray:
+        """(R, M) s_i,t of the module docstring (uncalibrated), on ``engine`` (default: the model's)."""
+        return self._raw(self.log_q(x, mask, engine), self._actions(np.asarray(x, np.float32)))
 
     def _raw(self, log_q: np.ndarray, acts: np.ndarray) -> np.ndarray:
         if self.execution_ == "soft":
@@ -255,15 +260,8 @@ class Likelihood(Detector):
         return surprisal(log_q, acts)
 
     def _reference_raw(self, x: np.ndarray, mask: np.ndarray) -> np.ndarray:
-        own, engine = "engine" in vars(self), self.engine
-        self.engine = "torch"
-        try:
-            return self.raw_scores(x, mask)
-        finally:
-            if own:
-                self.engine = engine
-            else:
-                del self.engine
+        """s on the reference engine (the instance is left as it is: threads may score with it at once)."""
+        return self.raw_scores(x, mask, "torch")
 
     def agent_scores(self, x: np.ndarray, mask: np.ndarray) -> np.ndarray:
         """(R, M) c_i,t: calibrated per agent, or s_i,t without ``agent_calibration``."""
@@ -272,7 +270,7 @@ class Likelihood(Detector):
             return tail_scores(self.table_, s) if self.agent_calibration else s
         log_q, acts = self.log_q(x, mask), self._actions(np.asarray(x, np.float32))
         s = self._raw(log_q, acts)
-        doubt = self._in_doubt(s, log_q, acts).any(axis=1)
+        doubt = self._in_doubt(s, log_q, acts).any(axis=1) if self.precision == "float32" else np.zeros(len(s), bool)
         if doubt.any():
             s[doubt] = self._reference_raw(np.asarray(x)[doubt], np.asarray(mask)[doubt])
         return tail_scores(self.table_, s)

@@ -3,12 +3,17 @@
 :func:`score_dataset` streams: windows are built chunk by chunk (``detector.windows.stream_windows``) and
 scored in batches of ``SCORE_BATCH`` windows at the same rows whatever the chunk size (a multiple of it),
 so memory is two chunks' windows (the next one is built while one is scored: detector/offline/prefetch.py) plus, per row, the scores and a :class:`StepIndex`, not the
-(rows, window, features) array of the whole dataset.
+(rows, window, features) array of the whole dataset. ``workers`` threads score batches at once (onnxruntime,
+torch and numpy's large operations release the GIL); each batch's scores do not depend on which thread scored
+it or on how many there are, so the scores are the same for any number.
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
+from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pyarrow as pa
@@ -29,35 +34,68 @@ SCORE_BATCH = 16384
 """Windows per model call."""
 CHUNK_ROWS = 4 * SCORE_BATCH
 """Rows whose windows are built at once."""
+WORKERS = 2
+"""Threads scoring batches at once offline (the two cores issue 14's offline targets name; 1: the caller's
+thread alone). Offline only: the live service scores its micro-batches in its own thread."""
+
+
+def _batches(ds: Dataset, index: StepIndex, window: int, chunk_rows: int) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
+    """(first row, x, mask) of each batch of SCORE_BATCH windows, in row order."""
+    for first, x, mask in prefetched(stream_windows(ds, index, window, chunk_rows)):
+        for start in range(0, len(x), SCORE_BATCH):
+            yield first + start, x[start:start + SCORE_BATCH], mask[start:start + SCORE_BATCH]
+
+
+def scored_batches(batches: Iterator, ms: ModelSet, workers: int = WORKERS) -> Iterator[tuple[int, Scores, np.ndarray | None]]:
+    """(first row, scores, blamed) of each (first row, x, mask) batch, in order: ``workers`` threads score
+    batches at once, the first batch alone in the caller's thread (models build their sessions and indexes at
+    first use)."""
+    batches = iter(batches)
+    for first, x, mask in batches:
+        yield first, *ms.score_all(x, mask)
+        break
+    if workers <= 1:
+        for first, x, mask in batches:
+            yield first, *ms.score_all(x, mask)
+        return
+    with ThreadPoolExecutor(workers, thread_name_prefix="marlguard-score") as pool:
+        pending: deque = deque()
+        for first, x, mask in batches:
+            pending.append((first, pool.submit(ms.score_all, x, mask)))
+            if len(pending) > workers:
+                first_done, done = pending.popleft()
+                yield first_done, *done.result()
+        while pending:
+            first_done, done = pending.popleft()
+            yield first_done, *done.result()
 
 
 def score_dataset(ds: Dataset, ms: ModelSet, bar=None, chunk_rows: int = CHUNK_ROWS,
-                  window: int | None = None) -> tuple[dict, dict, np.ndarray | None, StepIndex]:
+                  window: int | None = None, workers: int = WORKERS) -> tuple[dict, dict, np.ndarray | None, StepIndex]:
     """(scores per model (with ``agents``, the per-agent scores a per-agent sequential detector runs over:
     model_set.Scores), flags per model, attributed agent per row or None, the rows' StepIndex), rows in file
     order; DatasetError for a row out of the order of DATASET.md, before any scoring. Windows hold the
-    ``window`` last steps (default: the steps the set's models read, ModelSet.steps_read: the same scores)."""
+    ``window`` last steps (default: the steps the set's models read, ModelSet.steps_read: the same scores);
+    ``workers`` threads score batches at once (WORKERS)."""
     if chunk_rows < 1:
         raise ValueError(f"chunk_rows must be positive, not {chunk_rows}")
     index = step_index(ds)
     scores = Scores({name: np.empty(len(index)) for name in ms.models})
     attributed = None
-    for first, x, mask in prefetched(stream_windows(ds, index, window or ms.steps_read, chunk_rows)):
-        for start in range(0, len(x), SCORE_BATCH):
-            part, blamed = ms.score_all(x[start:start + SCORE_BATCH], mask[start:start + SCORE_BATCH])
-            at = slice(first + start, first + start + len(part[ms.primary]))
-            for name in ms.models:
-                scores[name][at] = part[name]
-            if part.agents is not None:
-                if scores.agents is None:
-                    scores.agents = np.empty((len(index), part.agents.shape[1]))
-                scores.agents[at] = part.agents
-            if blamed is not None:
-                if attributed is None:
-                    attributed = np.full(len(index), -1, np.int64)
-                attributed[at] = blamed
-            if bar is not None:
-                bar.update(at.stop - at.start)
+    for first, part, blamed in scored_batches(_batches(ds, index, window or ms.steps_read, chunk_rows), ms, workers):
+        at = slice(first, first + len(part[ms.primary]))
+        for name in ms.models:
+            scores[name][at] = part[name]
+        if part.agents is not None:
+            if scores.agents is None:
+                scores.agents = np.empty((len(index), part.agents.shape[1]))
+            scores.agents[at] = part.agents
+        if blamed is not None:
+            if attributed is None:
+                attributed = np.full(len(index), -1, np.int64)
+            attributed[at] = blamed
+        if bar is not None:
+            bar.update(at.stop - at.start)
     return scores, ms.flags(scores), attributed, index
 
 
