@@ -55,12 +55,30 @@ def test_agent_rows_where_rounding_could_move_a_bin_are_the_ones_in_doubt():
     model.table_ = model.table_[:1]  # agent 0's table alone
     table = model.table_[0]
     gap = int(np.argmax(np.diff(table)))  # the widest step of agent 0's table
-    s = np.array([[table[gap + 1]], [table[gap + 1] * (1 + 3e-6)], [(table[gap] + table[gap + 1]) / 2], [0.0], [0.0]])
-    log_q = np.log(np.array([[0.6, 0.1, 0.1, 0.1, 0.1]] * 4 + [[0.3, 0.3, 0.2, 0.1, 0.1]]))[:, None]
+    mid = (table[gap] + table[gap + 1]) / 2
+    s = np.array([[table[gap + 1]], [table[gap + 1] * (1 + 3e-6)], [mid], [0.0], [0.0], [mid]])
+    log_q = np.log(np.array([[0.6, 0.1, 0.1, 0.1, 0.1]] * 4 + [[0.3, 0.3, 0.2, 0.1, 0.1]]
+                            + [[0.2, 0.2 * (1 + 1e-6), 0.4, 0.1, 0.1]]))[:, None]
     acts = np.zeros_like(log_q)
     acts[..., 0] = 1.0
-    # at a step, a rounding beside it, midway between two steps; s = 0 with a clear argmax, s = 0 at a tie
-    assert model._in_doubt(s, log_q, acts)[:, 0].tolist() == [True, True, False, False, True]
+    # at a step, a rounding beside it, midway between two steps; s = 0 with a clear argmax, s = 0 at a tie;
+    # midway, but another primitive within a rounding of the executed one (whether it counts in u)
+    assert model._in_doubt(s, log_q, acts)[:, 0].tolist() == [True, True, False, False, True, True]
+
+
+def test_the_surprisal_from_logits_is_the_surprisal_of_log_q():
+    from marlguard.detector.models.p_values import surprisal, surprisal_from_logits
+
+    rng = np.random.default_rng(0)
+    z = rng.normal(size=(2000, 5)) * 4 + rng.normal(size=(2000, 1)) * 50  # a shift per row
+    z[0] = [-2000.0, 0.0, 1.0, 2.0, 3.0]  # q(a) underflows: still finite
+    z[1] = [1.0, 1.0 + 1e-7, 0.0, 0.0, 0.0]  # a near tie
+    acts = np.eye(5)[rng.integers(0, 5, len(z))]
+    acts[:2] = np.eye(5)[0]
+    log_q = z - (z.max(axis=1, keepdims=True) + np.log(np.exp(z - z.max(axis=1, keepdims=True)).sum(axis=1, keepdims=True)))
+    s, tie = surprisal_from_logits(z, acts, 1e-5)
+    np.testing.assert_allclose(s, surprisal(log_q, acts), rtol=1e-12, atol=1e-12)
+    assert np.isfinite(s[0]) and s[0] > 1000 and tie.tolist()[:2] == [False, True] and tie.sum() < 10
 
 
 @pytest.mark.parametrize("env", ["spread", "deception"])

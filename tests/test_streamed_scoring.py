@@ -117,3 +117,16 @@ def test_a_dataset_out_of_order_is_refused_before_scoring(real, tmp_path):
                 w.add(*pair)
     with pytest.raises(DatasetError, match="row 10 holds step 0, expected step 5"):
         score_dataset(read_dataset(tmp_path / "d"), ms)
+
+
+def test_score_takes_the_number_of_scoring_threads(real, tmp_path):
+    import pyarrow.parquet as pq
+
+    from marlguard.tools.cli import main
+
+    path = str(real[0].parts[0].steps.path.parent)
+    assert main(["score", path, "--only", "likelihood", "--workers", "0"]) == 2
+    for workers in ("1", "3"):
+        assert main(["score", path, "--only", "likelihood", "--workers", workers, "--out", str(tmp_path / f"{workers}.parquet")]) == 0
+    one, three = (pq.read_table(tmp_path / f"{w}.parquet") for w in ("1", "3"))
+    assert one.column("score_likelihood").equals(three.column("score_likelihood"))

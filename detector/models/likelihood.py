@@ -55,7 +55,7 @@ from torch import nn
 from marlguard.detector.models.base import Detector, ModelLoadError
 from marlguard.detector.models.blame import blame
 from marlguard.detector.models.onnx_mlp import OnnxMLP
-from marlguard.detector.models.p_values import surprisal
+from marlguard.detector.models.p_values import surprisal, surprisal_from_logits
 from marlguard.detector.models.params import Interval, OneOf, positive_int, positive_real
 from marlguard.streams.envspec import ACTION_DIM
 from marlguard.streams.errors import UsageError
@@ -241,11 +241,15 @@ class Likelihood(Detector):
         parts = [torch.log_softmax(self.net_(inputs[k:k + step]).double(), -1) for k in range(0, len(inputs), step)]
         return torch.cat(parts).numpy() if parts else np.zeros((0, ACTION_DIM))
 
-    def _log_q_onnx(self, inputs: np.ndarray) -> np.ndarray:
+    def _onnx(self) -> OnnxMLP:
+        """The network on onnxruntime in the model's precision (built at first use)."""
         net = getattr(self, "onnx_", None)
         if net is None or net.precision != self.precision:
             self.onnx_ = net = OnnxMLP.from_sequential(self.net_, self.threads, self.precision)
-        z = net.logits(inputs).astype(np.float64)
+        return net
+
+    def _log_q_onnx(self, inputs: np.ndarray) -> np.ndarray:
+        z = self._onnx().logits(inputs).astype(np.float64)
         top = z.max(axis=1, keepdims=True)
         return z - (top + np.log(np.exp(z - top).sum(axis=1, keepdims=True)))
 
@@ -268,21 +272,36 @@ class Likelihood(Detector):
         if not self.agent_calibration or self.engine == "torch":
             s = self.raw_scores(x, mask)
             return tail_scores(self.table_, s) if self.agent_calibration else s
-        log_q, acts = self.log_q(x, mask), self._actions(np.asarray(x, np.float32))
-        s = self._raw(log_q, acts)
-        doubt = self._in_doubt(s, log_q, acts).any(axis=1) if self.precision == "float32" else np.zeros(len(s), bool)
+        x, mask = np.asarray(x, np.float32), np.asarray(mask, np.float32)
+        s, doubt = self._fast_raw(x, mask)
         if doubt.any():
-            s[doubt] = self._reference_raw(np.asarray(x)[doubt], np.asarray(mask)[doubt])
+            s[doubt] = self._reference_raw(x[doubt], mask[doubt])
         return tail_scores(self.table_, s)
 
+    def _fast_raw(self, x: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(R, M) s on onnxruntime, and (R,) the rows to rescore by the reference (none in int8)."""
+        acts = self._actions(x)
+        if self.execution_ == "soft":
+            log_q = self.log_q(x, mask)
+            s = self._raw(log_q, acts)
+            doubt = self._in_doubt(s, log_q, acts)
+        else:
+            self._check_fitted()
+            z = self._onnx().logits(self._inputs(x, mask))
+            s, tie = surprisal_from_logits(z, acts.reshape(-1, ACTION_DIM), GUARD)
+            s, tie = s.reshape(acts.shape[:2]), tie.reshape(acts.shape[:2])
+            doubt = (near_steps(self.table_, s, GUARD * (1.0 + s)) & (s > 0)) | tie
+        return s, doubt.any(axis=1) & (self.precision == "float32")
+
     def _in_doubt(self, s: np.ndarray, log_q: np.ndarray, acts: np.ndarray) -> np.ndarray:
-        """(R, M) agent-rows whose calibrated score the fast path's rounding could move by a bin."""
+        """(R, M) agent-rows whose calibrated score the fast path's rounding could move by a bin: s within
+        GUARD (1 + s) of a table entry (s > 0: s = 0 is exact), or (sampled) another primitive's log q within
+        GUARD of the executed one's (a rounding decides whether it counts in u)."""
         near = near_steps(self.table_, s, GUARD * (1.0 + s))
         if self.execution_ == "soft":
             return near
         lq_a = np.take_along_axis(log_q, acts.argmax(axis=-1)[..., None], axis=-1)
-        tie = (log_q >= lq_a - GUARD).sum(axis=-1) > 1
-        return np.where(s > 0, near, tie)
+        return (near & (s > 0)) | ((np.abs(log_q - lq_a) <= GUARD).sum(axis=-1) > 1)
 
     def _score(self, x, mask) -> np.ndarray:
         return self.agent_scores(x, mask).max(axis=1)

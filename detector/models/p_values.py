@@ -37,3 +37,19 @@ def surprisal(log_q: np.ndarray, actions: np.ndarray) -> np.ndarray:
     """(..., M) s_i = -log u_i >= 0, finite for finite ``log_q``."""
     lq, keep = _at_most(log_q, actions)
     return np.maximum(0.0, _logsumexp(lq) - _logsumexp(np.where(keep, lq, -np.inf)))
+
+
+def surprisal_from_logits(z: np.ndarray, actions: np.ndarray, guard: float) -> tuple[np.ndarray, np.ndarray]:
+    """(N,) s_i and (N,) near ties from logits ``z`` (N, 5), log q = z - LSE(z), and one-hot ``actions``
+    (N, 5), in float64: s = LSE(z) - LSE_{k: z_k <= z_a}(z) (the shift cancels: surprisal's s, to float64
+    rounding), each LSE about its own maximum (z_a for the second: finite wherever z is); a near tie is
+    another primitive's z_k within ``guard`` of z_a. Primitives on the first axis, so that each operation runs
+    over N contiguous values rather than N rows of five."""
+    zt = np.ascontiguousarray(np.asarray(z).T, np.float64)
+    cols = np.arange(zt.shape[1])
+    z_a = zt[np.asarray(actions).argmax(axis=-1), cols]
+    top = zt.max(axis=0)
+    total = top + np.log(np.exp(zt - top).sum(axis=0))
+    d = zt - z_a
+    kept = z_a + np.log(np.where(d <= 0.0, np.exp(np.minimum(d, 0.0)), 0.0).sum(axis=0))
+    return np.maximum(0.0, total - kept), (np.abs(zt - z_a) <= guard).sum(axis=0) > 1

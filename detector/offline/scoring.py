@@ -4,8 +4,11 @@
 scored in batches of ``SCORE_BATCH`` windows at the same rows whatever the chunk size (a multiple of it),
 so memory is two chunks' windows (the next one is built while one is scored: detector/offline/prefetch.py) plus, per row, the scores and a :class:`StepIndex`, not the
 (rows, window, features) array of the whole dataset. ``workers`` threads score batches at once (onnxruntime,
-torch and numpy's large operations release the GIL); each batch's scores do not depend on which thread scored
-it or on how many there are, so the scores are the same for any number.
+torch and numpy's large operations release the GIL), each with one thread of its own: BLAS, OpenMP and torch
+are held at one thread while a dataset is scored (restored after), since a library that splits a product over
+its threads splits it otherwise when another call runs beside it (seen: the SVM's kernel products in the last
+bits). So each batch's scores do not depend on which thread scored it or on how many there are: the scores are
+the same for any number.
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ import math
 from collections import deque
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 
 import numpy as np
 import pyarrow as pa
@@ -39,6 +43,31 @@ WORKERS = 2
 thread alone). Offline only: the live service scores its micro-batches in its own thread."""
 
 
+def _one_thread() -> None:
+    """This thread's BLAS, OpenMP and torch at one thread (OpenMP's count is the calling thread's own)."""
+    import torch
+    from threadpoolctl import threadpool_limits
+
+    torch.set_num_threads(1)
+    threadpool_limits(limits=1)
+
+
+@contextmanager
+def one_thread_each():
+    """BLAS, OpenMP and torch at one thread in the caller for the duration (restored after); scoring threads
+    set their own (``_one_thread``)."""
+    import torch
+    from threadpoolctl import threadpool_limits
+
+    before = torch.get_num_threads()
+    try:
+        with threadpool_limits(limits=1):
+            torch.set_num_threads(1)
+            yield
+    finally:
+        torch.set_num_threads(before)
+
+
 def _batches(ds: Dataset, index: StepIndex, window: int, chunk_rows: int) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
     """(first row, x, mask) of each batch of SCORE_BATCH windows, in row order."""
     for first, x, mask in prefetched(stream_windows(ds, index, window, chunk_rows)):
@@ -58,7 +87,7 @@ def scored_batches(batches: Iterator, ms: ModelSet, workers: int = WORKERS) -> I
         for first, x, mask in batches:
             yield first, *ms.score_all(x, mask)
         return
-    with ThreadPoolExecutor(workers, thread_name_prefix="marlguard-score") as pool:
+    with ThreadPoolExecutor(workers, thread_name_prefix="marlguard-score", initializer=_one_thread) as pool:
         pending: deque = deque()
         for first, x, mask in batches:
             pending.append((first, pool.submit(ms.score_all, x, mask)))
@@ -82,21 +111,29 @@ def score_dataset(ds: Dataset, ms: ModelSet, bar=None, chunk_rows: int = CHUNK_R
     index = step_index(ds)
     scores = Scores({name: np.empty(len(index)) for name in ms.models})
     attributed = None
-    for first, part, blamed in scored_batches(_batches(ds, index, window or ms.steps_read, chunk_rows), ms, workers):
-        at = slice(first, first + len(part[ms.primary]))
-        for name in ms.models:
-            scores[name][at] = part[name]
-        if part.agents is not None:
-            if scores.agents is None:
-                scores.agents = np.empty((len(index), part.agents.shape[1]))
-            scores.agents[at] = part.agents
-        if blamed is not None:
-            if attributed is None:
-                attributed = np.full(len(index), -1, np.int64)
-            attributed[at] = blamed
-        if bar is not None:
-            bar.update(at.stop - at.start)
+    with one_thread_each():
+        for first, part, blamed in scored_batches(_batches(ds, index, window or ms.steps_read, chunk_rows), ms, workers):
+            attributed = _store(scores, attributed, first, part, blamed)
+            if bar is not None:
+                bar.update(len(part[ms.primary]))
     return scores, ms.flags(scores), attributed, index
+
+
+def _store(scores: Scores, attributed, first: int, part: Scores, blamed) -> np.ndarray | None:
+    """Writes one batch's scores at its rows; the attributed agents (allocated at the first batch with any)."""
+    n = len(scores[next(iter(scores))])
+    at = slice(first, first + len(part[next(iter(part))]))
+    for name in scores:
+        scores[name][at] = part[name]
+    if part.agents is not None:
+        if scores.agents is None:
+            scores.agents = np.empty((n, part.agents.shape[1]))
+        scores.agents[at] = part.agents
+    if blamed is not None:
+        if attributed is None:
+            attributed = np.full(n, -1, np.int64)
+        attributed[at] = blamed
+    return attributed
 
 
 def write_scores(path, ds: Dataset, ms: ModelSet, scores, flags, attributed, alarms=None) -> None:

@@ -19,6 +19,8 @@ def add_parser(sub) -> None:
     p.add_argument("--quick", action="store_true", help="fewer repetitions (about a minute)")
     p.add_argument("--only", choices=["streams", "generator", "detector", "lanes", "models", "dataset", "sweep", "scoring"],
                    help="run one part of the table")
+    p.add_argument("--env", choices=["spread", "deception"], default="spread",
+                   help="with --only scoring: the shipped set of this env (default spread)")
     p.add_argument("--listen", default="tcp/127.0.0.1:7460", metavar="EP", help="router endpoint for the benchmark")
     p.set_defaults(func=run)
 
@@ -45,7 +47,7 @@ def run(args) -> int:
     if args.only == "scoring":  # minutes: every model twice over 220,000 windows, only when asked for
         from marlguard.tools.lab.bench.scoring import run_scoring_bench
 
-        run_scoring_bench(quick=args.quick)
+        run_scoring_bench(quick=args.quick, env=args.env)
     for name, part in parts.items():
         if args.only in (None, name):
             part()

@@ -37,6 +37,9 @@ def add_parser(sub) -> None:
                    "0: its fit's)")
     p.add_argument("--learn-shards", type=int, default=1, metavar="S",
                    help="with --learn-online: the stream's shard count (a learner per shard; default 1)")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="threads scoring batches at once (default: the offline scorer's WORKERS, 2; 1: one thread); "
+                   "the scores are the same for any number")
     p.add_argument("--force", action="store_true",
                    help="score even if the set was made for another team or execution mode")
     p.set_defaults(func=run)
@@ -53,6 +56,8 @@ def run(args) -> int:
     from marlguard.streams.errors import MarlguardError, UsageError
 
     torch.set_num_threads(1)
+    if args.workers is not None and args.workers < 1:
+        raise UsageError(f"--workers must be at least 1, not {args.workers}")
     ds = concat_datasets([read_dataset(p) for p in args.dataset])
     try:
         folder = model_set_dir(args.models, ds.meta["env"], ds.execution)
@@ -64,7 +69,7 @@ def run(args) -> int:
     _check_stream(args, ds, ms)
     with progress_bar(len(ds), "score", "step") as bar:
         try:
-            scores, flags, attributed, w = score_dataset(ds, ms, bar)
+            scores, flags, attributed, w = score_dataset(ds, ms, bar, **({} if args.workers is None else {"workers": args.workers}))
         except ValueError as err:  # e.g. an episode with missing or repeated steps
             raise UsageError(f"{ds.path}: {err}") from None
     if args.learn_online:

@@ -3,8 +3,9 @@
 Per model of the shipped set: steps/s over one pass of the same clean windows (220,000; 8,800 with
 ``quick``) in chunks of SCORE_BATCH as offline scoring takes them, in the reference form, then the fast form
 (what the model uses by default), and the largest difference between their scores. Then the whole set and
-its primary alone through ``score_dataset`` (windows built from the file, flags, attribution), reference then
-fast; and the primary's network alone: multiply-accumulates per second on onnxruntime with one and two
+its primary alone through ``score_dataset`` (windows built from the file, flags, attribution): reference, fast
+in one thread, fast in WORKERS threads (detector/offline/scoring.py), and the primary's opt-in int8 network;
+and the primary's network alone: multiply-accumulates per second on onnxruntime with one and two
 threads (the arithmetic ceiling of the primary's steps/s).
 
 Reference forms: the likelihood's torch network, torch models at 8,192 windows a pass (the size before),
@@ -86,22 +87,36 @@ def model_rows(ms, x, mask) -> list[tuple[str, float, float, float]]:
     return rows
 
 
-def pipeline_rows(ds, sets, warm) -> list[tuple[str, float, float]]:
-    """(what, reference s, fast s) of ``score_dataset`` per (what, model set), each form warmed on ``warm``
-    (a few windows) first."""
+def _timed_scoring(ds, ms, warm, **kw) -> float:
     from marlguard.detector.offline.scoring import score_dataset
+
+    ms.score_all(*warm)
+    t0 = time.perf_counter()
+    score_dataset(ds, ms, **kw)
+    return time.perf_counter() - t0
+
+
+def pipeline_rows(ds, sets, warm) -> list[tuple[str, list[tuple[str, float]]]]:
+    """(what, [(form, seconds)]) of ``score_dataset`` per (what, model set): the reference forms (windows of the
+    set's whole W, one thread), the fast forms in one thread (the form before WORKERS), the fast forms in
+    WORKERS threads (the default), and for a set of the likelihood alone its opt-in int8 network; each form
+    warmed on ``warm`` (a few windows) first."""
+    from marlguard.detector.offline.scoring import WORKERS
 
     rows = []
     for what, ms in sets:
         with reference_forms(ms.models.values()):
-            ms.score_all(*warm)
-            t0 = time.perf_counter()
-            score_dataset(ds, ms, window=ms.window)
-            t_ref = time.perf_counter() - t0
-        ms.score_all(*warm)
-        t0 = time.perf_counter()
-        score_dataset(ds, ms)
-        rows.append((what, t_ref, time.perf_counter() - t0))
+            forms = [("reference, 1 thread", _timed_scoring(ds, ms, warm, window=ms.window, workers=1))]
+        forms.append(("fast, 1 thread", _timed_scoring(ds, ms, warm, workers=1)))
+        forms.append((f"fast, {WORKERS} threads (default)", _timed_scoring(ds, ms, warm, workers=WORKERS)))
+        if list(ms.models) == ["likelihood"]:
+            model = ms.models["likelihood"]
+            model.precision = "int8"
+            try:
+                forms.append((f"int8 (opt-in), {WORKERS} threads", _timed_scoring(ds, ms, warm, workers=WORKERS)))
+            finally:
+                del model.precision
+        rows.append((what, forms))
     return rows
 
 
@@ -146,10 +161,11 @@ def run_scoring_bench(quick: bool = False, env: str = "spread") -> None:
             print(f"  {name:16s} {len(w) / t_ref:18,.0f} {len(w) / t_fast:13,.0f} {t_ref / t_fast:8.1f}x {diff:14.1e}  "
                   f"{FAST_FORM.get(name, '(unchanged)')}")
         sets = [(f"the whole set ({len(whole.models)} models)", whole), (f"its primary {whole.primary} alone", primary)]
-        for k, (what, t_ref, t_fast) in enumerate(pipeline_rows(ds, sets, (w.x[:256], w.mask[:256]))):
+        for k, (what, forms) in enumerate(pipeline_rows(ds, sets, (w.x[:256], w.mask[:256]))):
             target = "target <= 60 s for 220,000" if k == 0 else "target >= 200,000 steps/s"
-            print(f"score_dataset, {what}: reference {t_ref:.2f} s = {len(ds) / t_ref:,.0f} steps/s, fast {t_fast:.2f} s "
-                  f"= {len(ds) / t_fast:,.0f} steps/s ({len(ds):,} steps; {target})")
+            print(f"score_dataset, {what} ({len(ds):,} steps; {target}):")
+            for form, seconds in forms:
+                print(f"  {form:32s} {seconds:7.2f} s = {len(ds) / seconds:9,.0f} steps/s ({_load()})")
         for threads, gmac, steps in network_rates(primary.models[whole.primary], w.x, w.mask):
             print(f"primary network alone, onnxruntime {threads} thread{'s' * (threads > 1)}: {gmac:.1f} GMAC/s = "
                   f"{steps:,.0f} steps/s ({_load()})")
