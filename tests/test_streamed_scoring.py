@@ -130,3 +130,10 @@ def test_score_takes_the_number_of_scoring_threads(real, tmp_path):
         assert main(["score", path, "--only", "likelihood", "--workers", workers, "--out", str(tmp_path / f"{workers}.parquet")]) == 0
     one, three = (pq.read_table(tmp_path / f"{w}.parquet") for w in ("1", "3"))
     assert one.column("score_likelihood").equals(three.column("score_likelihood"))
+
+
+def test_two_scoring_threads_by_default_only_where_a_core_is_free():
+    from marlguard.detector.offline.scoring import default_workers
+
+    assert [default_workers(2, 0.4), default_workers(2, 1.0), default_workers(2, 1.2), default_workers(2, 10.0)] == [2, 2, 1, 1]
+    assert default_workers(1, 0.0) == 1 and default_workers(16, 3.0) == 2

@@ -4,7 +4,7 @@
 scored in batches of ``SCORE_BATCH`` windows at the same rows whatever the chunk size (a multiple of it),
 so memory is two chunks' windows (the next one is built while one is scored: detector/offline/prefetch.py) plus, per row, the scores and a :class:`StepIndex`, not the
 (rows, window, features) array of the whole dataset. ``workers`` threads score batches at once (onnxruntime,
-torch and numpy's large operations release the GIL), each with one thread of its own: BLAS, OpenMP and torch
+torch and numpy's large operations release the GIL; by default two when a core is free, else one), each with one thread of its own: BLAS, OpenMP and torch
 are held at one thread while a dataset is scored (restored after), since a library that splits a product over
 its threads splits it otherwise when another call runs beside it (seen: the SVM's kernel products in the last
 bits). So each batch's scores do not depend on which thread scored it or on how many there are: the scores are
@@ -14,6 +14,7 @@ the same for any number.
 from __future__ import annotations
 
 import math
+import os
 from collections import deque
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
@@ -39,8 +40,17 @@ SCORE_BATCH = 16384
 CHUNK_ROWS = 4 * SCORE_BATCH
 """Rows whose windows are built at once."""
 WORKERS = 2
-"""Threads scoring batches at once offline (the two cores issue 14's offline targets name; 1: the caller's
-thread alone). Offline only: the live service scores its micro-batches in its own thread."""
+"""The most threads scoring batches at once offline (the two cores issue 14's offline targets name); how many
+by default: :func:`default_workers`. Offline only: the live service scores its micro-batches in its own thread."""
+
+
+def default_workers(cores: int | None = None, load: float | None = None) -> int:
+    """WORKERS (at most ``cores``) when the 1-minute load average leaves a core free (load <= cores - 1), else
+    1: where every core is busy a second scoring thread only competes with the first (measured at load 10 on 2
+    cores: detector/RESULTS.md, "Offline scoring speed (issue 14)")."""
+    cores = (os.cpu_count() or 1) if cores is None else cores
+    load = os.getloadavg()[0] if load is None else load
+    return max(1, min(WORKERS, cores)) if load <= cores - 1 else 1
 
 
 def _one_thread() -> None:
@@ -75,7 +85,7 @@ def _batches(ds: Dataset, index: StepIndex, window: int, chunk_rows: int) -> Ite
             yield first + start, x[start:start + SCORE_BATCH], mask[start:start + SCORE_BATCH]
 
 
-def scored_batches(batches: Iterator, ms: ModelSet, workers: int = WORKERS) -> Iterator[tuple[int, Scores, np.ndarray | None]]:
+def scored_batches(batches: Iterator, ms: ModelSet, workers: int = 1) -> Iterator[tuple[int, Scores, np.ndarray | None]]:
     """(first row, scores, blamed) of each (first row, x, mask) batch, in order: ``workers`` threads score
     batches at once, the first batch alone in the caller's thread (models build their sessions and indexes at
     first use)."""
@@ -100,17 +110,18 @@ def scored_batches(batches: Iterator, ms: ModelSet, workers: int = WORKERS) -> I
 
 
 def score_dataset(ds: Dataset, ms: ModelSet, bar=None, chunk_rows: int = CHUNK_ROWS,
-                  window: int | None = None, workers: int = WORKERS) -> tuple[dict, dict, np.ndarray | None, StepIndex]:
+                  window: int | None = None, workers: int | None = None) -> tuple[dict, dict, np.ndarray | None, StepIndex]:
     """(scores per model (with ``agents``, the per-agent scores a per-agent sequential detector runs over:
     model_set.Scores), flags per model, attributed agent per row or None, the rows' StepIndex), rows in file
     order; DatasetError for a row out of the order of DATASET.md, before any scoring. Windows hold the
     ``window`` last steps (default: the steps the set's models read, ModelSet.steps_read: the same scores);
-    ``workers`` threads score batches at once (WORKERS)."""
+    ``workers`` threads score batches at once (default: :func:`default_workers`)."""
     if chunk_rows < 1:
         raise ValueError(f"chunk_rows must be positive, not {chunk_rows}")
     index = step_index(ds)
     scores = Scores({name: np.empty(len(index)) for name in ms.models})
     attributed = None
+    workers = default_workers() if workers is None else workers
     with one_thread_each():
         for first, part, blamed in scored_batches(_batches(ds, index, window or ms.steps_read, chunk_rows), ms, workers):
             attributed = _store(scores, attributed, first, part, blamed)

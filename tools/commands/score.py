@@ -38,7 +38,7 @@ def add_parser(sub) -> None:
     p.add_argument("--learn-shards", type=int, default=1, metavar="S",
                    help="with --learn-online: the stream's shard count (a learner per shard; default 1)")
     p.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="threads scoring batches at once (default: the offline scorer's WORKERS, 2; 1: one thread); "
+                   help="threads scoring batches at once (default: 2 when the load average leaves a core free, else 1); "
                    "the scores are the same for any number")
     p.add_argument("--force", action="store_true",
                    help="score even if the set was made for another team or execution mode")

@@ -99,7 +99,7 @@ def _timed_scoring(ds, ms, warm, **kw) -> float:
 def pipeline_rows(ds, sets, warm) -> list[tuple[str, list[tuple[str, float]]]]:
     """(what, [(form, seconds)]) of ``score_dataset`` per (what, model set): the reference forms (windows of the
     set's whole W, one thread), the fast forms in one thread (the form before WORKERS), the fast forms in
-    WORKERS threads (the default), and for a set of the likelihood alone its opt-in int8 network; each form
+    WORKERS threads (the default where a core is free: scoring.default_workers), and for a set of the likelihood alone its opt-in int8 network; each form
     warmed on ``warm`` (a few windows) first."""
     from marlguard.detector.offline.scoring import WORKERS
 
@@ -108,7 +108,7 @@ def pipeline_rows(ds, sets, warm) -> list[tuple[str, list[tuple[str, float]]]]:
         with reference_forms(ms.models.values()):
             forms = [("reference, 1 thread", _timed_scoring(ds, ms, warm, window=ms.window, workers=1))]
         forms.append(("fast, 1 thread", _timed_scoring(ds, ms, warm, workers=1)))
-        forms.append((f"fast, {WORKERS} threads (default)", _timed_scoring(ds, ms, warm, workers=WORKERS)))
+        forms.append((f"fast, {WORKERS} threads", _timed_scoring(ds, ms, warm, workers=WORKERS)))
         if list(ms.models) == ["likelihood"]:
             model = ms.models["likelihood"]
             model.precision = "int8"
