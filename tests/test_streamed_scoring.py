@@ -85,7 +85,7 @@ def test_scores_flags_and_reports_do_not_depend_on_the_chunk_size(real):
 def test_scores_do_not_depend_on_the_number_of_scoring_threads(real):
     ds, ms = real  # the whole shipped set; 500-row chunks: several batches in flight at once
     want, _, want_blamed, _ = score_dataset(ds, ms, chunk_rows=500, workers=1)
-    got, _, blamed, _ = score_dataset(ds, ms, chunk_rows=500, workers=3)  # 3: threads beside threads (2 missed a case)
+    got, _, blamed, _ = score_dataset(ds, ms, chunk_rows=500, workers=3)  # 3 threads, 4 batches in flight
     for name in ms.models:
         assert np.array_equal(got[name], want[name]), name
     assert np.array_equal(got.agents, want.agents) and np.array_equal(blamed, want_blamed)
