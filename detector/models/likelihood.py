@@ -33,8 +33,8 @@ Inference (``engine``): the network's forward pass runs on onnxruntime, built at
 weights (detector/models/onnx_mlp.py), log q = z - LSE(z) of its float32 logits z taken in float64 as torch's
 log_softmax of the double logits; ``engine = "torch"`` is the reference path (the network itself). The
 two differ by float32 rounding, which c_i,t's step at a table entry would turn into a jump of a whole
-bin: agent-rows where it could (s within GUARD (1 + s) of an entry of S_i; s = 0 with another primitive's
-log q within GUARD of the executed one's) are rescored by the reference, so that c matches it to
+bin: agent-rows where it could (s > 0 within GUARD (1 + s) of an entry of S_i; sampled: another primitive's
+log q within GUARD of the executed one's, which a rounding counts in u or not) are rescored by the reference, so that c matches it to
 eps |ds| (the calibration fit uses the reference too). ``precision = "int8"`` (opt-in, set on an instance;
 never a default) runs the network dynamically quantised to int8 (onnx_mlp.py) and rescores nothing: its c are
 an approximation of the model's, not its scores.
