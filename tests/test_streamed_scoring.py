@@ -82,6 +82,16 @@ def test_scores_flags_and_reports_do_not_depend_on_the_chunk_size(real):
     assert reports[0][0] == reports[1][0]
 
 
+def test_scores_do_not_depend_on_the_number_of_scoring_threads(real):
+    ds, ms = real  # the whole shipped set; 500-row chunks: several batches in flight at once
+    want, _, want_blamed, _ = score_dataset(ds, ms, chunk_rows=500, workers=1)
+    got, _, blamed, _ = score_dataset(ds, ms, chunk_rows=500, workers=3)  # 3 threads, 4 batches in flight
+    for name in ms.models:
+        assert np.array_equal(got[name], want[name]), name
+    assert np.array_equal(got.agents, want.agents) and np.array_equal(blamed, want_blamed)
+    assert "engine" not in vars(ms.models[ms.primary])  # its reference rescoring leaves the shared model as it was
+
+
 def test_interleaved_episodes_score_as_episode_after_episode(real, tmp_path):
     ds, ms = real
     pairs = list(read_dataset(ds.parts[0].steps.path.parent).records())
@@ -106,3 +116,23 @@ def test_a_dataset_out_of_order_is_refused_before_scoring(real, tmp_path):
                 w.add(*pair)
     with pytest.raises(DatasetError, match="row 10 holds step 0, expected step 5"):
         score_dataset(read_dataset(tmp_path / "d"), ms)
+
+
+def test_score_takes_the_number_of_scoring_threads(real, tmp_path):
+    import pyarrow.parquet as pq
+
+    from marlguard.tools.cli import main
+
+    path = str(real[0].parts[0].steps.path.parent)
+    assert main(["score", path, "--only", "likelihood", "--workers", "0"]) == 2
+    for workers in ("1", "3"):
+        assert main(["score", path, "--only", "likelihood", "--workers", workers, "--out", str(tmp_path / f"{workers}.parquet")]) == 0
+    one, three = (pq.read_table(tmp_path / f"{w}.parquet") for w in ("1", "3"))
+    assert one.column("score_likelihood").equals(three.column("score_likelihood"))
+
+
+def test_two_scoring_threads_by_default_only_where_a_core_is_free():
+    from marlguard.detector.offline.scoring import default_workers
+
+    assert [default_workers(2, 0.4), default_workers(2, 1.0), default_workers(2, 1.2), default_workers(2, 10.0)] == [2, 2, 1, 1]
+    assert default_workers(1, 0.0) == 1 and default_workers(16, 3.0) == 2
