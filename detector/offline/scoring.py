@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import os
+import warnings
 from collections import deque
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
@@ -60,6 +61,9 @@ def _one_thread() -> None:
 
     torch.set_num_threads(1)
     threadpool_limits(limits=1)
+    # scikit-learn's forests call their `delayed` jobs in this thread outside the Parallel that would carry
+    # its config; the config is the default one here, so the warning says nothing about these scores
+    warnings.filterwarnings("ignore", message=r".*sklearn\.utils\.parallel\.delayed.*", category=UserWarning)
 
 
 @contextmanager
