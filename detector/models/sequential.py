@@ -175,15 +175,26 @@ def choose_drift(detector, clean: tuple, attacked: tuple, grid):
     """``detector`` (a Cusum or an AgentCusum: ``drift_quantile``, ``fit``, ``alarms``) refitted on ``clean``
     with the drift quantile of ``grid`` that detects most ``attacked`` episodes (ties: the earlier median
     alarm); each try logged."""
-    best = None
-    for q in grid:
-        detector.drift_quantile = q
+    return choose(detector, clean, attacked, [{"drift_quantile": q} for q in grid])
+
+
+def choose(detector, clean: tuple, attacked: tuple, candidates: list[dict], max_delay: float | None = None):
+    """``detector`` refitted on ``clean`` with the attributes of the candidate that detects most ``attacked``
+    episodes at or after their first override, among those with a median delay <= ``max_delay`` (None: any;
+    when none qualifies, all compete); ties: the earlier median alarm. Each try logged."""
+    tried = []
+    for cand in candidates:
+        for name, value in cand.items():
+            setattr(detector, name, value)
         detector.fit(*clean)
         m = sequential_metrics(detector.alarms(*attacked[:3]), attacked[3], attacked[1], attacked[2], {}, 0)
-        key = (m["detected"], -np.nan_to_num(m["median_delay"], nan=1e9))
-        logger.info("drift quantile %s: k %.3f, h %.3f, detected %.4f, median delay %s", q, detector.k, detector.h,
+        delay = float(np.nan_to_num(m["median_delay"], nan=1e9))
+        tried.append(((max_delay is None or delay <= max_delay, m["detected"], -delay), cand))
+        logger.info("%s: k %.3f, h %.3f, detected %.4f, median delay %s", cand, detector.k, detector.h,
                     m["detected"], m["median_delay"])
-        if best is None or key > best[0]:
-            best = (key, q)
-    detector.drift_quantile = best[1]
+    if not any(key[0] for key, _ in tried):
+        tried = [((True, *key[1:]), cand) for key, cand in tried]
+    best = max(tried, key=lambda item: item[0])[1]
+    for name, value in best.items():
+        setattr(detector, name, value)
     return detector.fit(*clean)

@@ -41,6 +41,7 @@ class FitConfig:
     validation_fraction: float = 0.2  # clean episodes held out when no validation dataset is given
     rule_choice_fraction: float = 0.1  # attacked training episodes held out for post-fit choices (rule, drift)
     episode_alpha: float = 0.01  # sequential detector: fraction of clean validation episodes that may alarm
+    episode_confidence: float = 0.95  # per-agent CUSUM: alpha bounds the clean alarm rate at this confidence
     policy: str | None = None  # FILE.onnx, an exported team policy, for models with needs_policy (policy_check)
     budgets: dict[str, ModelBudget] = field(default_factory=dict)  # per-model budgets (budget.py); none: the above
     extra: dict = field(default_factory=dict)
@@ -196,7 +197,8 @@ def _fit_sequential(models: dict, val: Windows, held: Windows, cfg: FitConfig) -
     base = cfg.sequential_base or highest_rank(models, "sequential_rank")
     model = models[base]
     if model.per_agent_scores:
-        sequential = AgentCusum(base, agents=list(model.monitored_), alpha=cfg.episode_alpha)
+        sequential = AgentCusum(base, agents=list(model.monitored_), alpha=cfg.episode_alpha,
+                                confidence=cfg.episode_confidence)
     else:
         sequential = Cusum(base, alpha=cfg.episode_alpha)
 
@@ -206,9 +208,13 @@ def _fit_sequential(models: dict, val: Windows, held: Windows, cfg: FitConfig) -
     clean_rows = (inputs(val), val.episode, val.t)
     if not len(held):
         return sequential.fit(*clean_rows)
-    sequential.choose_drift(clean_rows, (inputs(held), held.episode, held.t, held.y))
-    logger.info("sequential detector over %s: drift quantile %s chosen on %d held-out attacked episodes", base,
-                sequential.drift_quantile, len(np.unique(held.episode)))
+    attacked = (inputs(held), held.episode, held.t, held.y)
+    if model.per_agent_scores:
+        sequential.choose_increment(clean_rows, attacked)
+    else:
+        sequential.choose_drift(clean_rows, attacked)
+    logger.info("sequential detector over %s: %s chosen on %d held-out attacked episodes", base,
+                sequential.state(), len(np.unique(held.episode)))
     return sequential
 
 

@@ -2,10 +2,12 @@
 maintainer's command; tools/lab/sequential_calibration.py), changing only the manifest's "sequential" entry:
 
     python -m marlguard.tools.commands.recalibrate_sequential --models DIR --clean DS [DS...]
-        --attacked DS [DS...] [--alpha 0.01] [--base MODEL]
+        --attacked DS [DS...] [--alpha 0.01] [--confidence 0.95] [--base MODEL]
 
---clean: clean episodes of the detector_validation seeds (>= 2000) that set h so that at most --alpha of them
-alarm; --attacked: attacked episodes of the same seed range that choose the drift quantile. Test seeds are
+--clean: clean episodes of the detector_validation seeds (>= 2000) that set h so that the one-sided
+--confidence Clopper-Pearson upper bound of their alarm rate is at most --alpha (0: at most --alpha of them
+alarm); --attacked: attacked episodes of the same seed range that choose the increment (a drift quantile or a
+mixture likelihood ratio). Test seeds are
 refused. --base defaults to the set's primary (it must have per-agent scores: likelihood, policy_check).
 """
 
@@ -23,6 +25,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--clean", nargs="+", required=True, metavar="DS", help="clean validation datasets")
     p.add_argument("--attacked", nargs="+", required=True, metavar="DS", help="attacked validation datasets")
     p.add_argument("--alpha", type=float, default=0.01, help="clean validation episodes that may alarm (default 0.01)")
+    p.add_argument("--confidence", type=float, default=0.95,
+                   help="of the upper bound on the clean alarm rate (default 0.95; 0: the sample rate)")
     p.add_argument("--base", default=None, help="the model of the per-agent scores (default: the set's primary)")
     return p
 
@@ -32,9 +36,11 @@ def run(args) -> int:
 
     command = "python -m marlguard.tools.commands.recalibrate_sequential " + " ".join(sys.argv[1:])
     seq = recalibrate(Path(args.models), [Path(p) for p in args.clean], [Path(p) for p in args.attacked],
-                      args.alpha, args.base, command)
-    print(f"{args.models}: {seq.statistic} over {seq.base}, drift quantile {seq.drift_quantile} (k {seq.k:.4f}), "
-          f"h {seq.h:.4f}, {seq.clean_episodes} clean validation episodes")
+                      args.alpha, args.base, command, args.confidence)
+    inc = (f"drift quantile {seq.drift_quantile} (k {seq.k:.4f})" if seq.rho is None
+           else f"mixture LR rho {seq.rho} lam {seq.lam}")
+    print(f"{args.models}: {seq.statistic} over {seq.base}, {inc}, h {seq.h:.4f}, {seq.clean_episodes} clean "
+          "validation episodes")
     return 0
 
 

@@ -60,9 +60,10 @@ def _rows(model, paths: list[Path], ms, described: list[str]) -> tuple:
 
 
 def recalibrate(folder: Path, clean: list[Path], attacked: list[Path], alpha: float = 0.01,
-                base: str | None = None, command: str = ""):
+                base: str | None = None, command: str = "", confidence: float = 0.95):
     """The set in ``folder`` gets a per-agent CUSUM over ``base`` (default: its primary), h from the ``clean``
-    datasets, the drift quantile chosen on the ``attacked`` ones; returns it. UsageError: data that is not
+    datasets (the clean alarm rate <= ``alpha`` at ``confidence``), the increment (a drift quantile or a
+    mixture LR) chosen on the ``attacked`` ones; returns it. UsageError: data that is not
     validation data of the set, too few clean episodes, a base without per-agent scores."""
     from marlguard.detector.models.agent_sequential import MIN_EPISODES, AgentCusum
     from marlguard.detector.modelsets.model_set import load_model_set
@@ -83,13 +84,15 @@ def recalibrate(folder: Path, clean: list[Path], attacked: list[Path], alpha: fl
     if n_clean < MIN_EPISODES:
         raise UsageError(f"{n_clean} clean episodes: h needs at least {MIN_EPISODES}")
     held = _rows(model, attacked, ms, attacked_text)
-    seq = AgentCusum(base, agents=[int(a) for a in model.monitored_], alpha=alpha)
-    seq.choose_drift((c, episode, t), held)
+    seq = AgentCusum(base, agents=[int(a) for a in model.monitored_], alpha=alpha, confidence=confidence)
+    seq.choose_increment((c, episode, t), held)
     manifest["sequential"] = seq.state()
     manifest["sequential_calibration"] = {
-        "rule": "per-agent CUSUM; h: the (1 - alpha) quantile of the episodes' max_t,i S_i,t over the clean "
-                "validation episodes; drift quantile: most attacked validation episodes detected at or after "
-                "their first override, ties to the earlier median alarm",
+        "rule": "per-agent CUSUM; h: the smallest h whose share of clean validation episodes with max_t,i S_i,t > h "
+                "has a one-sided Clopper-Pearson upper bound (at confidence) <= alpha; increment (a drift quantile "
+                "or a mixture LR (rho, lam)): most attacked validation episodes detected at or after their first "
+                "override with a median delay <= 1 step, ties to the earlier median alarm",
+        "alpha": alpha, "confidence": confidence,
         "clean": clean_text, "clean_episodes": n_clean,
         "attacked": attacked_text, "attacked_episodes": int(len(np.unique(held[1]))),
         "made_by": command}
