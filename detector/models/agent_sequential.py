@@ -65,7 +65,7 @@ class AgentCusum:
     agents: list = field(default_factory=list)
     k: float = 0.0
     h: float = 0.0
-    drift_quantile: float = 0.99
+    drift_quantile: float | None = 0.99  # the drift increment's (None with the mixture LR)
     alpha: float = 0.01
     z_cap: float | None = None
     clean_episodes: int = 0  # clean validation episodes h was calibrated on
@@ -124,7 +124,7 @@ class AgentCusum:
         y) episodes at or after their first override with a median delay <= MAX_DELAY (ties: the earlier
         median alarm)."""
         candidates = [{"rho": None, "lam": None, "drift_quantile": q} for q in drifts]
-        candidates += [{"rho": rho, "lam": lam} for rho, lam in mixtures]
+        candidates += [{"rho": rho, "lam": lam, "drift_quantile": None} for rho, lam in mixtures]
         return choose(self, clean, attacked, candidates, MAX_DELAY)
 
     def choose_drift(self, clean: tuple, attacked: tuple, grid=DRIFT_GRID_AGENT) -> AgentCusum:

@@ -97,6 +97,6 @@ def recalibrate(folder: Path, clean: list[Path], attacked: list[Path], alpha: fl
         "attacked": attacked_text, "attacked_episodes": int(len(np.unique(held[1]))),
         "made_by": command}
     write_json(folder / "manifest.json", manifest, indent=1)
-    logger.info("%s: per-agent CUSUM over %s, drift quantile %s (k %.4f), h %.4f on %d clean episodes", folder,
-                base, seq.drift_quantile, seq.k, seq.h, n_clean)
+    logger.info("%s: per-agent CUSUM over %s, %s, h %.4f on %d clean episodes", folder, base,
+                {"drift_quantile": seq.drift_quantile, "k": seq.k, "rho": seq.rho, "lam": seq.lam}, seq.h, n_clean)
     return seq
