@@ -74,6 +74,9 @@ def test_the_shipped_sampled_sets_run_it_over_their_likelihood_primary(env):
     seq = sequential_from_state(manifest["sequential"])
     assert isinstance(seq, AgentCusum) and seq.base == manifest["primary"] == "likelihood"
     assert seq.clean_episodes >= MIN_EPISODES and seq.alpha <= 0.01 and seq.h > 0
+    # issue 14: h bounds the clean rate with confidence, on >= 5000 clean validation episodes
+    assert seq.confidence >= 0.95 and seq.clean_episodes >= 5000
+    assert (seq.rho is None) == (seq.drift_quantile is not None)  # one increment: a drift or a mixture LR
     calibration = manifest["sequential_calibration"]
     assert all("seeds from 6" in line for line in calibration["clean"] + calibration["attacked"])  # validation
 
