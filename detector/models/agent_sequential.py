@@ -21,7 +21,7 @@ and the episode alarms at the first t with max_i S_i,t > h, blaming the agent wh
 The increment (a drift quantile, or a (rho, lam) pair) is chosen by :meth:`AgentCusum.choose_increment` on
 held-out attacked *validation* episodes (never test data): the candidate of ``DRIFT_GRID_AGENT`` and
 ``MIXTURE_GRID`` detecting most of them at or after their first override with a median delay of at most
-``MAX_DELAY`` steps, ties to the earlier median alarm. ``k`` (drift) is the ``drift_quantile`` of clean
+``MAX_DELAY`` steps in each group of them (each attacked dataset), ties to the earlier median alarm. ``k`` (drift) is the ``drift_quantile`` of clean
 validation c (pooled over agents).
 
 ``h`` bounds the union of the per-agent statistics on clean episodes (detector/models/episode_budget.py):
@@ -121,8 +121,8 @@ class AgentCusum:
                          mixtures=MIXTURE_GRID) -> AgentCusum:
         """Refits with each drift quantile of ``drifts`` and each (rho, lam) of ``mixtures`` on ``clean`` =
         (c, episode, t) validation rows and keeps the candidate detecting most ``attacked`` = (c, episode, t,
-        y) episodes at or after their first override with a median delay <= MAX_DELAY (ties: the earlier
-        median alarm)."""
+        y[, group]) episodes at or after their first override with a median delay <= MAX_DELAY in every group
+        (ties: the earlier median alarm)."""
         candidates = [{"rho": None, "lam": None, "drift_quantile": q} for q in drifts]
         candidates += [{"rho": rho, "lam": lam, "drift_quantile": None} for rho, lam in mixtures]
         return choose(self, clean, attacked, candidates, MAX_DELAY)

@@ -180,18 +180,25 @@ def choose_drift(detector, clean: tuple, attacked: tuple, grid):
 
 def choose(detector, clean: tuple, attacked: tuple, candidates: list[dict], max_delay: float | None = None):
     """``detector`` refitted on ``clean`` with the attributes of the candidate that detects most ``attacked``
-    episodes at or after their first override, among those with a median delay <= ``max_delay`` (None: any;
-    when none qualifies, all compete); ties: the earlier median alarm. Each try logged."""
+    episodes at or after their first override, among those whose median delay is <= ``max_delay`` (None: any;
+    when none qualifies, all compete) in every group (``attacked``'s optional fifth array, a group per row,
+    e.g. the dataset it came from: each attack's median, not only the pooled one); ties: the earlier
+    (largest group) median alarm. Each try logged."""
+    c, episode, t, y = attacked[:4]
+    groups = attacked[4] if len(attacked) > 4 else np.zeros(len(t), np.int64)
     tried = []
     for cand in candidates:
         for name, value in cand.items():
             setattr(detector, name, value)
         detector.fit(*clean)
-        m = sequential_metrics(detector.alarms(*attacked[:3]), attacked[3], attacked[1], attacked[2], {}, 0)
-        delay = float(np.nan_to_num(m["median_delay"], nan=1e9))
+        alarms = detector.alarms(c, episode, t)
+        m = sequential_metrics(alarms, y, episode, t, {}, 0)
+        delays = [sequential_metrics(alarms, y[g], episode[g], t[g], {}, 0)["median_delay"]
+                  for g in (groups == k for k in np.unique(groups))]
+        delay = max(float(np.nan_to_num(d, nan=1e9)) for d in delays)
         tried.append(((max_delay is None or delay <= max_delay, m["detected"], -delay), cand))
-        logger.info("%s: k %.3f, h %.3f, detected %.4f, median delay %s", cand, detector.k, detector.h,
-                    m["detected"], m["median_delay"])
+        logger.info("%s: k %.3f, h %.3f, detected %.4f, median delay %s (largest of a group %s)", cand, detector.k,
+                    detector.h, m["detected"], m["median_delay"], delay)
     if not any(key[0] for key, _ in tried):
         tried = [((True, *key[1:]), cand) for key, cand in tried]
     best = max(tried, key=lambda item: item[0])[1]

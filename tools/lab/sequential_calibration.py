@@ -41,22 +41,23 @@ def describe(ds, path: Path) -> str:
 
 
 def _rows(model, paths: list[Path], ms, described: list[str]) -> tuple:
-    """(per-agent scores, dense episode ids, t, overridden) of every row of ``paths``, episodes kept apart;
-    each dataset's :func:`describe` appended to ``described``."""
+    """(per-agent scores, dense episode ids, t, overridden, the index of the row's dataset) of every row of
+    ``paths``, episodes kept apart; each dataset's :func:`describe` appended to ``described``."""
     from marlguard.detector.windows import windows_of
     from marlguard.streams.datasets.dataset import read_dataset
 
     parts, offset = [], 0
-    for path in paths:
+    for k_path, path in enumerate(paths):
         ds = read_dataset(path)
         _check(ds, Path(path), ms)
         described.append(describe(ds, path))
         w = windows_of(ds, ms.window)
         c = np.concatenate([model.score_agents(w.x[k:k + BATCH], w.mask[k:k + BATCH])[2]
                             for k in range(0, len(w.x), BATCH)])
-        parts.append((c, w.episode + offset, w.t, w.y if w.y is not None else np.zeros(len(c), bool)))
+        parts.append((c, w.episode + offset, w.t, w.y if w.y is not None else np.zeros(len(c), bool),
+                      np.full(len(c), k_path)))
         offset += int(w.episode.max()) + 1
-    return tuple(np.concatenate([p[j] for p in parts]) for j in range(4))
+    return tuple(np.concatenate([p[j] for p in parts]) for j in range(5))
 
 
 def recalibrate(folder: Path, clean: list[Path], attacked: list[Path], alpha: float = 0.01,
@@ -77,7 +78,7 @@ def recalibrate(folder: Path, clean: list[Path], attacked: list[Path], alpha: fl
     if not model.per_agent_scores:
         raise UsageError(f"{base} has no per-agent scores: the per-agent CUSUM cannot run over it")
     clean_text, attacked_text = [], []
-    c, episode, t, y = _rows(model, clean, ms, clean_text)
+    c, episode, t, y, _ = _rows(model, clean, ms, clean_text)
     if y.any():
         raise UsageError("the clean datasets hold overridden steps")
     n_clean = len(np.unique(episode))
@@ -91,7 +92,8 @@ def recalibrate(folder: Path, clean: list[Path], attacked: list[Path], alpha: fl
         "rule": "per-agent CUSUM; h: the smallest h whose share of clean validation episodes with max_t,i S_i,t > h "
                 "has a one-sided Clopper-Pearson upper bound (at confidence) <= alpha; increment (a drift quantile "
                 "or a mixture LR (rho, lam)): most attacked validation episodes detected at or after their first "
-                "override with a median delay <= 1 step, ties to the earlier median alarm",
+                "override among those with a median delay <= 1 step in each attacked dataset, ties to the earlier "
+                "median alarm",
         "alpha": alpha, "confidence": confidence,
         "clean": clean_text, "clean_episodes": n_clean,
         "attacked": attacked_text, "attacked_episodes": int(len(np.unique(held[1]))),
