@@ -48,3 +48,31 @@ def test_the_vectorised_offline_alarms_are_the_live_recursions_crossings(kw):
     det = AgentCusum("m", agents=[0, 1, 2], **kw)
     live = {int(episode[r]): int(t[r]) for r, _, _ in crossings(det, det.surprisal(c), episode, t)}
     assert det.alarms(c, episode, t) == live and 10 < len(live) < 300
+
+
+class _Stub:
+    """A sequential detector whose alarms are set by hand per candidate ``d`` (choose's logic alone)."""
+
+    k = h = 0.0
+
+    def __init__(self, alarms_of):
+        self.alarms_of, self.d = alarms_of, None
+
+    def fit(self, *clean):
+        return self
+
+    def alarms(self, c, episode, t):
+        return self.alarms_of[self.d]
+
+
+def test_the_delay_bound_holds_in_every_attacked_group_not_only_pooled():
+    from marlguard.detector.models.sequential import choose
+
+    episode, t = np.repeat(np.arange(10), 10), np.tile(np.arange(10), 10)
+    y, group = t >= 2, (episode >= 7).astype(int)  # first override at t = 2; group 1: episodes 7..9
+    fast_then_late = {e: 2 if e < 7 else 5 for e in range(10)}  # all detected; group 1's median delay 3
+    prompt_but_fewer = {e: 2 for e in range(9)}  # 9 of 10 detected, delay 0 everywhere
+    det = _Stub({0: fast_then_late, 1: prompt_but_fewer})
+    attacked = (None, episode, t, y, group)
+    assert choose(det, (), attacked, [{"d": 0}, {"d": 1}], max_delay=1.0).d == 1
+    assert choose(det, (), attacked[:4], [{"d": 0}, {"d": 1}], max_delay=1.0).d == 0  # pooled median 0
