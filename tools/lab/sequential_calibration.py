@@ -41,28 +41,30 @@ def describe(ds, path: Path) -> str:
 
 
 def _rows(model, paths: list[Path], ms, described: list[str]) -> tuple:
-    """(per-agent scores, dense episode ids, t, overridden) of every row of ``paths``, episodes kept apart;
-    each dataset's :func:`describe` appended to ``described``."""
+    """(per-agent scores, dense episode ids, t, overridden, the index of the row's dataset) of every row of
+    ``paths``, episodes kept apart; each dataset's :func:`describe` appended to ``described``."""
     from marlguard.detector.windows import windows_of
     from marlguard.streams.datasets.dataset import read_dataset
 
     parts, offset = [], 0
-    for path in paths:
+    for k_path, path in enumerate(paths):
         ds = read_dataset(path)
         _check(ds, Path(path), ms)
         described.append(describe(ds, path))
         w = windows_of(ds, ms.window)
         c = np.concatenate([model.score_agents(w.x[k:k + BATCH], w.mask[k:k + BATCH])[2]
                             for k in range(0, len(w.x), BATCH)])
-        parts.append((c, w.episode + offset, w.t, w.y if w.y is not None else np.zeros(len(c), bool)))
+        parts.append((c, w.episode + offset, w.t, w.y if w.y is not None else np.zeros(len(c), bool),
+                      np.full(len(c), k_path)))
         offset += int(w.episode.max()) + 1
-    return tuple(np.concatenate([p[j] for p in parts]) for j in range(4))
+    return tuple(np.concatenate([p[j] for p in parts]) for j in range(5))
 
 
 def recalibrate(folder: Path, clean: list[Path], attacked: list[Path], alpha: float = 0.01,
-                base: str | None = None, command: str = ""):
+                base: str | None = None, command: str = "", confidence: float = 0.95):
     """The set in ``folder`` gets a per-agent CUSUM over ``base`` (default: its primary), h from the ``clean``
-    datasets, the drift quantile chosen on the ``attacked`` ones; returns it. UsageError: data that is not
+    datasets (the clean alarm rate <= ``alpha`` at ``confidence``), the increment (a drift quantile or a
+    mixture LR) chosen on the ``attacked`` ones; returns it. UsageError: data that is not
     validation data of the set, too few clean episodes, a base without per-agent scores."""
     from marlguard.detector.models.agent_sequential import MIN_EPISODES, AgentCusum
     from marlguard.detector.modelsets.model_set import load_model_set
@@ -76,24 +78,27 @@ def recalibrate(folder: Path, clean: list[Path], attacked: list[Path], alpha: fl
     if not model.per_agent_scores:
         raise UsageError(f"{base} has no per-agent scores: the per-agent CUSUM cannot run over it")
     clean_text, attacked_text = [], []
-    c, episode, t, y = _rows(model, clean, ms, clean_text)
+    c, episode, t, y, _ = _rows(model, clean, ms, clean_text)
     if y.any():
         raise UsageError("the clean datasets hold overridden steps")
     n_clean = len(np.unique(episode))
     if n_clean < MIN_EPISODES:
         raise UsageError(f"{n_clean} clean episodes: h needs at least {MIN_EPISODES}")
     held = _rows(model, attacked, ms, attacked_text)
-    seq = AgentCusum(base, agents=[int(a) for a in model.monitored_], alpha=alpha)
-    seq.choose_drift((c, episode, t), held)
+    seq = AgentCusum(base, agents=[int(a) for a in model.monitored_], alpha=alpha, confidence=confidence)
+    seq.choose_increment((c, episode, t), held)
     manifest["sequential"] = seq.state()
     manifest["sequential_calibration"] = {
-        "rule": "per-agent CUSUM; h: the (1 - alpha) quantile of the episodes' max_t,i S_i,t over the clean "
-                "validation episodes; drift quantile: most attacked validation episodes detected at or after "
-                "their first override, ties to the earlier median alarm",
+        "rule": "per-agent CUSUM; h: the smallest h whose share of clean validation episodes with max_t,i S_i,t > h "
+                "has a one-sided Clopper-Pearson upper bound (at confidence) <= alpha; increment (a drift quantile "
+                "or a mixture LR (rho, lam)): most attacked validation episodes detected at or after their first "
+                "override among those with a median delay <= 1 step in each attacked dataset, ties to the earlier "
+                "median alarm",
+        "alpha": alpha, "confidence": confidence,
         "clean": clean_text, "clean_episodes": n_clean,
         "attacked": attacked_text, "attacked_episodes": int(len(np.unique(held[1]))),
         "made_by": command}
     write_json(folder / "manifest.json", manifest, indent=1)
-    logger.info("%s: per-agent CUSUM over %s, drift quantile %s (k %.4f), h %.4f on %d clean episodes", folder,
-                base, seq.drift_quantile, seq.k, seq.h, n_clean)
+    logger.info("%s: per-agent CUSUM over %s, %s, h %.4f on %d clean episodes", folder, base,
+                {"drift_quantile": seq.drift_quantile, "k": seq.k, "rho": seq.rho, "lam": seq.lam}, seq.h, n_clean)
     return seq
