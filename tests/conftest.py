@@ -19,6 +19,13 @@ torch.set_num_threads(1)
 
 REPO = Path(__file__).resolve().parents[1]
 
+# A shell without job control starts a background command (`make test &`, a CI step run with `&`) with SIGINT
+# ignored, and every child inherits that: then no router or detector a test stops with Ctrl-C would ever see it
+# (each waits out stop()'s timeout and is killed). Give this process Python's own Ctrl-C handling back: children
+# then start with SIGINT at its default, as they do from a terminal.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+
 
 def free_port() -> int:
     with socket.socket() as s:

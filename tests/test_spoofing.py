@@ -37,7 +37,7 @@ from tests.test_live import start_detector
 from tests.test_security import USERS, client, secure_router  # noqa: F401 (a fixture, used by name)
 from tests.test_wire_noise import _collect_rejects
 
-EPISODES, STEPS = 4, 25
+EPISODES, STEPS = 2, 25  # two: the injectors put the next episode's begin in the first, an end in the last
 ID_A, ID_B = bytes(range(16)), bytes(range(16, 32))
 BLOCK = zenoh.CongestionControl.BLOCK  # a session put's default (DROP) could lose an injection under load
 

@@ -107,6 +107,14 @@ def evaluate(cfg: EvaluationConfig, progress: bool = True) -> Evaluation:
     from marlguard.detector.modelsets.shipped import check_set_execution, model_set_dir
     from marlguard.streams.seeds import seed_range
 
+    if cfg.replicates < 1:
+        raise UsageError(f"--bootstrap {cfg.replicates}: the bootstrap needs at least one replicate")
+    cells = plan(cfg.env, list(cfg.attacks) if cfg.attacks else None, list(cfg.settings), list(cfg.rates),
+                 cfg.execution)
+    # the seeds are checked before any work (before the model set is even loaded)
+    clean_seed = seed_range("detector_test/clean").take(cfg.episodes).start
+    val_seed = seed_range("detector_validation").take(cfg.validation_episodes).start
+    cell_seeds = [seed_range("detector_test/cells").cell(k, cfg.episodes).start for k in range(len(cells))]
     folder = model_set_dir(cfg.models, cfg.env, cfg.execution)
     ms = load_model_set(folder)
     if ms.execution != cfg.execution and cfg.force:
@@ -114,13 +122,6 @@ def evaluate(cfg: EvaluationConfig, progress: bool = True) -> Evaluation:
                        ms.execution, cfg.execution)
     else:
         check_set_execution(ms, folder, cfg.execution)
-    if cfg.replicates < 1:
-        raise UsageError(f"--bootstrap {cfg.replicates}: the bootstrap needs at least one replicate")
-    cells = plan(cfg.env, list(cfg.attacks) if cfg.attacks else None, list(cfg.settings), list(cfg.rates),
-                 cfg.execution)
-    clean_seed = seed_range("detector_test/clean").take(cfg.episodes).start  # checked before any work
-    val_seed = seed_range("detector_validation").take(cfg.validation_episodes).start
-    cell_seeds = [seed_range("detector_test/cells").cell(k, cfg.episodes).start for k in range(len(cells))]
     with tempfile.TemporaryDirectory(prefix="marlguard-evaluate-") as tmp:
         folder = Path(cfg.keep_data or tmp)
         folder.mkdir(parents=True, exist_ok=True)
