@@ -103,8 +103,6 @@ def evaluate(cfg: EvaluationConfig, progress: bool = True) -> Evaluation:
     reports; writes evaluation.json / .md into ``cfg.out`` when given. Each stage reports to a
     ``progress_bar`` (``progress`` False: nowhere). UsageError: a model set fitted on the other execution mode,
     no clean test set, or more episodes than a seed slice holds."""
-    from marlguard.detector.modelsets.model_set import load_model_set
-    from marlguard.detector.modelsets.shipped import check_set_execution, model_set_dir
     from marlguard.streams.seeds import seed_range
 
     if cfg.replicates < 1:
@@ -115,6 +113,9 @@ def evaluate(cfg: EvaluationConfig, progress: bool = True) -> Evaluation:
     clean_seed = seed_range("detector_test/clean").take(cfg.episodes).start
     val_seed = seed_range("detector_validation").take(cfg.validation_episodes).start
     cell_seeds = [seed_range("detector_test/cells").cell(k, cfg.episodes).start for k in range(len(cells))]
+    from marlguard.detector.modelsets.model_set import load_model_set
+    from marlguard.detector.modelsets.shipped import check_set_execution, model_set_dir
+
     folder = model_set_dir(cfg.models, cfg.env, cfg.execution)
     ms = load_model_set(folder)
     if ms.execution != cfg.execution and cfg.force:
