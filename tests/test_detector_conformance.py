@@ -35,11 +35,11 @@ class RealData:
     policy: Path  # the shipped team's policy exported (models with needs_policy read it)
 
 
-def generate(path, env, attack, rate, seed):
-    res = subprocess.run(marlguard("generate", "--env", env, "--episodes", str(EPISODES), "--attack", attack,
-                                   "--rate", str(rate), "--seed", str(seed), "--out", str(path)),
-                         capture_output=True, text=True, timeout=300)
-    assert res.returncode == 0, res.stderr
+def generate(path, env, attack, rate, seed) -> subprocess.Popen:
+    """`marlguard generate` of one dataset, started (the datasets of an environment are generated side by side)."""
+    return subprocess.Popen(marlguard("generate", "--env", env, "--episodes", str(EPISODES), "--attack", attack,
+                                      "--rate", str(rate), "--seed", str(seed), "--out", str(path)),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 
 
 @pytest.fixture(scope="session", params=["spread", "deception"])
@@ -47,12 +47,15 @@ def data(request, tmp_path_factory) -> RealData:
     env = request.param
     folder = tmp_path_factory.mktemp(f"det-{env}")
     train, test = seed_range("detector_train").start, seed_range("detector_test").start
-    paths = {}
+    paths, procs = {}, []
     for name, attack, rate, seed in (("train_clean", "none", 0, train),
                                      ("train_attacked", "random", 0.5, train + 10_000),  # other episodes
                                      ("test_attacked", "random", 0.5, test)):
         paths[name] = folder / f"{name}.parquet"
-        generate(paths[name], env, attack, rate, seed)
+        procs.append(generate(paths[name], env, attack, rate, seed))
+    for proc in procs:
+        _, err = proc.communicate(timeout=300)
+        assert proc.returncode == 0, err
     windows = [windows_of(read_dataset(paths[name])) for name in ("train_clean", "train_attacked", "test_attacked")]
     export_policy(load_shipped(env), folder / "policy.onnx")
     return RealData(CheckData.from_windows(env, *windows), paths, folder / "policy.onnx")
