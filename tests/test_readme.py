@@ -26,29 +26,6 @@ def test_ci_runs_the_readme_test_command_then_the_slow_tests():
     assert commands[:2] == [readme_commands()[1], "make test-slow"]
 
 
-def test_the_makefile_demo_target_is_the_demo_command_with_its_defaults():
-    """What `make demo` runs: the setup, then `marlguard demo` with no flag (the cheap test below runs that
-    command with fewer episodes; the slow one runs `make demo` itself)."""
-    make = (REPO / "Makefile").read_text().split("\ndemo:", 1)[1].split("\n\n", 1)[0]
-    assert make.split("\n")[0].split() == ["setup"]
-    assert [line.strip() for line in make.split("\n")[1:]] == ["$(BIN)/marlguard demo"]
-
-
-@pytest.mark.timeout(300)
-def test_the_demo_command_runs_with_fewer_episodes(tmp_path):
-    """The demo's whole live path (router, detector child, five generator children, the summary) on 4 episodes a
-    run instead of 40: every step judged, the runs and the recordings named."""
-    from tests.conftest import free_port, marlguard
-
-    res = subprocess.run(marlguard("demo", "--episodes", "4", "--out", str(tmp_path), "--listen",
-                                   f"tcp/127.0.0.1:{free_port()}"), cwd=REPO, capture_output=True, text=True,
-                         timeout=300)
-    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
-    assert "demo: 500 steps judged" in res.stdout and "recordings of alarmed episodes in " + str(tmp_path) in res.stdout
-    assert "clean" in res.stdout and "timed black-box 25%" in res.stdout
-
-
-@pytest.mark.slow
 @pytest.mark.timeout(300)
 def test_first_command_runs_as_written():
     res = subprocess.run(readme_commands()[0], shell=True, cwd=REPO, capture_output=True, text=True, timeout=300)
