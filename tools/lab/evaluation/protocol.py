@@ -104,9 +104,18 @@ def evaluate(cfg: EvaluationConfig, progress: bool = True) -> Evaluation:
     reports; writes evaluation.json / .md into ``cfg.out`` when given. Each stage reports to a
     ``progress_bar`` (``progress`` False: nowhere). UsageError: a model set fitted on the other execution mode,
     no clean test set, or more episodes than a seed slice holds."""
+    from marlguard.streams.seeds import seed_range
+
+    if cfg.replicates < 1:
+        raise UsageError(f"--bootstrap {cfg.replicates}: the bootstrap needs at least one replicate")
+    cells = plan(cfg.env, list(cfg.attacks) if cfg.attacks else None, list(cfg.settings), list(cfg.rates),
+                 cfg.execution)
+    # the seeds are checked before any work (before the model set is even loaded)
+    clean_seed = seed_range("detector_test/clean").take(cfg.episodes).start
+    val_seed = seed_range("detector_validation").take(cfg.validation_episodes).start
+    cell_seeds = [seed_range("detector_test/cells").cell(k, cfg.episodes).start for k in range(len(cells))]
     from marlguard.detector.modelsets.model_set import load_model_set
     from marlguard.detector.modelsets.shipped import check_set_execution, model_set_dir
-    from marlguard.streams.seeds import seed_range
 
     folder = model_set_dir(cfg.models, cfg.env, cfg.execution)
     ms = load_model_set(folder)
@@ -115,13 +124,6 @@ def evaluate(cfg: EvaluationConfig, progress: bool = True) -> Evaluation:
                        ms.execution, cfg.execution)
     else:
         check_set_execution(ms, folder, cfg.execution)
-    if cfg.replicates < 1:
-        raise UsageError(f"--bootstrap {cfg.replicates}: the bootstrap needs at least one replicate")
-    cells = plan(cfg.env, list(cfg.attacks) if cfg.attacks else None, list(cfg.settings), list(cfg.rates),
-                 cfg.execution)
-    clean_seed = seed_range("detector_test/clean").take(cfg.episodes).start  # checked before any work
-    val_seed = seed_range("detector_validation").take(cfg.validation_episodes).start
-    cell_seeds = [seed_range("detector_test/cells").cell(k, cfg.episodes).start for k in range(len(cells))]
     with tempfile.TemporaryDirectory(prefix="marlguard-evaluate-") as tmp:
         folder = Path(cfg.keep_data or tmp)
         folder.mkdir(parents=True, exist_ok=True)
