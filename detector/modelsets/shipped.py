@@ -40,6 +40,23 @@ def model_set_dir(models: str | Path | None, env: str, execution: str) -> Path:
 def check_set_execution(ms, folder, execution: str) -> None:
     """Refuses (UsageError, one line naming ``folder``) model set ``ms`` when it was fitted on data of another
     execution mode than ``execution``, the mode of the data it is to score."""
-    if ms.execution != execution:
-        raise UsageError(f"{folder}: model set {ms.id} was fitted on {ms.execution} execution, the data is "
+    _refuse_other_mode(folder, ms.id, ms.execution, execution)
+
+
+def check_folder_execution(folder, execution: str) -> None:
+    """As ``check_set_execution`` from the manifest alone, before the set is loaded (a refusal costs no model
+    loading); a manifest that cannot be read is left to the loader, whose errors say what is wrong with it."""
+    import json
+
+    try:
+        manifest = json.loads((Path(folder) / "manifest.json").read_text())
+        fitted, set_id = manifest["execution"], manifest.get("id", "?")
+    except (OSError, ValueError, KeyError, TypeError):
+        return
+    _refuse_other_mode(folder, set_id, fitted, execution)
+
+
+def _refuse_other_mode(folder, set_id: str, fitted: str, execution: str) -> None:
+    if fitted != execution:
+        raise UsageError(f"{folder}: model set {set_id} was fitted on {fitted} execution, the data is "
                          f"{execution}; use a set fitted on {execution} data (the shipped one: leave out --models)")

@@ -115,9 +115,15 @@ def evaluate(cfg: EvaluationConfig, progress: bool = True) -> Evaluation:
     val_seed = seed_range("detector_validation").take(cfg.validation_episodes).start
     cell_seeds = [seed_range("detector_test/cells").cell(k, cfg.episodes).start for k in range(len(cells))]
     from marlguard.detector.modelsets.model_set import load_model_set
-    from marlguard.detector.modelsets.shipped import check_set_execution, model_set_dir
+    from marlguard.detector.modelsets.shipped import (
+        check_folder_execution,
+        check_set_execution,
+        model_set_dir,
+    )
 
     folder = model_set_dir(cfg.models, cfg.env, cfg.execution)
+    if not cfg.force:
+        check_folder_execution(folder, cfg.execution)  # before loading every model of the set
     ms = load_model_set(folder)
     if ms.execution != cfg.execution and cfg.force:
         logger.warning("model set %s was fitted on %s execution; scoring %s execution anyway (--force)", ms.id,
