@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import os
 import time
 from dataclasses import dataclass
 
@@ -50,6 +51,7 @@ from marlguard.detector.live.online import OnlineLane
 from marlguard.detector.live.parking import OrphanPark
 from marlguard.detector.live.recovery import RecoveryCounts, closed_before_join, refused, report_recovery
 from marlguard.detector.live.stats import LiveStats
+from marlguard.detector.live.trace import trace_from_env
 from marlguard.detector.live.watchdog import EpisodeWatchdog, reap_abandoned, report_open_at_exit
 from marlguard.detector.modelsets.model_set import ModelSet
 from marlguard.detector.modelsets.online import LearnConfig, learning_models
@@ -74,6 +76,9 @@ class ServiceConfig:
     instance: str = "w0"
     batch: int = 2048  # most windows scored together
     max_wait_ms: float = 2.0  # longest a step waits for its micro-batch to fill
+    # how long the loop waits for one more message before scoring a micro-batch that is not full (0: scores as
+    # soon as no message is queued); env MARLGUARD_IDLE_WAIT_MS sets it (the latency bench's baseline: 0.3)
+    idle_wait_ms: float = dataclasses.field(default_factory=lambda: float(os.environ.get("MARLGUARD_IDLE_WAIT_MS", 0.3)))
     status_every_s: float = 5.0
     truth: bool = False  # also subscribe to truth and keep live precision / recall
     keep_steps: bool = False  # keep each episode's steps and scores (recordings are `marlguard record`'s job)
@@ -133,6 +138,7 @@ class DetectorService:
         self._pending: list = []
         self._ending: list = []  # end records waiting for their episode's last verdicts
         self.watchdog = EpisodeWatchdog(session, cfg.episode_timeout_s)
+        self.trace = trace_from_env()  # MARLGUARD_TRACE: per-step timestamps for the latency bench (trace.py)
 
     def _warm_up(self) -> None:
         """Scores one blank window with the verdict's models before this detector subscribes or declares its
@@ -245,6 +251,7 @@ class DetectorService:
             self._close(rec, key)
 
     def _score(self, batch: list) -> None:
+        scoring = time.time_ns() if self.trace is not None else 0
         x, mask = self.tracker.windows([(b[0], b[1].t) for b in batch])
         scores, blamed = self.fast.score_all(x, mask)
         scores = guard_batch(self.sub, self.cfg.env, batch, scores)  # NaN/inf: clipped, reported (nonfinite.py)
@@ -255,7 +262,10 @@ class DetectorService:
             self.online.keep(batch, x, mask)
         for alarm in self.alarms.update(batch, scores, blamed):
             self._pubs[alarm.run].publish(alarm)
+        scored = time.time_ns() if self.trace is not None else 0
         self._publish_verdicts(batch, scores, flags, attributed)
+        if self.trace is not None:
+            self.trace.scored(batch, scoring, scored)
         self.stats.verdicts([b[1] for b in batch], flags, [b[3] for b in batch])
         if self.full is not None:  # after the verdicts are out: the full lane never delays them
             self.full.submit(block_of(batch, x, mask))
@@ -294,18 +304,15 @@ class DetectorService:
         of a few hundred microseconds, so steady trickles are batched, but never for long)."""
         last_status = last_data = last_reap = time.monotonic()
         oldest = None  # when the oldest step of the current micro-batch arrived
-        max_wait = self.cfg.max_wait_ms / 1e3
+        max_wait, idle = self.cfg.max_wait_ms / 1e3, self.cfg.idle_wait_ms / 1e3
         while not should_stop():
             busy = self._pending or self._ending
-            wait = max(1e-4, min(3e-4, oldest + max_wait - time.monotonic())) if oldest is not None else 3e-4
+            wait = min(idle, max(1e-4, oldest + max_wait - time.monotonic())) if oldest is not None else idle
             got = self.sub.get_batch(timeout_s=wait if busy else 0.1)
             now = time.monotonic()
             if got:
                 last_data = now
-                for one in got:
-                    self.handle(one)
-                    if len(self._pending) >= self.cfg.batch:
-                        self.flush()
+                self._take(got)
                 oldest = (oldest or now) if self._pending else None
             if (self._pending or self._ending) and (not got or (oldest is not None and now - oldest >= max_wait)):
                 self.flush()
@@ -321,6 +328,14 @@ class DetectorService:
             if idle_exit_s is not None and not got and now - last_data > idle_exit_s:
                 break
         self.flush()
+
+    def _take(self, got: list) -> None:
+        if self.trace is not None:
+            self.trace.took(got)
+        for one in got:
+            self.handle(one)
+            if len(self._pending) >= self.cfg.batch:
+                self.flush()
 
     def status_line(self) -> str:
         line = self.stats.line(len(self.tracker.open), self.sub.rejects, self.sub.pending(),
@@ -344,3 +359,5 @@ class DetectorService:
         self.sub.close()
         self.watchdog.close()
         self.token.undeclare()
+        if self.trace is not None:
+            self.trace.close()

@@ -43,6 +43,7 @@ from dataclasses import dataclass
 
 import zenoh
 
+from marlguard.streams.transport.express import express
 from marlguard.streams.transport.source import stamp
 
 
@@ -76,6 +77,7 @@ class CachedPublisher:
 
         self.pub = ext.declare_advanced_publisher(
             session, key, congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE,
+            express=express(),
             cache=ext.CacheConfig(settings.cache_messages,
                                   replies_config=ext.RepliesConfig(congestion_control=zenoh.CongestionControl.BLOCK)),
             sample_miss_detection=ext.MissDetectionConfig(heartbeat=None, sporadic_heartbeat=settings.heartbeat_s),

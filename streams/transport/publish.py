@@ -22,6 +22,7 @@ from marlguard.streams.codec.message import MESSAGE_TARGET, encode_messages
 from marlguard.streams.records import Alarm, Begin, End, Record, Scores, Step, Truth, Verdict
 from marlguard.streams.transport import keys
 from marlguard.streams.transport.advanced import RECOVERY, CachedPublisher, RecoverySettings
+from marlguard.streams.transport.express import express
 from marlguard.streams.transport.source import SourcedPublisher, read_stamp, stamp
 
 __all__ = ["KIND_OF", "RecordPublisher", "read_stamp", "stamp"]  # the attachment's helpers, where they were
@@ -55,7 +56,8 @@ class RecordPublisher:
         if recovery.enabled and kind in keys.GENERATOR_KINDS:
             return CachedPublisher(self.session, key, recovery)
         return SourcedPublisher(self.session.declare_publisher(
-            key, congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE))
+            key, congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE,
+            express=express()))
 
     def hold_while_uncovered(self, hold_s: float, say=print) -> None:
         """From now on, wait up to ``hold_s`` before a record whose shard no live detector serves."""

@@ -37,6 +37,7 @@ class LiveResult:
     p99_ms: float
     sent: dict = field(default_factory=dict, repr=False)  # (run, episode, t) -> when its step was sent (ns)
     t0_ns: int = 0  # when publishing began
+    received: dict = field(default_factory=dict, repr=False)  # (run, episode, t) -> when its verdict arrived (ns)
 
 
 def bench_records(env: str, concurrent: int, rounds: int, seed: int) -> list:
@@ -150,7 +151,7 @@ def run_live(sess, env: str, records: list, steps_per_s: float, run_tag: str, ti
     end = max(got.values()) if got else t0
     rate = len(got) / max((end - t0) / 1e9, 1e-9)
     p50, p99 = (np.percentile(lat, 50), np.percentile(lat, 99)) if len(lat) else (float("nan"),) * 2
-    return LiveResult(len(sent), len(got), rate, float(p50), float(p99), sent, t0)
+    return LiveResult(len(sent), len(got), rate, float(p50), float(p99), sent, t0, got)
 
 
 class _Both:
