@@ -315,3 +315,39 @@ def test_detect_starts_its_full_lane_as_a_process_and_says_when_it_exits(router,
         assert proc.poll() is None  # the verdicts go on
     finally:
         stop(proc)
+
+
+def test_a_traced_fast_lane_scoring_on_an_empty_queue_judges_every_step_in_order(router, three_models, tmp_path,
+                                                                                monkeypatch):
+    """MARLGUARD_IDLE_WAIT_MS=0 (score as soon as no message waits) loses no verdict, and MARLGUARD_TRACE
+    writes one row per step whose stamps run in order: sent, queued, taken, scoring, scored, published."""
+    import threading
+
+    from marlguard.detector.live.service import DetectorService, ServiceConfig
+    from marlguard.detector.modelsets.model_set import load_model_set
+    from marlguard.tools.lab.generate import GenerateConfig, generate_dataset
+
+    monkeypatch.setenv("MARLGUARD_TRACE", str(tmp_path / "trace.npz"))
+    monkeypatch.setenv("MARLGUARD_IDLE_WAIT_MS", "0")
+    episodes, stop_now = 3, threading.Event()
+    settings = SessionSettings(connect=[router])
+    with session(settings) as sess, session(settings) as own, \
+            RecordSubscriber(sess, [keys.env_keyexpr("spread", "verdict")], "test", "v") as vsub:
+        service = DetectorService(own, load_model_set(three_models), ServiceConfig(env="spread", lanes="fast"))
+        assert service.cfg.idle_wait_ms == 0.0
+        thread = threading.Thread(target=service.run, args=(stop_now.is_set,))
+        thread.start()
+        try:
+            generate_dataset(GenerateConfig(episodes=episodes, attack="random", rate=0.5, seed_range="detector_test",
+                                            batch=3, out=tmp_path / "out", publish=settings, wait_detectors=30))
+            verdicts = _collect(vsub, lambda got: len(got) >= episodes * 25)
+        finally:
+            stop_now.set()
+            thread.join()
+            service.close()
+    assert len({(v.episode, v.t) for v in verdicts}) == episodes * 25
+    trace = np.load(tmp_path / "trace.npz")
+    assert sorted(zip(trace["episode"].tolist(), trace["t"].tolist(), strict=True)) == sorted((v.episode, v.t) for v in verdicts)
+    stamps = np.stack([trace[f] for f in ("sent", "received", "taken", "scoring", "scored", "published")])
+    assert (stamps > 0).all() and (np.diff(stamps, axis=0) >= 0).all()
+    assert (trace["batch"] >= 1).all()

@@ -162,6 +162,7 @@ def _lanes_text(service, lane: tuple[list[str], str] | None = None) -> str:
 
 
 def run(args) -> int:
+    from marlguard.detector.live.gil import apply_switch_interval
     from marlguard.detector.live.service import DetectorService, ServiceConfig
     from marlguard.detector.modelsets.online import LearnConfig
     from marlguard.streams.errors import UsageError
@@ -170,6 +171,7 @@ def run(args) -> int:
     from marlguard.tools.commands.zenoh_flags import client_settings
 
     say = logging.getLogger("marlguard.detect").info  # status lines, timestamped by cli's log format
+    apply_switch_interval()  # MARLGUARD_SWITCH_INTERVAL_MS (detector/live/gil.py)
 
     try:
         worker, n_workers = parse_worker(args.worker)

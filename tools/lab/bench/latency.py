@@ -37,10 +37,19 @@ VARIANTS = {  # name -> the detector's environment (and this process's publisher
     "express": {"MARLGUARD_EXPRESS": "1", "MARLGUARD_IDLE_WAIT_MS": "0.3"},
     "no-idle-wait": {"MARLGUARD_EXPRESS": "0", "MARLGUARD_IDLE_WAIT_MS": "0"},
     "new": {"MARLGUARD_EXPRESS": "1", "MARLGUARD_IDLE_WAIT_MS": "0"},
+    "express+switch": {"MARLGUARD_EXPRESS": "1", "MARLGUARD_IDLE_WAIT_MS": "0.3", "MARLGUARD_SWITCH_INTERVAL_MS": "0.5"},
 }
 STAGES = ("encode", "zenoh", "queue", "batch", "score", "verdict", "back", "total")
-LOADS = (("multi-frame 5,000/s", 5_000, False), ("1 record/msg 5,000/s", 5_000, True),
-         ("multi-frame 20,000/s", 20_000, False))
+LOADS = "mf1000,mf5000,rm5000,mf20000"  # mf: the generator's multi-frame messages, rm: one record a message; steps/s
+
+
+def parse_loads(text: str) -> list[tuple[str, int, bool]]:
+    """[(name, steps/s, one record a message)] of e.g. "mf5000,rm5000"."""
+    out = []
+    for item in text.split(","):
+        per_message, rate = item[:2] == "rm", int(item[2:])
+        out.append((f"{'1 record/msg' if per_message else 'multi-frame'} {rate:,}/s", rate, per_message))
+    return out
 
 
 def stages(trace: dict, result) -> dict[str, np.ndarray]:
@@ -59,7 +68,7 @@ def stages(trace: dict, result) -> dict[str, np.ndarray]:
     return out
 
 
-def measure(endpoint: str, env: str, records: list, warm: list, extra: dict, folder: Path) -> list:
+def measure(endpoint: str, env: str, records: list, warm: list, extra: dict, folder: Path, loads: list) -> list:
     trace_file = folder / "trace.npz"
     trace_file.unlink(missing_ok=True)
     detector = ("detect", "--connect", endpoint, "--env", env, "--status-every", "3600", "--lanes", "fast",
@@ -75,7 +84,7 @@ def measure(endpoint: str, env: str, records: list, warm: list, extra: dict, fol
             if alive.wait_for_detectors(sess, env, 1, 120.0):
                 raise RuntimeError("latency bench: the detector did not come up")
             run_live(sess, env, warm, 0, "w")
-            for k, (name, load, per_message) in enumerate(LOADS):
+            for k, (name, load, per_message) in enumerate(loads):
                 results.append((name, run_live(sess, env, records, load, f"v{k}", per_message=per_message)))
     finally:
         for k, v in own.items():
@@ -90,6 +99,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--rounds", type=int, default=4)
     ap.add_argument("--variants", default=",".join(VARIANTS))
     ap.add_argument("--env", default="spread")
+    ap.add_argument("--loads", default=LOADS, help="mf<steps/s> multi-frame, rm<steps/s> one record a message")
     ap.add_argument("--repeat", type=int, default=1, help="cycle through the variants this many times")
     args = ap.parse_args(argv)
     records = bench_records(args.env, 128, args.rounds, seed=seed_range("demo/bench_live").start)
@@ -97,7 +107,7 @@ def main(argv: list[str] | None = None) -> None:
     print(f"load average at start: {', '.join(f'{v:.1f}' for v in os.getloadavg())}")
     with tempfile.TemporaryDirectory(prefix="marlguard-bench-latency-") as tmp:
         for variant in args.variants.split(",") * args.repeat:
-            rows = measure(args.listen, args.env, records, warm, VARIANTS[variant], Path(tmp))
+            rows = measure(args.listen, args.env, records, warm, VARIANTS[variant], Path(tmp), parse_loads(args.loads))
             _print(variant, VARIANTS[variant], rows)
     print(f"load average at end: {', '.join(f'{v:.1f}' for v in os.getloadavg())}")
 
