@@ -37,7 +37,7 @@ VARIANTS = {  # name -> the detector's environment (and this process's publisher
     "express": {"MARLGUARD_EXPRESS": "1", "MARLGUARD_IDLE_WAIT_MS": "0.3"},
     "no-idle-wait": {"MARLGUARD_EXPRESS": "0", "MARLGUARD_IDLE_WAIT_MS": "0"},
     "new": {"MARLGUARD_EXPRESS": "1", "MARLGUARD_IDLE_WAIT_MS": "0"},
-    "express+switch": {"MARLGUARD_EXPRESS": "1", "MARLGUARD_IDLE_WAIT_MS": "0.3", "MARLGUARD_SWITCH_INTERVAL_MS": "0.5"},
+    "new+switch": {"MARLGUARD_EXPRESS": "1", "MARLGUARD_IDLE_WAIT_MS": "0", "MARLGUARD_SWITCH_INTERVAL_MS": "0.5"},
 }
 STAGES = ("encode", "zenoh", "queue", "batch", "score", "verdict", "back", "total")
 LOADS = "mf1000,mf5000,rm5000,mf20000"  # mf: the generator's multi-frame messages, rm: one record a message; steps/s
