@@ -77,8 +77,8 @@ class ServiceConfig:
     batch: int = 2048  # most windows scored together
     max_wait_ms: float = 2.0  # longest a step waits for its micro-batch to fill
     # how long the loop waits for one more message before scoring a micro-batch that is not full; 0: scores as soon
-    # as no message is queued (a timed wait of 0.3 ms, the old form, slept for milliseconds on a loaded machine:
-    # RESULTS.md, two lanes); env MARLGUARD_IDLE_WAIT_MS sets it (the latency bench's baseline: 0.3)
+    # as no message is queued; env MARLGUARD_IDLE_WAIT_MS sets it (0.3, the old form: the latency bench's baseline,
+    # detector/RESULTS.md, two lanes)
     idle_wait_ms: float = dataclasses.field(default_factory=lambda: float(os.environ.get("MARLGUARD_IDLE_WAIT_MS", 0)))
     status_every_s: float = 5.0
     truth: bool = False  # also subscribe to truth and keep live precision / recall
