@@ -77,9 +77,8 @@ class ServiceConfig:
     batch: int = 2048  # most windows scored together
     max_wait_ms: float = 2.0  # longest a step waits for its micro-batch to fill
     # how long the loop waits for one more message before scoring a micro-batch that is not full; 0: scores as soon
-    # as no message is queued; env MARLGUARD_IDLE_WAIT_MS sets it (0.3, the old form: the latency bench's baseline,
-    # detector/RESULTS.md, two lanes)
-    idle_wait_ms: float = dataclasses.field(default_factory=lambda: float(os.environ.get("MARLGUARD_IDLE_WAIT_MS", 0)))
+    # as no message is queued; env MARLGUARD_IDLE_WAIT_MS sets it (both measured: detector/RESULTS.md, two lanes)
+    idle_wait_ms: float = dataclasses.field(default_factory=lambda: float(os.environ.get("MARLGUARD_IDLE_WAIT_MS", 0.3)))
     status_every_s: float = 5.0
     truth: bool = False  # also subscribe to truth and keep live precision / recall
     keep_steps: bool = False  # keep each episode's steps and scores (recordings are `marlguard record`'s job)
@@ -301,7 +300,7 @@ class DetectorService:
     # -- the loop ---------------------------------------------------------------------------------------
     def run(self, should_stop=lambda: False, idle_exit_s: float | None = None) -> None:
         """Handles records until ``should_stop``; a micro-batch is scored when it is full, when no record
-        is waiting (after ``idle_wait_ms``, 0 by default), or when its oldest step has waited ``max_wait_ms``
+        is waiting (after ``idle_wait_ms``, 0.3 ms by default), or when its oldest step has waited ``max_wait_ms``
         (records that keep coming while a batch is open join it, but never for long; those that arrive while
         one is scored make the next one, so a busy loop batches by itself)."""
         last_status = last_data = last_reap = time.monotonic()

@@ -10,7 +10,7 @@ counts once its step's scores record arrived; "of steps" says whether any was lo
 runs in this one run, each in a fresh router and detector: the fast lane alone (``--lanes fast``) as the
 baseline, with the generator's multi-frame messages and with one record per message, the latter also
 through the old per-message decode (MARLGUARD_DECODE=per-message: no joining of queued one-step messages),
-and both through the old fixed delays (OLD_WAITS: publishers without express, a 0.3 ms idle wait);
+and both without two fixed delays (NO_WAITS: express publishers, no idle wait);
 then both lanes with the full lane on a thread of the detector (``--full-lane thread``, the old path) and
 in a process of its own (``--full-lane process``, `marlguard score-lane`). Last, in this process and
 without Zenoh, how fast a lagging full lane catches up: 6,400 steps queued as micro-batches of 128, scored
@@ -95,16 +95,16 @@ def _full_lane(sink: ScoresSink, result) -> tuple[int, float, float, float, int]
     return len(lat), rate, float(np.percentile(lat, 50)), float(np.percentile(lat, 99)), len(models)
 
 
-# the old form of the fast lane's fixed delays (RESULTS.md, two lanes, lanes15b): publishers without express,
-# and the service's 0.3 ms wait for one more message before it scores; set for this process's publishers too
-OLD_WAITS = {"MARLGUARD_EXPRESS": "0", "MARLGUARD_IDLE_WAIT_MS": "0.3"}
+# the fast lane without two of its fixed delays (RESULTS.md, two lanes, lanes15b): express publishers, and no
+# wait for one more message before the service scores; set for this process's publishers too
+NO_WAITS = {"MARLGUARD_EXPRESS": "1", "MARLGUARD_IDLE_WAIT_MS": "0"}
 
 CONFIGS = (  # (name, detector flags, environment, one record a message, full lane on)
     ("fast lane alone, multi-frame", ("--lanes", "fast"), {}, False, False),
     ("fast lane alone, 1 record/msg", ("--lanes", "fast"), {}, True, False),
     ("fast lane alone, 1 record/msg, old decode", ("--lanes", "fast"), {"MARLGUARD_DECODE": "per-message"}, True, False),
-    ("fast lane alone, multi-frame, old waits", ("--lanes", "fast"), OLD_WAITS, False, False),
-    ("fast lane alone, 1 record/msg, old waits", ("--lanes", "fast"), OLD_WAITS, True, False),
+    ("fast lane alone, multi-frame, no waits", ("--lanes", "fast"), NO_WAITS, False, False),
+    ("fast lane alone, 1 record/msg, no waits", ("--lanes", "fast"), NO_WAITS, True, False),
     ("both lanes, full lane a thread, multi-frame", ("--full-lane", "thread"), {}, False, True),
     ("both lanes, full lane a process, multi-frame", ("--full-lane", "process"), {}, False, True),
     ("both lanes, full lane a thread, 1 record/msg", ("--full-lane", "thread"), {}, True, True),
