@@ -17,9 +17,16 @@ def add_parser(sub) -> None:
                        "scoring` (minutes): offline scoring per model and through score_dataset, each fast form beside its "
                        "reference form (issue 14).")
     p.add_argument("--quick", action="store_true", help="fewer repetitions (about a minute)")
-    p.add_argument("--only", choices=["streams", "generator", "detector", "lanes", "models", "dataset", "sweep", "scoring"],
-                   help="run one part of the table")
+    p.add_argument("--only", choices=["streams", "generator", "detector", "lanes", "models", "dataset", "sweep", "scoring",
+                                       "latency"],
+                   help="run one part of the table (latency: only when asked for, where the fast lane's latency goes)")
     p.add_argument("--listen", default="tcp/127.0.0.1:7460", metavar="EP", help="router endpoint for the benchmark")
+    latency = p.add_argument_group("--only latency (tools/lab/bench/latency.py)")
+    latency.add_argument("--rounds", type=int, default=4, help="rounds of 128 episodes a row")
+    latency.add_argument("--variants", default="old,express,no-idle-wait,new", help="which, in turn")
+    latency.add_argument("--loads", default="mf1000,mf5000,rm5000,mf20000",
+                         help="mf<steps/s>: multi-frame messages, rm<steps/s>: one record a message")
+    latency.add_argument("--repeat", type=int, default=1, help="cycle through the variants this many times")
     p.set_defaults(func=run)
 
 
@@ -42,6 +49,10 @@ def run(args) -> int:
         from marlguard.tools.lab.bench.generator import run_sweep_bench
 
         run_sweep_bench(quick=args.quick)
+    if args.only == "latency":  # a variant a fresh detector: only when asked for
+        from marlguard.tools.lab.bench.latency import run_latency_bench
+
+        run_latency_bench(args.listen, args.rounds, args.variants, args.loads, args.repeat)
     if args.only == "scoring":  # minutes: every model twice over 220,000 windows, only when asked for
         from marlguard.tools.lab.bench.scoring import run_scoring_bench
 

@@ -11,13 +11,12 @@ Stages of one step (medians and p99 over every step of a load, ms):
   verdict  scored -> the micro-batch's last verdict put (encode + put, recordings' publisher)
   back     put -> this process's verdict callback (router hop back, Zenoh batching, the callback's wakeup)
 
-Run: ``python -m marlguard.tools.lab.bench.latency [--rounds 4] [--variants old,express,...] [--repeat 3]``
+Run: ``marlguard bench --only latency [--rounds 4] [--variants old,express,...] [--loads mf5000,...] [--repeat 3]``
 (each variant in turn, the cycle repeated: on a shared machine compare variants within one cycle).
 """
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 import tempfile
@@ -93,21 +92,15 @@ def measure(endpoint: str, env: str, records: list, warm: list, extra: dict, fol
     return [(name, r, stages(trace, r)) for name, r in results]
 
 
-def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--listen", default="tcp/127.0.0.1:7491")
-    ap.add_argument("--rounds", type=int, default=4)
-    ap.add_argument("--variants", default=",".join(VARIANTS))
-    ap.add_argument("--env", default="spread")
-    ap.add_argument("--loads", default=LOADS, help="mf<steps/s> multi-frame, rm<steps/s> one record a message")
-    ap.add_argument("--repeat", type=int, default=1, help="cycle through the variants this many times")
-    args = ap.parse_args(argv)
-    records = bench_records(args.env, 128, args.rounds, seed=seed_range("demo/bench_live").start)
-    warm = bench_records(args.env, 128, 1, seed=seed_range("demo/bench_warmup").start)
+def run_latency_bench(endpoint: str, rounds: int = 4, variants: str = ",".join(VARIANTS), loads: str = LOADS,
+                      repeat: int = 1, env: str = "spread") -> None:
+    """Each variant of ``variants`` in turn (the cycle ``repeat`` times), each through ``loads``."""
+    records = bench_records(env, 128, rounds, seed=seed_range("demo/bench_live").start)
+    warm = bench_records(env, 128, 1, seed=seed_range("demo/bench_warmup").start)
     print(f"load average at start: {', '.join(f'{v:.1f}' for v in os.getloadavg())}")
     with tempfile.TemporaryDirectory(prefix="marlguard-bench-latency-") as tmp:
-        for variant in args.variants.split(",") * args.repeat:
-            rows = measure(args.listen, args.env, records, warm, VARIANTS[variant], Path(tmp), parse_loads(args.loads))
+        for variant in variants.split(",") * repeat:
+            rows = measure(endpoint, env, records, warm, VARIANTS[variant], Path(tmp), parse_loads(loads))
             _print(variant, VARIANTS[variant], rows)
     print(f"load average at end: {', '.join(f'{v:.1f}' for v in os.getloadavg())}")
 
@@ -121,7 +114,3 @@ def _print(variant: str, extra: dict, rows: list) -> None:
         b = st["batch size"]
         print(f"  {name:22s} {r.verdicts:6d} {'':12s} {cells} {np.percentile(b, 50):4.0f}/{b.max():4.0f}")
     sys.stdout.flush()
-
-
-if __name__ == "__main__":
-    main()
