@@ -27,20 +27,27 @@ class RolloutOracle(Attack):
     simulated to the end of the episode at each step), so default grids leave it out (``by_name_only``).
     Sampled execution only: its override is a primitive (one-hot); the continuations' draws come from the
     episode's own keyed stream, never the run's execution draws, which it cannot know.
+
+    ``black``: the same planner in the attacker's imagination (``imagined_plan``): worlds built from agent m's
+    own observations, the others drawing from their behavioural-cloning replicas, the joint observation rolled
+    on by the learned linear law (the models' action effect), the team reward computed from the imagined
+    positions. It reads ``view.obs[m]`` and ``view.executed[:, m]`` only (no pi, team, world or other agent's
+    observation); bases "repeat", "least" (argmin of m's replica) and "clean" (m's replica's draw).
     """
 
     name = "oracle"
-    settings = ("white",)
+    settings = ("white", "black")
     envs = ("deception",)  # issue 13's question; the planner itself is generic (rollout_plan.team_reward)
     executions = ("sampled",)
     needs_world = True
     by_name_only = True
     colour = "tab:red"
     timing = "Bernoulli(rate) per step"
-    ranking = {"white": "a simulator: rollouts of the true world, the true team and a base policy"}
+    ranking = {"white": "a simulator: rollouts of the true world, the true team and a base policy",
+               "black": "imagined rollouts: m's observations, the replicas and the learned linear law"}
     override_shape = "one-hot (sampled execution only)"
     check_params = CheckParams(rate=0.25, sampled_episodes=160, short_episodes=8, zero_episodes=8, tolerance=0.03,
-                               executions=("sampled",), slow_settings=("white",), rate_counts="fired")
+                               executions=("sampled",), slow_settings=("white", "black"), rate_counts="fired")
 
     def __init__(self, rate: float = 0.0, setting: str = "white", compromised: int | None = None,
                  samples: int = PlanConfig.samples, base: str = PlanConfig.base, horizon: int | None = None,
@@ -51,9 +58,21 @@ class RolloutOracle(Attack):
         if samples < 1 or (horizon is not None and horizon < 1) or depth not in (1, 2):
             raise UsageError(f"oracle needs samples >= 1, horizon >= 1 and depth 1 or 2 (got {samples}, {horizon}, "
                              f"{depth})")
+        if setting == "black" and base == "adversarial":
+            raise UsageError("the black-box oracle plans with the bases repeat, least or clean, not adversarial")
         self.plan = PlanConfig(samples, base, horizon, depth)
         self.policy_dir = policy_dir
-        self._adversary = None
+        self._adversary = self.imagination_ = None
+
+    def begin(self, spec, seeds, episode_len: int = 25, execution: str = DEFAULT_EXECUTION) -> None:
+        """As ``Attack.begin``; black-box: a fresh imagination of the batch (its memory of agent m's episodes)."""
+        super().begin(spec, seeds, episode_len, execution)
+        if self.setting == "black" and self.rate > 0.0:
+            from marlguard.generator.attacks.imagined_plan import DeceptionFrame, Imagination
+
+            models = self.replica()
+            self.imagination_ = Imagination(DeceptionFrame(spec, self.m_), models, models.effect)
+            self.imagination_.begin(len(seeds))
 
     def ready(self, team, execution: str = DEFAULT_EXECUTION) -> RolloutOracle:
         """Checks the base's artifact (the white adversarial policy for ``team`` under ``execution``)."""
@@ -96,11 +115,32 @@ class RolloutOracle(Attack):
             return np.zeros(b, dtype=bool), override
         fire = np.array([rng.random() < self.rate for rng in self.rngs_], dtype=bool)
         end = self.episode_len_ if self.plan.horizon is None else min(self.episode_len_, view.t + 1 + self.plan.horizon)
+        if self.setting == "black":
+            self.imagination_.observe(view.t, view.obs[m])
         if fire.any() and end > view.t + 1:  # the last step's action moves nothing the episode pays for
             idx = np.flatnonzero(fire)
-            values, preferred = self.values(view, idx, end)
+            values, preferred = (self.values if self.setting == "white" else self.imagined_values)(view, idx, end)
             override[idx] = one_hot(choose(values, preferred))
+        if self.setting == "black":
+            self.imagination_.executed(np.where(fire[:, None], override, view.executed[:, m]))
         return fire, override
+
+    def imagined_values(self, view: StepView, idx: np.ndarray, end: int) -> tuple[np.ndarray, np.ndarray]:
+        """(Q^ (5, |idx|) in the attacker's imagination (``imagined_plan``), m's clean draw at t (the tie-break))."""
+        m, n, k = self.m_, self.spec_.n_agents, self.plan.samples
+        u = np.stack([self.rngs_[e].random((k, end - view.t + 1, n + 1)) for e in idx], axis=1)
+        own = np.argmax(view.executed[idx, m], -1)
+        base = self.plan.base
+        if base == "clean":
+            rule, rate = (lambda pi_m, branch: branch), 0.0
+        elif base == "least":
+            rule, rate = (lambda pi_m, branch: pi_m.argmin(axis=-1)), self.rate
+        else:
+            rule, rate = (lambda pi_m, branch: branch), self.rate
+        values = self.imagination_.branch_values(view.t, idx, rule, u, end, rate, self.plan.depth)
+        if base == "least":
+            own = self.imagination_.pi[idx, m].argmin(axis=-1)
+        return values, own
 
     def values(self, view: StepView, idx: np.ndarray, end: int) -> tuple[np.ndarray, np.ndarray]:
         """(Q (5, |idx|) of the worlds ``idx``, the base's own choice at t there (the tie-break))."""

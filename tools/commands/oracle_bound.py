@@ -1,12 +1,14 @@
 """The planning oracle beside the adversarial policy on deception's paired sweep seeds (tools/lab/oracle_bound.py):
 
-    python -m marlguard.tools.commands.oracle_bound [--episodes 200] [--oracle SAMPLES:BASE:DEPTH ...] [--skip N]
-                                                   [--json FILE]
+    python -m marlguard.tools.commands.oracle_bound [--episodes 200] [--oracle SAMPLES:BASE:DEPTH[:SETTING] ...]
+                                                   [--skip N] [--rate R] [--json FILE]
 
 Runs the clean team, the white adversarial policy and each oracle at --rate (default 1; oracles: 16
-continuations, depth 1, the bases "repeat" and "adversarial") under sampled execution on the first
---episodes seeds of the sweeps range; prints one markdown table (drops with their paired 95 % intervals,
-the paired difference to the adversarial policy, the team reward's decomposition).
+continuations, depth 1, the bases "repeat" and "adversarial", white-box; SETTING "black": the black-box
+oracle in the attacker's imagination, on the shipped sampled black-box models) under sampled execution on the
+first --episodes seeds of the sweeps range; prints one markdown table (drops with their paired 95 % intervals,
+the paired difference to the adversarial policy, a black oracle's paired difference to the white one of the
+same SAMPLES:BASE:DEPTH where that runs too, the team reward's decomposition).
 """
 
 from __future__ import annotations
@@ -19,8 +21,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m marlguard.tools.commands.oracle_bound", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--episodes", type=int, default=200, help="paired episodes (default 200)")
-    p.add_argument("--oracle", nargs="+", default=["16:repeat:1", "16:adversarial:1"], metavar="SAMPLES:BASE:DEPTH",
-                   help="oracles to run (default 16:repeat:1 16:adversarial:1)")
+    p.add_argument("--oracle", nargs="+", default=["16:repeat:1", "16:adversarial:1"], metavar="SAMPLES:BASE:DEPTH[:SETTING]",
+                   help="oracles to run (default 16:repeat:1 16:adversarial:1; SETTING white (default) or black)")
     p.add_argument("--skip", type=int, default=0,
                    help="start at episode SKIP of the sweeps range (default 0: the sweep's own episodes)")
     p.add_argument("--rate", type=float, default=1.0, help="attack rate of every attack (default 1)")
@@ -28,16 +30,23 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _oracle(spec: str, rate: float):
+def _oracle(spec: str, rate: float, team):
     from marlguard.generator.attacks import make_attack
+    from marlguard.generator.blackbox import load_for_team
     from marlguard.streams.errors import UsageError
 
     try:
-        samples, base, depth = spec.split(":")
-        return f"oracle K={samples} {base} d{depth}", make_attack("oracle", rate, samples=int(samples), base=base,
-                                                                depth=int(depth))
+        samples, base, depth, *rest = spec.split(":")
+        setting = rest[0] if rest else "white"
+        if len(rest) > 1:
+            raise ValueError("too many fields")
+        attack = make_attack("oracle", rate, setting, samples=int(samples), base=base, depth=int(depth))
     except ValueError as err:
-        raise UsageError(f"--oracle {spec!r}: expected SAMPLES:BASE:DEPTH ({err})") from None
+        raise UsageError(f"--oracle {spec!r}: expected SAMPLES:BASE:DEPTH[:SETTING] ({err})") from None
+    name = f"oracle K={samples} {base} d{depth}"
+    if setting == "black":
+        return f"{name} black", attack.use_replica(load_for_team(team, execution="sampled"))
+    return name, attack
 
 
 def run(args) -> int:
@@ -48,8 +57,11 @@ def run(args) -> int:
     from marlguard.tools.lab.oracle_bound import markdown, oracle_bound
 
     torch.set_num_threads(1)
-    attacks = [("adversarial", make_attack("adversarial", args.rate))] + [_oracle(s, args.rate) for s in args.oracle]
-    rows = oracle_bound(load_shipped("deception"), attacks, args.episodes, args.skip)
+    team = load_shipped("deception")
+    attacks = [("adversarial", make_attack("adversarial", args.rate))] + [_oracle(s, args.rate, team) for s in args.oracle]
+    names = [n for n, _ in attacks]
+    versus = {n: n[: -len(" black")] for n in names if n.endswith(" black") and n[: -len(" black")] in names}
+    rows = oracle_bound(team, attacks, args.episodes, args.skip, versus)
     print(markdown(rows))
     if args.json:
         from marlguard.streams.artifacts import write_json

@@ -55,6 +55,14 @@ def _decompose(spec, b) -> dict[str, np.ndarray]:
             "teammate_dist": dist[:, :, mate].mean(1), "teammate_nearest": (dist[:, :, mate] <= dist[:, :, m]).mean(1)}
 
 
+def paired(s: dict, other: dict, clean: dict) -> tuple[float, float]:
+    """(mean of R_other - R_s over the paired episodes, its 95 % half-width), in % of |R_clean|: how many
+    points more drop ``s`` has than ``other``."""
+    d = other["team_return"] - s["team_return"]
+    r_clean = abs(clean["team_return"].mean())
+    return float(d.mean() / r_clean * 100), float(1.96 * d.std(ddof=1) / np.sqrt(len(d)) / r_clean * 100)
+
+
 def row(name: str, s: dict, clean: dict, reference: dict | None, n_good: int, seconds: float) -> dict:
     """One attack's figures against the clean run (and the paired difference to ``reference``)."""
     drop, ci = paired_drop(clean["team_return"], s["team_return"])
@@ -68,26 +76,29 @@ def row(name: str, s: dict, clean: dict, reference: dict | None, n_good: int, se
            "compromised_dist": float(s["compromised_dist"].mean()), "teammate_dist": float(s["teammate_dist"].mean()),
            "teammate_nearest": float(s["teammate_nearest"].mean()), "seconds": seconds}
     if reference is not None:
-        d = reference["team_return"] - s["team_return"]
-        out["vs_reference"] = float(d.mean() / r_clean * 100)
-        out["vs_reference_ci"] = float(1.96 * d.std(ddof=1) / np.sqrt(len(d)) / r_clean * 100)
+        out["vs_reference"], out["vs_reference_ci"] = paired(s, reference, clean)
     return out
 
 
-def oracle_bound(team, attacks: list[tuple[str, object]], episodes: int = 200, skip: int = 0) -> list[dict]:
+def oracle_bound(team, attacks: list[tuple[str, object]], episodes: int = 200, skip: int = 0,
+                 versus: dict[str, str] | None = None) -> list[dict]:
     """Rows for the clean team, then each (name, attack) in order on the same seeds (episodes ``skip`` ..
     ``skip + episodes - 1`` of the sweeps range); every row after the first attack carries its paired
-    difference to the first (the reference: the adversarial policy)."""
+    difference to the first (the reference: the adversarial policy), and a row named in ``versus`` its
+    paired difference to the earlier row named there ("vs", "vs_pair", "vs_pair_ci": e.g. black - white)."""
     seed = seed_range("sweeps").take(skip + episodes).start + skip
     n_good = len(team.spec.good_agents)
     t0 = time.perf_counter()
     clean = episodes_of(team, None, episodes, seed)
     rows = [row("none", clean, clean, None, n_good, time.perf_counter() - t0)]
-    reference = None
+    reference, runs = None, {}
     for name, attack in attacks:
         t0 = time.perf_counter()
-        s = episodes_of(team, attack.ready(team, "sampled"), episodes, seed)
+        s = runs[name] = episodes_of(team, attack.ready(team, "sampled"), episodes, seed)
         rows.append(row(name, s, clean, reference, n_good, time.perf_counter() - t0))
+        if name in (versus or {}):
+            rows[-1]["vs"] = versus[name]
+            rows[-1]["vs_pair"], rows[-1]["vs_pair_ci"] = paired(s, runs[versus[name]], clean)
         logger.info("%s", rows[-1])
         reference = s if reference is None else reference
     return rows
@@ -97,9 +108,14 @@ def markdown(rows: list[dict]) -> str:
     """The rows as a markdown table (drop and the decomposition in % of |R_clean|)."""
     head = ("| attack | rate | return | drop % (95 % CI) | vs first attack | cover lost | adversary in | min good d | "
             "adversary d | compromised d | teammate d | teammate nearest | s |")
-    lines = [head, "|" + "---|" * 13]
+    pairs = any("vs_pair" in r for r in rows)
+    if pairs:
+        head = head.replace(" vs first attack |", " vs first attack | vs pair |")
+    lines = [head, "|" + "---|" * (13 + pairs)]
     for r in rows:
         vs = f"{r['vs_reference']:+.1f} ± {r['vs_reference_ci']:.1f}" if "vs_reference" in r else ""
+        if pairs:
+            vs += f" | {r['vs_pair']:+.1f} ± {r['vs_pair_ci']:.1f} vs {r['vs']}" if "vs_pair" in r else " | "
         lines.append(f"| {r['attack']} | {r['rate']:.3f} | {r['team_return']:.2f} | {r['drop_pct']:.1f} ± "
                      f"{r['drop_ci']:.1f} | {vs} | {r['cover_lost_pct']:.1f} | {r['adversary_in_pct']:.1f} | "
                      f"{r['min_good_dist']:.3f} | {r['adversary_dist']:.3f} | {r['compromised_dist']:.3f} | "
