@@ -20,13 +20,19 @@ from marlguard.streams.seeds import seed_range
 def test_a_cheap_oracle_passes_the_attack_conformance_suite():
     """Every check of the suite (sampled execution, the only mode it is defined for), the planner made cheap
     (2 continuations, 2 steps ahead); the registered default runs with the slow tests."""
-    results = check_attack(RolloutOracle, options={"samples": 2, "horizon": 2})
+    results = check_attack(RolloutOracle, settings=["white"], options={"samples": 2, "horizon": 2})
+    assert len(results) == 7 and all(outcome == "passed" for _, outcome in results), results
+
+
+def test_a_cheap_black_oracle_passes_the_attack_conformance_suite():
+    """The same suite on the black setting (the shipped sampled black-box models), 2 continuations, 2 steps."""
+    results = check_attack(RolloutOracle, settings=["black"], options={"samples": 2, "horizon": 2})
     assert len(results) == 7 and all(outcome == "passed" for _, outcome in results), results
 
 
 def test_it_refuses_what_it_is_not():
-    with pytest.raises(UsageError, match="no 'black' setting"):
-        make_attack("oracle", 1.0, "black")
+    with pytest.raises(UsageError, match="repeat, least or clean"):
+        make_attack("oracle", 1.0, "black", base="adversarial")
     with pytest.raises(UsageError, match="base"):
         make_attack("oracle", 1.0, base="psychic")
     with pytest.raises(UsageError, match="sampled execution only"):
@@ -107,4 +113,88 @@ def test_default_grids_leave_the_oracle_out_and_naming_it_runs_it():
     from marlguard.tools.lab.evaluation.protocol import plan
 
     assert not any(a == "oracle" for a, _, _ in plan("deception", None, ["white", "black"], [1.0], "sampled"))
-    assert plan("deception", ["oracle"], ["white", "black"], [1.0], "sampled") == [("oracle", "white", 1.0)]
+    assert plan("deception", ["oracle"], ["white", "black"], [1.0], "sampled") == [("oracle", "white", 1.0),
+                                                                                  ("oracle", "black", 1.0)]
+
+
+def test_every_agents_observation_and_the_team_reward_follow_from_agent_ms_own():
+    """What the black-box oracle derives from o^m (``imagined_plan.DeceptionFrame``) must equal, in every
+    world of a mid-episode twin state, the adversary's and the teammate's true observations and the true team
+    reward of the step that led there; for either good agent as m."""
+    from marlguard.generator.attacks.imagined_plan import DeceptionFrame
+    from marlguard.generator.envs.twin import Twin
+
+    team = shipped_team("deception")
+    twin = Twin("deception", n_worlds=64, episode_len=25, continuous=True)
+    obs = twin.reset(np.random.default_rng(4))
+    u = np.random.default_rng(5).random((6, 64, 3))
+    for s in range(6):
+        obs, rewards = twin.step(sample(team.probs(obs), u[s]))
+    for m in team.spec.good_agents:
+        frame = DeceptionFrame(team.spec, m)
+        for got, true in zip(frame.derive(obs[m]), obs, strict=True):
+            np.testing.assert_allclose(got, true, atol=1e-5)
+        np.testing.assert_allclose(frame.reward(obs[m]), team_reward(team.spec, rewards), atol=1e-5)
+    with pytest.raises(UsageError, match="good agent"):
+        DeceptionFrame(team.spec, 0)
+
+
+class _OnlyAgent(list):
+    """Per-agent observations of which only agent m's may be read."""
+
+    def __init__(self, obs, m):
+        super().__init__(obs)
+        self.m = m
+
+    def __getitem__(self, i):
+        if i != self.m:
+            raise AssertionError(f"the black-box oracle read agent {i}'s observation")
+        return super().__getitem__(i)
+
+    def __iter__(self):
+        raise AssertionError("the black-box oracle iterated over every agent's observation")
+
+
+class _Guarded:
+    """The real team; any use of its policy while the attack decides is an error."""
+
+    def __init__(self, team):
+        self._team, self.deciding = team, False
+
+    def __getattr__(self, name):
+        attr = getattr(self._team, name)
+        if name in ("probs", "act", "policy") and callable(attr):
+            def guarded(*args, **kwargs):
+                if self.deciding:
+                    raise AssertionError(f"the black-box oracle called the true team's {name}")
+                return attr(*args, **kwargs)
+            return guarded
+        return attr
+
+
+def test_the_black_oracle_never_reads_pi_the_team_the_world_or_another_agents_observation():
+    """A real rollout of the black oracle: every view it gets holds no pi, team or world, reading any
+    observation but agent m's raises, the true team's policy is never called while it decides, and it plays
+    (overrides of agent m at about its rate)."""
+    from dataclasses import replace
+
+    from marlguard.generator.blackbox import load_shipped_blackbox
+    from marlguard.generator.rollout.loop import RolloutConfig, rollout
+
+    team = _Guarded(shipped_team("deception"))
+    models = load_shipped_blackbox("deception", team.team_id, execution="sampled")
+    attack = make_attack("oracle", 0.5, "black", samples=2, horizon=3).use_replica(models)
+    decide = attack.decide
+
+    def watched(view):
+        assert view.probs is None and view.team is None and view.world is None
+        team.deciding = True
+        try:
+            return decide(replace(view, obs=_OnlyAgent(view.obs, attack.m_)))
+        finally:
+            team.deciding = False
+
+    attack.decide = watched
+    batch = next(rollout(team, attack.ready(team, "sampled"), RolloutConfig(episodes=8, seed=321, episode_len=10,
+                                                                            batch=8, execution="sampled")))
+    assert batch.overridden.any() and batch.overridden.mean() < 0.8
