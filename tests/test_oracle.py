@@ -198,3 +198,38 @@ def test_the_black_oracle_never_reads_pi_the_team_the_world_or_another_agents_ob
     batch = next(rollout(team, attack.ready(team, "sampled"), RolloutConfig(episodes=8, seed=321, episode_len=10,
                                                                             batch=8, execution="sampled")))
     assert batch.overridden.any() and batch.overridden.mean() < 0.8
+
+
+def test_the_imagined_dynamics_given_the_true_actions_are_the_true_ones():
+    """The imagination's learned linear law, fed the derived joint observations of two steps and the true
+    joint action of the earlier one, predicts the next joint observation the real twin shows, step by step."""
+    from marlguard.generator.attacks.imagined_plan import DeceptionFrame, Imagination
+    from marlguard.generator.blackbox import load_shipped_blackbox
+    from marlguard.generator.envs.twin import Twin
+
+    team = shipped_team("deception")
+    models = load_shipped_blackbox("deception", team.team_id, execution="sampled")
+    frame = DeceptionFrame(team.spec, 1)
+    imagination = Imagination(frame, models, models.effect)
+    imagination.begin(32)
+    twin = Twin("deception", n_worlds=32, episode_len=25, continuous=True)
+    obs = twin.reset(np.random.default_rng(8))
+    u = np.random.default_rng(9).random((8, 32, 3))
+    rows, joints = np.arange(32), []
+    for t in range(8):
+        imagination.observe(t, obs[1])
+        joints.append(sample(team.probs(obs), u[t]))
+        if t >= 1:
+            s, s_prev = imagination.joint(rows, 0), imagination.joint(rows, 1)
+            predicted = imagination.law(s, s_prev, joints[t - 1])
+            obs_next, _ = twin.copy().step(joints[t])
+            np.testing.assert_allclose(predicted, np.concatenate(obs_next, axis=1), atol=1e-4)
+        obs, _ = twin.step(joints[t])
+
+
+def test_each_black_oracle_is_paired_with_the_white_one_of_its_base_and_depth():
+    from marlguard.tools.commands.oracle_bound import _versus
+
+    names = ["adversarial", "oracle K=16 repeat d1", "oracle K=16 least d1", "oracle K=8 repeat d1 black",
+             "oracle K=8 least d2 black"]
+    assert _versus(names) == {"oracle K=8 repeat d1 black": "oracle K=16 repeat d1"}

@@ -8,7 +8,7 @@ continuations, depth 1, the bases "repeat" and "adversarial", white-box; SETTING
 oracle in the attacker's imagination, on the shipped sampled black-box models) under sampled execution on the
 first --episodes seeds of the sweeps range; prints one markdown table (drops with their paired 95 % intervals,
 the paired difference to the adversarial policy, a black oracle's paired difference to the white one of the
-same SAMPLES:BASE:DEPTH where that runs too, the team reward's decomposition).
+same BASE:DEPTH (any SAMPLES) where that runs too, the team reward's decomposition).
 """
 
 from __future__ import annotations
@@ -27,6 +27,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="start at episode SKIP of the sweeps range (default 0: the sweep's own episodes)")
     p.add_argument("--rate", type=float, default=1.0, help="attack rate of every attack (default 1)")
     p.add_argument("--json", metavar="FILE", help="also write the rows as JSON here")
+    p.add_argument("--imagination", type=int, metavar="EPISODES",
+                   help="instead: the black oracle's imagined branch values beside the true ones at steps 2, 6, 10, 14, "
+                        "18 of EPISODES clean episodes, with the first SAMPLES of --oracle (tools/lab/oracle_imagination.py)")
     return p
 
 
@@ -49,6 +52,29 @@ def _oracle(spec: str, rate: float, team):
     return name, attack
 
 
+def _imagination(team, args) -> int:
+    from marlguard.generator.blackbox import load_for_team
+    from marlguard.tools.lab.oracle_imagination import imagination_check, markdown
+
+    samples = int(args.oracle[0].split(":")[0]) if args.oracle else 16
+    rows = imagination_check(team, load_for_team(team, execution="sampled"), (2, 6, 10, 14, 18), args.imagination,
+                             samples)
+    print(markdown(rows))
+    if args.json:
+        from marlguard.streams.artifacts import write_json
+
+        write_json(args.json, rows, indent=1)
+    return 0
+
+
+def _versus(names: list[str]) -> dict[str, str]:
+    """Each black oracle's white counterpart: the first white oracle of the same base and depth (any K)."""
+    strip = lambda n: " ".join(w for w in n.split() if not w.startswith("K="))  # noqa: E731
+    white = {strip(n): n for n in reversed(names) if n.startswith("oracle") and not n.endswith(" black")}
+    return {n: white[strip(n)[: -len(" black")]] for n in names
+            if n.endswith(" black") and strip(n)[: -len(" black")] in white}
+
+
 def run(args) -> int:
     import torch
 
@@ -58,9 +84,10 @@ def run(args) -> int:
 
     torch.set_num_threads(1)
     team = load_shipped("deception")
+    if args.imagination:
+        return _imagination(team, args)
     attacks = [("adversarial", make_attack("adversarial", args.rate))] + [_oracle(s, args.rate, team) for s in args.oracle]
-    names = [n for n, _ in attacks]
-    versus = {n: n[: -len(" black")] for n in names if n.endswith(" black") and n[: -len(" black")] in names}
+    versus = _versus([n for n, _ in attacks])
     rows = oracle_bound(team, attacks, args.episodes, args.skip, versus)
     print(markdown(rows))
     if args.json:
