@@ -81,7 +81,7 @@ class Imagination:
     """The attacker's memory of B episodes (its derived joint observations, its own executed actions and the
     replicas' pi^ of the last step) and the imagined branch values it plans with."""
 
-    def __init__(self, frame: DeceptionFrame, models, effect):
+    def __init__(self, frame: DeceptionFrame, models, effect, policy=None):
         if effect is None:
             raise UsageError("the black-box oracle needs black-box models carrying the learned action effect "
                              "(`python -m marlguard.tools.commands.fit_action_effect`)")
@@ -90,6 +90,7 @@ class Imagination:
         self.cuts = np.cumsum(self.sizes)[:-1]
         self.window = models.window
         self.history = WindowHistory(self.sizes, max(self.window, 2))
+        self.policy = policy  # None: the replicas; a lab diagnostic may put the true team's probs here (never the attack)
 
     def begin(self, batch: int) -> None:
         self.history.reset(batch)
@@ -109,7 +110,9 @@ class Imagination:
         self.last_action = np.asarray(a_m, np.float32).copy()
 
     def _policy(self, history: WindowHistory) -> np.ndarray:
-        """pi^_j (B, N, 5) of every agent from its window in ``history``."""
+        """pi^_j (B, N, 5) of every agent from its window in ``history`` (or ``policy`` of the newest observations)."""
+        if self.policy is not None:
+            return self.policy([history.get(j, 1)[0][:, 0] for j in range(self.frame.n)])
         return np.stack(self.models.bc.probs([(j, *history.get(j, self.window)) for j in range(self.frame.n)]), axis=1)
 
     def joint(self, rows: np.ndarray, back: int) -> np.ndarray:

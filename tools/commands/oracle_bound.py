@@ -57,8 +57,11 @@ def _imagination(team, args) -> int:
     from marlguard.tools.lab.oracle_imagination import imagination_check, markdown
 
     samples = int(args.oracle[0].split(":")[0]) if args.oracle else 16
-    rows = imagination_check(team, load_for_team(team, execution="sampled"), (2, 6, 10, 14, 18), args.imagination,
-                             samples)
+    models = load_for_team(team, execution="sampled")
+    rows = [{**r, "policies": "replicas"} for r in imagination_check(team, models, (2, 6, 10, 14, 18), args.imagination,
+                                                                      samples)]
+    rows += [{**r, "policies": "true (diagnostic)"} for r in imagination_check(
+        team, models, (2, 6, 10, 14, 18), args.imagination, samples, true_policies=True)]
     print(markdown(rows))
     if args.json:
         from marlguard.streams.artifacts import write_json

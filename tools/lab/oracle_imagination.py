@@ -12,6 +12,10 @@ and the figures, means over the worlds: Q^(c*) and Q(c*) of the imagination's ch
 imagined vs the true return of the chosen branch), |Q^ - Q| over the branches, the correlation of the
 branches' Q^ and Q within a world (centred per world), how often c* is the true argmin, and the regret
 Q(c*) - min_c Q(c) (true return the imagination's choice gives away, per step decided).
+
+``true_policies``: a diagnostic no attacker has, the imagination's agents draw from the true team's pi on
+the imagined observations instead of the replicas (what is left is the unknown draws of the others at t - 1
+and t, and the dynamics): the replicas' share of the error is the difference.
 """
 
 from __future__ import annotations
@@ -25,7 +29,8 @@ from marlguard.streams.seeds import seed_range
 
 
 def imagination_check(team, models, steps: tuple[int, ...] = (2, 8, 14, 20), episodes: int = 100,
-                      samples: int = 16, seed: int = 0, horizon: int | None = None) -> list[dict]:
+                      samples: int = 16, seed: int = 0, horizon: int | None = None,
+                      true_policies: bool = False) -> list[dict]:
     """One row of the module doc's figures per step t of ``steps``; ``horizon`` H: the imagination values
     steps t .. t + H only (the oracle's ``horizon``), the truth always to the episode's end."""
     from marlguard.generator.attacks import make_attack
@@ -37,6 +42,9 @@ def imagination_check(team, models, steps: tuple[int, ...] = (2, 8, 14, 20), epi
     attack = make_attack("oracle", 1.0, "black", samples=samples).use_replica(models)
     attack.begin(spec, seeds, 25, "sampled")
     imagination, m, rng = attack.imagination_, attack.m_, np.random.default_rng(seed)
+    if true_policies:
+        imagination.policy = team.probs
+        imagination.begin(episodes)
     repeat = lambda obs, probs, s, branch: branch  # noqa: E731
     rows = []
     for t in range(max(steps) + 1):
@@ -67,9 +75,9 @@ def _figures(t: int, imagined: np.ndarray, true: np.ndarray) -> dict:
 
 
 def markdown(rows: list[dict]) -> str:
-    lines = ["| t | worlds | Q^ chosen | Q chosen (true) | min Q (true) | mean abs Q^ - Q | branch corr | "
-             "argmin agree | regret |", "|" + "---|" * 9]
-    lines += [f"| {r['t']} | {r['worlds']} | {r['imagined_chosen']:.2f} | {r['true_chosen']:.2f} | {r['true_best']:.2f} | "
+    lines = ["| policies | t | worlds | Q^ chosen | Q chosen (true) | min Q (true) | mean abs Q^ - Q | branch corr | "
+             "argmin agree | regret |", "|" + "---|" * 10]
+    lines += [f"| {r.get('policies', 'replicas')} | {r['t']} | {r['worlds']} | {r['imagined_chosen']:.2f} | {r['true_chosen']:.2f} | {r['true_best']:.2f} | "
               f"{r['abs_error']:.2f} | {r['branch_corr']:.2f} | {r['argmin_agreement']:.2f} | {r['regret']:.3f} |"
               for r in rows]
     return "\n".join(lines)
