@@ -84,7 +84,7 @@ def _items():
 
 
 # Known limitations on one environment's data (a class's _xfail_checks holds those of every environment).
-# Measured figures: FLIP_STATUS.md / detector/RESULTS.md; `--runxfail` prints the AUROC.
+# Measured figures: detector/RESULTS.md; `--runxfail` prints the AUROC.
 KNOWN = {("spread", "knn", "check_above_chance"):
          "sampled execution: an override is a one-hot draw like any other action, and what separates it (the "
          "action's fit to its observation) is a small part of a window's variance, which a Euclidean vote in a "
