@@ -100,3 +100,14 @@ def test_a_per_agent_set_scores_each_model_once_and_hands_the_alarms_its_per_age
     assert np.array_equal(scores["likelihood"], own) and np.array_equal(blamed, own_blamed)
     assert np.array_equal(scores.agents, model.agent_scores(x, mask))
     assert np.array_equal(scores.agents.max(axis=1), own)
+
+
+def test_the_mixture_increment_is_finite_for_every_finite_score():
+    """z = log(1 - rho + rho lam e^{(1-lam) c}) grows like (1-lam) c and never overflows: a detector fed a huge
+    (finite) score must not end on an infinite statistic."""
+    det = AgentCusum("m", agents=[1, 2], rho=0.05, lam=0.2, drift_quantile=None, h=2.0)
+    c = np.array([[0.0, 1.0], [10.0, 1e4]])
+    z = det.surprisal(c)
+    assert np.isfinite(z).all()
+    assert z[1, 1] == pytest.approx(np.log(0.05 * 0.2) + 0.8 * 1e4)
+    assert z[0, 0] == pytest.approx(np.log(1 - 0.05 + 0.05 * 0.2))

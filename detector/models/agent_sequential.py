@@ -85,7 +85,9 @@ class AgentCusum:
             z = np.minimum(z, self.z_cap)
         if self.rho is None:
             return z
-        return np.log(1.0 - self.rho + self.rho * self.lam * np.exp((1.0 - self.lam) * z))
+        # log(1 - rho + rho lam e^{(1-lam) z}) as a log-sum-exp: finite for every finite z (the plain form
+        # overflows to inf past z ~ 790, and an infinite statistic is refused downstream)
+        return np.logaddexp(np.log1p(-self.rho), np.log(self.rho * self.lam) + (1.0 - self.lam) * z)
 
     def start(self) -> tuple:
         return (0.0,) * len(self.agents)
