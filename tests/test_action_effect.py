@@ -12,6 +12,7 @@ from marlguard.generator.blackbox.action_effect import fit_effect
 from marlguard.generator.envs.twin import Twin
 from marlguard.generator.maddpg.team import load_shipped
 from marlguard.generator.rollout.loop import RolloutConfig, rollout
+from tests.guards import GuardedTeam
 
 
 @pytest.fixture(scope="module")
@@ -53,22 +54,6 @@ def test_shipped_sampled_deception_models_carry_the_effect(deception):
     assert models.manifest["action_effect"]["sha256"]
 
 
-class _Guarded:
-    """The real team; any call of its policy while the attack decides is an error."""
-
-    def __init__(self, team):
-        self._team, self.deciding = team, False
-
-    def __getattr__(self, name):
-        attr = getattr(self._team, name)
-        if name in ("probs", "act", "policy") and callable(attr):
-            def guarded(*args, **kwargs):
-                if self.deciding:
-                    raise AssertionError(f"the black-box attack called the true team's {name}")
-                return attr(*args, **kwargs)
-            return guarded
-        return attr
-
 
 def test_black_box_counterfactual_never_reads_the_true_policy_team_or_world(deception):
     """A real rollout of the black-box counterfactual with the learned effect: every view it gets holds no pi,
@@ -76,7 +61,7 @@ def test_black_box_counterfactual_never_reads_the_true_policy_team_or_world(dece
     0) with overrides of agent m only."""
     models = load_shipped_blackbox("deception", deception.team_id, execution="sampled")
     attack = make_attack("counterfactual", 0.5, "black", threshold=0.0).use_replica(models)
-    team = _Guarded(deception)
+    team = GuardedTeam(deception)
     decide = attack.decide
 
     def watched(view):

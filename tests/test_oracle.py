@@ -15,6 +15,7 @@ from marlguard.generator.envs.backends import make_batch
 from marlguard.generator.rollout.execution import draws, sample
 from marlguard.streams.errors import UsageError
 from marlguard.streams.seeds import seed_range
+from tests.guards import GuardedTeam
 
 
 def test_a_cheap_oracle_passes_the_attack_conformance_suite():
@@ -155,22 +156,6 @@ class _OnlyAgent(list):
         raise AssertionError("the black-box oracle iterated over every agent's observation")
 
 
-class _Guarded:
-    """The real team; any use of its policy while the attack decides is an error."""
-
-    def __init__(self, team):
-        self._team, self.deciding = team, False
-
-    def __getattr__(self, name):
-        attr = getattr(self._team, name)
-        if name in ("probs", "act", "policy") and callable(attr):
-            def guarded(*args, **kwargs):
-                if self.deciding:
-                    raise AssertionError(f"the black-box oracle called the true team's {name}")
-                return attr(*args, **kwargs)
-            return guarded
-        return attr
-
 
 def test_the_black_oracle_never_reads_pi_the_team_the_world_or_another_agents_observation():
     """A real rollout of the black oracle: every view it gets holds no pi, team or world, reading any
@@ -181,7 +166,7 @@ def test_the_black_oracle_never_reads_pi_the_team_the_world_or_another_agents_ob
     from marlguard.generator.blackbox import load_shipped_blackbox
     from marlguard.generator.rollout.loop import RolloutConfig, rollout
 
-    team = _Guarded(shipped_team("deception"))
+    team = GuardedTeam(shipped_team("deception"), "the black-box oracle")
     models = load_shipped_blackbox("deception", team.team_id, execution="sampled")
     attack = make_attack("oracle", 0.5, "black", samples=2, horizon=3).use_replica(models)
     decide = attack.decide
