@@ -92,9 +92,9 @@ class OrphanPark:
         now, due, still = time.monotonic(), [], []
         for rec, key in self._ends:
             since = self._end_since.get((rec.run, rec.episode), now)
-            done = complete(rec) or now - since >= self.hold_s
-            (due if done else still).append((rec, key))
-            if done and complete(rec):
+            finished = complete(rec)
+            (due if finished or now - since >= self.hold_s else still).append((rec, key))
+            if finished:
                 self._end_since.pop((rec.run, rec.episode), None)
         self._ends = still
         return due

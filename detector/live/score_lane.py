@@ -62,8 +62,5 @@ class ScoreLaneService(DetectorService):
         super().run(should_stop, idle_exit_s)
         deadline = time.monotonic() + BACKLOG_S
         while (self.sub.pending() or self._pending) and time.monotonic() < deadline and not self.failed():
-            for one in self.sub.get_batch(timeout_s=0.0):
-                self.handle(one)
-                if len(self._pending) >= self.cfg.batch:
-                    self.flush()
+            self._take(self.sub.get_batch(timeout_s=0.0))
             self.flush()
